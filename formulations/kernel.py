@@ -1,0 +1,185 @@
+"""The compiled hot path: kinematics, inverse dynamics, node constraints and objective integrand.
+
+One pass over (design, node) computes, per node, the Bezier kinematics, the
+quaternion point-mass inverse dynamics (formulation steps 1-5), the 10 + K constraint
+values and the objective integrand, and, on request, their exact derivatives with
+respect to the 7 design variables (hand-written forward mode: every quantity carries a
+7-vector tangent). It is compiled with numba because the problem is many tiny
+per-node formulas: numpy's per-call overhead dominated (about 260 us per value
+evaluation at N = 400 against about 15 us compiled).
+
+Kinematics at node n, axis i (H_k the Bezier operators, P_k/V_k their fixed parts):
+    r = P_0 + t_f V_0 + t_f^2 A_0,   rdot = P_1/t_f + V_1 + t_f A_1,
+    rddot = P_2/t_f^2 + V_2/t_f + A_2,   A_k = H_k[n, a0] a_0i + H_k[n, af] a_fi,
+with design columns a_0i = x[2i], a_fi = x[2i + 1], t_f = x[6].
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+#: Columns of the per-node output table of :func:`node_pass` (``want_nodes``).
+NODE_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "V", "T", "L", "M",
+               "CL", "CD", "D", "s", "fpx", "fpy", "fpz")
+N_PERFORMANCE = 10
+FUEL, PAPER = 0, 1
+LIFT_EPS = 1e-9  # |f_perp| below this: no lift direction (formulation step 6)
+V_FLOOR = 1e-12  # keeps x_w finite at a degenerate V = 0 (infeasible anyway)
+
+
+@njit(cache=True, fastmath=False)
+def node_pass(x, fixed, h_acc, aircraft, limits, centres, radii, objective, log_floor,
+              want_grad, c, dc, integrand, dintegrand, want_nodes, nodes):
+    """Fill per-node constraints ``c`` (B, N, J) and objective ``integrand`` (B, N).
+
+    Parameters
+    ----------
+    x : (B, 7) designs.
+    fixed : (3, 2, N, 3) fixed kinematic parts: fixed[k, 0] = P_k, fixed[k, 1] = V_k.
+    h_acc : (3, 2, N) acceleration columns of H_k: [k, 0] start, [k, 1] end.
+    aircraft : (m, S, rho, g, cd1, cd2, cd3, v_stall, power_scale).
+    limits : (z_min, z_max, T_min, T_max, V_max, M_min, M_max, s_max).
+    centres, radii : spheres (K, 3) and radii + margin (K,).
+    objective : FUEL or PAPER.
+    dc, dintegrand : tangents (B, N, J, 7), (B, N, 7), written when ``want_grad``.
+    nodes : (B, N, len(NODE_FIELDS)) written when ``want_nodes``.
+    """
+    m, S, rho, g = aircraft[0], aircraft[1], aircraft[2], aircraft[3]
+    cd1, cd2, cd3, v_stall, pscale = aircraft[4], aircraft[5], aircraft[6], aircraft[7], aircraft[8]
+    n_des, n_nodes = x.shape[0], fixed.shape[2]
+    n_sph = centres.shape[0]
+    r = np.empty(3)
+    v = np.empty(3)
+    a = np.empty(3)
+    dr = np.zeros((3, 7))
+    dv = np.zeros((3, 7))
+    da = np.zeros((3, 7))
+    xw = np.empty(3)
+    dxw = np.empty((3, 7))
+    fp = np.empty(3)
+    dfp = np.empty((3, 7))
+    dV = np.empty(7)
+    dft = np.empty(7)
+    dlift = np.empty(7)
+    dT = np.empty(7)
+    for b in range(n_des):
+        tf = x[b, 6]
+        for n in range(n_nodes):
+            # --- kinematics
+            for i in range(3):
+                a0, af = x[b, 2 * i], x[b, 2 * i + 1]
+                acc0 = h_acc[0, 0, n] * a0 + h_acc[0, 1, n] * af
+                acc1 = h_acc[1, 0, n] * a0 + h_acc[1, 1, n] * af
+                acc2 = h_acc[2, 0, n] * a0 + h_acc[2, 1, n] * af
+                p0, v0 = fixed[0, 0, n, i], fixed[0, 1, n, i]
+                p1, v1 = fixed[1, 0, n, i], fixed[1, 1, n, i]
+                p2, v2 = fixed[2, 0, n, i], fixed[2, 1, n, i]
+                r[i] = p0 + tf * v0 + tf * tf * acc0
+                v[i] = p1 / tf + v1 + tf * acc1
+                a[i] = p2 / (tf * tf) + v2 / tf + acc2
+                if want_grad:
+                    dr[i, 2 * i] = tf * tf * h_acc[0, 0, n]
+                    dr[i, 2 * i + 1] = tf * tf * h_acc[0, 1, n]
+                    dr[i, 6] = v0 + 2.0 * tf * acc0
+                    dv[i, 2 * i] = tf * h_acc[1, 0, n]
+                    dv[i, 2 * i + 1] = tf * h_acc[1, 1, n]
+                    dv[i, 6] = -p1 / (tf * tf) + acc1
+                    da[i, 2 * i] = h_acc[2, 0, n]
+                    da[i, 2 * i + 1] = h_acc[2, 1, n]
+                    da[i, 6] = -2.0 * p2 / (tf * tf * tf) - v2 / (tf * tf)
+            # --- inverse dynamics (formulation steps 1-5)
+            V = max(math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]), V_FLOOR)
+            for i in range(3):
+                xw[i] = v[i] / V
+            f0, f1, f2 = a[0], a[1], a[2] - g  # f = rddot - g e_z (NED, z down)
+            ft = f0 * xw[0] + f1 * xw[1] + f2 * xw[2]
+            fp[0] = f0 - ft * xw[0]
+            fp[1] = f1 - ft * xw[1]
+            fp[2] = f2 - ft * xw[2]
+            lift = math.sqrt(fp[0] * fp[0] + fp[1] * fp[1] + fp[2] * fp[2])
+            L = m * lift
+            M = lift / g
+            qs = 0.5 * rho * S * V * V
+            CL = L / qs
+            CD = (cd1 * CL + cd2) * CL + cd3
+            D = qs * CD
+            T = m * ft + D
+            s = -xw[2]  # = 2 (q1 q3 - q2 q4) = -R[2, 0] for the wind-axes R
+            power = T * V
+            if objective == FUEL:
+                integrand[b, n] = pscale * power
+            else:
+                integrand[b, n] = math.log(max(pscale * power, log_floor))
+            # --- constraints
+            cb = c[b, n]
+            cb[0] = limits[0] - r[2]
+            cb[1] = r[2] - limits[1]
+            cb[2] = limits[2] - T
+            cb[3] = T - limits[3]
+            cb[4] = v_stall - V
+            cb[5] = V - limits[4]
+            cb[6] = limits[5] - M
+            cb[7] = M - limits[6]
+            cb[8] = -limits[7] - s
+            cb[9] = s - limits[7]
+            for k in range(n_sph):
+                e0 = r[0] - centres[k, 0]
+                e1 = r[1] - centres[k, 1]
+                e2 = r[2] - centres[k, 2]
+                cb[N_PERFORMANCE + k] = radii[k] - math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            if want_nodes:
+                q = nodes[b, n]
+                for i in range(3):
+                    q[i] = r[i]
+                    q[3 + i] = v[i]
+                    q[6 + i] = a[i]
+                    q[17 + i] = fp[i]
+                q[9], q[10], q[11], q[12] = V, T, L, M
+                q[13], q[14], q[15], q[16] = CL, CD, D, s
+            if not want_grad:
+                continue
+            # --- tangents (same steps, forward mode)
+            for d in range(7):
+                dV[d] = xw[0] * dv[0, d] + xw[1] * dv[1, d] + xw[2] * dv[2, d]
+                for i in range(3):
+                    dxw[i, d] = (dv[i, d] - xw[i] * dV[d]) / V
+                dft[d] = (xw[0] * da[0, d] + xw[1] * da[1, d] + xw[2] * da[2, d]
+                          + f0 * dxw[0, d] + f1 * dxw[1, d] + f2 * dxw[2, d])
+                for i in range(3):
+                    dfp[i, d] = da[i, d] - dft[d] * xw[i] - ft * dxw[i, d]
+                if lift > LIFT_EPS:
+                    dlift[d] = (fp[0] * dfp[0, d] + fp[1] * dfp[1, d] + fp[2] * dfp[2, d]) / lift
+                else:
+                    dlift[d] = 0.0  # a subgradient where there is no lift
+                dqs = rho * S * V * dV[d]
+                dCL = (m * dlift[d] - CL * dqs) / qs
+                dD = dqs * CD + qs * (2.0 * cd1 * CL + cd2) * dCL
+                dT[d] = m * dft[d] + dD
+                dpower = dT[d] * V + T * dV[d]
+                if objective == FUEL:
+                    dintegrand[b, n, d] = pscale * dpower
+                elif pscale * power > log_floor:
+                    dintegrand[b, n, d] = dpower / power
+                else:
+                    dintegrand[b, n, d] = 0.0
+                dcb = dc[b, n]
+                dcb[0, d] = -dr[2, d]
+                dcb[1, d] = dr[2, d]
+                dcb[2, d] = -dT[d]
+                dcb[3, d] = dT[d]
+                dcb[4, d] = -dV[d]
+                dcb[5, d] = dV[d]
+                dcb[6, d] = -dlift[d] / g
+                dcb[7, d] = dlift[d] / g
+                dcb[8, d] = dxw[2, d]
+                dcb[9, d] = -dxw[2, d]
+            for k in range(n_sph):
+                e0 = r[0] - centres[k, 0]
+                e1 = r[1] - centres[k, 1]
+                e2 = r[2] - centres[k, 2]
+                dist = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+                for d in range(7):
+                    dc[b, n, N_PERFORMANCE + k, d] = -(e0 * dr[0, d] + e1 * dr[1, d]
+                                                       + e2 * dr[2, d]) / dist

@@ -1,0 +1,224 @@
+"""The IDTO trajectory model: design -> objective and constraints, batched, with exact gradients.
+
+This is the one place the problem of the formulation page is written. Everything else
+(the Drake program, the DE, the report) calls :class:`TrajectoryModel`.
+
+Constraints per node, in the formulation's order (c <= 0 satisfied)::
+
+    z_min, z_max, T_min, T_max, V_min, V_max, M_min, M_max, pitch_min, pitch_max, sphere_1..K
+
+aggregated over the nodes by ``max`` (the paper, C_j = max_n c_jn), ``ks``
+(Kreisselmeier-Steinhauser, a smooth upper bound of the max) or ``nodes`` (no
+aggregation: J x N constraints). Whatever the aggregation, feasibility is judged on the
+max-aggregated C_j (formulation: max_j C_j <= zeta_C inside the bounds).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from formulations import kernel
+from formulations.dynamics import Attitude, wind_attitude
+from formulations.kinematics import N_DESIGN, CurveData
+from study.config import DESIGN_NAMES, Problem
+
+PERFORMANCE_NAMES = ("z_min", "z_max", "T_min", "T_max", "V_min", "V_max",
+                     "M_min", "M_max", "pitch_min", "pitch_max")
+#: Floor inside ln() of the paper objective (formulation: keeps ln defined for T <= 0).
+LOG_FLOOR = 1e-9
+
+
+class DesignError(ValueError):
+    """A design has the wrong shape, is not finite, or lies outside the bounds."""
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Model outputs for B designs.
+
+    Attributes
+    ----------
+    objective : (B,)
+    constraints : (B, m)
+        The program's constraint vector (per the aggregation; m = J or J N).
+    c_max : (B, J)
+        Max-aggregated C_j, the feasibility judge.
+    d_objective : (B, 7) or None
+    d_constraints : (B, m, 7) or None
+    """
+
+    objective: np.ndarray
+    constraints: np.ndarray
+    c_max: np.ndarray
+    d_objective: np.ndarray | None = None
+    d_constraints: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Every node quantity of one design (for reports, plots and tests).
+
+    ``nodes`` maps each name of :data:`formulations.kernel.NODE_FIELDS` (x, y, z, vx, ...,
+    V, T, L, M, CL, CD, D, s) to an (N,) array; ``r``, ``v``, ``a`` are (N, 3).
+    """
+
+    t: np.ndarray
+    r: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    nodes: dict[str, np.ndarray]
+    attitude: Attitude
+    node_constraints: np.ndarray  # (N, J)
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        try:
+            return self.__dict__["nodes"][name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+
+class TrajectoryModel:
+    """Objective and constraints of one planning problem as functions of the design.
+
+    Parameters
+    ----------
+    problem : Problem
+        Aircraft, limits, bounds, model options and scenario.
+    """
+
+    def __init__(self, problem: Problem) -> None:
+        self.problem = problem
+        self.curves = CurveData(problem)
+        self.n_nodes = problem.model.n_nodes
+        self.lower = np.asarray(problem.bounds.lower, float)
+        self.upper = np.asarray(problem.bounds.upper, float)
+        ac, lim = problem.aircraft, problem.limits
+        spheres = problem.scenario.spheres
+        self._centres = np.array([s.centre for s in spheres], float).reshape(-1, 3)
+        self._radii = np.array([s.radius for s in spheres], float) + lim.sphere_margin
+        paper = problem.model.objective == "paper"
+        scale = ac.sfc / ((4.5 if paper else 1.0) * ac.eta)
+        self._objective_kind = kernel.PAPER if paper else kernel.FUEL
+        self._aircraft = np.array([ac.mass, ac.wing_area, ac.rho, ac.g, ac.cd1, ac.cd2,
+                                   ac.cd3, ac.v_stall, scale])
+        self._limits = np.array([lim.z_min, lim.z_max, lim.thrust_min, lim.thrust_max,
+                                 lim.speed_max, lim.load_min, lim.load_max,
+                                 lim.pitch_sin_max])
+        self.constraint_names = PERFORMANCE_NAMES + tuple(
+            f"sphere_{k + 1}" for k in range(len(spheres)))
+        self.n_constraints = len(self.constraint_names)
+        # Trapezoidal weights for dt = t_f / (N - 1), divided by t_f.
+        w = np.ones(self.n_nodes)
+        w[[0, -1]] = 0.5
+        self._trap = w / (self.n_nodes - 1)
+        self._dummy = np.zeros((1, 1, 1, 1))
+
+    @property
+    def program_constraint_names(self) -> tuple[str, ...]:
+        """Names of the program's constraint vector (``name@node`` for ``nodes``)."""
+        if self.problem.model.aggregation == "nodes":
+            return tuple(f"{j}@{n}" for j in self.constraint_names for n in range(self.n_nodes))
+        return self.constraint_names
+
+    # ------------------------------------------------------------------ inputs
+    def check_design(self, design: np.ndarray, *, batch: bool = False) -> np.ndarray:
+        """Validate a design (7,) or batch (B, 7): shape, finiteness and bounds.
+
+        Raises
+        ------
+        DesignError
+            Naming the offending component, its value and its bounds.
+        """
+        x = np.asarray(design, dtype=float)
+        x2 = np.atleast_2d(x)
+        if x2.ndim != 2 or x2.shape[1] != N_DESIGN or (not batch and x.ndim != 1):
+            raise DesignError(f"a design has {N_DESIGN} values {list(DESIGN_NAMES)}; "
+                              f"got shape {x.shape}")
+        bad = ~np.isfinite(x2) | (x2 < self.lower) | (x2 > self.upper)
+        if bad.any():
+            b, j = map(int, np.argwhere(bad)[0])
+            raise DesignError(f"design component {DESIGN_NAMES[j]} = {x2[b, j]!r} is outside "
+                              f"its bounds [{self.lower[j]}, {self.upper[j]}]")
+        return x
+
+    # ----------------------------------------------------------------- hot path
+    def evaluate(self, designs: np.ndarray, grad: bool = False) -> Evaluation:
+        """Objective and constraints of B designs in one vectorised pass.
+
+        Parameters
+        ----------
+        designs : ndarray, shape (B, 7) or (7,)
+            Designs; not bounds-checked here (solvers may probe slightly outside).
+        grad : bool
+            Also return exact derivatives with respect to the 7 design variables.
+        """
+        x = np.ascontiguousarray(np.atleast_2d(np.asarray(designs, float)))
+        c, dc, integ, dinteg, _ = self._node_pass(x, grad, nodes=False)
+        tf = x[:, 6]
+        mean = integ @ self._trap  # (B,): the trapezoidal integral divided by t_f
+        obj = tf * mean
+        if grad:
+            d_obj = tf[:, None] * np.einsum("bnd,n->bd", dinteg, self._trap)
+            d_obj[:, 6] += mean  # the node spacing t_f / (N - 1) depends on t_f
+        c_max = c.max(axis=1)
+        agg = self.problem.model.aggregation
+        b = x.shape[0]
+        if agg == "max":
+            cons = c_max
+            if grad:
+                arg = c.argmax(axis=1)  # (B, J): the active node of each constraint
+                dcons = np.take_along_axis(dc, arg[:, None, :, None], axis=1)[:, 0]
+        elif agg == "ks":
+            rho = self.problem.model.ks_rho
+            e = np.exp(rho * (c - c_max[:, None, :]))
+            sum_e = e.sum(axis=1)
+            cons = c_max + np.log(sum_e) / rho
+            if grad:
+                dcons = np.einsum("bnj,bnjd->bjd", e / sum_e[:, None, :], dc)
+        else:  # "nodes": constraint j at node n is entry j * N + n
+            cons = c.transpose(0, 2, 1).reshape(b, -1)
+            if grad:
+                dcons = dc.transpose(0, 2, 1, 3).reshape(b, -1, N_DESIGN)
+        if not grad:
+            return Evaluation(obj, cons, c_max)
+        return Evaluation(obj, cons, c_max, d_obj, dcons)
+
+    def _node_pass(self, x: np.ndarray, grad: bool, nodes: bool):
+        b, n, j = x.shape[0], self.n_nodes, self.n_constraints
+        c = np.empty((b, n, j))
+        integ = np.empty((b, n))
+        dc = np.empty((b, n, j, N_DESIGN)) if grad else self._dummy
+        dinteg = np.empty((b, n, N_DESIGN)) if grad else self._dummy[0]
+        q = np.empty((b, n, len(kernel.NODE_FIELDS))) if nodes else self._dummy[0]
+        kernel.node_pass(x, self.curves.fixed, self.curves.h_acc, self._aircraft,
+                         self._limits, self._centres, self._radii, self._objective_kind,
+                         LOG_FLOOR, grad, c, dc, integ, dinteg, nodes, q)
+        return c, dc, integ, dinteg, q
+
+    # ---------------------------------------------------------------- judgement
+    def penalty(self, c_max: np.ndarray) -> np.ndarray:
+        """DE penalty F_p = sum_j max(0, C_j)^2 (paper Eq. 9); rows of ``c_max`` are designs."""
+        return np.square(np.maximum(c_max, 0.0)).sum(axis=-1)
+
+    def in_bounds(self, designs: np.ndarray) -> np.ndarray:
+        x = np.atleast_2d(designs)
+        return np.all((x >= self.lower) & (x <= self.upper), axis=-1)
+
+    def feasible(self, designs: np.ndarray, c_max: np.ndarray) -> np.ndarray:
+        """The formulation's test: inside [L, U] and max_j C_j <= zeta_C."""
+        tol = self.problem.model.feasibility_tol
+        return self.in_bounds(designs) & (np.atleast_2d(c_max).max(axis=-1) <= tol)
+
+    # ------------------------------------------------------------------ outputs
+    def trajectory(self, design: np.ndarray) -> Trajectory:
+        """All node quantities (kinematics, dynamics, attitude, per-node c) of one design."""
+        x = np.ascontiguousarray(np.atleast_2d(np.asarray(design, float)))
+        c, _, _, _, q = self._node_pass(x[:1], False, nodes=True)
+        q = q[0]
+        nodes = {name: q[:, i] for i, name in enumerate(kernel.NODE_FIELDS)}
+        v = q[:, 3:6]
+        x_w = v / np.linalg.norm(v, axis=1, keepdims=True)
+        att = wind_attitude(x_w, q[:, 17:20])
+        t = np.linspace(0.0, x[0, 6], self.n_nodes)
+        return Trajectory(t, q[:, 0:3], v, q[:, 6:9], nodes, att, c[0])
