@@ -1,0 +1,266 @@
+"""The planning problem as one Drake ``MathematicalProgram``.
+
+:func:`build_program` wraps any model with the :class:`ModelLike` interface (the IDTO
+:class:`~formulations.model.TrajectoryModel`, or a small test problem) into a program
+with 7 (in general n) variables, their bounding box, one cost and one vector
+constraint ``-inf <= c(x) <= 0``. Both callbacks go through one :class:`CountingEvaluator`
+that caches by x (a solver asks for cost and constraints at the same x: the model runs
+once), counts model evaluations (values and gradients separately, for nFval), records
+the best point seen, and enforces the solve's evaluation and wall-clock budgets.
+"""
+from __future__ import annotations
+
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, InitializeAutoDiff
+from pydrake.solvers import Binding, Constraint, Cost, MathematicalProgram
+
+from formulations.model import Evaluation, TrajectoryModel
+from study.config import Problem
+
+FD_STEP = float(np.sqrt(np.finfo(float).eps))  # paper-like forward differences
+
+
+class ModelLike(Protocol):
+    """What the program builder and the solvers need of a model."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+    constraint_names: tuple[str, ...]
+
+    def evaluate(self, designs: np.ndarray, grad: bool = False) -> Evaluation: ...
+    def penalty(self, c_max: np.ndarray) -> np.ndarray: ...
+    def feasible(self, designs: np.ndarray, c_max: np.ndarray) -> np.ndarray: ...
+
+
+class BudgetExceeded(RuntimeError):
+    """Raised from inside a model callback when a solve's budget is spent.
+
+    ``kind`` is ``"evaluations"`` or ``"time"``. Solvers that swallow callback exceptions
+    (NLopt) are caught by the evaluator's ``exceeded`` flag instead.
+    """
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+@dataclass
+class Counters:
+    """Model-evaluation counts of one solve (nFval = ``values``)."""
+
+    values: int = 0  # designs evaluated (each FD perturbation counts)
+    gradients: int = 0  # gradient evaluations (exact, or one FD sweep)
+    batches: int = 0  # model calls (a DE generation is one)
+
+
+@dataclass
+class Budget:
+    """Limits of one solve: model evaluations and an absolute perf_counter deadline."""
+
+    max_evaluations: int | None = None
+    deadline: float | None = None
+
+
+@dataclass
+class BestPoint:
+    """Best design seen: feasible with lowest objective, else lowest max violation."""
+
+    x: np.ndarray | None = None
+    objective: float = np.inf
+    violation: float = np.inf
+    feasible: bool = False
+
+    def offer(self, x: np.ndarray, objective: float, violation: float, feasible: bool) -> None:
+        if not np.isfinite(objective) or not np.isfinite(violation):
+            return
+        better = ((feasible and not self.feasible)
+                  or (feasible and objective < self.objective)
+                  or (not feasible and not self.feasible and violation < self.violation))
+        if better:
+            self.x, self.objective, self.violation, self.feasible = (
+                np.array(x, float), float(objective), float(violation), bool(feasible))
+
+
+class CountingEvaluator:
+    """Cached, counted, budgeted access to a model at single designs and batches.
+
+    Parameters
+    ----------
+    model : ModelLike
+    gradient : {"exact", "fd"}
+        ``fd`` mimics the paper's fmincon setup: forward differences with step
+        sqrt(eps) max(|x_j|, 1), every perturbed evaluation counted.
+    cache_size : int
+        Designs kept (by exact bytes of x).
+    """
+
+    def __init__(self, model: ModelLike, gradient: str = "exact", cache_size: int = 4) -> None:
+        if gradient not in ("exact", "fd"):
+            raise ValueError(f"gradient = {gradient!r}: use 'exact' or 'fd'")
+        self.model = model
+        self.gradient = gradient
+        self.counters = Counters()
+        self.budget = Budget()
+        self.best = BestPoint()
+        self.exceeded: BudgetExceeded | None = None
+        self._cache: OrderedDict[bytes, Evaluation] = OrderedDict()
+        self._cache_size = cache_size
+
+    def reset(self, budget: Budget | None = None) -> None:
+        """Start a new solve: zero the counters, forget the cache and best point."""
+        self.counters = Counters()
+        self.budget = budget or Budget()
+        self.best = BestPoint()
+        self.exceeded = None
+        self._cache.clear()
+
+    # -- budget ---------------------------------------------------------------------
+    def _charge(self, n_designs: int) -> None:
+        b = self.budget
+        if self.exceeded is not None:
+            raise self.exceeded
+        if b.deadline is not None and time.perf_counter() > b.deadline:
+            self.exceeded = BudgetExceeded("time", "wall-clock budget exceeded")
+        elif (b.max_evaluations is not None
+              and self.counters.values + n_designs > b.max_evaluations):
+            self.exceeded = BudgetExceeded(
+                "evaluations", f"evaluation budget of {b.max_evaluations} exceeded")
+        if self.exceeded is not None:
+            raise self.exceeded
+        self.counters.values += n_designs
+        self.counters.batches += 1
+
+    def _record(self, x: np.ndarray, ev: Evaluation) -> None:
+        feas = self.model.feasible(x, ev.c_max)
+        viol = np.maximum(ev.c_max.max(axis=-1), 0.0)
+        for i in range(x.shape[0]):
+            self.best.offer(x[i], ev.objective[i], viol[i], bool(feas[i]))
+
+    # -- evaluation -----------------------------------------------------------------
+    def batch(self, designs: np.ndarray) -> Evaluation:
+        """Values for a batch (B, n) in one model call; each design counts once."""
+        x = np.atleast_2d(np.asarray(designs, float))
+        self._charge(x.shape[0])
+        ev = self.model.evaluate(x)
+        self._record(x, ev)
+        return ev
+
+    def at(self, design: np.ndarray, grad: bool = False) -> Evaluation:
+        """Values (and gradients) at one design, from the cache when possible."""
+        x = np.asarray(design, float).reshape(1, -1)
+        key = x.tobytes()
+        hit = self._cache.get(key)
+        if hit is not None and (not grad or hit.d_objective is not None):
+            self._cache.move_to_end(key)
+            return hit
+        if grad and self.gradient == "fd":
+            ev = self._forward_differences(x, hit)
+        elif grad:
+            # Value+gradient counts as one evaluation (formulation); a value already
+            # computed at this x costs nothing more than the gradient.
+            self._charge(0 if hit is not None else 1)
+            ev = self.model.evaluate(x, grad=True)
+            self.counters.gradients += 1
+        else:
+            self._charge(1)
+            ev = self.model.evaluate(x)
+        if hit is None:
+            self._record(x, ev)
+        self._cache[key] = ev
+        if len(self._cache) > self._cache_size:
+            self._cache.popitem(last=False)
+        return ev
+
+    def _forward_differences(self, x: np.ndarray, hit: Evaluation | None) -> Evaluation:
+        n = x.shape[1]
+        step = FD_STEP * np.maximum(np.abs(x[0]), 1.0)
+        pts = x + np.diag(step)
+        # Perturb towards the interior where x sits on its upper bound.
+        flip = pts[np.arange(n), np.arange(n)] > self.model.upper
+        step[flip] *= -1.0
+        pts = x + np.diag(step)
+        if hit is None:
+            pts = np.vstack([x, pts])
+        self._charge(pts.shape[0])
+        ev = self.model.evaluate(pts)
+        base = hit or Evaluation(ev.objective[:1], ev.constraints[:1], ev.c_max[:1])
+        off = 0 if hit is not None else 1
+        d_obj = ((ev.objective[off:] - base.objective[0]) / step)[None, :]
+        d_con = ((ev.constraints[off:] - base.constraints[0]) / step[:, None]).T[None]
+        self.counters.gradients += 1
+        return Evaluation(base.objective, base.constraints, base.c_max, d_obj, d_con)
+
+
+@dataclass
+class PlanningProgram:
+    """A built program with its model, evaluator and bindings."""
+
+    prog: MathematicalProgram
+    x: np.ndarray  # decision variables
+    model: ModelLike
+    evaluator: CountingEvaluator
+    cost: Binding[Cost]
+    constraint: Binding[Constraint]
+    build_time: float = 0.0
+    info: dict = field(default_factory=dict)
+
+    @property
+    def lower(self) -> np.ndarray:
+        return self.model.lower
+
+    @property
+    def upper(self) -> np.ndarray:
+        return self.model.upper
+
+
+def build_program(model: ModelLike, gradient: str = "exact") -> PlanningProgram:
+    """Wrap a model into a Drake ``MathematicalProgram``.
+
+    Parameters
+    ----------
+    model : ModelLike
+        Provides bounds, ``evaluate`` (batched, optional exact gradients) and the names.
+    gradient : {"exact", "fd"}
+        How the callbacks obtain derivatives when a solver asks for them.
+
+    Returns
+    -------
+    PlanningProgram
+    """
+    t0 = time.perf_counter()
+    ev = CountingEvaluator(model, gradient)
+    prog = MathematicalProgram()
+    n = len(model.lower)
+    x = prog.NewContinuousVariables(n, "xi")
+    prog.AddBoundingBoxConstraint(model.lower, model.upper, x)
+
+    def cost(z: np.ndarray):
+        if z.dtype == object:  # AutoDiffXd: keep the chain rule through the solver's seed
+            e = ev.at(ExtractValue(z).ravel(), grad=True)
+            return AutoDiffXd(float(e.objective[0]), e.d_objective[0] @ ExtractGradient(z))
+        return float(ev.at(z).objective[0])
+
+    def constraint(z: np.ndarray):
+        if z.dtype == object:
+            e = ev.at(ExtractValue(z).ravel(), grad=True)
+            return InitializeAutoDiff(e.constraints[0], e.d_constraints[0] @ ExtractGradient(z))
+        return ev.at(z).constraints[0]
+
+    m = len(model.program_constraint_names) if hasattr(model, "program_constraint_names") \
+        else len(model.constraint_names)
+    cost_b = prog.AddCost(cost, vars=x, description="objective")
+    con_b = prog.AddConstraint(constraint, lb=np.full(m, -np.inf), ub=np.zeros(m), vars=x,
+                               description="constraints")
+    return PlanningProgram(prog, x, model, ev, cost_b, con_b,
+                           build_time=time.perf_counter() - t0)
+
+
+def build_idto_program(problem: Problem) -> PlanningProgram:
+    """The IDTO program of a :class:`~study.config.Problem` (model options included)."""
+    model = TrajectoryModel(problem)
+    return build_program(model, gradient=problem.model.gradient)

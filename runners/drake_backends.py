@@ -1,0 +1,179 @@
+"""Drake solver backends: Ipopt, SNOPT and the NLopt family, on the one program.
+
+Each adapter only translates declared settings into Drake ``SolverOptions`` (by an
+explicit whitelist: SNOPT silently misreads unknown option names) and Drake's
+``SolutionResult`` into a normalised hint. Ipopt does not report its iteration count
+through Drake, so it writes a summary file that we parse.
+"""
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+import time
+from typing import Any
+
+import numpy as np
+from pydrake.solvers import (IpoptSolver, NloptSolver, SnoptSolver, SolutionResult,
+                             SolverOptions)
+
+from formulations.program import PlanningProgram
+from runners.backend import Backend, Outcome, Param, register
+
+_HINTS = {
+    SolutionResult.kSolutionFound: "solved",
+    SolutionResult.kIterationLimit: "iteration_limit",
+    SolutionResult.kInfeasibleConstraints: "infeasible",
+    SolutionResult.kInfeasibleOrUnbounded: "infeasible",
+    SolutionResult.kUnbounded: "numerical_error",
+    SolutionResult.kDualInfeasible: "numerical_error",
+    SolutionResult.kInvalidInput: "numerical_error",
+    SolutionResult.kSolverSpecificError: "numerical_error",
+}
+
+
+def _remaining(deadline: float | None) -> float | None:
+    return None if deadline is None else max(deadline - time.perf_counter(), 1e-3)
+
+
+class _DrakeBackend(Backend):
+    solver_class: Any = None
+
+    def available(self) -> tuple[bool, str]:
+        s = self.solver_class()
+        if not (s.available() and s.enabled()):
+            return False, f"{s.solver_id().name()} is not available in this Drake build"
+        return True, ""
+
+    def options(self, settings: dict[str, Any], deadline: float | None,
+                scratch: str) -> dict[str, Any]:
+        """Solver options (native names) for these settings."""
+        raise NotImplementedError
+
+    def native_status(self, result) -> str:
+        return result.get_solution_result().name
+
+    def iterations(self, scratch: str) -> int | None:
+        return None
+
+    def run(self, pp: PlanningProgram, x0: np.ndarray, settings: dict[str, Any], *,
+            seed: int | None, deadline: float | None) -> Outcome:
+        solver = self.solver_class()
+        opts = SolverOptions()
+        fd, scratch = tempfile.mkstemp(prefix="idto-", suffix=".txt")
+        os.close(fd)
+        try:
+            for k, v in self.options(settings, deadline, scratch).items():
+                opts.SetOption(solver.solver_id(), k, v)
+            result = solver.Solve(pp.prog, np.asarray(x0, float), opts)
+            iterations = self.iterations(scratch)
+        finally:
+            os.unlink(scratch)
+        native = self.native_status(result)
+        hint = _HINTS.get(result.get_solution_result(), "numerical_error")
+        if "time" in native.lower() and "exceeded" in native.lower():
+            hint = "time_limit"
+        return Outcome(np.asarray(result.GetSolution(pp.x), float), native, hint, iterations)
+
+
+@register
+class Ipopt(_DrakeBackend):
+    """Interior point (Ipopt through Drake, limited-memory Hessian as Drake forces)."""
+
+    name = "ipopt"
+    description = "Ipopt interior point, exact gradients, L-BFGS Hessian"
+    solver_class = IpoptSolver
+    parameters = {
+        "tol": Param(1e-8, "Ipopt tol: scaled NLP error for convergence"),
+        "dual_inf_tol": Param(1.0, "absolute dual infeasibility (first-order optimality)"),
+        "constr_viol_tol": Param(1e-4, "absolute constraint violation"),
+        "compl_inf_tol": Param(1e-4, "absolute complementarity"),
+        "acceptable_tol": Param(1e-6, "'acceptable' scaled NLP error"),
+        "max_iter": Param(3000, "iteration limit", int),
+        "mu_strategy": Param("monotone", "barrier update", str, ("monotone", "adaptive")),
+    }
+
+    def options(self, settings, deadline, scratch):
+        opts = {k: v for k, v in settings.items()}
+        opts.update(print_level=0, output_file=scratch, file_print_level=3)
+        rem = _remaining(deadline)
+        if rem is not None:
+            opts["max_wall_time"] = rem
+        return opts
+
+    def native_status(self, result) -> str:
+        details = result.get_solver_details()
+        return details.ConvertStatusToString()
+
+    def iterations(self, scratch: str) -> int | None:
+        with open(scratch) as fh:
+            m = re.search(r"Number of Iterations\.+:\s*(\d+)", fh.read())
+        return int(m.group(1)) if m else None
+
+
+@register
+class Snopt(_DrakeBackend):
+    """SNOPT sequential quadratic programming (bundled in the Drake wheel)."""
+
+    name = "snopt"
+    description = "SNOPT SQP, exact gradients"
+    solver_class = SnoptSolver
+    parameters = {
+        "major_optimality_tolerance": Param(1e-6, "SNOPT Major optimality tolerance"),
+        "major_feasibility_tolerance": Param(1e-6, "SNOPT Major feasibility tolerance"),
+        "major_iterations_limit": Param(1000, "SNOPT Major iterations limit", int),
+        "iterations_limit": Param(100000, "SNOPT (minor) Iterations limit", int),
+    }
+    # Whitelist: our names -> SNOPT's own option names.
+    _NATIVE = {"major_optimality_tolerance": "Major optimality tolerance",
+               "major_feasibility_tolerance": "Major feasibility tolerance",
+               "major_iterations_limit": "Major iterations limit",
+               "iterations_limit": "Iterations limit"}
+
+    def options(self, settings, deadline, scratch):
+        opts = {self._NATIVE[k]: v for k, v in settings.items()}
+        rem = _remaining(deadline)
+        if rem is not None:
+            opts["Time limit"] = rem
+        return opts
+
+    def native_status(self, result) -> str:
+        info = result.get_solver_details().info
+        return f"{result.get_solution_result().name} (SNOPT info {info})"
+
+
+class _Nlopt(_DrakeBackend):
+    solver_class = NloptSolver
+    algorithm: str = ""
+    parameters = {
+        "max_eval": Param(3000, "NLopt maxeval (objective evaluations)", int),
+        "constraint_tol": Param(1e-3, "NLopt constraint tolerance"),
+        "xtol_abs": Param(1e-6, "NLopt absolute step tolerance on x"),
+    }
+
+    def options(self, settings, deadline, scratch):
+        opts = {NloptSolver.AlgorithmName(): self.algorithm,
+                NloptSolver.MaxEvalName(): int(settings["max_eval"]),
+                NloptSolver.ConstraintToleranceName(): settings["constraint_tol"],
+                NloptSolver.XAbsoluteToleranceName(): settings["xtol_abs"]}
+        rem = _remaining(deadline)
+        if rem is not None:
+            opts[NloptSolver.MaxTimeName()] = rem
+        return opts
+
+    def native_status(self, result) -> str:
+        return f"{result.get_solution_result().name} (nlopt {result.get_solver_details().status})"
+
+
+def _nlopt(name: str, algorithm: str, description: str) -> type[_Nlopt]:
+    cls = type(f"Nlopt_{algorithm}", (_Nlopt,),
+               {"name": name, "algorithm": algorithm, "description": description})
+    return register(cls)
+
+
+_nlopt("nlopt-slsqp", "LD_SLSQP", "NLopt SLSQP (Kraft), gradient-based")
+_nlopt("nlopt-mma", "LD_MMA", "NLopt MMA (Svanberg), gradient-based")
+_nlopt("nlopt-ccsaq", "LD_CCSAQ", "NLopt CCSA with quadratic approximations")
+_nlopt("nlopt-cobyla", "LN_COBYLA", "NLopt COBYLA, derivative-free")
+_nlopt("nlopt-auglag", "LD_AUGLAG", "NLopt augmented Lagrangian (gradient-based subsolver)")
+_nlopt("nlopt-isres", "GN_ISRES", "NLopt ISRES evolution strategy, global")

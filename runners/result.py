@@ -1,0 +1,88 @@
+"""One uniform record for every solve, whatever the backend (cf. scipy's ``OptimizeResult``)."""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+#: Normalised statuses, in the order a reader checks them.
+STATUSES = ("solved", "feasible_not_optimal", "iteration_limit", "time_limit",
+            "infeasible", "numerical_error", "crashed")
+
+
+@dataclass
+class StageRecord:
+    """Figures of one stage of a multi-stage solve (the hybrid's DE and local stages)."""
+
+    name: str
+    time: float
+    nfval: int
+    ngrad: int = 0
+    generations: int | None = None
+    iterations: int | None = None
+    reached_feasible: bool | None = None
+    status: str | None = None
+    native_status: str | None = None
+
+
+@dataclass
+class SolveResult:
+    """The record of one planning call.
+
+    ``success`` is the formulation's feasibility test applied by us to the returned design
+    (inside [L, U] and max_j C_j <= zeta_C), never the solver's own flag. ``t_calc`` is the
+    wall-clock time from scenario and initial guess to the returned design, program
+    construction included. ``nfval`` counts model evaluations (each finite-difference
+    perturbation counts; a value-and-gradient evaluation counts once); ``ngrad`` counts
+    gradient evaluations.
+    """
+
+    backend: str
+    preset: str | None
+    settings: dict[str, Any]
+    x0: list[float]
+    x: list[float]
+    success: bool
+    objective: float
+    max_violation: float
+    constraints: dict[str, float]
+    t_calc: float
+    nfval: int
+    ngrad: int
+    iterations: int | None
+    native_status: str
+    status: str
+    message: str = ""
+    seed: int | None = None
+    stages: list[StageRecord] = field(default_factory=list)
+
+    @property
+    def t_f(self) -> float:
+        return float(self.x[6]) if len(self.x) >= 7 else math.nan
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-friendly dict (``t_f`` included)."""
+        d = asdict(self)
+        d["t_f"] = self.t_f
+        return d
+
+    def summary(self) -> str:
+        """A few readable lines for the terminal."""
+        mark = "success" if self.success else "FAILED"
+        lines = [f"{self.backend}{f' [{self.preset}]' if self.preset else ''}: {mark} "
+                 f"({self.status}; solver said {self.native_status})",
+                 f"  t_calc {self.t_calc * 1e3:.1f} ms, nFval {self.nfval}, gradients "
+                 f"{self.ngrad}, iterations {self.iterations if self.iterations is not None else '-'}",
+                 f"  objective {self.objective:.6g}, max violation {self.max_violation:.3g}, "
+                 f"t_f {self.t_f:.4g} s",
+                 "  design " + np.array2string(np.asarray(self.x), precision=4, separator=", ")]
+        for s in self.stages:
+            lines.append(f"  stage {s.name}: {s.time * 1e3:.1f} ms, nFval {s.nfval}"
+                         + (f", generations {s.generations}" if s.generations is not None else "")
+                         + (f", reached F_p = 0: {s.reached_feasible}"
+                            if s.reached_feasible is not None else ""))
+        if self.message:
+            lines.append(f"  note: {self.message}")
+        return "\n".join(lines)

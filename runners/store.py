@@ -1,0 +1,680 @@
+"""Crash-safe, resumable results store for batch runs.
+
+One row per run, written as soon as the run ends, in its own transaction.
+A batch that is killed (even with ``SIGKILL``) loses at most the runs that
+were still in flight; re-running the batch skips every key already present.
+
+Why SQLite
+----------
+* **Atomic single-row commits.**  Each :meth:`ResultStore.put` is one
+  ``BEGIN IMMEDIATE ... COMMIT`` transaction.  SQLite guarantees that a
+  transaction is either entirely in the file or not at all, so a process
+  killed mid-write leaves no torn or half-written row -- unlike appending
+  to a CSV/JSON-lines file, where a partial last line has to be detected
+  and repaired by hand.
+* **Safe concurrent writers.**  The database runs in WAL journal mode with a
+  busy timeout, so several worker processes may open the same file and write
+  concurrently; writers are serialised by SQLite's lock and simply wait
+  (up to ``timeout`` seconds) instead of failing.  Readers never block
+  writers.
+* **Resume by primary key.**  ``runs.key`` is the primary key: a resumed
+  batch asks :meth:`ResultStore.has` / :meth:`ResultStore.keys` and skips
+  finished runs; a duplicate write is rejected by the database itself, even
+  when two processes race.
+* **No extra dependency.**  :mod:`sqlite3` is in the standard library, and
+  the file is readable by any SQLite tool and by pandas, e.g.
+  ``pandas.read_sql("SELECT * FROM runs", sqlite3.connect(path))``
+  (or simply :meth:`ResultStore.to_dataframe`).
+
+Caveats: WAL mode needs a local file system (not NFS/SMB); the ``-wal`` and
+``-shm`` side files next to the database belong to it while it is open.
+
+Schema (``PRAGMA user_version = 1``)
+------------------------------------
+``runs(key TEXT PRIMARY KEY, seq INTEGER UNIQUE, created REAL, study TEXT,
+experiment TEXT, configuration TEXT, start_index INTEGER, settings_hash TEXT,
+meta TEXT, record TEXT)``
+    One row per run; ``meta`` and ``record`` hold JSON text (declared
+    ``TEXT``, not ``JSON``, because SQLite would give a ``JSON`` column
+    numeric affinity and turn the JSON text ``"8"`` into the integer 8).
+    ``seq`` is the insertion order, ``created`` a Unix timestamp.
+    ``meta`` holds the full flat meta dict; its keys that match the
+    indexed columns (``study``, ``experiment``, ``configuration``,
+    ``start_index``, ``settings_hash``) are also copied into those columns
+    for querying.
+``environment(key TEXT PRIMARY KEY, value TEXT)``
+    The environment (machine, versions, ...) of the first
+    :meth:`ResultStore.record_environment` call, one row per item.
+``environment_history(id INTEGER PRIMARY KEY, recorded REAL, info TEXT)``
+    Every *distinct* environment recorded, in order (the first one
+    included), so that a run resumed on another machine stays visible.
+
+JSON encoding
+-------------
+Records are stored as strict JSON (no ``NaN`` tokens).  :func:`to_jsonable`
+converts numpy arrays to (nested) lists, numpy scalars to Python scalars,
+dataclasses to dicts, paths to strings, and **non-finite floats to the
+strings** ``"nan"``, ``"inf"`` and ``"-inf"``.  When reading, these three
+exact strings are turned back into floats (:func:`from_jsonable`), so
+non-finite floats round-trip.  The price is that a genuine string value
+``"nan"``/``"inf"``/``"-inf"`` also comes back as a float.  Arrays come
+back as lists (``np.asarray`` them if needed).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import enum
+import hashlib
+import json
+import math
+import os
+import sqlite3
+import time
+import warnings
+from collections.abc import Iterable, Mapping
+from pathlib import Path, PurePath
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "ResultStore",
+    "from_jsonable",
+    "run_key",
+    "settings_hash",
+    "to_jsonable",
+]
+
+SCHEMA_VERSION = 1
+
+#: Meta keys that get their own (indexed) column in ``runs``.
+INDEXED_META = ("study", "experiment", "configuration", "start_index", "settings_hash")
+
+_NONFINITE_DECODE = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
+
+_SCHEMA = f"""
+CREATE TABLE IF NOT EXISTS runs (
+    key           TEXT PRIMARY KEY,
+    seq           INTEGER NOT NULL UNIQUE,
+    created       REAL NOT NULL,
+    study         TEXT,
+    experiment    TEXT,
+    configuration TEXT,
+    start_index   INTEGER,
+    settings_hash TEXT,
+    meta          TEXT NOT NULL,  -- JSON
+    record        TEXT NOT NULL   -- JSON
+);
+CREATE INDEX IF NOT EXISTS runs_study         ON runs(study);
+CREATE INDEX IF NOT EXISTS runs_experiment    ON runs(experiment);
+CREATE INDEX IF NOT EXISTS runs_configuration ON runs(configuration);
+CREATE INDEX IF NOT EXISTS runs_start_index   ON runs(start_index);
+CREATE INDEX IF NOT EXISTS runs_settings_hash ON runs(settings_hash);
+CREATE TABLE IF NOT EXISTS environment (
+    key   TEXT PRIMARY KEY,
+    value TEXT NOT NULL  -- JSON
+);
+CREATE TABLE IF NOT EXISTS environment_history (
+    id       INTEGER PRIMARY KEY AUTOINCREMENT,
+    recorded REAL NOT NULL,
+    info     TEXT NOT NULL  -- JSON
+);
+PRAGMA user_version = {SCHEMA_VERSION};
+"""
+
+
+# ----------------------------------------------------------------------------
+# JSON helpers
+# ----------------------------------------------------------------------------
+def to_jsonable(obj: Any) -> Any:
+    """Convert ``obj`` into plain, strictly JSON-serialisable Python data.
+
+    Parameters
+    ----------
+    obj : Any
+        ``None``, ``bool``, ``int``, ``float``, ``str``, mappings, lists,
+        tuples, sets, :class:`numpy.ndarray`, numpy scalars
+        (:class:`numpy.generic`), dataclass instances, :class:`enum.Enum`
+        members, :class:`pathlib.PurePath` and ``datetime``/``date`` objects,
+        arbitrarily nested.
+
+    Returns
+    -------
+    Any
+        Data made of ``dict`` (with ``str`` keys), ``list``, ``str``,
+        ``int``, finite ``float``, ``bool`` and ``None`` only.  Non-finite
+        floats become the strings ``"nan"``, ``"inf"``, ``"-inf"``; arrays
+        and tuples become lists; sets become (sorted, if possible) lists;
+        paths become strings; datetimes become ISO-8601 strings; enum
+        members become their value.
+
+    Raises
+    ------
+    TypeError
+        If an object of an unsupported type is encountered.
+    """
+    if obj is None or isinstance(obj, (bool, str)):
+        return obj
+    if isinstance(obj, enum.Enum):
+        return to_jsonable(obj.value)
+    if isinstance(obj, int):
+        return int(obj)
+    if isinstance(obj, float):
+        if math.isnan(obj):
+            return "nan"
+        if math.isinf(obj):
+            return "inf" if obj > 0 else "-inf"
+        return float(obj)
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        item = obj.item()
+        if isinstance(item, np.generic):  # e.g. np.longdouble
+            item = float(item)
+        return to_jsonable(item)
+    if isinstance(obj, Mapping):
+        return {_jsonable_key(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, (set, frozenset)):
+        items = [to_jsonable(v) for v in obj]
+        try:
+            return sorted(items)
+        except TypeError:
+            return items
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, PurePath):
+        return str(obj)
+    if isinstance(obj, (_dt.datetime, _dt.date, _dt.time)):
+        return obj.isoformat()
+    raise TypeError(f"to_jsonable: unsupported type {type(obj).__name__!r}: {obj!r}")
+
+
+def _jsonable_key(key: Any) -> str:
+    """Convert a mapping key into a JSON object key (``str``)."""
+    if isinstance(key, str):
+        return key
+    converted = to_jsonable(key)
+    if isinstance(converted, (dict, list)):
+        raise TypeError(f"to_jsonable: unsupported mapping key {key!r}")
+    return converted if isinstance(converted, str) else json.dumps(converted)
+
+
+def from_jsonable(obj: Any) -> Any:
+    """Undo the lossy part of :func:`to_jsonable` on decoded JSON data.
+
+    Parameters
+    ----------
+    obj : Any
+        Data as returned by :func:`json.loads`.
+
+    Returns
+    -------
+    Any
+        The same structure with the strings ``"nan"``, ``"inf"`` and
+        ``"-inf"`` replaced by the corresponding floats.
+    """
+    if isinstance(obj, str):
+        return _NONFINITE_DECODE.get(obj, obj)
+    if isinstance(obj, dict):
+        return {k: from_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [from_jsonable(v) for v in obj]
+    return obj
+
+
+def _dumps(obj: Any, *, canonical: bool = False) -> str:
+    """Serialise ``obj`` to strict JSON via :func:`to_jsonable`."""
+    data = to_jsonable(obj)
+    if canonical:
+        return json.dumps(data, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+    return json.dumps(data, allow_nan=False)
+
+
+def _loads(text: str) -> Any:
+    """Parse JSON written by :func:`_dumps`, restoring non-finite floats."""
+    return from_jsonable(json.loads(text))
+
+
+# ----------------------------------------------------------------------------
+# Keys
+# ----------------------------------------------------------------------------
+def settings_hash(settings: Mapping[str, Any]) -> str:
+    """Short, stable hash of a settings dict.
+
+    Parameters
+    ----------
+    settings : Mapping[str, Any]
+        Settings (anything :func:`to_jsonable` accepts as values).
+
+    Returns
+    -------
+    str
+        The first 12 hex characters of the SHA-256 of the canonical JSON
+        (sorted keys, no whitespace, ASCII) of ``settings``.  Insertion
+        order of keys does not matter; value types do (``10`` and ``10.0``
+        hash differently, as do ``1`` and ``True``).
+    """
+    canonical = _dumps(dict(settings), canonical=True)
+    return hashlib.sha256(canonical.encode("ascii")).hexdigest()[:12]
+
+
+def run_key(**parts: Any) -> str:
+    """Build a stable run key from named parts.
+
+    Parameters
+    ----------
+    **parts : Any
+        Scalar parts (``str``, ``int``, ``float``, ``bool``, numpy scalars,
+        paths, enums).  Nested settings should be passed through
+        :func:`settings_hash` first.
+
+    Returns
+    -------
+    str
+        ``"name=value"`` pairs sorted by name and joined by ``"|"``, e.g.
+        ``"configuration=paper-ip|experiment=exp1|settings=ab12cd34ef56|start=3"``.
+
+    Raises
+    ------
+    ValueError
+        If no parts are given, a name contains ``"="``/``"|"`` or a value
+        contains ``"|"``.
+    TypeError
+        If a value is not a scalar.
+    """
+    if not parts:
+        raise ValueError("run_key needs at least one part")
+    items = []
+    for name in sorted(parts):
+        if "=" in name or "|" in name:
+            raise ValueError(f"run_key: invalid part name {name!r}")
+        value = to_jsonable(parts[name])
+        if isinstance(value, (dict, list)):
+            raise TypeError(f"run_key: part {name!r} must be a scalar, got {type(parts[name]).__name__}")
+        text = repr(value) if isinstance(value, float) else str(value)
+        if "|" in text:
+            raise ValueError(f"run_key: value of {name!r} must not contain '|': {text!r}")
+        items.append(f"{name}={text}")
+    return "|".join(items)
+
+
+# ----------------------------------------------------------------------------
+# Store
+# ----------------------------------------------------------------------------
+def _flatten(record: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Flatten nested dicts with ``'.'``-joined keys; lists are kept as is."""
+    flat: dict[str, Any] = {}
+    for name, value in record.items():
+        full = f"{prefix}{name}"
+        if isinstance(value, Mapping) and value:
+            flat.update(_flatten(value, full + "."))
+        else:
+            flat[full] = value
+    return flat
+
+
+class ResultStore:
+    """SQLite-backed store of batch-run results, one row per run.
+
+    Parameters
+    ----------
+    path : str or Path
+        Database file.  It, its parent directories and the schema are
+        created if missing.
+    timeout : float, optional
+        Busy timeout in seconds: how long a writer waits for another
+        process's write lock before raising ``sqlite3.OperationalError``.
+    synchronous : {"FULL", "NORMAL", "OFF"}, optional
+        SQLite ``PRAGMA synchronous``.  With WAL, both ``"FULL"`` and
+        ``"NORMAL"`` survive a killed process; ``"FULL"`` (default) also
+        makes each commit durable across power loss.
+
+    Notes
+    -----
+    A store holds one SQLite connection.  Each worker process should open
+    its own :class:`ResultStore` on the same path; a store that is pickled
+    (e.g. passed to a ``spawn`` worker) reopens the file by path, and a
+    store used in a forked child transparently opens a fresh connection.
+    The object is not meant to be shared between threads.
+
+    Examples
+    --------
+    >>> with ResultStore("results/batch.sqlite") as store:      # doctest: +SKIP
+    ...     key = run_key(experiment="exp1", configuration="paper-ip", start=3)
+    ...     if not store.has(key):
+    ...         store.put(key, {"cost": 1.5, "x": np.zeros(3)},
+    ...                   meta={"experiment": "exp1", "start_index": 3})
+    """
+
+    def __init__(self, path: str | Path, *, timeout: float = 60.0, synchronous: str = "FULL") -> None:
+        self.path = Path(path)
+        self.timeout = float(timeout)
+        self.synchronous = str(synchronous).upper()
+        if self.synchronous not in {"FULL", "NORMAL", "OFF", "EXTRA"}:
+            raise ValueError(f"invalid synchronous mode {synchronous!r}")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._conn: sqlite3.Connection | None = None
+        self._pid = os.getpid()
+        self._closed = False
+        self._conn = self._connect()
+
+    # -- connection handling -------------------------------------------------
+    def _connect(self) -> sqlite3.Connection:
+        conn = sqlite3.connect(self.path, timeout=self.timeout, isolation_level=None)
+        try:
+            conn.execute(f"PRAGMA busy_timeout = {int(self.timeout * 1000)}")
+            mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+            if str(mode).lower() != "wal":
+                warnings.warn(
+                    f"{self.path}: SQLite could not enable WAL mode (got {mode!r}); "
+                    "concurrent writers will be slower",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
+            conn.execute(f"PRAGMA synchronous = {self.synchronous}")
+            version = conn.execute("PRAGMA user_version").fetchone()[0]
+            if version > SCHEMA_VERSION:
+                raise RuntimeError(
+                    f"{self.path}: schema version {version} is newer than supported ({SCHEMA_VERSION})"
+                )
+            if version < SCHEMA_VERSION:
+                conn.execute("BEGIN IMMEDIATE")
+                try:
+                    for statement in _SCHEMA.split(";"):
+                        if statement.strip():
+                            conn.execute(statement)
+                    conn.execute("COMMIT")
+                except BaseException:
+                    conn.execute("ROLLBACK")
+                    raise
+        except BaseException:
+            conn.close()
+            raise
+        return conn
+
+    @property
+    def _db(self) -> sqlite3.Connection:
+        if self._closed:
+            raise ValueError(f"ResultStore({str(self.path)!r}) is closed")
+        if self._pid != os.getpid():
+            # Forked child: never reuse the parent's connection.
+            self._pid = os.getpid()
+            self._conn = self._connect()
+        assert self._conn is not None
+        return self._conn
+
+    def _write(self, statements: Iterable[tuple[str, tuple]]) -> list[sqlite3.Cursor]:
+        """Run ``statements`` in one ``BEGIN IMMEDIATE`` transaction."""
+        db = self._db
+        db.execute("BEGIN IMMEDIATE")
+        try:
+            cursors = [db.execute(sql, params) for sql, params in statements]
+            db.execute("COMMIT")
+        except BaseException:
+            if db.in_transaction:
+                db.execute("ROLLBACK")
+            raise
+        return cursors
+
+    def close(self) -> None:
+        """Close the database connection (idempotent)."""
+        if self._conn is not None and self._pid == os.getpid():
+            self._conn.close()
+        self._conn = None
+        self._closed = True
+
+    def __enter__(self) -> ResultStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"path": self.path, "timeout": self.timeout, "synchronous": self.synchronous}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["path"], timeout=state["timeout"], synchronous=state["synchronous"])
+
+    def __repr__(self) -> str:
+        return f"ResultStore({str(self.path)!r})"
+
+    # -- environment ---------------------------------------------------------
+    def record_environment(self, info: Mapping[str, Any]) -> None:
+        """Record the environment (machine, versions, ...) of this batch.
+
+        The first call stores ``info`` in the ``environment`` table (one
+        row per item) and as the first entry of ``environment_history``.
+        Later calls never change ``environment``; if ``info`` differs from
+        the most recent history entry it is appended to
+        ``environment_history`` with a timestamp, so a run resumed on
+        another machine is visible.
+
+        Parameters
+        ----------
+        info : Mapping[str, Any]
+            JSON-serialisable (via :func:`to_jsonable`) description.
+        """
+        info_json = _dumps(dict(info), canonical=True)
+        items = [(str(k), _dumps(v)) for k, v in to_jsonable(dict(info)).items()]
+        db = self._db
+        db.execute("BEGIN IMMEDIATE")
+        try:
+            n_env = db.execute("SELECT COUNT(*) FROM environment").fetchone()[0]
+            if n_env == 0:
+                db.executemany("INSERT INTO environment(key, value) VALUES (?, ?)", items)
+            last = db.execute("SELECT info FROM environment_history ORDER BY id DESC LIMIT 1").fetchone()
+            if last is None or last[0] != info_json:
+                db.execute(
+                    "INSERT INTO environment_history(recorded, info) VALUES (?, ?)",
+                    (time.time(), info_json),
+                )
+            db.execute("COMMIT")
+        except BaseException:
+            if db.in_transaction:
+                db.execute("ROLLBACK")
+            raise
+
+    def environment(self) -> dict[str, Any]:
+        """Return the first recorded environment (``{}`` if none).
+
+        Returns
+        -------
+        dict
+            The environment stored by the first :meth:`record_environment`.
+        """
+        rows = self._db.execute("SELECT key, value FROM environment ORDER BY rowid").fetchall()
+        return {k: _loads(v) for k, v in rows}
+
+    def environment_history(self) -> list[dict[str, Any]]:
+        """Return every distinct environment recorded, oldest first.
+
+        Returns
+        -------
+        list of dict
+            Entries ``{"recorded": unix_time, "info": dict}``.
+        """
+        rows = self._db.execute("SELECT recorded, info FROM environment_history ORDER BY id").fetchall()
+        return [{"recorded": t, "info": _loads(info)} for t, info in rows]
+
+    # -- runs ----------------------------------------------------------------
+    def has(self, key: str) -> bool:
+        """Return whether a run with ``key`` is stored.
+
+        Parameters
+        ----------
+        key : str
+            Run key.
+
+        Returns
+        -------
+        bool
+        """
+        return self._db.execute("SELECT 1 FROM runs WHERE key = ?", (key,)).fetchone() is not None
+
+    __contains__ = has
+
+    def keys(self) -> set[str]:
+        """Return the set of stored run keys.
+
+        Returns
+        -------
+        set of str
+        """
+        return {k for (k,) in self._db.execute("SELECT key FROM runs")}
+
+    def __len__(self) -> int:
+        return self._db.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
+
+    def put(
+        self,
+        key: str,
+        record: Mapping[str, Any],
+        *,
+        meta: Mapping[str, Any] | None = None,
+        replace: bool = False,
+    ) -> None:
+        """Store one run atomically (one transaction).
+
+        Parameters
+        ----------
+        key : str
+            Unique run id, e.g. from :func:`run_key`.
+        record : Mapping[str, Any]
+            The run's results; converted with :func:`to_jsonable`.
+        meta : Mapping[str, Any], optional
+            Flat dict of scalar indexing fields.  Stored as JSON in the
+            ``meta`` column; the keys ``study``, ``experiment``,
+            ``configuration``, ``start_index`` and ``settings_hash`` are
+            also written to their own indexed columns.
+        replace : bool, optional
+            Overwrite an existing row with the same key.  The replacement
+            gets a new ``seq`` (it moves to the end of the insertion order).
+
+        Raises
+        ------
+        KeyError
+            If ``key`` is already stored and ``replace`` is false.
+        TypeError
+            If ``record`` or ``meta`` cannot be converted to JSON, or
+            ``meta`` is not flat.
+        """
+        if not isinstance(key, str) or not key:
+            raise TypeError(f"key must be a non-empty str, got {key!r}")
+        meta_data = to_jsonable(dict(meta or {}))
+        for name, value in meta_data.items():
+            if isinstance(value, (dict, list)):
+                raise TypeError(f"meta must be flat; {name!r} is a {type(value).__name__}")
+        record_json = _dumps(dict(record))
+        meta_json = json.dumps(meta_data, allow_nan=False)
+        columns = [meta_data.get(name) for name in INDEXED_META]
+        statements = []
+        if replace:
+            statements.append(("DELETE FROM runs WHERE key = ?", (key,)))
+        statements.append(
+            (
+                "INSERT INTO runs(key, seq, created, "
+                + ", ".join(INDEXED_META)
+                + ", meta, record) VALUES (?, (SELECT COALESCE(MAX(seq), 0) + 1 FROM runs), ?, "
+                + ", ".join("?" * len(INDEXED_META))
+                + ", ?, ?)",
+                (key, time.time(), *columns, meta_json, record_json),
+            )
+        )
+        try:
+            self._write(statements)
+        except sqlite3.IntegrityError as exc:
+            if self.has(key):
+                raise KeyError(f"run {key!r} already stored (pass replace=True to overwrite)") from exc
+            raise
+
+    def get(self, key: str, *, with_meta: bool = False) -> dict[str, Any]:
+        """Return the record stored under ``key``.
+
+        Parameters
+        ----------
+        key : str
+            Run key.
+        with_meta : bool, optional
+            Merge the meta fields (and ``"key"``) in, as :meth:`records`.
+
+        Returns
+        -------
+        dict
+            The record, decoded (non-finite floats restored, arrays as lists).
+
+        Raises
+        ------
+        KeyError
+            If no run with ``key`` is stored.
+        """
+        row = self._db.execute("SELECT key, meta, record FROM runs WHERE key = ?", (key,)).fetchone()
+        if row is None:
+            raise KeyError(key)
+        return self._merge(*row) if with_meta else _loads(row[2])
+
+    @staticmethod
+    def _merge(key: str, meta_json: str, record_json: str) -> dict[str, Any]:
+        merged = _loads(meta_json)
+        merged.update(_loads(record_json))
+        merged["key"] = key
+        return merged
+
+    def records(self) -> list[dict[str, Any]]:
+        """Return all records in insertion order, each merged with its meta.
+
+        Returns
+        -------
+        list of dict
+            ``{**meta, **record, "key": key}`` per run (record fields win
+            over meta fields of the same name).
+        """
+        rows = self._db.execute("SELECT key, meta, record FROM runs ORDER BY seq").fetchall()
+        return [self._merge(*row) for row in rows]
+
+    def to_dataframe(self) -> Any:
+        """Return one row per run as a :class:`pandas.DataFrame`.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``key``, the meta fields and the record fields, nested
+            dicts flattened with ``'.'`` (``{"a": {"b": 1}}`` -> ``a.b``);
+            lists are kept as Python lists.  Rows are in insertion order.
+        """
+        import pandas as pd
+
+        rows = self._db.execute("SELECT key, meta, record FROM runs ORDER BY seq").fetchall()
+        flat = []
+        for key, meta_json, record_json in rows:
+            row: dict[str, Any] = {"key": key}
+            row.update(_loads(meta_json))
+            row.update(_flatten(_loads(record_json)))
+            row["key"] = key
+            flat.append(row)
+        if not flat:
+            return pd.DataFrame(columns=["key"])
+        columns = list(dict.fromkeys(c for row in flat for c in row))
+        return pd.DataFrame.from_records(flat, columns=columns)
+
+    def delete(self, keys: str | Iterable[str]) -> int:
+        """Delete runs (one transaction).
+
+        Parameters
+        ----------
+        keys : str or iterable of str
+            Key or keys to delete; unknown keys are ignored.
+
+        Returns
+        -------
+        int
+            Number of rows deleted.
+        """
+        key_list = [keys] if isinstance(keys, str) else list(keys)
+        if not key_list:
+            return 0
+        cursors = self._write(("DELETE FROM runs WHERE key = ?", (k,)) for k in key_list)
+        return sum(max(c.rowcount, 0) for c in cursors)

@@ -1,0 +1,86 @@
+"""Named solver configurations (presets) loaded from TOML, overridable per run."""
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from study.config import ConfigError
+
+DEFAULT_PRESET_FILE = Path(__file__).with_name("presets.toml")
+_KEYS = {"backend", "settings", "max_evaluations", "max_time", "gradient"}
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A backend with settings and per-solve budgets."""
+
+    name: str
+    backend: str
+    settings: dict[str, Any] = field(default_factory=dict)
+    max_evaluations: int | None = None
+    max_time: float | None = None
+    gradient: str | None = None
+
+    def with_settings(self, **overrides: Any) -> "Preset":
+        """A copy with some settings replaced (``local_settings.tol`` style keys nest)."""
+        s = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.settings.items()}
+        for key, value in overrides.items():
+            head, _, tail = key.partition(".")
+            if tail:
+                s.setdefault(head, {})[tail] = value
+            else:
+                s[key] = value
+        return replace(self, settings=s)
+
+
+def parse_presets(tables: dict[str, Any], where: str) -> dict[str, Preset]:
+    """Presets from a ``presets`` TOML table; errors name the file and field."""
+    out: dict[str, Preset] = {}
+    if not isinstance(tables, dict):
+        raise ConfigError(f"{where}: presets: must be a table of tables")
+    for name, t in tables.items():
+        f = f"{where}: presets.{name}"
+        if not isinstance(t, dict):
+            raise ConfigError(f"{f}: must be a table")
+        unknown = sorted(set(t) - _KEYS)
+        if unknown:
+            raise ConfigError(f"{f}: unknown key(s) {unknown}; valid: {sorted(_KEYS)}")
+        if not isinstance(t.get("backend"), str):
+            raise ConfigError(f"{f}.backend: missing or not a string -- fix: name a backend")
+        if not isinstance(t.get("settings", {}), dict):
+            raise ConfigError(f"{f}.settings: must be a table")
+        me = t.get("max_evaluations")
+        if me is not None and (not isinstance(me, int) or isinstance(me, bool) or me < 1):
+            raise ConfigError(f"{f}.max_evaluations: must be a positive integer")
+        mt = t.get("max_time")
+        if mt is not None and (not isinstance(mt, (int, float)) or isinstance(mt, bool) or mt <= 0):
+            raise ConfigError(f"{f}.max_time: must be a positive number of seconds")
+        grad = t.get("gradient")
+        if grad is not None and grad not in ("exact", "fd"):
+            raise ConfigError(f"{f}.gradient: {grad!r} is unknown; use 'exact' or 'fd'")
+        out[name] = Preset(name, t["backend"], dict(t.get("settings", {})), me,
+                           None if mt is None else float(mt), grad)
+    return out
+
+
+def load_presets(path: str | Path = DEFAULT_PRESET_FILE) -> dict[str, Preset]:
+    """The presets of a TOML file (its ``[presets.*]`` tables)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    return parse_presets(data.get("presets", {}), str(path))
+
+
+def get_preset(name: str, presets: dict[str, Preset] | None = None) -> Preset:
+    """A preset by name; unknown names list the valid ones."""
+    presets = presets if presets is not None else load_presets()
+    try:
+        return presets[name]
+    except KeyError:
+        raise ConfigError(f"unknown preset {name!r}; valid: {sorted(presets)}") from None
