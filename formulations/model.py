@@ -138,7 +138,7 @@ class TrajectoryModel:
         bad = ~np.isfinite(x2) | (x2 < self.lower) | (x2 > self.upper)
         if bad.any():
             b, j = map(int, np.argwhere(bad)[0])
-            raise DesignError(f"design component {DESIGN_NAMES[j]} = {x2[b, j]!r} is outside "
+            raise DesignError(f"design component {DESIGN_NAMES[j]} = {float(x2[b, j])!r} is outside "
                               f"its bounds [{self.lower[j]}, {self.upper[j]}]")
         return x
 

@@ -1,0 +1,354 @@
+"""The ``idto-study`` command line.
+
+Subcommands: ``evaluate`` (one design), ``plan`` (one solve), ``run`` / ``status`` (a study),
+``report`` (tables and figures from a results store), ``reproduce`` (the paper study and
+its report: the main job), ``bench`` (model and callback timings), ``backends``.
+User errors (bad flags, files, designs) exit with code 2 and a one-line message.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from study.config import ConfigError, load_problem
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+class UsageError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+def _floats(text: str, what: str, n: int = 7) -> np.ndarray:
+    try:
+        vals = [float(v) for v in text.replace(" ", "").split(",") if v != ""]
+    except ValueError:
+        raise UsageError(f"{what}: give {n} comma-separated numbers; got {text!r}") from None
+    if len(vals) != n:
+        raise UsageError(f"{what}: give exactly {n} values "
+                         "(a_x0,a_xf,a_y0,a_yf,a_z0,a_zf,t_f); got " f"{len(vals)}")
+    return np.array(vals)
+
+
+def _problem(args) -> Any:
+    pf = load_problem(args.problem) if args.problem else load_problem()
+    prob = pf.problem(args.experiment)
+    if getattr(args, "objective", None):
+        prob = prob.with_model(objective=args.objective)
+    return prob
+
+
+def _jsonable(obj: Any) -> Any:
+    from runners.store import to_jsonable
+    return to_jsonable(obj)
+
+
+# ----------------------------------------------------------------------- evaluate
+def cmd_evaluate(args) -> int:
+    from formulations.model import DesignError, TrajectoryModel
+    prob = _problem(args)
+    model = TrajectoryModel(prob)
+    x = _floats(args.design, "--design")
+    try:
+        model.check_design(x)
+    except DesignError as exc:
+        raise UsageError(f"--design: {exc}") from None
+    ev = model.evaluate(x)
+    c = dict(zip(model.constraint_names, map(float, ev.c_max[0])))
+    viol = max(0.0, max(c.values()))
+    feasible = bool(model.feasible(x, ev.c_max)[0])
+    att = model.trajectory(x).attitude
+    roll0, rollf = math.degrees(att.roll[0]), math.degrees(att.roll[-1])
+    if args.json:
+        print(json.dumps(dict(objective=float(ev.objective[0]), constraints=c,
+                              max_violation=viol, feasible=feasible,
+                              objective_name=prob.model.objective,
+                              roll_start_deg=roll0, roll_end_deg=rollf)))
+        return 0
+    print(f"experiment {prob.scenario.name}, objective {prob.model.objective}: "
+          f"F = {ev.objective[0]:.6g}")
+    for name, val in c.items():
+        print(f"  C {name:<10s} {val:12.5g}  {'ok' if val <= prob.model.feasibility_tol else 'VIOLATED'}")
+    print(f"max violation {viol:.4g} -> {'feasible' if feasible else 'infeasible'} "
+          f"(tolerance {prob.model.feasibility_tol:g})")
+    print(f"roll at start {roll0:.3f} deg, at end {rollf:.3f} deg")
+    return 0
+
+
+# --------------------------------------------------------------------------- plan
+def cmd_plan(args) -> int:
+    from runners.backend import get_backend
+    from runners.solve import solve
+    from study.presets import get_preset, load_presets
+    prob = _problem(args)
+    try:
+        be = get_backend(args.backend) if args.backend else None
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if args.preset:
+        try:
+            preset = get_preset(args.preset, load_presets())
+        except ConfigError as exc:
+            raise UsageError(str(exc)) from None
+        if be is not None and be.name != preset.backend:
+            raise UsageError(f"--preset {preset.name} is for backend {preset.backend}, "
+                             f"not {be.name}")
+    else:
+        if be is None:
+            raise UsageError("give --backend or --preset")
+        from study.presets import Preset
+        preset = Preset("", be.name)
+    overrides = {}
+    for item in args.set or []:
+        key, sep, val = item.partition("=")
+        if not sep:
+            raise UsageError(f"--set {item!r}: use key=value")
+        try:
+            overrides[key] = json.loads(val)
+        except json.JSONDecodeError:
+            overrides[key] = val
+    preset = preset.with_settings(**overrides)
+    x0 = None
+    if args.x0 is not None:
+        x0 = _floats(args.x0, "--x0")
+        lo, hi = np.asarray(prob.bounds.lower), np.asarray(prob.bounds.upper)
+        if np.any(x0 < lo) or np.any(x0 > hi):
+            j = int(np.argmax((x0 < lo) | (x0 > hi)))
+            raise UsageError(f"--x0: component {j} = {x0[j]} is outside [{lo[j]}, {hi[j]}]")
+    try:
+        res = solve(prob, preset.backend, x0=x0, seed=0 if args.seed is None else args.seed, settings=preset.settings,
+                    preset=preset.name or None, max_evaluations=preset.max_evaluations,
+                    max_time=args.max_time or preset.max_time, gradient=preset.gradient)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if args.json:
+        print(json.dumps(_jsonable(dict(
+            design=res.x, success=res.success, t_calc=res.t_calc, nfval=res.nfval,
+            t_f=res.t_f, objective=res.objective, max_violation=res.max_violation,
+            status=res.status, native_status=res.native_status, backend=res.backend,
+            preset=res.preset, ngrad=res.ngrad, iterations=res.iterations,
+            stages=res.to_dict()["stages"]))))
+    else:
+        print(res.summary())
+    return 0
+
+
+# ------------------------------------------------------------------- run / status
+def _store_path(study_name: str, results: str | None) -> Path:
+    base = Path(results) if results else REPO / "results"
+    return base / study_name / "runs.sqlite"
+
+
+def _list(text: str | None, prefix: str = "") -> list[str] | None:
+    if not text:
+        return None
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    return [f"{prefix}{t}" if prefix and t.isdigit() else t for t in items]
+
+
+def cmd_run(args) -> int:
+    from runners.batch import run_study
+    from runners.store import ResultStore
+    from study.definition import load_study
+    study = load_study(args.study)
+    store = ResultStore(_store_path(study.name, args.results))
+    try:
+        summary = run_study(study, store, experiments=_list(args.experiments, "exp"),
+                            configurations=_list(args.configurations), starts=args.starts,
+                            workers=args.workers, fresh=args.fresh, progress=not args.quiet)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"\n{study.name}: {summary.done} runs done, {summary.skipped} already stored, "
+          f"{summary.successes} of the new runs succeeded; wall time {summary.wall_time:.1f} s")
+    _print_overview(store)
+    print(f"results: {store.path}")
+    return 0
+
+
+def _print_overview(store) -> None:
+    import pandas as pd
+    df = store.to_dataframe()
+    if df.empty:
+        print("(no runs stored)")
+        return
+    df["ablation_label"] = df.get("ablation_label", pd.Series("", index=df.index)).fillna("")
+    g = df.groupby(["experiment", "configuration", "ablation_label"], sort=False)
+    rows = []
+    for (e, c, a), d in g:
+        ok = d[d.success.astype(bool)]
+        rows.append(dict(experiment=e, configuration=c, ablation=a or "-", runs=len(d),
+                         success_pct=round(100 * len(ok) / len(d), 1),
+                         t_calc_median_ms=round(1e3 * ok.t_calc.median(), 1) if len(ok) else None,
+                         nfval_median=ok.nfval.median() if len(ok) else None))
+    print(pd.DataFrame(rows).to_string(index=False))
+
+
+def cmd_status(args) -> int:
+    from runners.batch import expand, task_key
+    from runners.store import ResultStore
+    from study.definition import load_study
+    study = load_study(args.study)
+    path = _store_path(study.name, args.results)
+    if not path.exists():
+        print(f"{study.name}: nothing run yet ({path} does not exist)")
+        return 0
+    store = ResultStore(path)
+    have = store.keys()
+    plan = expand(study, store)
+    print(f"study {study.name} ({study.path}), store {path}: {len(store)} runs stored")
+    for exp, tasks in plan.items():
+        by_conf: dict[str, list[int]] = {}
+        for t in tasks:
+            d = by_conf.setdefault(f"{t['configuration']} {t['ablation_label']}".strip(), [0, 0])
+            d[0] += task_key(t) in have
+            d[1] += 1
+        for conf, (n_done, n_all) in by_conf.items():
+            state = "complete" if n_done == n_all else f"missing {n_all - n_done}"
+            print(f"  {exp:5s} {conf:28s} {n_done:4d}/{n_all:<4d} {state}")
+        if not tasks:
+            print(f"  {exp:5s} waits for its source runs")
+    env = store.environment()
+    if env:
+        print(f"environment: python {env.get('python')}, drake {env.get('drake')}, "
+              f"{env.get('cpu')} x{env.get('cores')}, commit {str(env.get('git_commit'))[:10]}")
+    return 0
+
+
+# ------------------------------------------------------------------ report / main
+def cmd_report(args) -> int:
+    from report.build import build_report
+    from study.definition import load_study
+    study = load_study(args.study)
+    path = _store_path(study.name, args.results)
+    if not path.exists():
+        raise UsageError(f"no results for study {study.name} at {path}; run "
+                         f"'idto-study run {args.study}' first")
+    out = Path(args.out) if args.out else REPO / "report" / study.name
+    info = build_report(path, out, study_name=study.name)
+    print(f"report written to {out}: {', '.join(sorted(info)) if isinstance(info, dict) else ''}")
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    args.fresh = False
+    args.experiments = None
+    args.configurations = None
+    cmd_run(args)
+    args.out = None
+    return cmd_report(args)
+
+
+def cmd_backends(args) -> int:
+    from runners.backend import backend_names, get_backend
+    for name in backend_names():
+        be = get_backend(name)
+        ok, why = be.available()
+        print(f"{name:20s} {'available' if ok else 'UNAVAILABLE: ' + why:12s}  {be.description}")
+        if args.verbose:
+            for k, p in be.parameters.items():
+                print(f"    {k:24s} = {p.default!r:12}  {p.doc}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from study.bench import run_bench
+    run_bench(n_nodes=args.nodes, repeat=args.repeat, json_out=args.json)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="idto-study", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def problem_args(sp, objective=True):
+        sp.add_argument("--experiment", "-e", required=True,
+                        help="scenario: 1, 2, 3 or exp1..exp3")
+        sp.add_argument("--problem", help="problem TOML (default: the packaged study/problem.toml)")
+        if objective:
+            sp.add_argument("--objective", choices=["paper", "fuel"],
+                            help="override the problem file's objective")
+
+    sp = sub.add_parser("evaluate", help="objective, constraints and feasibility of one design")
+    problem_args(sp)
+    sp.add_argument("--design", required=True, help="a_x0,a_xf,a_y0,a_yf,a_z0,a_zf,t_f")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_evaluate)
+
+    sp = sub.add_parser("plan", help="one solve with one backend or preset")
+    problem_args(sp)
+    sp.add_argument("--backend", "-b", help="backend name (see 'idto-study backends')")
+    sp.add_argument("--preset", "-p", help="preset name, e.g. paper-hybrid, paper-ip, paper-de")
+    g = sp.add_mutually_exclusive_group()
+    g.add_argument("--x0", help="initial guess: 7 comma-separated values")
+    g.add_argument("--seed", type=int, help="seed of the initial guess and of DE (default 0)")
+    sp.add_argument("--set", action="append", metavar="KEY=VALUE",
+                    help="override a setting (repeatable; nested: local_settings.tol=1e-6)")
+    sp.add_argument("--max-time", type=float, help="wall-clock budget [s]")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_plan)
+
+    for name, func, helptext in (("run", cmd_run, "run (or resume) a study"),
+                                 ("reproduce", cmd_reproduce,
+                                  "run the paper study on its defaults, then write its report")):
+        sp = sub.add_parser(name, help=helptext)
+        if name == "run":
+            sp.add_argument("study", help="study name (paper, backends, ablation) or TOML path")
+            sp.add_argument("--experiments", help="comma list, e.g. 1,3 or exp1,exp3")
+            sp.add_argument("--configurations", help="comma list of preset names")
+            g = sp.add_mutually_exclusive_group()
+            g.add_argument("--resume", dest="fresh", action="store_false", default=False,
+                           help="skip runs already stored (default)")
+            g.add_argument("--fresh", dest="fresh", action="store_true",
+                           help="delete the study's stored runs first")
+        else:
+            sp.set_defaults(study="paper")
+        sp.add_argument("--starts", type=int, help="use the first N of the study's LHS starts")
+        sp.add_argument("--workers", type=int, default=1,
+                        help="worker processes (default 1: faithful timings)")
+        sp.add_argument("--results", help="results root (default: results/)")
+        sp.add_argument("--quiet", action="store_true", help="no progress bar")
+        sp.set_defaults(func=func)
+
+    sp = sub.add_parser("status", help="what is done and missing of a study")
+    sp.add_argument("study")
+    sp.add_argument("--results")
+    sp.set_defaults(func=cmd_status)
+
+    sp = sub.add_parser("report", help="tables and figures of a study's results")
+    sp.add_argument("study")
+    sp.add_argument("--results")
+    sp.add_argument("--out", help="output folder (default: report/<study>/)")
+    sp.set_defaults(func=cmd_report)
+
+    sp = sub.add_parser("backends", help="list the solver backends")
+    sp.add_argument("--verbose", "-v", action="store_true", help="with their settings")
+    sp.set_defaults(func=cmd_backends)
+
+    sp = sub.add_parser("bench", help="benchmark the model and the Drake callbacks")
+    sp.add_argument("--nodes", type=int, default=400)
+    sp.add_argument("--repeat", type=int, default=2000)
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    import logging
+    logging.getLogger("drake").setLevel(logging.ERROR)
+    try:
+        return args.func(args)
+    except (UsageError, ConfigError) as exc:
+        print(f"idto-study {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
