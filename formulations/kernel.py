@@ -66,6 +66,8 @@ def node_pass(x, fixed, h_acc, aircraft, limits, centres, radii, objective, log_
     dT = np.empty(7)
     for b in range(n_des):
         tf = x[b, 6]
+        itf = 1.0 / tf
+        itf2 = itf * itf
         for n in range(n_nodes):
             # --- kinematics
             for i in range(3):
@@ -77,18 +79,18 @@ def node_pass(x, fixed, h_acc, aircraft, limits, centres, radii, objective, log_
                 p1, v1 = fixed[1, 0, n, i], fixed[1, 1, n, i]
                 p2, v2 = fixed[2, 0, n, i], fixed[2, 1, n, i]
                 r[i] = p0 + tf * v0 + tf * tf * acc0
-                v[i] = p1 / tf + v1 + tf * acc1
-                a[i] = p2 / (tf * tf) + v2 / tf + acc2
+                v[i] = p1 * itf + v1 + tf * acc1
+                a[i] = p2 * itf2 + v2 * itf + acc2
                 if want_grad:
                     dr[i, 2 * i] = tf * tf * h_acc[0, 0, n]
                     dr[i, 2 * i + 1] = tf * tf * h_acc[0, 1, n]
                     dr[i, 6] = v0 + 2.0 * tf * acc0
                     dv[i, 2 * i] = tf * h_acc[1, 0, n]
                     dv[i, 2 * i + 1] = tf * h_acc[1, 1, n]
-                    dv[i, 6] = -p1 / (tf * tf) + acc1
+                    dv[i, 6] = -p1 * itf2 + acc1
                     da[i, 2 * i] = h_acc[2, 0, n]
                     da[i, 2 * i + 1] = h_acc[2, 1, n]
-                    da[i, 6] = -2.0 * p2 / (tf * tf * tf) - v2 / (tf * tf)
+                    da[i, 6] = -2.0 * p2 * itf2 * itf - v2 * itf2
             # --- inverse dynamics (formulation steps 1-5)
             V = max(math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]), V_FLOOR)
             for i in range(3):

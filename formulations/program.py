@@ -108,6 +108,7 @@ class CountingEvaluator:
         self.budget = Budget()
         self.best = BestPoint()
         self.exceeded: BudgetExceeded | None = None
+        self.fault: Exception | None = None  # first exception raised by the model
         self._cache: OrderedDict[bytes, Evaluation] = OrderedDict()
         self._cache_size = cache_size
 
@@ -117,6 +118,7 @@ class CountingEvaluator:
         self.budget = budget or Budget()
         self.best = BestPoint()
         self.exceeded = None
+        self.fault = None
         self._cache.clear()
 
     # -- budget ---------------------------------------------------------------------
@@ -133,7 +135,16 @@ class CountingEvaluator:
         if self.exceeded is not None:
             raise self.exceeded
         self.counters.values += n_designs
-        self.counters.batches += 1
+        self.counters.batches += n_designs > 0
+
+    def _model(self, x: np.ndarray, grad: bool = False) -> Evaluation:
+        # Remember a model fault: some solvers (NLopt) swallow callback exceptions.
+        try:
+            return self.model.evaluate(x, grad=grad)
+        except Exception as exc:
+            if self.fault is None:
+                self.fault = exc
+            raise
 
     def _record(self, x: np.ndarray, ev: Evaluation) -> None:
         feas = self.model.feasible(x, ev.c_max)
@@ -146,7 +157,7 @@ class CountingEvaluator:
         """Values for a batch (B, n) in one model call; each design counts once."""
         x = np.atleast_2d(np.asarray(designs, float))
         self._charge(x.shape[0])
-        ev = self.model.evaluate(x)
+        ev = self._model(x)
         self._record(x, ev)
         return ev
 
@@ -164,11 +175,11 @@ class CountingEvaluator:
             # Value+gradient counts as one evaluation (formulation); a value already
             # computed at this x costs nothing more than the gradient.
             self._charge(0 if hit is not None else 1)
-            ev = self.model.evaluate(x, grad=True)
+            ev = self._model(x, grad=True)
             self.counters.gradients += 1
         else:
             self._charge(1)
-            ev = self.model.evaluate(x)
+            ev = self._model(x)
         if hit is None:
             self._record(x, ev)
         self._cache[key] = ev
@@ -187,7 +198,7 @@ class CountingEvaluator:
         if hit is None:
             pts = np.vstack([x, pts])
         self._charge(pts.shape[0])
-        ev = self.model.evaluate(pts)
+        ev = self._model(pts)
         base = hit or Evaluation(ev.objective[:1], ev.constraints[:1], ev.c_max[:1])
         off = 0 if hit is not None else 1
         d_obj = ((ev.objective[off:] - base.objective[0]) / step)[None, :]

@@ -144,9 +144,9 @@ def expand(study: Study, store: ResultStore | None = None, *,
             bad = sorted(set(configurations) - known)
             if bad:
                 raise ValueError(f"--configurations: unknown {bad}; valid: {sorted(known)}")
-        starts_list = _starts_for(study, exp, lhs, store)
         tasks = []
         for point in study.ablation_points():
+            starts_list = _starts_for(exp, lhs, store, _ablation_label(point))
             for conf in confs:
                 for idx, x0 in starts_list:
                     tasks.append(dict(
@@ -160,7 +160,9 @@ def expand(study: Study, store: ResultStore | None = None, *,
     return out
 
 
-def _starts_for(study: Study, exp, lhs: np.ndarray, store: ResultStore | None):
+def _starts_for(exp, lhs: np.ndarray, store: ResultStore | None, label: str):
+    """LHS starts, or (Exp 4) the successful final designs of the source runs made at
+    the same ablation point."""
     if exp.starts_from is None:
         return list(enumerate(lhs))
     if store is None:
@@ -170,7 +172,7 @@ def _starts_for(study: Study, exp, lhs: np.ndarray, store: ResultStore | None):
     if df is None or df.empty:
         return []
     sel = df[(df.experiment == src_exp) & (df.configuration == src_conf) & df.success
-             & (df.ablation_label.fillna("") == "")]
+             & (df.ablation_label.fillna("") == label)]
     sel = sel[sel.start_index < len(lhs)].sort_values("start_index")
     return [(int(r.start_index), np.asarray(r.x, float)) for r in sel.itertuples()]
 
@@ -261,10 +263,12 @@ def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None
     """Run (or resume) a study slice; rows already in ``store`` are skipped."""
     from tqdm import tqdm
     t0 = time.perf_counter()
+    # Validate the slice before anything is written or started.
+    expand(study, None, experiments=experiments, configurations=configurations, starts=starts)
     if fresh:
         store.delete(list(store.keys()))
-    store.record_environment(environment(study, workers))
     ex = executor or make_executor(workers)
+    store.record_environment(environment(study, ex.workers))
     done = skipped = succ = 0
     try:
         plan = expand(study, store, experiments=experiments, configurations=configurations,

@@ -149,13 +149,16 @@ class _Nlopt(_DrakeBackend):
         "max_eval": Param(3000, "NLopt maxeval (objective evaluations)", int),
         "constraint_tol": Param(1e-3, "NLopt constraint tolerance"),
         "xtol_abs": Param(1e-6, "NLopt absolute step tolerance on x"),
+        # Drake sets xtol_rel = 1e-6 unless told otherwise; declared so it can be changed.
+        "xtol_rel": Param(1e-6, "NLopt relative step tolerance on x (0 disables it)"),
     }
 
     def options(self, settings, deadline, scratch):
         opts = {NloptSolver.AlgorithmName(): self.algorithm,
                 NloptSolver.MaxEvalName(): int(settings["max_eval"]),
                 NloptSolver.ConstraintToleranceName(): settings["constraint_tol"],
-                NloptSolver.XAbsoluteToleranceName(): settings["xtol_abs"]}
+                NloptSolver.XAbsoluteToleranceName(): settings["xtol_abs"],
+                NloptSolver.XRelativeToleranceName(): settings["xtol_rel"]}
         rem = _remaining(deadline)
         if rem is not None:
             opts[NloptSolver.MaxTimeName()] = rem
@@ -176,4 +179,6 @@ _nlopt("nlopt-mma", "LD_MMA", "NLopt MMA (Svanberg), gradient-based")
 _nlopt("nlopt-ccsaq", "LD_CCSAQ", "NLopt CCSA with quadratic approximations")
 _nlopt("nlopt-cobyla", "LN_COBYLA", "NLopt COBYLA, derivative-free")
 _nlopt("nlopt-auglag", "LD_AUGLAG", "NLopt augmented Lagrangian (gradient-based subsolver)")
-_nlopt("nlopt-isres", "GN_ISRES", "NLopt ISRES evolution strategy, global")
+# NLopt seeds ISRES from the clock and Drake passes no seed: runs are not reproducible.
+_nlopt("nlopt-isres", "GN_ISRES", "NLopt ISRES evolution strategy, global (unseeded: "
+       "not reproducible run to run)")

@@ -76,10 +76,17 @@ class Hybrid(Backend):
         "local_settings": Param({}, "settings of the local backend", dict),
     }
 
+    def settings(self, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+        """As :meth:`Backend.settings`, also validating the local backend and its settings."""
+        out = super().settings(overrides)
+        local = get_backend(out["local"])
+        if local.name == self.name:
+            raise ValueError("hybrid: setting local cannot be the hybrid itself")
+        out["local_settings"] = local.settings(out["local_settings"])
+        return out
+
     def run(self, pp, x0, settings, *, seed, deadline) -> Outcome:
         local = get_backend(settings["local"])
-        if local.name == self.name:
-            raise ValueError("hybrid: the local stage cannot be the hybrid itself")
         local_settings = local.settings(settings["local_settings"])
         opts = DEOptions(weight=settings["weight"], crossover=settings["crossover"],
                          population=settings["population"], mode="penalty",

@@ -120,16 +120,15 @@ def solve(target: Problem | ModelLike | PlanningProgram, backend: str, *,
         try:
             with ctx:
                 out = be.run(pp, x0, cfg, seed=seed, deadline=deadline)
-        except BudgetExceeded as exc:
-            out = Outcome(_best_or(ev, x0), "budget exceeded",
-                          "time_limit" if exc.kind == "time" else "iteration_limit",
-                          message=str(exc))
         except Exception as exc:  # any solver fault becomes a failed record
-            out = Outcome(_best_or(ev, x0), f"exception: {type(exc).__name__}", "crashed",
-                          message="".join(traceback.format_exception_only(exc)).strip())
+            out = _failure(ev, x0, exc)
     t_calc = time.perf_counter() - t0
     hint, message = out.hint, out.message
     x = np.asarray(out.x, float).ravel()
+    if ev.fault is not None and ev.exceeded is None:
+        # The model raised; a solver that swallowed it (NLopt) returned NaN instead.
+        hint, x = "crashed", _best_or(ev, x0)
+        message = message or _exception_text(ev.fault)
     if ev.exceeded is not None and hint not in ("crashed",):
         # The budget fired inside the solver, which may have swallowed it (NLopt).
         hint = "time_limit" if ev.exceeded.kind == "time" else "iteration_limit"
@@ -147,10 +146,16 @@ def solve(target: Problem | ModelLike | PlanningProgram, backend: str, *,
         hint, x_judged = "numerical_error", x
     else:
         x_judged = x
-    final = model.evaluate(x_judged)  # the judgement, not counted in nFval or t_calc
+    try:
+        final = model.evaluate(x_judged)  # the judgement, not counted in nFval or t_calc
+    except Exception as exc:
+        return _record(backend, preset, cfg, x0, x_judged, None, t_calc, ev, out, "crashed",
+                       f"the model failed on the returned design: {_exception_text(exc)}",
+                       seed)
     c_max = final.c_max[0]
-    viol = float(np.max(c_max)) if c_max.size else -np.inf
-    feasible = bool(model.feasible(x_judged, final.c_max)[0]) and hint != "numerical_error"
+    # A crash or a numerical fault is a failed record even if the best design seen is fine.
+    feasible = (bool(model.feasible(x_judged, final.c_max)[0])
+                and hint not in ("numerical_error", "crashed"))
     objective = float(final.objective[0])
     if not np.isfinite(objective) or not np.all(np.isfinite(c_max)):
         feasible, hint = False, "numerical_error"
@@ -159,13 +164,44 @@ def solve(target: Problem | ModelLike | PlanningProgram, backend: str, *,
         status = "infeasible"
     elif hint == "infeasible" and feasible:
         status = "feasible_not_optimal"
+    return _record(backend, preset, cfg, x0, x_judged, (final, feasible), t_calc, ev, out,
+                   status, message, seed)
+
+
+def _record(backend, preset, cfg, x0, x, judged, t_calc, ev, out, status, message,
+            seed) -> SolveResult:
+    model = ev.model
+    if judged is None:
+        objective, viol, feasible = float("nan"), float("nan"), False
+        constraints = {n: float("nan") for n in model.constraint_names}
+    else:
+        final, feasible = judged
+        c_max = final.c_max[0]
+        objective = float(final.objective[0])
+        viol = max(float(np.max(c_max)) if c_max.size else 0.0, 0.0)
+        constraints = dict(zip(model.constraint_names, map(float, c_max)))
     return SolveResult(
-        backend=backend, preset=preset, settings=cfg, x0=x0.tolist(), x=x_judged.tolist(),
-        success=feasible, objective=objective, max_violation=max(viol, 0.0),
-        constraints=dict(zip(model.constraint_names, map(float, c_max))), t_calc=t_calc,
-        nfval=ev.counters.values, ngrad=ev.counters.gradients, iterations=out.iterations,
-        native_status=out.native_status, status=status, message=message, seed=seed,
-        stages=out.stages)
+        backend=backend, preset=preset, settings=cfg, x0=x0.tolist(), x=list(map(float, x)),
+        success=feasible, objective=objective, max_violation=viol, constraints=constraints,
+        t_calc=t_calc, nfval=ev.counters.values, ngrad=ev.counters.gradients,
+        iterations=out.iterations, native_status=out.native_status, status=status,
+        message=message, seed=seed, stages=out.stages)
+
+
+def _exception_text(exc: BaseException) -> str:
+    return "".join(traceback.format_exception_only(exc)).strip()
+
+
+def _failure(ev, x0: np.ndarray, exc: Exception) -> Outcome:
+    """The outcome of a solver that raised: a budget stop (possibly re-raised by Drake
+    as another type, e.g. SNOPT's RuntimeError) or a crash."""
+    if ev.exceeded is not None or isinstance(exc, BudgetExceeded):
+        kind = ev.exceeded.kind if ev.exceeded is not None else exc.kind
+        return Outcome(_best_or(ev, x0), "budget exceeded",
+                       "time_limit" if kind == "time" else "iteration_limit",
+                       message=str(ev.exceeded or exc))
+    return Outcome(_best_or(ev, x0), f"exception: {type(exc).__name__}", "crashed",
+                   message=_exception_text(exc))
 
 
 def _best_or(ev, x0: np.ndarray) -> np.ndarray:

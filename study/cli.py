@@ -27,7 +27,7 @@ class UsageError(Exception):
 
 def _floats(text: str, what: str, n: int = 7) -> np.ndarray:
     try:
-        vals = [float(v) for v in text.replace(" ", "").split(",") if v != ""]
+        vals = [float(v) for v in text.replace(" ", "").split(",")]
     except ValueError:
         raise UsageError(f"{what}: give {n} comma-separated numbers; got {text!r}") from None
     if len(vals) != n:
@@ -153,14 +153,20 @@ def _list(text: str | None, prefix: str = "") -> list[str] | None:
 
 
 def cmd_run(args) -> int:
-    from runners.batch import run_study
+    from runners.batch import expand, run_study
     from runners.store import ResultStore
     from study.definition import load_study
     study = load_study(args.study)
-    store = ResultStore(_store_path(study.name, args.results))
-    try:
-        summary = run_study(study, store, experiments=_list(args.experiments, "exp"),
-                            configurations=_list(args.configurations), starts=args.starts,
+    experiments = _list(args.experiments, "exp")
+    configurations = _list(args.configurations)
+    if args.workers < 1:
+        raise UsageError(f"--workers must be >= 1; got {args.workers}")
+    try:  # check the slice before creating a store
+        expand(study, None, experiments=experiments, configurations=configurations,
+               starts=args.starts)
+        store = ResultStore(_store_path(study.name, args.results))
+        summary = run_study(study, store, experiments=experiments,
+                            configurations=configurations, starts=args.starts,
                             workers=args.workers, fresh=args.fresh, progress=not args.quiet)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -338,9 +344,27 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: Options whose value is a comma list that may start with a minus sign.
+_VECTOR_OPTIONS = ("--design", "--x0")
+
+
+def _join_vector_options(argv: list[str]) -> list[str]:
+    """``--design -6.7,3`` -> ``--design=-6.7,3`` (argparse would take -6.7,3 for a flag)."""
+    out: list[str] = []
+    it = iter(range(len(argv)))
+    for i in it:
+        if argv[i] in _VECTOR_OPTIONS and i + 1 < len(argv):
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            next(it, None)
+        else:
+            out.append(argv[i])
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(_join_vector_options(argv))
     import logging
     logging.getLogger("drake").setLevel(logging.ERROR)
     try:

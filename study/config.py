@@ -146,6 +146,18 @@ def _check_model(model: ModelOptions, where: str) -> ModelOptions:
     return check_model(model, where)
 
 
+def read_toml(path: Path) -> dict[str, Any]:
+    """Parse a TOML file; a missing, unreadable or malformed file is a :class:`ConfigError`."""
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: file not found -- fix: check the path") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read file: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc} -- fix: correct the syntax") from None
+
+
 def load_problem(path: str | Path = DEFAULT_PROBLEM_FILE) -> ProblemFile:
     """Load and validate a problem file.
 
@@ -164,14 +176,7 @@ def load_problem(path: str | Path = DEFAULT_PROBLEM_FILE) -> ProblemFile:
         On any missing, unknown or invalid field, naming file, field and reason.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: file not found -- fix: check the path") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read file: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc} -- fix: correct the syntax") from None
+    data = read_toml(path)
     # All checks (types, ranges, cross-field rules) live in study.validation.
     from study.validation import validate_problem_dict
     return validate_problem_dict(data, path)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import itertools
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,7 +17,8 @@ from typing import Any
 import numpy as np
 from scipy.stats import qmc
 
-from study.config import ConfigError, ModelOptions, ProblemFile, load_problem, scenario_name
+from study.config import (ConfigError, ModelOptions, ProblemFile, load_problem, read_toml,
+                          scenario_name)
 from study.presets import Preset, load_presets, parse_presets
 
 STUDY_DIR = Path(__file__).parent
@@ -97,12 +97,7 @@ def resolve_study_path(name_or_path: str | Path) -> Path:
 def load_study(name_or_path: str | Path) -> Study:
     """Load and validate a study file; errors name the file, the field and the fix."""
     path = resolve_study_path(name_or_path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: file not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    data = read_toml(path)
     where = str(path)
     unknown = sorted(set(data) - {"study", "experiments", "ablation", "presets"})
     if unknown:

@@ -1,12 +1,11 @@
 """Named solver configurations (presets) loaded from TOML, overridable per run."""
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from study.config import ConfigError
+from study.config import ConfigError, read_toml
 
 DEFAULT_PRESET_FILE = Path(__file__).with_name("presets.toml")
 _KEYS = {"backend", "settings", "max_evaluations", "max_time", "gradient"}
@@ -68,12 +67,7 @@ def parse_presets(tables: dict[str, Any], where: str) -> dict[str, Preset]:
 def load_presets(path: str | Path = DEFAULT_PRESET_FILE) -> dict[str, Preset]:
     """The presets of a TOML file (its ``[presets.*]`` tables)."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: file not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    data = read_toml(path)
     return parse_presets(data.get("presets", {}), str(path))
 
 

@@ -10,7 +10,6 @@ import dataclasses
 from functools import lru_cache
 
 import numpy as np
-import pytest
 
 from formulations.model import TrajectoryModel
 from study.config import Problem, load_problem
@@ -82,8 +81,3 @@ def assert_close_rel(actual, expected, rtol, *, scale=None, what=""):
         scale = max(float(np.max(np.abs(expected))), 1.0)
     err = float(np.max(np.abs(actual - expected)))
     assert err <= rtol * scale, f"{what}: max error {err:.3e} > {rtol:.1e} * {scale:.4g}"
-
-
-@pytest.fixture(scope="session")
-def problem_file():
-    return load_problem()

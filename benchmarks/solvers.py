@@ -1,0 +1,60 @@
+"""paper-ip and paper-hybrid on Exp 3 over 20 LHS starts, objectives fuel and paper.
+
+Usage: python benchmarks/solvers.py [--starts 20] [--json out.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+
+from report.paper import paper_table2
+from runners.batch import _warm_up
+from runners.solve import solve
+from study.definition import load_study, solver_seed
+from study.presets import load_presets
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--starts", type=int, default=20)
+    ap.add_argument("--json")
+    args = ap.parse_args()
+    _warm_up()
+    study = load_study("paper")
+    starts = study.lhs_starts()[: args.starts]
+    presets = load_presets()
+    paper = paper_table2().set_index(["experiment", "configuration"])
+    out = []
+    for objective in ("fuel", "paper"):
+        prob = study.problem_file.problem("exp3").with_model(objective=objective)
+        for name, label in (("paper-ip", "IP"), ("paper-hybrid", "Hybrid")):
+            p = presets[name]
+            rs = [solve(prob, p.backend, x0=x0, seed=solver_seed(study.lhs_seed, "exp3", i),
+                        settings=p.settings, max_evaluations=p.max_evaluations,
+                        max_time=p.max_time) for i, x0 in enumerate(starts)]
+            t = np.array([r.t_calc for r in rs])
+            nf = np.array([r.nfval for r in rs])
+            ok = np.array([r.success for r in rs])
+            ref = float(paper.loc[(3, label), "t_calc_mean_s"])
+            row = dict(objective=objective, preset=name, starts=len(rs),
+                       success_pct=100 * ok.mean(),
+                       t_calc_median_ms=1e3 * np.median(t),
+                       t_calc_iqr_ms=1e3 * (np.percentile(t, 75) - np.percentile(t, 25)),
+                       t_calc_median_success_ms=1e3 * np.median(t[ok]) if ok.any() else None,
+                       nfval_median=float(np.median(nf)),
+                       paper_t_calc_mean_s=ref,
+                       speedup_vs_paper_mean=ref / t[ok].mean() if ok.any() else None)
+            out.append(row)
+            print(f"{objective:5s} {name:13s} success {row['success_pct']:5.1f} %  "
+                  f"t_calc median {row['t_calc_median_ms']:8.1f} ms (IQR {row['t_calc_iqr_ms']:.1f})  "
+                  f"nFval median {row['nfval_median']:7.0f}  paper mean {ref:.2f} s  "
+                  f"speed-up (means, successful) {row['speedup_vs_paper_mean'] or float('nan'):.0f}x")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()

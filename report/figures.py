@@ -1,0 +1,519 @@
+"""Figures of the study report (matplotlib, Agg; PNG at 150 dpi and PDF).
+
+Every function takes the runs DataFrame (see :func:`report.tables.prepare_runs`)
+and an output directory, writes ``<name>.png`` and ``<name>.pdf`` and returns the
+list of written paths. Missing experiments or configurations are left out; a
+figure without any data to show still gets written, with a "no data" note, so
+the report's file list is stable.
+
+Figures are drawn on :class:`matplotlib.figure.Figure` objects directly (no
+``pyplot`` state, no change of the global backend), which renders with Agg.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+
+from report.metrics import wilson_interval
+from report.paper import paper_table2
+from report.tables import (
+    PAPER_CONFIGURATIONS,
+    baseline_runs,
+    experiment_label,
+    experiment_number,
+    order_configurations,
+    prepare_runs,
+)
+
+__all__ = [
+    "DPI",
+    "FIGURE_NAMES",
+    "configuration_colours",
+    "fig_trajectories",
+    "fig_distributions",
+    "fig_ecdf",
+    "fig_success",
+    "fig_time_histories",
+    "make_figures",
+]
+
+DPI = 150
+
+#: File stems of :func:`make_figures`, in order.
+FIGURE_NAMES = ("fig1_trajectories", "fig_tcalc_nfval", "fig_ecdf_tcalc_tf",
+                "fig_success_rate", "fig_time_histories")
+
+_PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b",
+            "#e377c2", "#17becf", "#bcbd22", "#7f7f7f")
+
+
+# --------------------------------------------------------------------------- helpers
+def configuration_colours(configurations: Sequence[str]) -> dict[str, str]:
+    """A stable colour per configuration (the paper's three first)."""
+    return {c: _PALETTE[i % len(_PALETTE)]
+            for i, c in enumerate(order_configurations(configurations))}
+
+
+def _experiments(df: pd.DataFrame, include: Sequence[str] | None = None) -> list[str]:
+    exps = [e for e in df["experiment"].dropna().unique()
+            if include is None or e in include]
+    return sorted(exps, key=lambda e: (experiment_number(e) is None,
+                                       experiment_number(e) or 0, str(e)))
+
+
+def _save(fig: Figure, out_dir: str | Path, name: str) -> list[Path]:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    png, pdf = out_dir / f"{name}.png", out_dir / f"{name}.pdf"
+    fig.savefig(png, dpi=DPI)
+    fig.savefig(pdf)
+    return [png, pdf]
+
+
+def _no_data(ax: Any, text: str = "no data") -> None:
+    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes,
+            fontsize=11, color="0.4")
+
+
+def _prepare(runs: pd.DataFrame, baseline: bool = True) -> pd.DataFrame:
+    df = prepare_runs(runs)
+    return baseline_runs(df) if baseline else df
+
+
+class _Models:
+    """TrajectoryModel per scenario, built lazily."""
+
+    def __init__(self, problem_file: Any = None) -> None:
+        self._pf = problem_file
+        self._models: dict[str, Any] = {}
+
+    @property
+    def problem_file(self) -> Any:
+        if self._pf is None:
+            from study.config import load_problem
+            self._pf = load_problem()
+        return self._pf
+
+    def problem(self, scenario: str) -> Any:
+        return self.problem_file.problem(scenario)
+
+    def model(self, scenario: str) -> Any:
+        if scenario not in self._models:
+            from formulations.model import TrajectoryModel
+            self._models[scenario] = TrajectoryModel(self.problem(scenario))
+        return self._models[scenario]
+
+    def trajectory(self, scenario: str, x: Any) -> Any | None:
+        try:
+            xa = np.asarray(x, float).ravel()
+            if xa.size != 7 or not np.all(np.isfinite(xa)):
+                return None
+            return self.model(scenario).trajectory(xa)
+        except Exception:  # noqa: BLE001 - a bad design is skipped, not fatal
+            return None
+
+
+def _pool(sub: pd.DataFrame, configuration: str | None) -> tuple[pd.DataFrame, str]:
+    """Successful runs of ``configuration`` (or of every configuration if it has none)."""
+    ok = sub[sub["success"]]
+    valid = np.array([isinstance(x, (list, tuple, np.ndarray)) and len(x) == 7
+                      for x in ok["x"]], dtype=bool)
+    ok = ok.loc[valid] if len(ok) else ok
+    if configuration is not None:
+        mine = ok[ok["configuration"] == configuration]
+        if len(mine):
+            return mine, configuration
+    return ok, "all configurations"
+
+
+# --------------------------------------------------------------------------- (a) Fig. 1
+def _sphere_wire(ax: Any, centre: Sequence[float], radius: float, colour: str = "0.45") -> None:
+    u = np.linspace(0.0, 2.0 * np.pi, 25)
+    v = np.linspace(0.0, np.pi, 13)
+    n, e, d = centre
+    xs = n + radius * np.outer(np.cos(u), np.sin(v))
+    ys = e + radius * np.outer(np.sin(u), np.sin(v))
+    zs = d + radius * np.outer(np.ones_like(u), np.cos(v))
+    # plot axes: East (y), North (x), altitude (-z)
+    ax.plot_surface(ys, xs, -zs, color=colour, alpha=0.18, linewidth=0, shade=False)
+    ax.plot_wireframe(ys, xs, -zs, color=colour, linewidth=0.4, alpha=0.7)
+
+
+def _equal_3d(ax: Any, points: np.ndarray) -> None:
+    """Equal scaling on all three axes: limits = data ranges, box aspect = their sizes."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    span = hi - lo
+    pad = 0.04 * max(float(span.max()), 1.0)
+    lo, hi = lo - pad, hi + pad
+    span = np.maximum(hi - lo, 1e-6)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    # very flat boxes are unreadable: keep each side at least 15 % of the largest
+    aspect = np.maximum(span, 0.15 * span.max())
+    ax.set_box_aspect(tuple(aspect))
+
+
+def fig_trajectories(runs: pd.DataFrame, out_dir: str | Path, *, n: int = 10, seed: int = 0,
+                     configuration: str | None = "paper-hybrid",
+                     experiments: Sequence[str] | None = None, problem_file: Any = None,
+                     name: str = "fig1_trajectories") -> list[Path]:
+    """Fig. 1 analogue: ``n`` randomly chosen (seeded) successful trajectories per experiment.
+
+    3-D, spheres to scale, equal axis scaling, altitude (-z) up, start (circle)
+    and end (square) marked. The pool is the successful runs of ``configuration``
+    (the paper used the Hybrid's), or of every configuration when that one has no
+    success in an experiment (or ``configuration`` is None). Each design is turned
+    into a trajectory with ``TrajectoryModel(problem).trajectory(x)`` in the run's
+    scenario.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The PNG and PDF written.
+    """
+    df = _prepare(runs)
+    exps = _experiments(df, experiments)
+    models = _Models(problem_file)
+    ncols = min(max(len(exps), 1), 2)
+    nrows = max(1, int(np.ceil(len(exps) / 2)))
+    fig = Figure(figsize=(max(7.5, 6.4 * ncols), 5.6 * nrows), layout="constrained")
+    if not exps:
+        _no_data(fig.add_subplot(), "no runs")
+        return _save(fig, out_dir, name)
+    rng = np.random.default_rng(seed)
+    for i, exp in enumerate(exps):
+        ax = fig.add_subplot(nrows, ncols, i + 1, projection="3d")
+        sub = df[df["experiment"] == exp]
+        pool, pool_name = _pool(sub, configuration)
+        scen = str(sub["scenario"].dropna().iloc[0]) if sub["scenario"].notna().any() else exp
+        try:
+            scenario = models.problem(scen).scenario
+        except Exception:  # noqa: BLE001 - unknown scenario: draw no spheres
+            scenario = None
+        points = []
+        if scenario is not None:
+            for s in scenario.spheres:
+                _sphere_wire(ax, s.centre, s.radius)
+                c = np.asarray(s.centre, float)
+                for sign in (-1.0, 1.0):
+                    points.append([c[1] + sign * s.radius, c[0] + sign * s.radius,
+                                   -c[2] + sign * s.radius])
+        pick = pool
+        if len(pool) > n:
+            pick = pool.iloc[np.sort(rng.choice(len(pool), size=n, replace=False))]
+        drawn = 0
+        for j, (_, run) in enumerate(pick.iterrows()):
+            tr = models.trajectory(run["scenario"] or scen, run["x"])
+            if tr is None:
+                continue
+            r = tr.r
+            e, nn, up = r[:, 1], r[:, 0], -r[:, 2]
+            colour = _PALETTE[j % len(_PALETTE)]
+            label = f"Ξ{j + 1}"
+            if configuration is None or pool_name == "all configurations":
+                label += f" ({run['configuration']})"
+            ax.plot(e, nn, up, color=colour, linewidth=1.3, label=label)
+            points.extend(np.column_stack([e, nn, up]).tolist())
+            drawn += 1
+        if scenario is not None:
+            s0, s1 = np.asarray(scenario.start, float), np.asarray(scenario.end, float)
+            ax.scatter([s0[1]], [s0[0]], [-s0[2]], color="k", marker="o", s=40,
+                       depthshade=False, label="start")
+            ax.scatter([s1[1]], [s1[0]], [-s1[2]], color="k", marker="s", s=40,
+                       depthshade=False, label="end")
+            points += [[s0[1], s0[0], -s0[2]], [s1[1], s1[0], -s1[2]]]
+        if points:
+            _equal_3d(ax, np.asarray(points, float))
+        if not drawn:
+            ax.text2D(0.5, 0.5, "no successful run", transform=ax.transAxes, ha="center",
+                      color="0.4")
+        ax.set_xlabel("East y [m]")
+        ax.set_ylabel("North x [m]")
+        ax.set_zlabel("Altitude −z [m]")
+        ax.set_title(f"{experiment_label(exp)} (scenario {scen}): {drawn} of {len(pool)} "
+                     f"successful\n({pool_name})", fontsize=10)
+        ax.legend(loc="upper left", fontsize=7, ncol=2, frameon=False)
+        ax.view_init(elev=22, azim=-60)
+    fig.suptitle("Randomly chosen successful trajectories (spheres to scale, equal axes)")
+    return _save(fig, out_dir, name)
+
+
+# --------------------------------------------------------------------------- (b) distributions
+def fig_distributions(runs: pd.DataFrame, out_dir: str | Path, *, seed: int = 0,
+                      name: str = "fig_tcalc_nfval") -> list[Path]:
+    """t_calc and nFval per configuration and experiment: box plots of the successful
+    runs with every run as a jittered point (failed runs hollow grey), log scale.
+
+    Returns
+    -------
+    list of pathlib.Path
+    """
+    df = _prepare(runs)
+    exps = _experiments(df)
+    colours = configuration_colours(df["configuration"].dropna())
+    ncols = max(len(exps), 1)
+    fig = Figure(figsize=(max(7.5, 3.6 * ncols + 1.0), 7.2), layout="constrained")
+    axes = fig.subplots(2, ncols, squeeze=False)
+    rng = np.random.default_rng(seed)
+    if not exps:
+        for ax in axes.ravel():
+            _no_data(ax, "no runs")
+    for j, exp in enumerate(exps):
+        sub = df[df["experiment"] == exp]
+        configs = order_configurations(sub["configuration"])
+        for i, (col, label) in enumerate((("t_calc", "t_calc [s]"), ("nfval", "nFval"))):
+            ax = axes[i, j]
+            any_data = False
+            box_data, positions = [], []
+            for k, c in enumerate(configs):
+                g = sub[sub["configuration"] == c]
+                vals = g[col].to_numpy(float)
+                okm = g["success"].to_numpy(bool) & np.isfinite(vals) & (vals > 0)
+                failm = ~g["success"].to_numpy(bool) & np.isfinite(vals) & (vals > 0)
+                if okm.sum():
+                    box_data.append(vals[okm])
+                    positions.append(k)
+                jit = rng.uniform(-0.18, 0.18, size=vals.size)
+                if okm.any():
+                    ax.scatter(k + jit[okm], vals[okm], s=10, color=colours[c], alpha=0.7,
+                               zorder=3, linewidths=0)
+                    any_data = True
+                if failm.any():
+                    ax.scatter(k + jit[failm], vals[failm], s=12, facecolors="none",
+                               edgecolors="0.55", zorder=2, linewidths=0.8)
+                    any_data = True
+            if box_data:
+                bp = ax.boxplot(box_data, positions=positions, widths=0.55, showfliers=False,
+                                patch_artist=True, zorder=1)
+                for patch, k in zip(bp["boxes"], positions):
+                    patch.set_facecolor(colours[configs[k]])
+                    patch.set_alpha(0.25)
+                for med in bp["medians"]:
+                    med.set_color("k")
+            if any_data:
+                ax.set_yscale("log")
+            else:
+                _no_data(ax)
+            ax.set_xticks(range(len(configs)))
+            ax.set_xticklabels(configs, rotation=30, ha="right", fontsize=8)
+            ax.set_xlim(-0.6, max(len(configs), 1) - 0.4)
+            ax.grid(True, axis="y", which="both", alpha=0.3)
+            if j == 0:
+                ax.set_ylabel(label + " (log scale)")
+            if i == 0:
+                ax.set_title(experiment_label(exp))
+    handles = [Line2D([], [], marker="o", linestyle="", color="0.2", label="successful run"),
+               Line2D([], [], marker="o", linestyle="", markerfacecolor="none",
+                      markeredgecolor="0.55", label="failed run")]
+    fig.legend(handles=handles, loc="outside lower center", ncol=2, frameon=False)
+    fig.suptitle("Planning time and model evaluations per configuration "
+                 "(boxes: successful runs)")
+    return _save(fig, out_dir, name)
+
+
+# --------------------------------------------------------------------------- (c) ECDF
+def fig_ecdf(runs: pd.DataFrame, out_dir: str | Path, *,
+             name: str = "fig_ecdf_tcalc_tf") -> list[Path]:
+    """Empirical CDF of t_calc / t_f of the successful runs per configuration, one
+    panel per experiment; the dashed line at 1 splits suitable runs (t_calc < t_f,
+    left) from the others, so the curve's height at the line is the suitability.
+
+    Returns
+    -------
+    list of pathlib.Path
+    """
+    df = _prepare(runs)
+    exps = _experiments(df)
+    colours = configuration_colours(df["configuration"].dropna())
+    ncols = max(len(exps), 1)
+    fig = Figure(figsize=(max(7.0, 3.9 * ncols + 0.8), 4.2), layout="constrained")
+    axes = fig.subplots(1, ncols, squeeze=False, sharey=True)[0]
+    if not exps:
+        _no_data(axes[0], "no runs")
+    for ax, exp in zip(axes, exps):
+        sub = df[(df["experiment"] == exp) & df["success"]]
+        drawn = False
+        for c in order_configurations(df.loc[df["experiment"] == exp, "configuration"]):
+            g = sub[sub["configuration"] == c]
+            ratio = (g["t_calc"] / g["t_f"]).to_numpy(float)
+            ratio = np.sort(ratio[np.isfinite(ratio) & (ratio > 0)])
+            if not ratio.size:
+                continue
+            y = np.arange(1, ratio.size + 1) / ratio.size
+            suit = 100.0 * np.mean(ratio < 1.0)
+            ax.step(np.r_[ratio[0], ratio], np.r_[0.0, y], where="post", color=colours[c],
+                    linewidth=1.6, label=f"{c} ({suit:.0f} % suitable, n={ratio.size})")
+            drawn = True
+        ax.axvline(1.0, color="k", linestyle="--", linewidth=1.0)
+        if drawn:
+            ax.set_xscale("log")
+            ax.legend(fontsize=7, loc="lower right")
+        else:
+            _no_data(ax, "no successful run")
+        ax.set_ylim(0.0, 1.02)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.set_title(experiment_label(exp))
+        ax.set_xlabel("t_calc / t_f (log)\nleft of dashed line: suitable (t_calc < t_f)",
+                      fontsize=8)
+    axes[0].set_ylabel("Share of successful runs ≤ x")
+    fig.suptitle("ECDF of planning time over flight time; height at 1 = suitability")
+    return _save(fig, out_dir, name)
+
+
+# --------------------------------------------------------------------------- (d) success rate
+def fig_success(runs: pd.DataFrame, out_dir: str | Path, *, confidence: float = 0.95,
+                name: str = "fig_success_rate") -> list[Path]:
+    """Success rate per configuration and experiment with Wilson intervals as error
+    bars; the paper's rate (Table 2) as black diamonds where it exists.
+
+    Returns
+    -------
+    list of pathlib.Path
+    """
+    df = _prepare(runs)
+    exps = _experiments(df)
+    configs = order_configurations(df["configuration"].dropna())
+    colours = configuration_colours(configs)
+    paper = paper_table2()
+    fig = Figure(figsize=(max(6.0, 1.2 + 0.55 * max(len(configs), 1) * max(len(exps), 1)), 4.4),
+                 layout="constrained")
+    ax = fig.add_subplot()
+    if not exps:
+        _no_data(ax, "no runs")
+    width = 0.8 / max(len(configs), 1)
+    paper_drawn = False
+    labelled: set[str] = set()
+    for i, exp in enumerate(exps):
+        sub = df[df["experiment"] == exp]
+        for k, c in enumerate(configs):
+            g = sub[sub["configuration"] == c]
+            if not len(g):
+                continue
+            n_ok, n = int(g["success"].sum()), len(g)
+            rate = 100.0 * n_ok / n
+            lo, hi = wilson_interval(n_ok, n, confidence)
+            x = i - 0.4 + width * (k + 0.5)
+            ax.bar(x, rate, width=width * 0.9, color=colours[c], alpha=0.85,
+                   label=None if c in labelled else c)
+            labelled.add(c)
+            ax.errorbar(x, rate, yerr=[[rate - 100 * lo], [100 * hi - rate]], color="k",
+                        capsize=3, linewidth=1)
+            ax.text(x, 100 * hi + 1.0, f"{n_ok}/{n}", ha="center", va="bottom", fontsize=7,
+                    color="0.2")
+            pname = PAPER_CONFIGURATIONS.get(c)
+            hit = paper[(paper["experiment"] == experiment_number(exp))
+                        & (paper["configuration"] == pname)] if pname else paper.iloc[0:0]
+            if len(hit):
+                ax.scatter([x], [float(hit["success_rate_pct"].iloc[0])], marker="D",
+                           color="k", s=22, zorder=4,
+                           label=None if paper_drawn else "paper (Table 2)")
+                paper_drawn = True
+    ax.set_xticks(range(len(exps)))
+    ax.set_xticklabels([experiment_label(e) for e in exps])
+    ax.set_ylim(0, 110)
+    ax.set_yticks(range(0, 101, 20))
+    ax.set_ylabel(f"Success rate [%] ({confidence:.0%} Wilson interval)")
+    ax.grid(True, axis="y", alpha=0.3)
+    handles, labels = ax.get_legend_handles_labels()
+    uniq = dict(zip(labels, handles))
+    if uniq:
+        ax.legend(uniq.values(), uniq.keys(), fontsize=8, loc="upper left",
+                  bbox_to_anchor=(1.01, 1.0), frameon=False)
+    ax.set_title("Success rate per configuration (labels: successful / runs)")
+    return _save(fig, out_dir, name)
+
+
+# --------------------------------------------------------------------------- (e) histories
+def _representative(sub: pd.DataFrame, configuration: str | None) -> pd.Series | None:
+    pool, _ = _pool(sub, configuration)
+    if not len(pool):
+        return None
+    obj = pool["objective"].to_numpy(float)
+    if np.isfinite(obj).any():
+        order = np.argsort(np.where(np.isfinite(obj), obj, np.inf), kind="stable")
+        finite = order[: int(np.isfinite(obj).sum())]
+        return pool.iloc[int(finite[len(finite) // 2])]
+    return pool.iloc[0]
+
+
+def fig_time_histories(runs: pd.DataFrame, out_dir: str | Path, *,
+                       configuration: str | None = "paper-hybrid", problem_file: Any = None,
+                       name: str = "fig_time_histories") -> list[Path]:
+    """Thrust T, speed V, load factor M and pitch term s against time for one successful
+    trajectory per experiment (the run of median objective in the pool of
+    :func:`fig_trajectories`), with the limits as horizontal lines: T in [0, 400] N,
+    V in [V_stall, 70] m/s, M in [-1, 2.5], |s| <= 0.8601 (values from the problem file).
+
+    Returns
+    -------
+    list of pathlib.Path
+    """
+    df = _prepare(runs)
+    exps = _experiments(df)
+    models = _Models(problem_file)
+    fig = Figure(figsize=(11.0, 7.2), layout="constrained")
+    axes = fig.subplots(2, 2, sharex=False).ravel()
+    try:
+        pf = models.problem_file
+        lim, vs = pf.limits, pf.aircraft.v_stall
+        bounds = {"T": (lim.thrust_min, lim.thrust_max), "V": (vs, lim.speed_max),
+                  "M": (lim.load_min, lim.load_max),
+                  "s": (-lim.pitch_sin_max, lim.pitch_sin_max)}
+    except Exception:  # noqa: BLE001 - fall back to the paper's limits
+        bounds = {"T": (0.0, 400.0), "V": (11.547, 70.0), "M": (-1.0, 2.5),
+                  "s": (-0.8601, 0.8601)}
+    panels = (("T", "Thrust T [N]"), ("V", "Speed V [m/s]"), ("M", "Load factor M [g]"),
+              ("s", "Pitch term s = 2(q1 q3 − q2 q4)"))
+    drawn = 0
+    for k, exp in enumerate(exps):
+        run = _representative(df[df["experiment"] == exp], configuration)
+        if run is None:
+            continue
+        tr = models.trajectory(run["scenario"] or exp, run["x"])
+        if tr is None:
+            continue
+        colour = _PALETTE[k % len(_PALETTE)]
+        label = (f"{experiment_label(exp)}: {run['configuration']}, "
+                 f"t_f = {float(np.asarray(run['x'], float)[6]):.3g} s")
+        for ax, (key, _) in zip(axes, panels):
+            ax.plot(tr.t, tr.nodes[key], color=colour, linewidth=1.5, label=label)
+        drawn += 1
+    for ax, (key, ylabel) in zip(axes, panels):
+        lo, hi = bounds[key]
+        for b in (lo, hi):
+            ax.axhline(b, color="k", linestyle="--", linewidth=1.0)
+        ax.axhspan(lo, hi, color="0.85", alpha=0.35, zorder=0)
+        ax.set_ylabel(ylabel)
+        ax.set_xlabel("t [s]")
+        ax.grid(True, alpha=0.3)
+        span = hi - lo
+        ax.set_ylim(lo - 0.08 * span, hi + 0.08 * span)
+        if not drawn:
+            _no_data(ax, "no successful run")
+    if drawn:
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", ncol=min(drawn, 4),
+                   fontsize=8, frameon=False)
+    fig.suptitle("Time histories of one successful trajectory per experiment "
+                 "(dashed: limits, shaded: allowed band)")
+    return _save(fig, out_dir, name)
+
+
+# --------------------------------------------------------------------------- all
+def make_figures(runs: pd.DataFrame, out_dir: str | Path, *, seed: int = 0,
+                 problem_file: Any = None) -> list[Path]:
+    """All five figures (:data:`FIGURE_NAMES`); returns every path written."""
+    paths: list[Path] = []
+    paths += fig_trajectories(runs, out_dir, seed=seed, problem_file=problem_file)
+    paths += fig_distributions(runs, out_dir, seed=seed)
+    paths += fig_ecdf(runs, out_dir)
+    paths += fig_success(runs, out_dir)
+    paths += fig_time_histories(runs, out_dir, problem_file=problem_file)
+    return paths
