@@ -1,4 +1,5 @@
-"""paper-ip and paper-hybrid on Exp 3 over 20 LHS starts, objectives fuel and paper.
+"""paper-ip and paper-hybrid (and their adaptive-barrier fast-* variants) on Exp 3 over
+20 LHS starts, objectives fuel and paper.
 
 Usage: python benchmarks/solvers.py [--starts 20] [--json out.json]
 """
@@ -29,11 +30,13 @@ def main() -> None:
     out = []
     for objective in ("fuel", "paper"):
         prob = study.problem_file.problem("exp3").with_model(objective=objective)
-        for name, label in (("paper-ip", "IP"), ("paper-hybrid", "Hybrid")):
+        for name, label in (("paper-ip", "IP"), ("paper-hybrid", "Hybrid"),
+                            ("fast-ip", "IP"), ("fast-hybrid", "Hybrid")):
             p = presets[name]
             rs = [solve(prob, p.backend, x0=x0, seed=solver_seed(study.lhs_seed, "exp3", i),
                         settings=p.settings, max_evaluations=p.max_evaluations,
                         max_time=p.max_time) for i, x0 in enumerate(starts)]
+            objs = np.array([r.objective for r in rs])
             t = np.array([r.t_calc for r in rs])
             nf = np.array([r.nfval for r in rs])
             ok = np.array([r.success for r in rs])
@@ -44,6 +47,7 @@ def main() -> None:
                        t_calc_iqr_ms=1e3 * (np.percentile(t, 75) - np.percentile(t, 25)),
                        t_calc_median_success_ms=1e3 * np.median(t[ok]) if ok.any() else None,
                        nfval_median=float(np.median(nf)),
+                       objective_median=float(np.median(objs)),
                        paper_t_calc_mean_s=ref,
                        speedup_vs_paper_mean=ref / t[ok].mean() if ok.any() else None)
             out.append(row)

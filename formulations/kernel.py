@@ -29,7 +29,7 @@ LIFT_EPS = 1e-9  # |f_perp| below this: no lift direction (formulation step 6)
 V_FLOOR = 1e-12  # keeps x_w finite at a degenerate V = 0 (infeasible anyway)
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, error_model="numpy")
 def node_pass(x, fixed, h_acc, aircraft, limits, centres, radii, objective, log_floor,
               want_grad, c, dc, integrand, dintegrand, want_nodes, nodes):
     """Fill per-node constraints ``c`` (B, N, J) and objective ``integrand`` (B, N).

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 from dataclasses import dataclass, field
+from dataclasses import replace as dc_replace
 from pathlib import Path
 from typing import Any
 
@@ -20,9 +21,12 @@ from scipy.stats import qmc
 from study.config import (ConfigError, ModelOptions, ProblemFile, load_problem, read_toml,
                           scenario_name)
 from study.presets import Preset, load_presets, parse_presets
+from study.validation import check_model
 
 STUDY_DIR = Path(__file__).parent
 _STUDY_KEYS = {"name", "problem", "presets", "starts", "lhs_seed", "description"}
+# A study file may also hold [model] (study-wide model options), [presets.*] (added to or
+# replacing the preset file's) and [ablation] (a grid of values, run as the product).
 _EXP_KEYS = {"name", "scenario", "configurations", "starts_from"}
 #: Ablation keys that are model options; any other key must be ``settings.<name>``.
 MODEL_KEYS = set(ModelOptions.__dataclass_fields__)
@@ -99,10 +103,10 @@ def load_study(name_or_path: str | Path) -> Study:
     path = resolve_study_path(name_or_path)
     data = read_toml(path)
     where = str(path)
-    unknown = sorted(set(data) - {"study", "experiments", "ablation", "presets"})
+    unknown = sorted(set(data) - {"study", "experiments", "ablation", "presets", "model"})
     if unknown:
         raise ConfigError(f"{where}: unknown table(s) {unknown}; valid: study, experiments, "
-                          "ablation, presets")
+                          "ablation, presets, model")
     st = data.get("study")
     if not isinstance(st, dict):
         raise ConfigError(f"{where}: study: missing table [study]")
@@ -116,6 +120,18 @@ def load_study(name_or_path: str | Path) -> Study:
         raise ConfigError(f"{where}: study.starts: must be >= 1")
     base = path.parent
     problem_file = load_problem(base / st.get("problem", "problem.toml"))
+    overrides = data.get("model", {})
+    if overrides:  # study-wide model options, e.g. the objective
+        if not isinstance(overrides, dict):
+            raise ConfigError(f"{where}: model: must be a table of model options")
+        bad = sorted(set(overrides) - MODEL_KEYS)
+        if bad:
+            raise ConfigError(f"{where}: model: unknown option(s) {bad}; valid: {sorted(MODEL_KEYS)}")
+        try:
+            model = check_model(dc_replace(problem_file.model, **overrides), where)
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: model: {exc}") from None
+        problem_file = dc_replace(problem_file, model=model)
     presets = load_presets(base / st.get("presets", "presets.toml"))
     presets.update(parse_presets(data.get("presets", {}), where))
     exps = data.get("experiments")
