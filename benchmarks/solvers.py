@@ -11,7 +11,7 @@ import json
 import numpy as np
 
 from report.paper import paper_table2
-from runners.batch import _warm_up
+from formulations.model import warm_up
 from runners.solve import solve
 from study.definition import load_study, solver_seed
 from study.presets import load_presets
@@ -22,7 +22,7 @@ def main() -> None:
     ap.add_argument("--starts", type=int, default=20)
     ap.add_argument("--json")
     args = ap.parse_args()
-    _warm_up()
+    warm_up()
     study = load_study("paper")
     starts = study.lhs_starts()[: args.starts]
     presets = load_presets()

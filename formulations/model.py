@@ -222,3 +222,19 @@ class TrajectoryModel:
         att = wind_attitude(x_w, q[:, 17:20])
         t = np.linspace(0.0, x[0, 6], self.n_nodes)
         return Trajectory(t, q[:, 0:3], v, q[:, 6:9], nodes, att, c[0])
+
+
+def warm_up() -> None:
+    """Load the compiled kernel (from numba's on-disk cache, or compile it) once.
+
+    Call before timing anything: the first kernel call of a process pays the load
+    (about 0.2-0.3 s from cache, several seconds on a cold cache), which is a process
+    start-up cost, not part of any one planning call.
+    """
+    from study.config import load_problem
+    prob = load_problem().problem("exp1").with_model(n_nodes=8)
+    model = TrajectoryModel(prob)
+    x = (model.lower + model.upper) / 2
+    model.evaluate(x, grad=True)
+    model.evaluate(np.tile(x, (2, 1)))
+    model.trajectory(x)

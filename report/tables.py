@@ -450,8 +450,8 @@ def table3(runs: pd.DataFrame, *, problem_file: Any = None, confidence: float = 
     for group in groups:
         for cfg in configs:
             g = exp4[(exp4["group"] == group) & (exp4["configuration"] == cfg)]
-            if not len(g):
-                continue
+            if not len(g) and paper_row(group, cfg) is None:
+                continue  # an empty group is shown only where the paper has one to compare
             stats = group_statistics(g, **kw)
             extra = {
                 "n_trajectories": float(len(g)),

@@ -95,14 +95,11 @@ def make_executor(workers: int = 1, kind: str = "process") -> Executor:
 
 
 def _warm_up() -> None:
+    """Worker initialiser: quiet drake's logger, load the compiled model."""
     import logging
     logging.getLogger("drake").setLevel(logging.CRITICAL)
-    from formulations.model import TrajectoryModel
-    prob = load_problem().problem("exp1")
-    m = TrajectoryModel(prob)
-    x = (np.asarray(prob.bounds.lower) + np.asarray(prob.bounds.upper)) / 2
-    m.evaluate(x, grad=True)
-    m.evaluate(np.tile(x, (2, 1)))
+    from formulations.model import warm_up
+    warm_up()
 
 
 # --------------------------------------------------------------------------- tasks

@@ -97,8 +97,8 @@ def solve(target: Problem | ModelLike | PlanningProgram, backend: str, *,
     ValueError
         Only for caller errors (unknown backend or setting, malformed x0), before solving.
     """
+    be = get_backend(backend)  # first call imports the plugins: not part of t_calc
     t0 = time.perf_counter()
-    be = get_backend(backend)
     cfg = be.settings(settings)
     ok, why = be.available()
     pp = _program(target, gradient)

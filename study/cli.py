@@ -121,6 +121,8 @@ def cmd_plan(args) -> int:
         if np.any(x0 < lo) or np.any(x0 > hi):
             j = int(np.argmax((x0 < lo) | (x0 > hi)))
             raise UsageError(f"--x0: component {j} = {x0[j]} is outside [{lo[j]}, {hi[j]}]")
+    from formulations.model import warm_up
+    warm_up()  # so that t_calc is the planning call, not the kernel's one-off load
     try:
         res = solve(prob, preset.backend, x0=x0, seed=0 if args.seed is None else args.seed, settings=preset.settings,
                     preset=preset.name or None, max_evaluations=preset.max_evaluations,

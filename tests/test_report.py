@@ -279,7 +279,9 @@ def test_table_without_reference_or_successes() -> None:
                        "group": ["Same", "Same"], "success": [False, False],
                        "t_calc": [1.0, 2.0], "nfval": [3, 4], "t_f": [10.0, 11.0]})
     t3 = table3(df)
-    assert set(t3["group"]) == {"Same"}
+    # Groups the paper has are shown even when empty (0 trajectories), to compare.
+    assert set(t3["group"]) == {"Crash", "Improved", "Same"}
+    assert _value(t3, "group", "Crash", "paper-ip", "n_trajectories") == 0
     assert math.isnan(_value(t3, "group", "Same", "paper-ip", "t_calc_rel_diff_pct"))
     assert math.isnan(_value(t3, "group", "Same", "paper-ip", "t_calc_mean_s"))
     md = to_markdown(text_tables(t3))
