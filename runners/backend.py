@@ -104,5 +104,7 @@ def backend_names() -> list[str]:
 
 
 def _load_plugins() -> None:
-    # Importing the modules registers their backends.
-    from runners import drake_backends, evolution, scipy_backends  # noqa: F401
+    """Import the plugin modules (importing one registers its backends)."""
+    import importlib
+    for module in ("runners.drake_backends", "runners.evolution", "runners.scipy_backends"):
+        importlib.import_module(module)

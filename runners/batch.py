@@ -26,7 +26,6 @@ import numpy as np
 
 from report.metrics import exp4_group
 from runners.store import ResultStore, run_key, settings_hash
-from study.config import load_problem
 from study.definition import MODEL_KEYS, Study, solver_seed
 
 Task = dict[str, Any]
@@ -220,7 +219,6 @@ def run_task(task: Task) -> dict[str, Any]:
 # -------------------------------------------------------------------------- runner
 def environment(study: Study, workers: int) -> dict[str, Any]:
     """Versions, machine and code identity, recorded once per store."""
-    import drake  # noqa: F401  (the wheel's distribution name)
     import numba
     import scipy
     from importlib.metadata import version

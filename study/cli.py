@@ -239,7 +239,8 @@ def cmd_report(args) -> int:
                          f"'idto-study run {args.study}' first")
     out = Path(args.out) if args.out else REPO / "report" / study.name
     info = build_report(path, out, study_name=study.name)
-    print(f"report written to {out}: {', '.join(sorted(info)) if isinstance(info, dict) else ''}")
+    print(f"report of {info['n_runs']} runs written to {out}: {len(info['files'])} files; "
+          f"open {info['html']} or read {info['markdown']}")
     return 0
 
 

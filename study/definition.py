@@ -94,7 +94,8 @@ def resolve_study_path(name_or_path: str | Path) -> Path:
     cand = STUDY_DIR / f"{name_or_path}.toml"
     if cand.exists():
         return cand
-    known = sorted(f.stem for f in STUDY_DIR.glob("*.toml") if f.stem not in ("problem", "presets"))
+    known = sorted(f.stem for f in STUDY_DIR.glob("*.toml")
+                   if f.stem not in ("problem", "presets", "backend-presets"))
     raise ConfigError(f"study {name_or_path!r} not found; give a path or one of {known}")
 
 
@@ -132,7 +133,15 @@ def load_study(name_or_path: str | Path) -> Study:
         except ConfigError as exc:
             raise ConfigError(f"{where}: model: {exc}") from None
         problem_file = dc_replace(problem_file, model=model)
-    presets = load_presets(base / st.get("presets", "presets.toml"))
+    preset_files = st.get("presets", "presets.toml")
+    if isinstance(preset_files, str):
+        preset_files = [preset_files]
+    if not (isinstance(preset_files, list) and preset_files
+            and all(isinstance(f, str) for f in preset_files)):
+        raise ConfigError(f"{where}: study.presets: give a preset file or a list of them")
+    presets: dict[str, Preset] = {}
+    for f in preset_files:  # later files override earlier ones, the study's own last
+        presets.update(load_presets(base / f))
     presets.update(parse_presets(data.get("presets", {}), where))
     exps = data.get("experiments")
     if not isinstance(exps, list) or not exps:

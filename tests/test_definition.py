@@ -8,7 +8,7 @@ from study.definition import load_study, solver_seed
 from study.presets import DEFAULT_PRESET_FILE
 
 
-@pytest.mark.parametrize("name", ["paper", "paper-fuel", "backends", "ablation"])
+@pytest.mark.parametrize("name", ["paper", "paper-fuel", "backends", "backends-fuel", "ablation"])
 def test_packaged_studies_load(name):
     s = load_study(name)
     assert s.name == name

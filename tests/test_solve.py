@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pydrake.solvers import NloptSolver
 
 import runners.evolution as evolution
 from conftest_solvers import (ROSEN_OPT, ROSEN_X0, FaultyRosenbrock, exp3, exp3_model,
