@@ -86,6 +86,13 @@ def _prepare(runs: pd.DataFrame, baseline: bool = True) -> pd.DataFrame:
     return baseline_runs(df) if baseline else df
 
 
+def _per_experiment_panels(runs: pd.DataFrame):
+    """Baseline runs, their experiments, a colour per configuration, one column each."""
+    df = _prepare(runs)
+    exps = _experiments(df)
+    return df, exps, configuration_colours(df["configuration"].dropna()), max(len(exps), 1)
+
+
 class _Models:
     """TrajectoryModel per scenario, built lazily."""
 
@@ -255,10 +262,7 @@ def fig_distributions(runs: pd.DataFrame, out_dir: str | Path, *, seed: int = 0,
     -------
     list of pathlib.Path
     """
-    df = _prepare(runs)
-    exps = _experiments(df)
-    colours = configuration_colours(df["configuration"].dropna())
-    ncols = max(len(exps), 1)
+    df, exps, colours, ncols = _per_experiment_panels(runs)
     fig = Figure(figsize=(max(7.5, 3.6 * ncols + 1.0), 7.2), layout="constrained")
     axes = fig.subplots(2, ncols, squeeze=False)
     rng = np.random.default_rng(seed)
@@ -329,10 +333,7 @@ def fig_ecdf(runs: pd.DataFrame, out_dir: str | Path, *,
     -------
     list of pathlib.Path
     """
-    df = _prepare(runs)
-    exps = _experiments(df)
-    colours = configuration_colours(df["configuration"].dropna())
-    ncols = max(len(exps), 1)
+    df, exps, colours, ncols = _per_experiment_panels(runs)
     fig = Figure(figsize=(max(7.0, 3.9 * ncols + 0.8), 4.2), layout="constrained")
     axes = fig.subplots(1, ncols, squeeze=False, sharey=True)[0]
     if not exps:

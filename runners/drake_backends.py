@@ -38,6 +38,8 @@ def _remaining(deadline: float | None) -> float | None:
 
 class _DrakeBackend(Backend):
     solver_class: Any = None
+    #: The solver's own name of its wall-clock limit, set from the solve's deadline.
+    time_option: str = ""
 
     def available(self) -> tuple[bool, str]:
         s = self.solver_class()
@@ -45,10 +47,18 @@ class _DrakeBackend(Backend):
             return False, f"{s.solver_id().name()} is not available in this Drake build"
         return True, ""
 
-    def options(self, settings: dict[str, Any], deadline: float | None,
-                scratch: str) -> dict[str, Any]:
+    def native_options(self, settings: dict[str, Any], scratch: str) -> dict[str, Any]:
         """Solver options (native names) for these settings."""
         raise NotImplementedError
+
+    def options(self, settings: dict[str, Any], deadline: float | None,
+                scratch: str) -> dict[str, Any]:
+        """:meth:`native_options` plus the time left before ``deadline``."""
+        opts = self.native_options(settings, scratch)
+        rem = _remaining(deadline)
+        if rem is not None and self.time_option:
+            opts[self.time_option] = rem
+        return opts
 
     def native_status(self, result) -> str:
         return result.get_solution_result().name
@@ -83,6 +93,7 @@ class Ipopt(_DrakeBackend):
     name = "ipopt"
     description = "Ipopt interior point, exact gradients, L-BFGS Hessian"
     solver_class = IpoptSolver
+    time_option = "max_wall_time"
     parameters = {
         "tol": Param(1e-8, "Ipopt tol: scaled NLP error for convergence"),
         "dual_inf_tol": Param(1.0, "absolute dual infeasibility (first-order optimality)"),
@@ -93,13 +104,9 @@ class Ipopt(_DrakeBackend):
         "mu_strategy": Param("monotone", "barrier update", str, ("monotone", "adaptive")),
     }
 
-    def options(self, settings, deadline, scratch):
-        opts = {k: v for k, v in settings.items()}
-        opts.update(print_level=0, output_file=scratch, file_print_level=3)
-        rem = _remaining(deadline)
-        if rem is not None:
-            opts["max_wall_time"] = rem
-        return opts
+    def native_options(self, settings, scratch):
+        # The summary written to `scratch` is the only place Ipopt reports iterations.
+        return {**settings, "print_level": 0, "output_file": scratch, "file_print_level": 3}
 
     def native_status(self, result) -> str:
         details = result.get_solver_details()
@@ -118,6 +125,7 @@ class Snopt(_DrakeBackend):
     name = "snopt"
     description = "SNOPT SQP, exact gradients"
     solver_class = SnoptSolver
+    time_option = "Time limit"
     parameters = {
         "major_optimality_tolerance": Param(1e-6, "SNOPT Major optimality tolerance"),
         "major_feasibility_tolerance": Param(1e-6, "SNOPT Major feasibility tolerance"),
@@ -130,12 +138,8 @@ class Snopt(_DrakeBackend):
                "major_iterations_limit": "Major iterations limit",
                "iterations_limit": "Iterations limit"}
 
-    def options(self, settings, deadline, scratch):
-        opts = {self._NATIVE[k]: v for k, v in settings.items()}
-        rem = _remaining(deadline)
-        if rem is not None:
-            opts["Time limit"] = rem
-        return opts
+    def native_options(self, settings, scratch):
+        return {self._NATIVE[k]: v for k, v in settings.items()}
 
     def native_status(self, result) -> str:
         info = result.get_solver_details().info
@@ -144,6 +148,7 @@ class Snopt(_DrakeBackend):
 
 class _Nlopt(_DrakeBackend):
     solver_class = NloptSolver
+    time_option = NloptSolver.MaxTimeName()
     algorithm: str = ""
     parameters = {
         "max_eval": Param(3000, "NLopt maxeval (objective evaluations)", int),
@@ -153,16 +158,12 @@ class _Nlopt(_DrakeBackend):
         "xtol_rel": Param(1e-6, "NLopt relative step tolerance on x (0 disables it)"),
     }
 
-    def options(self, settings, deadline, scratch):
-        opts = {NloptSolver.AlgorithmName(): self.algorithm,
+    def native_options(self, settings, scratch):
+        return {NloptSolver.AlgorithmName(): self.algorithm,
                 NloptSolver.MaxEvalName(): int(settings["max_eval"]),
                 NloptSolver.ConstraintToleranceName(): settings["constraint_tol"],
                 NloptSolver.XAbsoluteToleranceName(): settings["xtol_abs"],
                 NloptSolver.XRelativeToleranceName(): settings["xtol_rel"]}
-        rem = _remaining(deadline)
-        if rem is not None:
-            opts[NloptSolver.MaxTimeName()] = rem
-        return opts
 
     def native_status(self, result) -> str:
         return f"{result.get_solution_result().name} (nlopt {result.get_solver_details().status})"

@@ -81,3 +81,24 @@ def assert_close_rel(actual, expected, rtol, *, scale=None, what=""):
         scale = max(float(np.max(np.abs(expected))), 1.0)
     err = float(np.max(np.abs(actual - expected)))
     assert err <= rtol * scale, f"{what}: max error {err:.3e} > {rtol:.1e} * {scale:.4g}"
+
+
+# ------------------------------------------------------------ cheap study presets
+#: Ipopt settings with the paper's 1e-3 tolerances and a small iteration cap (TOML).
+IPOPT_1E3 = ("{ tol = 1e-3, dual_inf_tol = 1e-3, constr_viol_tol = 1e-3, "
+             "compl_inf_tol = 1e-3, max_iter = 200 }")
+
+#: Fast presets for small test studies (TOML text to paste into a study file).
+TEST_PRESETS = f"""
+[presets.fast-ip]
+backend = "ipopt"
+max_evaluations = 300
+settings = {IPOPT_1E3}
+
+[presets.fast-hybrid]
+backend = "hybrid"
+[presets.fast-hybrid.settings]
+de_max_time = 2.0
+local_max_evaluations = 200
+local_settings = {IPOPT_1E3}
+"""

@@ -28,22 +28,9 @@ from study.config import DEFAULT_PROBLEM_FILE, ConfigError, load_problem
 from study.definition import load_study, solver_seed
 from study.presets import DEFAULT_PRESET_FILE
 
-IPOPT_1E3 = ("{ tol = 1e-3, dual_inf_tol = 1e-3, constr_viol_tol = 1e-3, "
-             "compl_inf_tol = 1e-3, max_iter = 200 }")
+from conftest import IPOPT_1E3, TEST_PRESETS
 
-PRESETS = f"""
-[presets.fast-ip]
-backend = "ipopt"
-max_evaluations = 300
-settings = {IPOPT_1E3}
-
-[presets.fast-hybrid]
-backend = "hybrid"
-[presets.fast-hybrid.settings]
-de_max_time = 2.0
-local_max_evaluations = 200
-local_settings = {IPOPT_1E3}
-
+PRESETS = TEST_PRESETS + f"""
 [presets.frozen-ip]          # one evaluation: the solver cannot move the start
 backend = "ipopt"
 max_evaluations = 1

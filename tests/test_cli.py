@@ -19,6 +19,8 @@ from study.cli import main
 from study.config import DEFAULT_PROBLEM_FILE
 from study.presets import DEFAULT_PRESET_FILE
 
+from conftest import TEST_PRESETS
+
 CONSTRAINTS = ["z_min", "z_max", "T_min", "T_max", "V_min", "V_max", "M_min", "M_max",
                "pitch_min", "pitch_max", "sphere_1", "sphere_2", "sphere_3"]
 BACKENDS = ["de", "hybrid", "ipopt", "nlopt-auglag", "nlopt-ccsaq", "nlopt-cobyla",
@@ -29,8 +31,6 @@ FEASIBLE_EXP3 = "-6.760507042734963,3.066415522551358,3.1621740686359514," \
                 "-3.4077894652817826,-1.5390095596532152,-1.796296682533951,13.87262543391158"
 #: Zero accelerations over 20 s: violates thrust, stall speed and two spheres.
 INFEASIBLE = "0,0,0,0,0,0,20"
-IPOPT_1E3 = ("{ tol = 1e-3, dual_inf_tol = 1e-3, constr_viol_tol = 1e-3, "
-             "compl_inf_tol = 1e-3, max_iter = 200 }")
 
 
 def cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
@@ -68,19 +68,7 @@ problem = "{Path(DEFAULT_PROBLEM_FILE)}"
 presets = "{Path(DEFAULT_PRESET_FILE)}"
 starts = 3
 lhs_seed = 7
-
-[presets.fast-ip]
-backend = "ipopt"
-max_evaluations = 300
-settings = {IPOPT_1E3}
-
-[presets.fast-hybrid]
-backend = "hybrid"
-[presets.fast-hybrid.settings]
-de_max_time = 2.0
-local_max_evaluations = 200
-local_settings = {IPOPT_1E3}
-
+{TEST_PRESETS}
 [[experiments]]
 name = "exp1"
 configurations = ["fast-ip", "fast-hybrid"]
