@@ -177,6 +177,9 @@ def prepare_runs(runs: pd.DataFrame | None) -> pd.DataFrame:
     df = pd.DataFrame() if runs is None else runs.copy()
     df = df.reset_index(drop=True)
     n = len(df)
+    if "ablation" not in df.columns and "ablation_label" in df.columns:
+        # The runner stores the ablation point as ``ablation_label`` ("key=value|...").
+        df["ablation"] = df["ablation_label"]
     for name in ("experiment", "configuration", "scenario", "group", "ablation", "study",
                  "x", "x0"):
         if name not in df.columns:

@@ -15,6 +15,7 @@ from report.tables import (
     TABLE2_METRICS,
     TABLE3_METRICS,
     TextTable,
+    ablation_table,
     assign_exp4_groups,
     format_number,
     table2,
@@ -272,6 +273,20 @@ def test_missing_exp4_group_is_computed(designs) -> None:
     from report.tables import prepare_runs
     out = assign_exp4_groups(prepare_runs(df))
     assert list(out["group"]) == ["Same", "Improved"]
+
+
+def test_runner_ablation_label_separates_ablation_points() -> None:
+    """Runs stored by the runner carry their ablation point as ``ablation_label``: those
+    runs go to the ablation table, never pooled into Table 2."""
+    df = pd.DataFrame({"experiment": ["exp3"] * 4, "configuration": ["paper-ip"] * 4,
+                       "ablation_label": ["", "", "objective=fuel", "objective=fuel"],
+                       "success": [True] * 4, "t_calc": [1.0, 3.0, 10.0, 30.0],
+                       "nfval": [1, 3, 10, 30], "t_f": [50.0] * 4})
+    t2 = table2(df)
+    assert _value(t2, "experiment", "exp3", "paper-ip", "t_calc_mean_s") == 2.0
+    abl = ablation_table(df)
+    assert list(abl["ablation"]) == ["objective=fuel"]
+    assert float(abl["t_calc_mean_s"].iloc[0]) == 20.0
 
 
 def test_table_without_reference_or_successes() -> None:
