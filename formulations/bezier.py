@@ -15,8 +15,6 @@ import numpy as np
 from scipy.special import comb
 
 DEGREE = 7
-#: Order of the boundary vector X (paper Eq. 1): x0, v0, a0, j0, xf, vf, af, jf.
-BOUNDARY_ORDER = ("x0", "v0", "a0", "j0", "xf", "vf", "af", "jf")
 
 
 def bernstein(tau: np.ndarray, deriv: int = 0, degree: int = DEGREE) -> np.ndarray:

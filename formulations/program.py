@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
@@ -30,7 +30,8 @@ class ModelLike(Protocol):
 
     lower: np.ndarray
     upper: np.ndarray
-    constraint_names: tuple[str, ...]
+    constraint_names: tuple[str, ...]  # the max-aggregated C_j (the feasibility judge)
+    program_constraint_names: tuple[str, ...]  # the program's constraint vector
 
     def evaluate(self, designs: np.ndarray, grad: bool = False) -> Evaluation: ...
     def penalty(self, c_max: np.ndarray) -> np.ndarray: ...
@@ -217,8 +218,6 @@ class PlanningProgram:
     evaluator: CountingEvaluator
     cost: Binding[Cost]
     constraint: Binding[Constraint]
-    build_time: float = 0.0
-    info: dict = field(default_factory=dict)
 
     @property
     def lower(self) -> np.ndarray:
@@ -243,7 +242,6 @@ def build_program(model: ModelLike, gradient: str = "exact") -> PlanningProgram:
     -------
     PlanningProgram
     """
-    t0 = time.perf_counter()
     ev = CountingEvaluator(model, gradient)
     prog = MathematicalProgram()
     n = len(model.lower)
@@ -262,13 +260,11 @@ def build_program(model: ModelLike, gradient: str = "exact") -> PlanningProgram:
             return InitializeAutoDiff(e.constraints[0], e.d_constraints[0] @ ExtractGradient(z))
         return ev.at(z).constraints[0]
 
-    m = len(model.program_constraint_names) if hasattr(model, "program_constraint_names") \
-        else len(model.constraint_names)
+    m = len(model.program_constraint_names)
     cost_b = prog.AddCost(cost, vars=x, description="objective")
     con_b = prog.AddConstraint(constraint, lb=np.full(m, -np.inf), ub=np.zeros(m), vars=x,
                                description="constraints")
-    return PlanningProgram(prog, x, model, ev, cost_b, con_b,
-                           build_time=time.perf_counter() - t0)
+    return PlanningProgram(prog, x, model, ev, cost_b, con_b)
 
 
 def build_idto_program(problem: Problem) -> PlanningProgram:
