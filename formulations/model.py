@@ -23,6 +23,10 @@ from formulations.dynamics import Attitude, wind_attitude
 from formulations.kinematics import N_DESIGN, CurveData
 from formulations.problem import DESIGN_NAMES, Problem
 
+#: Version of what the model computes, part of every run's identity: bump it with any
+#: change that alters a value the model returns, so stored runs are re-run, not reused.
+MODEL_VERSION = "1"
+
 PERFORMANCE_NAMES = ("z_min", "z_max", "T_min", "T_max", "V_min", "V_max",
                      "M_min", "M_max", "pitch_min", "pitch_max")
 #: Floor inside ln() of the paper objective (formulation: keeps ln defined for T <= 0).

@@ -27,6 +27,9 @@ from formulations.fields import (
 OBJECTIVES = ("paper", "fuel")
 AGGREGATIONS = ("max", "nodes", "ks")
 GRADIENT_MODES = ("exact", "fd")
+#: Upper limit of N: a DE batch of 70 designs at N nodes holds about 70 x 40 x N doubles
+#: per array (N = 20000: about 0.5 GB), so this is the most a 24 GiB machine runs safely.
+MAX_NODES = 20_000
 DESIGN_NAMES = ("a_x0", "a_xf", "a_y0", "a_yf", "a_z0", "a_zf", "t_f")
 
 
@@ -74,8 +77,9 @@ class ModelOptions:
 
 
 MODEL: dict[str, Field] = {
-    "n_nodes": Field(integer, lambda v: v >= 8, "must be an integer >= 8",
-                     "use at least 8 nodes (the paper uses 400)"),
+    "n_nodes": Field(integer, lambda v: 8 <= v <= MAX_NODES, f"must be an integer in 8..{MAX_NODES}",
+                     "use 8 or more nodes (the paper uses 400); the cap keeps a batch of DE "
+                     "designs in memory"),
     "objective": Field(choice(OBJECTIVES)),
     "aggregation": Field(choice(AGGREGATIONS)),
     "ks_rho": POSITIVE,

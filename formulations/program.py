@@ -13,7 +13,7 @@ from __future__ import annotations
 import contextlib
 import time
 from collections import OrderedDict
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -202,6 +202,9 @@ class CountingEvaluator:
         self.trace: Trace | None = None  # set per solve by reset(trace=...)
         self.exceeded: BudgetExceeded | None = None
         self.fault: Exception | None = None  # first exception raised by the model
+        #: Called as ``on_best(x, objective, feasible, nfval)`` when the best point changes
+        #: (a watchdog outside the process reads it if the solve has to be killed).
+        self.on_best: Callable[[np.ndarray, float, bool, int], None] | None = None
         self._cache: OrderedDict[bytes, Evaluation] = OrderedDict()
         self._cache_size = cache_size
 
@@ -255,11 +258,14 @@ class CountingEvaluator:
     def _record(self, x: np.ndarray, ev: Evaluation) -> None:
         feas = self.model.feasible(x, ev.c_max)
         viol = np.maximum(ev.c_max.max(axis=-1), 0.0)
-        improved = False
+        improved, before = False, self.best.x
         for i in range(x.shape[0]):
             improved |= self.best.offer(x[i], ev.objective[i], viol[i], bool(feas[i]))
         if improved and self.trace is not None:
             self.trace.add(self.counters.values, self.best.objective)
+        if self.on_best is not None and self.best.x is not before:
+            b = self.best
+            self.on_best(b.x, b.objective, b.feasible, self.counters.values)
 
     # -- evaluation -----------------------------------------------------------------
     def batch(self, designs: np.ndarray) -> Evaluation:

@@ -121,7 +121,7 @@ def load_runs(store_path: str | Path, study_name: str | None = None,
     path = Path(store_path)
     if not path.exists():
         raise FileNotFoundError(f"results store not found: {path}")
-    with ResultStore(path) as store:
+    with ResultStore(path, readonly=True) as store:
         runs = store.to_dataframe()
         env = store.environment()
     runs = prepare_runs(runs)
@@ -344,12 +344,12 @@ def _data_notes(runs: pd.DataFrame, t2: pd.DataFrame, t3: pd.DataFrame) -> list[
     if others:
         notes.append("Configurations without a paper counterpart (paper column omitted): "
                      + ", ".join(others) + ".")
-    if "settings_hash" in base.columns:
+    if "config_hash" in base.columns:
         for (e, c), g in base.groupby(["experiment", "configuration"], sort=False):
-            k = g["settings_hash"].dropna().nunique()
+            k = g["config_hash"].dropna().nunique()
             if k > 1:
-                notes.append(f"{experiment_label(e)}, {c}: runs with {k} different settings "
-                             "hashes are pooled.")
+                notes.append(f"{experiment_label(e)}, {c}: runs made with {k} different "
+                             "inputs (problem or preset) are pooled.")
     n_abl = int((runs["ablation"] != "").sum())
     if n_abl:
         notes.append(f"{n_abl} ablation run{'' if n_abl == 1 else 's'} excluded from "

@@ -152,9 +152,11 @@ def fig_convergence(runs: pd.DataFrame, out_dir: str | Path, *,
         times = np.concatenate([np.asarray(t, float) for t in sub.get("trace.time", [])
                                 if isinstance(t, (list, np.ndarray)) and len(t)] or [[1e-3]])
         grid = _log_grid(np.r_[times, sub["t_calc"].to_numpy(float)])
+        drawn = False
         for c in order_configurations(sub["configuration"]):
             g = sub[sub["configuration"] == c]
             curves = np.maximum(gap_curve(g, grid), floor)
+            drawn |= bool(np.isfinite(curves).any())
             q25, q50, q75 = np.quantile(curves, [0.25, 0.5, 0.75], axis=0,
                                         method="inverted_cdf")
             ax.plot(grid, np.where(np.isfinite(q50), q50, np.nan), color=colours[c],
@@ -166,6 +168,10 @@ def fig_convergence(runs: pd.DataFrame, out_dir: str | Path, *,
         ax.text(grid[0], HEADLINE_TAU * 1.15, "1 %", fontsize=7)
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.set_xlim(grid[0], grid[-1])
+        if not drawn:  # no run reached a feasible point: an empty panel, not a crash
+            ax.set_ylim(floor, 10.0)
+            ax.text(0.5, 0.5, "no feasible run", transform=ax.transAxes, ha="center")
         ax.grid(True, which="both", alpha=0.3)
         ax.set_title(experiment_label(exp))
         ax.set_xlabel("elapsed time [s]", fontsize=8)

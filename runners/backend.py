@@ -8,8 +8,10 @@ done once, in :func:`runners.solve.solve`.
 from __future__ import annotations
 
 import importlib
+import math
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
+from importlib.metadata import version as package_version
 from typing import Any, ClassVar
 
 import numpy as np
@@ -20,24 +22,46 @@ from runners.result import StageRecord
 
 @dataclass(frozen=True)
 class Param:
-    """A declared backend setting: default, type, meaning and, optionally, its choices."""
+    """A declared backend setting: default, type, meaning, its range or its choices.
+
+    Numbers must be finite and within ``[low, high]`` (``low`` is 0 unless declared: every
+    tolerance, limit and size here is non-negative); ``None`` is a value only for a
+    setting whose default is ``None``.
+    """
 
     default: Any
     doc: str
     type: type = float
     choices: tuple | None = None
+    low: float | None = 0.0
+    high: float | None = None
 
     def coerce(self, name: str, value: Any) -> Any:
+        if value is None:
+            if self.default is None:
+                return None
+            raise ValueError(f"setting {name} = null: expected {self.type.__name__} "
+                             f"(default {self.default!r})")
         if self.type is float and isinstance(value, (int, float)) and not isinstance(value, bool):
             value = float(value)
         elif self.type is int and isinstance(value, float) and value.is_integer():
             value = int(value)
-        if value is not None and not isinstance(value, self.type) or isinstance(value, bool) \
-                and self.type is not bool:
+        if not isinstance(value, self.type) or isinstance(value, bool) and self.type is not bool:
             raise ValueError(f"setting {name} = {value!r}: expected {self.type.__name__}")
         if self.choices is not None and value not in self.choices:
             raise ValueError(f"setting {name} = {value!r}: use one of {list(self.choices)}")
+        if self.type in (int, float):
+            if not math.isfinite(value):
+                raise ValueError(f"setting {name} = {value!r}: must be finite")
+            if (self.low is not None and value < self.low) or \
+                    (self.high is not None and value > self.high):
+                raise ValueError(f"setting {name} = {value!r}: must be in {self.range_text()}")
         return value
+
+    def range_text(self) -> str:
+        lo = "-inf" if self.low is None else f"{self.low:g}"
+        hi = "inf" if self.high is None else f"{self.high:g}"
+        return f"[{lo}, {hi}]"
 
 
 @dataclass
@@ -65,6 +89,10 @@ class Backend:
     parameters: ClassVar[dict[str, Param]] = {}
     #: Whether the backend draws random numbers (and so takes a seed).
     stochastic: ClassVar[bool] = False
+    #: The adapter's own version: bump it when a change alters what it computes.
+    version: ClassVar[str] = "1"
+    #: The package whose solver code the backend runs (its version joins the run identity).
+    solver_library: ClassVar[str | None] = None
 
     def available(self) -> tuple[bool, str]:
         """(available, reason if not) on this machine."""
@@ -75,6 +103,12 @@ class Backend:
         ``ExplainUnsatisfiedProgramAttributes``. A refused program gives an
         ``unsupported`` record with the reason, not an attempt."""
         return None
+
+    def solver_version(self, settings: dict[str, Any]) -> str:
+        """What code this backend runs, e.g. ``"ipopt 1, drake 1.51.1"``: part of every
+        run's identity, so that a run made by other solver code is not reused."""
+        lib = self.solver_library
+        return f"{self.name} {self.version}" + (f", {lib} {package_version(lib)}" if lib else "")
 
     def settings(self, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
         """Defaults merged with ``overrides``; unknown names and bad values are errors."""

@@ -1,18 +1,16 @@
 """The study runner: every (experiment, configuration, ablation point, start) is one run.
 
-Runs are plain-dict tasks executed by an :class:`Executor` (serial, a process pool, or a
-cluster engine behind the same two-method interface) and written to a
-:class:`~runners.store.ResultStore` by the parent as each one ends, so a killed run
-loses only the runs in flight, and a re-run skips what is already stored (resume).
-Each worker builds its own problem and program (a ``MathematicalProgram`` does not
-pickle) and warms the compiled model once, so the first run's t_calc is not a JIT
-load.
+Runs are plain-dict tasks executed by an executor (:mod:`runners.executors`: worker
+processes under a watchdog, or in-process; :mod:`runners.dask_executor`: a Dask
+cluster) and written to a :class:`~runners.store.ResultStore` by the parent as each one
+ends, so a killed study loses only the runs in flight and a re-run skips what is
+already stored (resume). Every run is stored with the hash of its resolved inputs
+(:mod:`runners.identity`): a stored run whose inputs have changed since is never reused
+silently (:class:`InputsChanged`; ``rerun_changed`` re-runs it). A run another process
+stores meanwhile (two ``run`` commands on one store) is skipped, not repeated.
 """
 from __future__ import annotations
 
-import concurrent.futures as cf
-import logging
-import multiprocessing as mp
 import os
 import platform
 import subprocess
@@ -22,120 +20,134 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from importlib.metadata import version
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numba
 import numpy as np
 import scipy
 from tqdm import tqdm
 
-from formulations.model import TrajectoryModel, warm_up
+from formulations.model import TrajectoryModel
 from formulations.problem import Problem, problem_key
 from formulations.quality import ReferenceOptima, exp4_group, quality
 from runners.backend import load_plugins
+from runners.executors import (
+    DEFAULT_GRACE,
+    Executor,
+    InlineExecutor,
+    Progress,
+    Supervision,
+    WorkerPool,
+    hard_limit,
+)
+from runners.identity import Identity, changes, identity
 from runners.keys import ablation_hash
 from runners.plan import Study, Task, expand, task_key
 from runners.result import Status
 from runners.solve import solve_preset
 from runners.store import ResultStore
 
+#: The executors of :func:`make_executor`.
+EXECUTORS = ("process", "inline", "dask")
+
+
+class InputsChanged(ValueError):
+    """Stored runs of the slice were made with other inputs (names what changed)."""
+
 
 # ------------------------------------------------------------------------ executors
-class Executor(Protocol):
-    """Runs tasks, yielding results as they complete (any order)."""
-
-    workers: int
-
-    def map_unordered(self, fn: Callable[[Task], dict], tasks: Iterable[Task]) -> Iterator[dict]: ...
-    def close(self) -> None: ...
-
-
-class SerialExecutor:
-    """In-process, one run at a time (the default: faithful timings)."""
-
-    workers = 1
-
-    def __init__(self, warm_up_problem: Problem) -> None:
-        _warm_up(warm_up_problem)
-
-    def map_unordered(self, fn, tasks):
-        for t in tasks:
-            yield fn(t)
-
-    def close(self) -> None:
-        pass
-
-
-class ProcessExecutor:
-    """A local process pool (``spawn``: each worker imports and builds its own state)."""
-
-    def __init__(self, workers: int, warm_up_problem: Problem) -> None:
-        self.workers = workers
-        self._pool = cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
-                                            initializer=_warm_up,
-                                            initargs=(warm_up_problem,))
-
-    def map_unordered(self, fn, tasks):
-        futures = [self._pool.submit(fn, t) for t in tasks]
-        try:
-            for fut in cf.as_completed(futures):
-                yield fut.result()
-        finally:
-            for f in futures:
-                f.cancel()
-
-    def close(self) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=True)
-
-
-def make_executor(workers: int, warm_up_problem: Problem, kind: str = "process") -> Executor:
-    """Serial for one worker, a process pool otherwise.
-
-    A cluster engine plugs in here: any object with ``workers``, ``map_unordered`` and
-    ``close`` (e.g. a thin wrapper of ``dask.distributed.Client.map`` + ``as_completed``).
-    """
+def make_executor(workers: int, warm_up_problem: Problem, kind: str = "process", *,
+                  grace: float = DEFAULT_GRACE, plugins: Iterable[str] = (),
+                  scheduler: str | None = None) -> Executor:
+    """An executor by kind: ``process`` (worker processes under the watchdog; one worker
+    is the serial mode), ``inline`` (this process, no hard limit) or ``dask`` (a
+    ``LocalCluster`` of ``workers`` processes, or the cluster at ``scheduler``)."""
     if workers < 1:
         raise ValueError(f"--workers must be >= 1; got {workers}")
-    if workers == 1:
-        return SerialExecutor(warm_up_problem)
-    if kind != "process":
-        raise ValueError(f"unknown executor {kind!r}; valid: 'process'")
-    return ProcessExecutor(workers, warm_up_problem)
-
-
-def _warm_up(problem: Problem) -> None:
-    """Worker initialiser: quiet drake's logger, load the compiled model."""
-    logging.getLogger("drake").setLevel(logging.CRITICAL)
-    warm_up(problem)
+    sup = Supervision(lambda t: hard_limit(t, grace), timed_out_record, lost_record)
+    if kind == "inline":
+        return InlineExecutor(warm_up_problem, plugins)
+    if kind == "process":
+        return WorkerPool(workers, warm_up_problem, sup, plugins)
+    if kind == "dask":
+        # imported on demand: dask is an optional extra, and heavy to import
+        from runners.dask_executor import DaskExecutor
+        return DaskExecutor(workers, warm_up_problem, sup, plugins, scheduler=scheduler)
+    raise ValueError(f"unknown executor {kind!r}; valid: {list(EXECUTORS)}")
 
 
 # -------------------------------------------------------------------------- worker
-def run_task(task: Task) -> dict[str, Any]:
+def run_task(task: Task, progress: Callable | None = None) -> dict[str, Any]:
     """Execute one run in this process; always returns a record (never raises).
 
     The task holds the resolved problem and preset; nothing is read from files here,
     and the reference optima never reach the worker (the parent adds the gaps).
+    ``progress`` is told each new best design (see :func:`runners.solve.solve`).
     """
     t0 = time.perf_counter()
     problem, preset = task["problem"], task["preset"]
     load_plugins(task.get("plugins", ()))  # a spawned worker imports the study's plugins
     try:
         record = solve_preset(problem, preset, x0=np.asarray(task["x0"]),
-                              seed=task["seed"]).to_dict()
+                              seed=task["seed"], progress=progress).to_dict()
     except Exception as exc:  # a caller-side error (bad setting in an ablation): record it
-        record = dict(backend=preset.backend, preset=preset.name, success=False,
-                      status=Status.CRASHED.value, native_status="runner error",
-                      message=repr(exc), x0=task["x0"], x=task["x0"], t_calc=float("nan"),
-                      nfval=0, ngrad=0, t_f=task["x0"][6], objective=float("nan"),
-                      max_violation=float("nan"))
-    group = None
-    if task.get("group_from_start"):  # Exp 4: Table 3's group, stored with the run
-        start_c = float(TrajectoryModel(problem).evaluate(np.asarray(task["x0"])).c_max.max())
-        group = exp4_group(start_c, np.asarray(task["x0"]), np.asarray(record["x"]),
-                           tol=problem.model.feasibility_tol)
-    record.update(group=group, workers=task["workers"], pid=os.getpid(),
-                  task_time=time.perf_counter() - t0)
+        record = _failed(task, Status.CRASHED, "runner error", repr(exc), x=task["x0"])
+    record.update(group=_exp4_group(task, record["x"]), workers=task["workers"],
+                  pid=os.getpid(), task_time=time.perf_counter() - t0)
     return dict(key=task_key(task), task=task, record=record)
+
+
+def _failed(task: Task, status: Status, native: str, message: str, x: Any = None,
+            **fields: Any) -> dict[str, Any]:
+    """The record of a run that produced no solver result."""
+    preset = task["preset"]
+    rec = dict(backend=preset.backend, preset=preset.name, success=False, status=status.value,
+               native_status=native, message=message, x0=task["x0"], x=x,
+               t_calc=float("nan"), nfval=0, ngrad=0, seed=task["seed"],
+               t_f=float(x[6]) if x is not None else float("nan"),
+               objective=float("nan"), max_violation=float("nan"))
+    rec.update(fields)
+    return rec
+
+
+def _exp4_group(task: Task, x: Any) -> str | None:
+    """Exp 4: Table 3's group of the run, from its start and its returned design."""
+    if not task.get("group_from_start") or x is None:
+        return None
+    model = TrajectoryModel(task["problem"])
+    start_c = float(model.evaluate(np.asarray(task["x0"])).c_max.max())
+    return exp4_group(start_c, np.asarray(task["x0"]), np.asarray(x),
+                      tol=task["problem"].model.feasibility_tol)
+
+
+def timed_out_record(task: Task, best: Progress | None, elapsed: float) -> dict[str, Any]:
+    """A run killed by the hard time limit: ``time_limit``, with the best design it
+    reported (judged here, as any returned design) or none."""
+    message = (f"killed by the hard time limit after {elapsed:.1f} s (the preset's max_time "
+               "plus grace): the solver did not stop by itself")
+    if best is None:
+        rec = _failed(task, Status.TIME_LIMIT, "killed", message + "; no design reported",
+                      t_calc=elapsed)
+    else:
+        model = TrajectoryModel(task["problem"])
+        ev = model.evaluate(best.x)
+        c_max = ev.c_max[0]
+        rec = _failed(task, Status.TIME_LIMIT, "killed", message + "; x is the best design "
+                      "it reported (nfval counted up to that report)", x=best.x.tolist(),
+                      t_calc=elapsed, nfval=best.nfval, objective=float(ev.objective[0]),
+                      max_violation=max(float(c_max.max()), 0.0),
+                      success=bool(model.feasible(best.x, ev.c_max)[0]),
+                      constraints=dict(zip(model.constraint_names, map(float, c_max))))
+    rec.update(group=_exp4_group(task, rec["x"]), workers=task["workers"], pid=None,
+               task_time=elapsed)
+    return dict(key=task_key(task), task=task, record=rec)
+
+
+def lost_record(task: Task, reason: str) -> dict[str, Any]:
+    """A run whose worker process died under it (every attempt)."""
+    rec = _failed(task, Status.CRASHED, "worker lost", reason)
+    rec.update(group=None, workers=task["workers"], pid=None, task_time=float("nan"))
+    return dict(key=task_key(task), task=task, record=rec)
 
 
 def with_quality(record: dict[str, Any], problem: Problem,
@@ -178,62 +190,155 @@ class RunSummary:
     skipped: int
     successes: int
     wall_time: float
+    #: Stored runs re-run because their inputs had changed (``rerun_changed``).
+    rerun: int = 0
+    #: Runs another process stored first (ours discarded, not duplicated).
+    raced: int = 0
+    #: Runs killed by the hard time limit.
+    killed: int = 0
+    #: Worker processes used.
+    workers: int = 1
+
+
+def slice_keys(study: Study, store: ResultStore, **sl: Any) -> list[str]:
+    """Keys of the stored runs of a slice (what ``--fresh`` deletes)."""
+    have = store.keys()
+    return [k for tasks in expand(study, store, **sl).values() for t in tasks
+            if (k := task_key(t)) in have]
+
+
+def check_inputs(study: Study, store: ResultStore, plan: dict[str, list[Task]], *,
+                 rerun_changed: bool, stamp: bool) -> tuple[dict[str, Identity], set[str]]:
+    """Identities of the plan's tasks and the stored keys to re-run.
+
+    Raises
+    ------
+    InputsChanged
+        Stored runs were made with other inputs and ``rerun_changed`` is false.
+    """
+    tasks = [t for ts in plan.values() for t in ts]
+    ids = {task_key(t): identity(t) for t in tasks}
+    ch = changes(store, tasks, ids)
+    if ch.unrecorded and stamp:
+        store.stamp({k: (ids[k].input_hash, ids[k].config_hash, ids[k].inputs)
+                     for k in ch.unrecorded})
+        ch.unrecorded = []
+    if ch and not rerun_changed:
+        raise InputsChanged(
+            f"{store.path}: {ch.summary()} -- fix: --rerun-changed re-runs them (the other "
+            "runs are kept), or --results DIR starts a new store"
+            + ("; --stamp-inputs records today's inputs on runs stored without any"
+               if ch.unrecorded else ""))
+    return ids, set(ch.changed) | set(ch.unrecorded)
 
 
 def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None = None,
               configurations: list[str] | None = None, starts: int | None = None,
-              workers: int = 1, fresh: bool = False, progress: bool = True,
-              executor: Executor | None = None,
+              workers: int = 1, fresh: bool = False, rerun_changed: bool = False,
+              stamp: bool = False, progress: bool = True, executor: Executor | str = "process",
+              grace: float = DEFAULT_GRACE, scheduler: str | None = None,
               optima: ReferenceOptima | None = None) -> RunSummary:
-    """Run (or resume) a study slice; rows already in ``store`` are skipped.
+    """Run (or resume) a study slice; runs already in ``store`` with the same inputs are
+    skipped.
 
-    ``optima`` are the reference optima the records' gaps are computed against (here,
-    in the parent, after each run); without them the gaps are NaN and the report can
-    fill them in later from the logged objectives.
+    Parameters
+    ----------
+    fresh : bool
+        Delete the slice's stored runs first (only the slice's).
+    rerun_changed : bool
+        Re-run the stored runs whose inputs changed (the new row replaces the old one
+        when it is made), instead of raising :class:`InputsChanged`.
+    stamp : bool
+        Record today's inputs on runs stored without any (an older store), trusting
+        that they were made with them.
+    executor : str or Executor
+        ``process``, ``inline`` or ``dask`` (see :func:`make_executor`), or an executor.
+    grace : float
+        Seconds a run may overrun its preset's ``max_time`` before it is killed.
+    optima : ReferenceOptima, optional
+        The reference optima the gaps are computed against (here, in the parent, after
+        each run); without them the gaps are NaN and the report fills them in later.
     """
     t0 = time.perf_counter()
-    # Validate the slice before anything is written or started.
-    expand(study, None, experiments=experiments, configurations=configurations, starts=starts)
+    sl = dict(experiments=experiments, configurations=configurations, starts=starts)
+    expand(study, None, **sl)  # validate the slice before anything is written or started
     if fresh:
-        store.delete(list(store.keys()))
-    ex = executor or make_executor(workers, warm_up_problem=study.problem(
-        study.experiments[0].scenario))
+        store.delete(slice_keys(study, store, **sl))
+    plan = expand(study, store, **sl)
+    ids, rerun = check_inputs(study, store, plan, rerun_changed=rerun_changed, stamp=stamp)
+    have = store.keys()
+    n_todo = sum(task_key(t) not in have or task_key(t) in rerun
+                 for ts in plan.values() for t in ts)
+    if not n_todo and isinstance(executor, str):  # nothing to run: start no workers
+        n_stored = sum(len(ts) for ts in plan.values())
+        return RunSummary(0, n_stored, 0, time.perf_counter() - t0, workers=0)
+    if isinstance(executor, str):
+        n = max(1, min(workers, n_todo))  # no idle workers to spawn
+        ex = make_executor(n, study.problem(study.experiments[0].scenario), executor,
+                           grace=grace, plugins=study.plugins, scheduler=scheduler)
+    else:
+        ex = executor
     store.record_environment(environment(study, ex.workers))
-    done = skipped = succ = 0
+    s = RunSummary(0, 0, 0, 0.0, workers=ex.workers)
+    bar = tqdm(total=sum(len(v) for v in plan.values()), disable=not progress,
+               unit="run", dynamic_ncols=True)
     try:
-        plan = expand(study, store, experiments=experiments, configurations=configurations,
-                      starts=starts, workers=ex.workers)
-        bar = tqdm(total=sum(len(v) for v in plan.values()), disable=not progress,
-                   unit="run", dynamic_ncols=True)
         for exp in study.experiments:
             if exp.name not in plan:
                 continue
             tasks = plan[exp.name]
-            if exp.starts_from is not None:  # depends on runs just made
-                tasks = expand(study, store, experiments=[exp.name],
-                               configurations=configurations, starts=starts,
-                               workers=ex.workers)[exp.name]
+            if exp.starts_from is not None:  # its starts are runs just made
+                sub = expand(study, store, **{**sl, "experiments": [exp.name]})
+                more_ids, more = check_inputs(study, store, sub, rerun_changed=rerun_changed,
+                                              stamp=stamp)
+                ids.update(more_ids)
+                rerun |= more
+                tasks = sub[exp.name]
                 bar.total = bar.total - len(plan[exp.name]) + len(tasks)
                 if not tasks:
                     bar.write(f"{exp.name}: no successful {exp.starts_from[1]} designs of "
                               f"{exp.starts_from[0]} in the store yet; run it first")
-            have = store.keys()
-            todo = [t for t in tasks if task_key(t) not in have]
-            skipped += len(tasks) - len(todo)
-            bar.update(len(tasks) - len(todo))
-            for out in ex.map_unordered(run_task, todo):
-                t = out["task"]
-                rec = with_quality(out["record"], t["problem"], optima)
-                store.put(out["key"], rec, meta=dict(
-                    study=t["study"], experiment=t["experiment"],
-                    configuration=t["configuration"], start_index=t["start_index"],
-                    settings_hash=ablation_hash(t["ablation"]), scenario=t["scenario"],
-                    ablation_label=t["ablation_label"]))
-                done += 1
-                succ += bool(rec.get("success"))
-                bar.set_postfix_str(f"{exp.name} successes {succ}/{done}")
+            for out in ex.map_unordered(run_task, _pending(tasks, store, rerun, s, bar, ex.workers)):
+                _store(out, store, ids, rerun, optima, s)
+                bar.set_postfix_str(f"{exp.name} successes {s.successes}/{s.done}")
                 bar.update(1)
-        bar.close()
     finally:
+        bar.close()
         ex.close()
-    return RunSummary(done, skipped, succ, time.perf_counter() - t0)
+    s.wall_time = time.perf_counter() - t0
+    return s
+
+
+def _pending(tasks: list[Task], store: ResultStore, rerun: set[str], s: RunSummary,
+             bar: Any, workers: int) -> Iterator[Task]:
+    """The tasks still to run, decided as each is handed out: a run stored meanwhile by
+    another process is skipped, not repeated."""
+    for t in tasks:
+        key = task_key(t)
+        if key in rerun or not store.has(key):
+            t["workers"] = workers  # recorded with the run: how contended its timing was
+            yield t
+        else:
+            s.skipped += 1
+            bar.update(1)
+
+
+def _store(out: dict[str, Any], store: ResultStore, ids: dict[str, Identity], rerun: set[str],
+           optima: ReferenceOptima | None, s: RunSummary) -> None:
+    t, key = out["task"], out["key"]
+    rec = with_quality(out["record"], t["problem"], optima)
+    ident = ids[key]
+    meta = dict(study=t["study"], experiment=t["experiment"], configuration=t["configuration"],
+                start_index=t["start_index"], ablation_hash=ablation_hash(t["ablation"]),
+                scenario=t["scenario"], ablation_label=t["ablation_label"],
+                input_hash=ident.input_hash, config_hash=ident.config_hash)
+    try:
+        store.put(key, rec, meta=meta, inputs=ident.inputs, replace=key in rerun)
+    except KeyError:  # another `run` on this store finished it first: keep its row
+        s.raced += 1
+        return
+    s.rerun += key in rerun
+    rerun.discard(key)
+    s.done += 1
+    s.successes += bool(rec.get("success"))
+    s.killed += rec.get("native_status") == "killed"

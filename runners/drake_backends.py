@@ -37,6 +37,7 @@ def _remaining(deadline: float | None) -> float | None:
 
 
 class _DrakeBackend(Backend):
+    solver_library = "drake"
     solver_class: Any = None
     #: The solver's own name of its wall-clock limit, set from the solve's deadline.
     time_option: str = ""
@@ -124,7 +125,7 @@ class Ipopt(_DrakeBackend):
         "constr_viol_tol": Param(1e-4, "absolute constraint violation"),
         "compl_inf_tol": Param(1e-4, "absolute complementarity"),
         "acceptable_tol": Param(1e-6, "'acceptable' scaled NLP error"),
-        "max_iter": Param(3000, "iteration limit", int),
+        "max_iter": Param(3000, "iteration limit", int, low=1),
         "mu_strategy": Param("monotone", "barrier update", str, ("monotone", "adaptive")),
         "acceptable_iter": Param(15, "stop after this many consecutive 'acceptable' "
                                      "iterates (0 disables the acceptable test)", int),
@@ -167,8 +168,8 @@ class Snopt(_DrakeBackend):
     parameters = {
         "major_optimality_tolerance": Param(1e-6, "SNOPT Major optimality tolerance"),
         "major_feasibility_tolerance": Param(1e-6, "SNOPT Major feasibility tolerance"),
-        "major_iterations_limit": Param(1000, "SNOPT Major iterations limit", int),
-        "iterations_limit": Param(100000, "SNOPT (minor) Iterations limit", int),
+        "major_iterations_limit": Param(1000, "SNOPT Major iterations limit", int, low=1),
+        "iterations_limit": Param(100000, "SNOPT (minor) Iterations limit", int, low=1),
     }
     # Whitelist: our names -> SNOPT's own option names.
     _NATIVE = {"major_optimality_tolerance": "Major optimality tolerance",
@@ -189,7 +190,7 @@ class _Nlopt(_DrakeBackend):
     time_option = NloptSolver.MaxTimeName()
     algorithm: str = ""
     parameters = {
-        "max_eval": Param(3000, "NLopt maxeval (objective evaluations)", int),
+        "max_eval": Param(3000, "NLopt maxeval (objective evaluations)", int, low=1),
         "constraint_tol": Param(1e-3, "NLopt constraint tolerance"),
         "xtol_abs": Param(1e-6, "NLopt absolute step tolerance on x"),
         # Drake sets xtol_rel = 1e-6 unless told otherwise; declared so it can be changed.

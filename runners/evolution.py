@@ -16,9 +16,10 @@ from runners.de import DEOptions, differential_evolution
 from runners.result import StageRecord, Status
 
 DE_PARAMS = {  # shared by every DE-based backend
-    "weight": Param(1.5, "differential weight G"),
-    "crossover": Param(0.3, "crossover probability CR"),
-    "population": Param(70, "population size H", int),
+    "weight": Param(1.5, "differential weight G", high=2.0),
+    "crossover": Param(0.3, "crossover probability CR", high=1.0),
+    # DE/rand/1 draws three distinct partners besides the target
+    "population": Param(70, "population size H", int, low=4),
 }
 
 
@@ -45,7 +46,7 @@ class PureDE(Backend):
     stochastic = True
     parameters = {
         **DE_PARAMS,
-        "max_generations": Param(100, "generation limit", int),
+        "max_generations": Param(100, "generation limit", int, low=1),
         "f_tol": Param(1e-3, "stop when |F_best - F_worst| <= f_tol (both feasible)"),
         "x_tol": Param(1e-3, "stop when ||Xi_best - Xi_worst||_2 <= x_tol"),
     }
@@ -87,6 +88,10 @@ class Hybrid(Backend):
             raise ValueError("hybrid: setting local cannot be the hybrid itself")
         out["local_settings"] = local.settings(out["local_settings"])
         return out
+
+    def solver_version(self, settings: dict[str, Any]) -> str:
+        local = get_backend(settings["local"])
+        return f"{super().solver_version(settings)}; local {local.solver_version(settings['local_settings'])}"
 
     def run(self, pp, x0, settings, *, seed, budget) -> Outcome:
         local = get_backend(settings["local"])

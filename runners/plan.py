@@ -147,7 +147,8 @@ def expand(study: Study, store: ResultStore | None = None, *,
                         experiment=exp.name, scenario=exp.scenario, configuration=conf,
                         ablation=point, ablation_label=ablation_label(point),
                         start_index=idx, x0=[float(v) for v in x0],
-                        seed=solver_seed(study.lhs_seed, exp.name, idx), workers=workers,
+                        seed=solver_seed(study.lhs_seed, exp.name, idx),
+                        lhs_seed=study.lhs_seed, workers=workers,
                         group_from_start=exp.starts_from is not None))
         out[exp.name] = tasks
     return out

@@ -49,7 +49,8 @@ def coarse_model(pp: PlanningProgram, nodes: int) -> TrajectoryModel | None:
 def polish(pp: PlanningProgram, x: np.ndarray, ftol: float, maxiter: int) -> Any:
     """SLSQP on the full model through the program's evaluator, from ``x``."""
     ev = pp.evaluator
-    scale = abs(float(ev.at(x).objective[0])) or 1.0
+    # with its gradient: SLSQP's first request (value and gradient at x) is then a cache hit
+    scale = abs(float(ev.at(x, grad=True).objective[0])) or 1.0
 
     def fun(z):
         e = ev.at(z, grad=True)
@@ -66,14 +67,15 @@ class RealTime(Backend):
     """Coarse DE for the basin (skipped from a feasible start), then an SLSQP polish."""
 
     name = "realtime"
+    solver_library = "scipy"
     description = "real-time planner: coarse-grid DE for the basin, then SLSQP on the full model"
     stochastic = True
     parameters = {
-        "coarse_nodes": Param(8, "nodes of the global stage's model", int),
+        "coarse_nodes": Param(8, "nodes of the global stage's model", int, low=8),
         **DE_PARAMS,
-        "generations": Param(40, "DE generation limit", int),
+        "generations": Param(40, "DE generation limit", int, low=1),
         "ftol": Param(1e-6, "SLSQP ftol on the scaled objective"),
-        "maxiter": Param(60, "SLSQP iteration limit", int),
+        "maxiter": Param(60, "SLSQP iteration limit", int, low=1),
     }
 
     def run(self, pp: PlanningProgram, x0: np.ndarray, settings: dict[str, Any], *,

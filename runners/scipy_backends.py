@@ -45,10 +45,11 @@ def _hint(res: Any) -> str:
 @register
 class ScipySLSQP(Backend):
     name = "scipy-slsqp"
+    solver_library = "scipy"
     description = "scipy.optimize.minimize(method='SLSQP'), exact gradients"
     parameters = {
         "ftol": Param(1e-6, "SLSQP ftol: precision goal for the objective"),
-        "maxiter": Param(1000, "iteration limit", int),
+        "maxiter": Param(1000, "iteration limit", int, low=1),
     }
 
     def run(self, pp, x0, settings, *, seed, budget) -> Outcome:
@@ -65,11 +66,12 @@ class ScipySLSQP(Backend):
 @register
 class ScipyTrustConstr(Backend):
     name = "scipy-trust-constr"
+    solver_library = "scipy"
     description = "scipy.optimize.minimize(method='trust-constr'), exact gradients, BFGS Hessian"
     parameters = {
         "gtol": Param(1e-3, "tolerance on the Lagrangian gradient"),
         "xtol": Param(1e-3, "tolerance on the trust-region radius"),
-        "maxiter": Param(1000, "iteration limit", int),
+        "maxiter": Param(1000, "iteration limit", int, low=1),
     }
 
     def run(self, pp, x0, settings, *, seed, budget) -> Outcome:

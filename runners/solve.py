@@ -14,7 +14,7 @@ import os
 import sys
 import time
 import traceback
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -72,7 +72,8 @@ def solve(target: Problem | ModelLike | PlanningProgram, backend: str, *,
           x0: np.ndarray | None = None, seed: int | None = None,
           settings: dict[str, Any] | None = None, preset: str | None = None,
           max_evaluations: int | None = None, max_time: float | None = None,
-          silence: bool = True, trace: bool = True) -> SolveResult:
+          silence: bool = True, trace: bool = True,
+          progress: Callable[[np.ndarray, float, bool, int], None] | None = None) -> SolveResult:
     """Solve one planning problem with one backend.
 
     Parameters
@@ -98,6 +99,9 @@ def solve(target: Problem | ModelLike | PlanningProgram, backend: str, *,
     trace : bool
         Record the anytime trace (best feasible objective at each improvement, with
         nFval and elapsed time) in ``SolveResult.trace``.
+    progress : callable, optional
+        Told ``(x, objective, feasible, nfval)`` each time the best design changes (the
+        batch runner's watchdog keeps it, for a run it has to kill).
 
     Returns
     -------
@@ -118,6 +122,7 @@ def solve(target: Problem | ModelLike | PlanningProgram, backend: str, *,
     budget = Budget.within(max_evaluations, max_time, start=t0)
     ev = pp.evaluator
     ev.reset(budget, Trace(t0) if trace else None)
+    ev.on_best = progress
     refused = be.unsupported(pp) if ok else None
     if not ok:
         out = Outcome(x0, "unavailable", Status.CRASHED, message=why)
@@ -213,8 +218,8 @@ def _judge(s: _Solve) -> SolveResult:
     if not np.isfinite(final.objective[0]) or not np.all(np.isfinite(final.c_max[0])):
         feasible, hint = False, Status.NUMERICAL_ERROR
     status = hint
-    if hint == Status.SOLVED and not feasible:
-        status = Status.INFEASIBLE
+    if hint in (Status.SOLVED, Status.FEASIBLE_NOT_OPTIMAL) and not feasible:
+        status = Status.INFEASIBLE  # "feasible, not optimal" must not name an infeasible design
     elif hint == Status.INFEASIBLE and feasible:
         status = Status.FEASIBLE_NOT_OPTIMAL
     return _record(s, x, (final, feasible), status, message)

@@ -29,19 +29,24 @@ Why SQLite
 Caveats: WAL mode needs a local file system (not NFS/SMB); the ``-wal`` and
 ``-shm`` side files next to the database belong to it while it is open.
 
-Schema (``PRAGMA user_version = 1``)
+Schema (``PRAGMA user_version = 2``)
 ------------------------------------
 ``runs(key TEXT PRIMARY KEY, seq INTEGER UNIQUE, created REAL, study TEXT,
-experiment TEXT, configuration TEXT, start_index INTEGER, settings_hash TEXT,
-meta TEXT, record TEXT)``
+experiment TEXT, configuration TEXT, start_index INTEGER, ablation_hash TEXT,
+input_hash TEXT, config_hash TEXT, meta TEXT, record TEXT)``
     One row per run; ``meta`` and ``record`` hold JSON text (declared
     ``TEXT``, not ``JSON``, because SQLite would give a ``JSON`` column
     numeric affinity and turn the JSON text ``"8"`` into the integer 8).
     ``seq`` is the insertion order, ``created`` a Unix timestamp.
     ``meta`` holds the full flat meta dict; its keys that match the
     indexed columns (``study``, ``experiment``, ``configuration``,
-    ``start_index``, ``settings_hash``) are also copied into those columns
-    for querying.
+    ``start_index``, ``ablation_hash``, ``input_hash``, ``config_hash``) are
+    also copied into those columns for querying.  ``input_hash`` is the run's
+    identity (every resolved input, see :mod:`runners.identity`), ``config_hash``
+    the key of its inputs document in ``inputs``.
+``inputs(hash TEXT PRIMARY KEY, doc TEXT)``
+    Each distinct inputs document once (problem, preset, versions), so that a
+    changed input can be named, not only detected.
 ``environment(key TEXT PRIMARY KEY, value TEXT)``
     The environment (machine, versions, ...) of the first
     :meth:`ResultStore.record_environment` call, one row per item.
@@ -49,15 +54,24 @@ meta TEXT, record TEXT)``
     Every *distinct* environment recorded, in order (the first one
     included), so that a run resumed on another machine stays visible.
 
+Version 1 stores (``settings_hash``, no identity) are migrated in place when opened
+for writing; a store opened read-only (``readonly=True``: ``status``, ``report``,
+``export``) is never written, not even its journal mode.  A file that is not a results
+store (damaged, truncated, another database) raises :class:`StoreError` and is left
+untouched. A read-only store with no writer reads the main file as immutable, so it
+leaves no side files either (and works in a read-only folder).
+
 Records and meta are strict JSON written by :mod:`runners.codec` (non-finite floats as
 the strings "nan", "inf", "-inf"); the store imports no other project module.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sqlite3
+import tempfile
 import time
 import warnings
 from collections.abc import Iterable, Mapping
@@ -68,12 +82,13 @@ import pandas as pd
 
 from runners.codec import dumps, flatten, loads, to_jsonable
 
-__all__ = ["ResultStore"]
+__all__ = ["ResultStore", "StoreError"]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 #: Meta keys that get their own (indexed) column in ``runs``.
-INDEXED_META = ("study", "experiment", "configuration", "start_index", "settings_hash")
+INDEXED_META = ("study", "experiment", "configuration", "start_index", "ablation_hash",
+                "input_hash", "config_hash")
 
 _SCHEMA = f"""
 CREATE TABLE IF NOT EXISTS runs (
@@ -84,7 +99,9 @@ CREATE TABLE IF NOT EXISTS runs (
     experiment    TEXT,
     configuration TEXT,
     start_index   INTEGER,
-    settings_hash TEXT,
+    ablation_hash TEXT,
+    input_hash    TEXT,
+    config_hash   TEXT,
     meta          TEXT NOT NULL,  -- JSON
     record        TEXT NOT NULL   -- JSON
 );
@@ -92,7 +109,11 @@ CREATE INDEX IF NOT EXISTS runs_study         ON runs(study);
 CREATE INDEX IF NOT EXISTS runs_experiment    ON runs(experiment);
 CREATE INDEX IF NOT EXISTS runs_configuration ON runs(configuration);
 CREATE INDEX IF NOT EXISTS runs_start_index   ON runs(start_index);
-CREATE INDEX IF NOT EXISTS runs_settings_hash ON runs(settings_hash);
+CREATE INDEX IF NOT EXISTS runs_ablation_hash ON runs(ablation_hash);
+CREATE TABLE IF NOT EXISTS inputs (
+    hash TEXT PRIMARY KEY,
+    doc  TEXT NOT NULL  -- JSON
+);
 CREATE TABLE IF NOT EXISTS environment (
     key   TEXT PRIMARY KEY,
     value TEXT NOT NULL  -- JSON
@@ -104,6 +125,29 @@ CREATE TABLE IF NOT EXISTS environment_history (
 );
 PRAGMA user_version = {SCHEMA_VERSION};
 """
+
+#: Version 1 -> 2: the ablation point's hash gets its name; run identity columns.
+_MIGRATE_1_2 = f"""
+ALTER TABLE runs RENAME COLUMN settings_hash TO ablation_hash;
+ALTER TABLE runs ADD COLUMN input_hash TEXT;
+ALTER TABLE runs ADD COLUMN config_hash TEXT;
+DROP INDEX IF EXISTS runs_settings_hash;
+CREATE INDEX IF NOT EXISTS runs_ablation_hash ON runs(ablation_hash);
+UPDATE runs SET meta = json_remove(json_set(meta, '$.ablation_hash',
+    json_extract(meta, '$.settings_hash')), '$.settings_hash')
+    WHERE json_type(meta, '$.settings_hash') IS NOT NULL;
+CREATE TABLE IF NOT EXISTS inputs (
+    hash TEXT PRIMARY KEY,
+    doc  TEXT NOT NULL
+);
+PRAGMA user_version = {SCHEMA_VERSION};
+"""
+
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+class StoreError(ValueError):
+    """A results file that cannot be used (damaged, not a store, newer schema)."""
 
 
 class ResultStore:
@@ -141,23 +185,90 @@ class ResultStore:
     ...                   meta={"experiment": "exp1", "start_index": 3})
     """
 
-    def __init__(self, path: str | Path, *, timeout: float = 60.0, synchronous: str = "NORMAL") -> None:
+    def __init__(self, path: str | Path, *, timeout: float = 60.0, synchronous: str = "NORMAL",
+                 readonly: bool = False) -> None:
         self.path = Path(path)
         self.timeout = float(timeout)
         self.synchronous = str(synchronous).upper()
+        self.readonly = bool(readonly)
         if self.synchronous not in {"FULL", "NORMAL", "OFF", "EXTRA"}:
             raise ValueError(f"invalid synchronous mode {synchronous!r}")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._check_file()
+        if not self.readonly:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            if not self.path.exists():
+                self._create()
         self._conn: sqlite3.Connection | None = None
         self._pid = os.getpid()
         self._closed = False
         self._conn = self._connect()
 
     # -- connection handling -------------------------------------------------
+    def _check_file(self) -> None:
+        """Refuse, before SQLite touches it, a file that is not a store (an empty file
+        would otherwise be silently turned into a new, empty store)."""
+        if not self.path.exists():
+            if self.readonly:
+                raise StoreError(f"{self.path}: no such results store")
+            return
+        with open(self.path, "rb") as fh:
+            head = fh.read(len(_SQLITE_MAGIC))
+        if head != _SQLITE_MAGIC:
+            what = "an empty file" if not head else "not an SQLite database"
+            raise StoreError(f"{self.path}: not a results store ({what}) -- fix: move the file "
+                             "away, or give another --results folder")
+
+    def _create(self) -> None:
+        """Make the store whole under a temporary name, then link it into place: another
+        process never sees a half-made file (so an empty file can be called damaged),
+        and of two processes creating it at once, the first link wins."""
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", dir=self.path.parent)
+        os.close(fd)
+        os.unlink(tmp)  # SQLite makes its own file
+        try:
+            conn = sqlite3.connect(tmp, isolation_level=None)
+            try:
+                conn.execute("PRAGMA journal_mode = WAL")
+                conn.executescript(_SCHEMA)
+            finally:
+                conn.close()
+            with contextlib.suppress(FileExistsError):
+                os.link(tmp, self.path)
+        finally:
+            for suffix in ("", "-wal", "-shm"):
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(tmp + suffix)
+
     def _connect(self) -> sqlite3.Connection:
-        conn = sqlite3.connect(self.path, timeout=self.timeout, isolation_level=None)
+        try:
+            return self._open()
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"{self.path}: damaged or unreadable results store ({exc}) -- fix: "
+                             "restore it from a copy, or move it away and re-run") from None
+
+    def _open(self) -> sqlite3.Connection:
+        if self.readonly:
+            conn = _readonly_connection(self.path, self.timeout)
+        else:
+            conn = sqlite3.connect(self.path, timeout=self.timeout, isolation_level=None)
         try:
             conn.execute(f"PRAGMA busy_timeout = {int(self.timeout * 1000)}")
+            # tables first: a store being created by another process commits its tables
+            # and its version together, so this order never sees tables without a version
+            tables = {n for (n,) in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+            version = conn.execute("PRAGMA user_version").fetchone()[0]
+            if version == 0 and tables:
+                raise StoreError(f"{self.path}: an SQLite database but not a results store "
+                                 f"(tables {sorted(tables)}) -- fix: give another --results folder")
+            if version > SCHEMA_VERSION:
+                raise StoreError(f"{self.path}: schema version {version} is newer than this "
+                                 f"idto-study reads ({SCHEMA_VERSION}) -- fix: upgrade idto-study")
+            if conn.execute("PRAGMA quick_check(1)").fetchone()[0] != "ok":
+                raise sqlite3.DatabaseError("integrity check failed")
+            if self.readonly:
+                if version == 0:
+                    raise StoreError(f"{self.path}: an empty database, not a results store")
+                return conn
             mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
             if str(mode).lower() != "wal":
                 warnings.warn(
@@ -167,15 +278,11 @@ class ResultStore:
                     stacklevel=3,
                 )
             conn.execute(f"PRAGMA synchronous = {self.synchronous}")
-            version = conn.execute("PRAGMA user_version").fetchone()[0]
-            if version > SCHEMA_VERSION:
-                raise RuntimeError(
-                    f"{self.path}: schema version {version} is newer than supported ({SCHEMA_VERSION})"
-                )
             if version < SCHEMA_VERSION:
+                script = _SCHEMA if version == 0 else _MIGRATE_1_2
                 conn.execute("BEGIN IMMEDIATE")
                 try:
-                    for statement in _SCHEMA.split(";"):
+                    for statement in script.split(";"):
                         if statement.strip():
                             conn.execute(statement)
                     conn.execute("COMMIT")
@@ -225,10 +332,12 @@ class ResultStore:
         self.close()
 
     def __getstate__(self) -> dict[str, Any]:
-        return {"path": self.path, "timeout": self.timeout, "synchronous": self.synchronous}
+        return {"path": self.path, "timeout": self.timeout, "synchronous": self.synchronous,
+                "readonly": self.readonly}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(state["path"], timeout=state["timeout"], synchronous=state["synchronous"])
+        self.__init__(state["path"], timeout=state["timeout"], synchronous=state["synchronous"],
+                      readonly=state.get("readonly", False))
 
     def __repr__(self) -> str:
         return f"ResultStore({str(self.path)!r})"
@@ -327,6 +436,7 @@ class ResultStore:
         *,
         meta: Mapping[str, Any] | None = None,
         replace: bool = False,
+        inputs: Mapping[str, Any] | None = None,
     ) -> None:
         """Store one run atomically (one transaction).
 
@@ -339,11 +449,14 @@ class ResultStore:
         meta : Mapping[str, Any], optional
             Flat dict of scalar indexing fields.  Stored as JSON in the
             ``meta`` column; the keys ``study``, ``experiment``,
-            ``configuration``, ``start_index`` and ``settings_hash`` are
-            also written to their own indexed columns.
+            ``configuration``, ``start_index``, ``ablation_hash``, ``input_hash``
+            and ``config_hash`` are also written to their own indexed columns.
         replace : bool, optional
             Overwrite an existing row with the same key.  The replacement
             gets a new ``seq`` (it moves to the end of the insertion order).
+        inputs : Mapping[str, Any], optional
+            The run's inputs document, stored once under ``meta["config_hash"]``
+            in the same transaction (see :meth:`inputs`).
 
         Raises
         ------
@@ -363,6 +476,11 @@ class ResultStore:
         meta_json = json.dumps(meta_data, allow_nan=False)
         columns = [meta_data.get(name) for name in INDEXED_META]
         statements = []
+        if inputs is not None:
+            if not meta_data.get("config_hash"):
+                raise TypeError("put: inputs need meta['config_hash'] to be stored under")
+            statements.append(("INSERT OR IGNORE INTO inputs(hash, doc) VALUES (?, ?)",
+                               (meta_data["config_hash"], dumps(dict(inputs), canonical=True))))
         if replace:
             statements.append(("DELETE FROM runs WHERE key = ?", (key,)))
         statements.append(
@@ -409,7 +527,7 @@ class ResultStore:
 
     @staticmethod
     def _merge(key: str, meta_json: str, record_json: str) -> dict[str, Any]:
-        merged = loads(meta_json)
+        merged = _meta(meta_json)
         merged.update(loads(record_json))
         merged["key"] = key
         return merged
@@ -440,7 +558,7 @@ class ResultStore:
         flat = []
         for key, meta_json, record_json in rows:
             row: dict[str, Any] = {"key": key}
-            row.update(loads(meta_json))
+            row.update(_meta(meta_json))
             row.update(flatten(loads(record_json)))
             row["key"] = key
             flat.append(row)
@@ -467,3 +585,63 @@ class ResultStore:
             return 0
         cursors = self._write(("DELETE FROM runs WHERE key = ?", (k,)) for k in key_list)
         return sum(max(c.rowcount, 0) for c in cursors)
+
+    # -- identity ------------------------------------------------------------
+    def identities(self) -> dict[str, tuple[str | None, str | None]]:
+        """``key -> (input_hash, config_hash)`` of every stored run (None: not recorded,
+        a run stored before idto-study recorded run identity)."""
+        if self._version() < 2:
+            return {k: (None, None) for k in self.keys()}
+        rows = self._db.execute("SELECT key, input_hash, config_hash FROM runs")
+        return {k: (h, c) for k, h, c in rows}
+
+    def inputs(self, config_hash: str) -> dict[str, Any] | None:
+        """The inputs document stored under ``config_hash`` (None if unknown)."""
+        if self._version() < 2:
+            return None
+        row = self._db.execute("SELECT doc FROM inputs WHERE hash = ?", (config_hash,)).fetchone()
+        return loads(row[0]) if row else None
+
+    def stamp(self, identities: Mapping[str, tuple[str, str, Mapping[str, Any]]]) -> int:
+        """Record ``key -> (input_hash, config_hash, inputs)`` on runs stored *without* an
+        identity (one transaction); runs that have one are never re-stamped.
+
+        Returns
+        -------
+        int
+            Number of runs stamped.
+        """
+        statements: list[tuple[str, tuple]] = []
+        for key, (ih, ch, doc) in identities.items():
+            statements.append(("INSERT OR IGNORE INTO inputs(hash, doc) VALUES (?, ?)",
+                               (ch, dumps(dict(doc), canonical=True))))
+            statements.append((
+                "UPDATE runs SET input_hash = ?, config_hash = ?, meta = json_set(meta, "
+                "'$.input_hash', ?, '$.config_hash', ?) WHERE key = ? AND input_hash IS NULL",
+                (ih, ch, ih, ch, key)))
+        if not statements:
+            return 0
+        return sum(max(c.rowcount, 0) for c in self._write(statements)[1::2])
+
+    def _version(self) -> int:
+        return int(self._db.execute("PRAGMA user_version").fetchone()[0])
+
+
+def _meta(meta_json: str) -> dict[str, Any]:
+    """Decoded meta; a version-1 store's ``settings_hash`` read under its new name."""
+    meta = loads(meta_json)
+    if "settings_hash" in meta:
+        meta.setdefault("ablation_hash", meta.pop("settings_hash"))
+    return meta
+
+
+def _readonly_connection(path: Path, timeout: float) -> sqlite3.Connection:
+    """A connection that cannot write. With no ``-wal`` file next to the store, nobody has
+    it open for writing and every commit is in the main file: ``immutable=1`` reads it
+    without making the ``-shm``/``-wal`` side files (a read-only folder works too).
+    Otherwise (a run is writing) ``mode=ro``, which shares the writer's WAL index."""
+    uri = path.resolve().as_uri()
+    if not path.with_name(path.name + "-wal").exists():
+        return sqlite3.connect(f"{uri}?immutable=1", uri=True, timeout=timeout,
+                               isolation_level=None)
+    return sqlite3.connect(f"{uri}?mode=ro", uri=True, timeout=timeout, isolation_level=None)

@@ -11,10 +11,12 @@ layer (formulations, runners, report, study).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import math
 import os
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -28,9 +30,12 @@ from formulations.problem import ConfigError, Problem, problem_key
 from formulations.quality import IMPROVEMENT_TOL, gap, quality
 from report.build import build_report
 from report.compare import build_comparison
+from report.export import FORMATS, export_runs
 from runners.backend import backend_names, get_backend
-from runners.batch import run_study
+from runners.batch import EXECUTORS, InputsChanged, run_study
 from runners.codec import to_jsonable
+from runners.executors import DEFAULT_GRACE
+from runners.identity import changes
 from runners.optima import (
     Candidate,
     certify,
@@ -42,7 +47,7 @@ from runners.optima import (
 from runners.plan import expand, task_key
 from runners.preset import Preset
 from runners.solve import solve_preset
-from runners.store import ResultStore
+from runners.store import ResultStore, StoreError
 from study.config import load_problem
 from study.definition import load_study
 from study.optima import DEFAULT_OPTIMA_FILE, packaged_optima
@@ -148,7 +153,8 @@ def cmd_plan(args) -> int:
     try:
         get_backend(preset.backend).settings(preset.settings)  # bad settings: exit 2 now
     except ValueError as exc:
-        raise UsageError(str(exc)) from None
+        raise UsageError(f"--set / preset {preset.name or preset.backend}: {exc} -- fix: see "
+                         f"'idto-study backends -v'") from None
     warm_up(prob)  # so that t_calc is the planning call, not the kernel's one-off load
     res = solve_preset(prob, preset, x0=x0, seed=0 if args.seed is None else args.seed,
                        max_time=args.max_time)
@@ -207,18 +213,66 @@ def _check_slice(study, sl: dict[str, Any]) -> None:
         raise UsageError(str(exc)) from None
 
 
+def _workers(requested: int) -> int:
+    """``--workers``, capped at twice the cores (warned above the core count)."""
+    if requested < 1:
+        raise UsageError(f"--workers must be >= 1; got {requested}")
+    cores = os.cpu_count() or 1
+    if requested > 2 * cores:
+        print(f"idto-study: --workers {requested} capped at {2 * cores} (twice the {cores} "
+              "cores)", file=sys.stderr)
+        return 2 * cores
+    if requested > cores:
+        print(f"idto-study: warning: --workers {requested} is above the {cores} cores; runs "
+              "compete for them, so t_calc is inflated", file=sys.stderr)
+    return requested
+
+
+def _run_options(args) -> dict[str, Any]:
+    """The executor options of run / reproduce, checked before any store is touched."""
+    grace = getattr(args, "grace", DEFAULT_GRACE)
+    if not (math.isfinite(grace) and grace >= 0):
+        raise UsageError(f"--grace: must be a number of seconds >= 0; got {grace}")
+    scheduler = getattr(args, "scheduler", None)
+    executor = getattr(args, "executor", "process")
+    if scheduler:
+        if executor != "dask":
+            raise UsageError("--scheduler needs --executor dask")
+        if not scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
+            raise UsageError(f"--scheduler {scheduler!r}: give an address such as "
+                             "tcp://HOST:8786")
+    return dict(workers=_workers(args.workers), executor=executor, grace=grace,
+                scheduler=scheduler, rerun_changed=getattr(args, "rerun_changed", False),
+                stamp=getattr(args, "stamp_inputs", False))
+
+
+def _open_store(path: Path, readonly: bool = False) -> ResultStore:
+    try:
+        return ResultStore(path, readonly=readonly)
+    except StoreError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def cmd_run(args) -> int:
     study = load_study(args.study)
     sl = _slice(args)
-    if args.workers < 1:
-        raise UsageError(f"--workers must be >= 1; got {args.workers}")
+    opts = _run_options(args)
     _check_slice(study, sl)  # before creating a store
-    store = ResultStore(_store_path(study.name, args.results))
+    store = _open_store(_store_path(study.name, args.results))
     print(f"{study.name} ({study.path}): results in {store.path}", flush=True)
-    summary = run_study(study, store, **sl, workers=args.workers, fresh=args.fresh,
-                        progress=not args.quiet, optima=packaged_optima())
+    try:
+        summary = run_study(study, store, **sl, **opts, fresh=args.fresh,
+                            progress=not args.quiet, optima=packaged_optima())
+    except InputsChanged as exc:
+        raise UsageError(str(exc)) from None
+    extra = "".join(f", {n} {what}" for n, what in (
+        (summary.rerun, "re-run because their inputs changed"),
+        (summary.raced, "stored first by another run"),
+        (summary.killed, "killed by the hard time limit")) if n)
     print(f"\n{study.name}: {summary.done} runs done, {summary.skipped} already stored, "
-          f"{summary.successes} of the new runs succeeded; wall time {summary.wall_time:.1f} s")
+          f"{summary.successes} of the new runs succeeded{extra}; "
+          f"{summary.workers} worker{'s' if summary.workers != 1 else ''}, "
+          f"wall time {summary.wall_time:.1f} s")
     _print_overview(store)
     print(f"results: {store.path}")
     return 0
@@ -253,21 +307,28 @@ def cmd_status(args) -> int:
     if not path.exists():
         print(f"{study.name}: nothing run yet ({path} does not exist)")
         return 0
-    store = ResultStore(path)
+    store = _open_store(path, readonly=True)
     have = store.keys()
     plan = expand(study, store, **sl)
+    ch = changes(store, [t for ts in plan.values() for t in ts])
+    stale = set(ch.changed) | set(ch.unrecorded)
     print(f"study {study.name} ({study.path}), store {path}: {len(store)} runs stored")
     for exp, tasks in plan.items():
         by_conf: dict[str, list[int]] = {}
         for t in tasks:
-            d = by_conf.setdefault(f"{t['configuration']} {t['ablation_label']}".strip(), [0, 0])
+            d = by_conf.setdefault(f"{t['configuration']} {t['ablation_label']}".strip(), [0, 0, 0])
             d[0] += task_key(t) in have
             d[1] += 1
-        for conf, (n_done, n_all) in by_conf.items():
+            d[2] += task_key(t) in stale
+        for conf, (n_done, n_all, n_stale) in by_conf.items():
             state = "complete" if n_done == n_all else f"missing {n_all - n_done}"
+            if n_stale:
+                state += f", {n_stale} made with other inputs"
             print(f"  {exp:5s} {conf:28s} {n_done:4d}/{n_all:<4d} {state}")
         if not tasks:
             print(f"  {exp:5s} waits for its source runs")
+    if ch:
+        print(f"inputs changed: {ch.summary()} ('run --rerun-changed' re-runs them)")
     env = store.environment()
     if env:
         print(f"environment: python {env.get('python')}, drake {env.get('drake')}, "
@@ -276,17 +337,40 @@ def cmd_status(args) -> int:
 
 
 # ------------------------------------------------------------------ report / main
-def cmd_report(args) -> int:
+def _stored_study(args):
+    """The study and the path of its store, which must exist (report, export)."""
     study = load_study(args.study)
     path = _store_path(study.name, args.results)
     if not path.exists():
         raise UsageError(f"no results for study {study.name} at {path}; run "
                          f"'idto-study run {args.study}' first")
+    return study, path
+
+
+def cmd_report(args) -> int:
+    study, path = _stored_study(args)
     out = _report_dir(study.name, args.out)
+    with _open_store(path, readonly=True) as store:
+        n_runs = len(store)
+    if not n_runs:
+        raise UsageError(f"{path} holds no runs: nothing to report; run "
+                         f"'idto-study run {args.study}' first")
     info = build_report(path, out, study_name=study.name, problem_file=study.problem_file,
                         optima=packaged_optima())
     print(f"report of {info['n_runs']} runs written to {out}: {len(info['files'])} files; "
           f"open {info['html']} or read {info['markdown']}")
+    return 0
+
+
+def cmd_export(args) -> int:
+    study, path = _stored_study(args)
+    out = Path(args.out) if args.out else path.with_name(f"runs.{args.format}")
+    with _open_store(path, readonly=True) as store:
+        try:
+            n = export_runs(store, out, args.format, study_name=study.name)
+        except ImportError as exc:
+            raise UsageError(str(exc)) from None
+    print(f"{n} runs of {study.name} written to {out}")
     return 0
 
 
@@ -423,7 +507,8 @@ def _adopt(args, ref, path: Path) -> int:
     store_path = _store_path(study.name, args.results)
     if not store_path.exists():
         raise UsageError(f"--adopt: no results for study {study.name} at {store_path}")
-    df = ResultStore(store_path).to_dataframe()
+    with _open_store(store_path, readonly=True) as store:
+        df = store.to_dataframe()
     if "gap" not in df.columns:
         print(f"{study.name}: no run records a gap; nothing to adopt")
         return 0
@@ -481,6 +566,15 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--workers", type=int, default=1,
                         help="worker processes (default 1: faithful timings)")
         sp.add_argument("--quiet", action="store_true", help="no progress bar")
+        sp.add_argument("--executor", choices=EXECUTORS, default="process",
+                        help="process: worker processes under a watchdog (default); inline: "
+                             "this process, no hard time limit; dask: a Dask cluster")
+        sp.add_argument("--scheduler", help="with --executor dask: the address of a running "
+                                            "scheduler, tcp://HOST:PORT (default: a local "
+                                            "cluster of --workers processes)")
+        sp.add_argument("--grace", type=float, default=DEFAULT_GRACE,
+                        help="seconds a run may overrun its preset's max_time before its "
+                             f"worker is killed (default {DEFAULT_GRACE:g})")
 
     sp = sub.add_parser("evaluate", help="objective, constraints and feasibility of one design")
     problem_args(sp)
@@ -509,7 +603,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--resume", dest="fresh", action="store_false", default=False,
                    help="skip runs already stored (default)")
     g.add_argument("--fresh", dest="fresh", action="store_true",
-                   help="delete the study's stored runs first")
+                   help="delete the stored runs of the selected slice first")
+    sp.add_argument("--rerun-changed", action="store_true",
+                    help="re-run stored runs whose inputs changed (the rest are kept)")
+    sp.add_argument("--stamp-inputs", action="store_true",
+                    help="record today's inputs on runs stored without any (a store made "
+                         "before runs recorded their inputs)")
     sp.set_defaults(func=cmd_run)
 
     sp = sub.add_parser("reproduce", help="run the paper studies (Eq. 2 and fuel) on their "
@@ -518,6 +617,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--results", help="results root (default: ./results)")
     sp.add_argument("--out", help="report root (default: ./report); the reports go to "
                                   "OUT/paper, OUT/paper-fuel and OUT/reproduce")
+    sp.add_argument("--rerun-changed", action="store_true",
+                    help="re-run stored runs whose inputs changed (the rest are kept)")
     run_args(sp)
     sp.set_defaults(func=cmd_reproduce)
 
@@ -530,6 +631,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--results", help="results root (default: ./results)")
     sp.add_argument("--out", help="output folder (default: ./report/STUDY)")
     sp.set_defaults(func=cmd_report)
+
+    sp = sub.add_parser("export", help="one flat row per run, as CSV or Parquet")
+    sp.add_argument("study", help="study name or path")
+    sp.add_argument("--results", help="results root (default: ./results)")
+    sp.add_argument("--format", choices=FORMATS, default="csv")
+    sp.add_argument("--out", help="output file (default: RESULTS/STUDY/runs.FORMAT)")
+    sp.set_defaults(func=cmd_export)
 
     sp = sub.add_parser("optima", help="find, check or adopt the reference optima")
     sp.add_argument("--problem", help="problem TOML (default: the packaged problem.toml)")
@@ -581,11 +689,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(_join_vector_options(argv))
     logging.getLogger("drake").setLevel(logging.ERROR)
+    with contextlib.suppress(ValueError):  # `kill PID` cleans up as Ctrl-C does
+        signal.signal(signal.SIGTERM, _terminate)
     try:
         status = args.func(args)
         sys.stdout.flush()  # inside the try: a closed pipe shows up at this flush
         return status
-    except (UsageError, ConfigError) as exc:
+    except (UsageError, ConfigError, StoreError) as exc:
         print(f"idto-study {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # e.g. `idto-study status paper | head`: not an error
@@ -596,6 +706,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"idto-study {args.command}: interrupted; stored runs are kept, run the "
               "command again to resume", file=sys.stderr)
         return 130
+    except Terminated:
+        print(f"idto-study {args.command}: terminated; stored runs are kept, run the "
+              "command again to resume", file=sys.stderr)
+        return 143
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised so that the executors' clean-up (workers, scratch files) runs."""
+
+
+def _terminate(signum, frame) -> None:
+    raise Terminated
 
 
 if __name__ == "__main__":

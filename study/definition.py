@@ -7,6 +7,7 @@ run as the cross product (:func:`runners.plan.expand` makes the run tasks).
 """
 from __future__ import annotations
 
+import re
 from dataclasses import replace as dc_replace
 from pathlib import Path
 
@@ -18,6 +19,9 @@ from study.config import load_problem, read_toml
 from study.presets import load_presets, parse_presets
 
 STUDY_DIR = Path(__file__).parent
+#: Largest LHS size (the design of 100,000 starts is already 5.6 MB of starts).
+MAX_STARTS = 100_000
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 _STUDY_KEYS = {"name", "problem", "presets", "starts", "lhs_seed", "description", "plugins"}
 # A study file may also hold [model] (study-wide model options), [presets.*] (added to or
 # replacing the preset file's) and [ablation] (a grid of values, run as the product).
@@ -73,8 +77,18 @@ def load_study(name_or_path: str | Path) -> Study:
     for key, typ in (("name", str), ("starts", int), ("lhs_seed", int)):
         if not isinstance(st.get(key), typ) or isinstance(st.get(key), bool):
             raise ConfigError(f"{where}: study.{key}: missing or not a {typ.__name__}")
-    if st["starts"] < 1:
-        raise ConfigError(f"{where}: study.starts: must be >= 1")
+    if not 1 <= st["starts"] <= MAX_STARTS:
+        raise ConfigError(f"{where}: study.starts: must be in 1..{MAX_STARTS}; got {st['starts']}")
+    if not 0 <= st["lhs_seed"] < 2**63:
+        raise ConfigError(f"{where}: study.lhs_seed: must be an integer in 0..2**63-1 (a numpy "
+                          f"seed); got {st['lhs_seed']}")
+    if not _NAME.fullmatch(st["name"]) or ".." in st["name"]:
+        raise ConfigError(f"{where}: study.name: {st['name']!r} is not a folder name -- fix: "
+                          "use letters, digits, '.', '_' and '-' (it names the results folder)")
+    for key in ("problem", "description"):
+        if key in st and not isinstance(st[key], str):
+            raise ConfigError(f"{where}: study.{key}: must be a string"
+                              + (" (a problem file name or path)" if key == "problem" else ""))
     base = path.parent
     plugins = _plugins(st.get("plugins", []), where)
     problem_file = load_problem(_data_file(base, st.get("problem", "problem.toml")))
@@ -85,10 +99,7 @@ def load_study(name_or_path: str | Path) -> Study:
         bad = sorted(set(overrides) - MODEL_KEYS)
         if bad:
             raise ConfigError(f"{where}: model: unknown option(s) {bad}; valid: {sorted(MODEL_KEYS)}")
-        try:
-            model = check_model(dc_replace(problem_file.model, **overrides), where)
-        except ConfigError as exc:
-            raise ConfigError(f"{where}: model: {exc}") from None
+        model = check_model(dc_replace(problem_file.model, **overrides), where)
         problem_file = dc_replace(problem_file, model=model)
     preset_files = st.get("presets", "presets.toml")
     if isinstance(preset_files, str):
@@ -112,8 +123,11 @@ def load_study(name_or_path: str | Path) -> Study:
         if bad:
             raise ConfigError(f"{f}: unknown key(s) {bad}; valid: {sorted(_EXP_KEYS)}")
         name = e.get("name")
-        if not isinstance(name, str):
+        if not isinstance(name, str) or not name:
             raise ConfigError(f"{f}.name: missing or not a string")
+        if name in [x.name for x in experiments]:
+            raise ConfigError(f"{f}.name: {name!r} is already the name of an earlier experiment "
+                              "-- fix: give each experiment its own name")
         scen = scenario_name(e.get("scenario", name))
         if scen not in problem_file.scenarios:
             raise ConfigError(f"{f}.scenario: {scen!r} is not in {problem_file.path}; "
@@ -121,6 +135,10 @@ def load_study(name_or_path: str | Path) -> Study:
         confs = e.get("configurations")
         if not isinstance(confs, list) or not confs or not all(isinstance(c, str) for c in confs):
             raise ConfigError(f"{f}.configurations: give a non-empty list of preset names")
+        dup = sorted({c for c in confs if confs.count(c) > 1})
+        if dup:
+            raise ConfigError(f"{f}.configurations: {dup} listed twice -- fix: list each "
+                              "configuration once")
         for c in confs:
             if c not in presets:
                 raise ConfigError(f"{f}.configurations: unknown preset {c!r}; "
@@ -130,9 +148,14 @@ def load_study(name_or_path: str | Path) -> Study:
             if not (isinstance(sf, dict) and set(sf) == {"experiment", "configuration"}):
                 raise ConfigError(f"{f}.starts_from: use {{ experiment = ..., configuration = ... }}")
             sf = (sf["experiment"], sf["configuration"])
-            if sf[0] not in [x.name for x in experiments]:
+            source = next((x for x in experiments if x.name == sf[0]), None)
+            if source is None:
                 raise ConfigError(f"{f}.starts_from.experiment: {sf[0]!r} must be an experiment "
                                   "listed before this one")
+            if sf[1] not in source.configurations:
+                raise ConfigError(f"{f}.starts_from.configuration: {sf[1]!r} is not run by "
+                                  f"{sf[0]} (it runs {list(source.configurations)}) -- fix: name "
+                                  "one of those, or add it to that experiment")
         experiments.append(Experiment(name, scen, tuple(confs), sf))
     ablation = data.get("ablation", {})
     if not isinstance(ablation, dict):

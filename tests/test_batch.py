@@ -23,7 +23,8 @@ from conftest import IPOPT_1E3, TEST_PRESETS
 from formulations.model import TrajectoryModel
 from formulations.problem import ConfigError
 from formulations.quality import EXP4_GROUPS, exp4_group
-from runners.batch import ProcessExecutor, SerialExecutor, make_executor, run_study, run_task
+from runners.batch import make_executor, run_study, run_task
+from runners.executors import InlineExecutor, WorkerPool
 from runners.plan import expand, solver_seed, task_key
 from runners.store import ResultStore
 from study.config import DEFAULT_PROBLEM_FILE, load_problem
@@ -122,7 +123,7 @@ def small(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("small")
     study = load_study(write_study(tmp))
     store = ResultStore(tmp / "serial" / "runs.sqlite")
-    summary = run_study(study, store, workers=1, progress=False)
+    summary = run_study(study, store, workers=1, progress=False, executor="inline")
     yield study, store, summary
     store.close()
 
@@ -156,7 +157,7 @@ def test_small_study_end_to_end(small):
     assert env["workers"] == 1
     assert len(store.environment_history()) == 1
     # a second run skips everything and leaves the environment alone
-    again = run_study(study, store, workers=1, progress=False)
+    again = run_study(study, store, workers=1, progress=False, executor="inline")
     assert (again.done, again.skipped) == (0, 12)
     assert len(store) == 12
     assert store.environment() == env
@@ -167,7 +168,7 @@ def test_process_pool_matches_serial(small, tmp_path):
     study, serial_store, _ = small
     store = ResultStore(tmp_path / "pool" / "runs.sqlite")
     ex = make_executor(2, study.problem("exp3"))
-    assert isinstance(ex, ProcessExecutor) and ex.workers == 2
+    assert isinstance(ex, WorkerPool) and ex.workers == 2
     summary = run_study(study, store, workers=2, progress=False, executor=ex)
     assert summary.done == 12
     pool = by_key(store)
@@ -178,11 +179,14 @@ def test_process_pool_matches_serial(small, tmp_path):
 
 def test_make_executor():
     prob = load_problem().problem("exp1")
-    assert isinstance(make_executor(1, prob), SerialExecutor)
+    assert isinstance(make_executor(1, prob, "inline"), InlineExecutor)
+    pool = make_executor(1, prob)  # the serial mode of the CLI: one watched worker
+    assert isinstance(pool, WorkerPool) and pool.workers == 1
+    pool.close()
     with pytest.raises(ValueError, match="workers"):
         make_executor(0, prob)
     with pytest.raises(ValueError, match="process"):
-        make_executor(2, prob, kind="dask")
+        make_executor(2, prob, kind="cluster")
 
 
 # --------------------------------------------------------------------- determinism
@@ -213,7 +217,7 @@ def test_lhs_and_seeds_are_deterministic(tmp_path):
 def test_same_study_twice_gives_same_results(small, tmp_path):
     study, first_store, _ = small
     store = ResultStore(tmp_path / "again" / "runs.sqlite")
-    run_study(load_study(study.path), store, workers=1, progress=False)
+    run_study(load_study(study.path), store, workers=1, progress=False, executor="inline")
     first, second = by_key(first_store), by_key(store)
     assert_same_results(first, second)
     hybrid = [k for k, r in first.items() if r["configuration"] == "fast-hybrid"]
@@ -272,7 +276,7 @@ def test_resume_after_sigkill(tmp_path):
     assert set(resumed) == keys
 
     clean_store = ResultStore(tmp_path / "clean" / "runs.sqlite")
-    run_study(study, clean_store, progress=False)
+    run_study(study, clean_store, progress=False, executor="inline")
     assert_same_results(resumed, by_key(clean_store))
     clean_store.close()
 
@@ -331,7 +335,7 @@ def test_exp4_takes_exactly_the_successful_source_designs(tmp_path):
     store = ResultStore(tmp_path / "results" / "runs.sqlite")
     # without source runs, Exp 4 has nothing to do
     assert expand(study, store)["exp4"] == []
-    run_study(study, store, experiments=["exp1"], progress=False)
+    run_study(study, store, experiments=["exp1"], progress=False, executor="inline")
     src = {r["start_index"]: r for r in store.records()
            if r["experiment"] == "exp1" and r["configuration"] == "fast-hybrid"}
     assert len(src) == 3
@@ -341,7 +345,8 @@ def test_exp4_takes_exactly_the_successful_source_designs(tmp_path):
     failed["success"] = False
     key = failed.pop("key")
     meta = {k: failed.pop(k) for k in ("study", "experiment", "configuration", "start_index",
-                                      "settings_hash", "scenario", "ablation_label")}
+                                      "ablation_hash", "scenario", "ablation_label",
+                                      "input_hash", "config_hash")}
     store.put(key, failed, meta=meta, replace=True)
     good = {i: r for i, r in src.items() if i != failed_idx and r["success"]}
     assert good, "the fast hybrid should solve Exp 1"
@@ -352,7 +357,7 @@ def test_exp4_takes_exactly_the_successful_source_designs(tmp_path):
         np.testing.assert_array_equal(t["x0"], good[t["start_index"]]["x"])
         assert t["scenario"] == "exp3" and t["group_from_start"]
 
-    summary = run_study(study, store, progress=False)
+    summary = run_study(study, store, progress=False, executor="inline")
     exp4 = [r for r in store.records() if r["experiment"] == "exp4"]
     assert sorted(r["start_index"] for r in exp4) == sorted(good)
     assert summary.done == 6 + len(good)  # exp3 (2 x 3) and the Exp 4 replans
@@ -371,7 +376,7 @@ def test_exp4_starts_with_an_ablation_table(tmp_path):
     """Exp 4 starts from the source runs of the same ablation point."""
     study = load_study(write_study(tmp_path, name="exp4abl", extra=EXP4, ablation=True))
     store = ResultStore(tmp_path / "results" / "runs.sqlite")
-    run_study(study, store, experiments=["exp1"], progress=False)
+    run_study(study, store, experiments=["exp1"], progress=False, executor="inline")
     n_ok = sum(r["success"] for r in store.records() if r["configuration"] == "fast-hybrid")
     assert n_ok > 0
     assert len(expand(study, store)["exp4"]) == n_ok

@@ -65,7 +65,9 @@ def _case(name):
 
 
 def test_every_backend_is_registered_and_has_a_case():
-    assert tuple(backend_names()) == ALL_BACKENDS
+    # the package's own (a test may have registered fault-injection backends too)
+    own = tuple(n for n in backend_names() if type(get_backend(n)).__module__.startswith("runners."))
+    assert own == ALL_BACKENDS
     assert set(ROSENBROCK_CASES) == set(ALL_BACKENDS)
 
 

@@ -1,0 +1,73 @@
+"""Data out: one flat row per run (inputs, outcome, quality, design) as CSV or Parquet.
+
+For pandas, R or a spreadsheet. Parquet goes through pyarrow, an optional extra
+(``pip install "idto-study[parquet]"``); without it :func:`export_runs` raises an
+ImportError that says so.
+"""
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from formulations.problem import DESIGN_NAMES
+from runners.store import ResultStore
+
+FORMATS = ("csv", "parquet")
+
+#: Columns in order (those a store lacks, e.g. gaps before quality was logged, are NaN).
+COLUMNS = ("key", "study", "experiment", "scenario", "configuration", "ablation_label",
+           "start_index", "input_hash", "config_hash", "backend", "preset", "seed", "status",
+           "success", "objective", "gap", "reference_objective", "within_1pct", "t_calc",
+           "nfval", "ngrad", "t_f", "max_violation", "native_status", "message")
+
+
+def _vector(values: pd.Series, names: list[str]) -> pd.DataFrame:
+    def row(v) -> list[float]:
+        a = np.asarray(v, float).ravel() if isinstance(v, list) else np.array([])
+        return a.tolist() if a.size == len(names) else [np.nan] * len(names)
+    return pd.DataFrame([row(v) for v in values], columns=names, index=values.index)
+
+
+def runs_table(store: ResultStore, study_name: str | None = None) -> pd.DataFrame:
+    """The flat table: :data:`COLUMNS`, then ``x0_<name>`` and ``x_<name>`` per design
+    variable (start and returned design)."""
+    df = store.to_dataframe()
+    if study_name is not None and "study" in df.columns:
+        df = df[df["study"] == study_name]
+    if "quality.tau_1e-02" in df.columns:
+        df = df.assign(within_1pct=df["quality.tau_1e-02"])
+    out = df.reindex(columns=list(COLUMNS))
+    x0 = _vector(df.get("x0", pd.Series([None] * len(df), index=df.index)),
+                 [f"x0_{n}" for n in DESIGN_NAMES])
+    x = _vector(df.get("x", pd.Series([None] * len(df), index=df.index)),
+                [f"x_{n}" for n in DESIGN_NAMES])
+    return pd.concat([out, x0, x], axis=1).reset_index(drop=True)
+
+
+def export_runs(store: ResultStore, out: str | Path, fmt: str = "csv",
+                study_name: str | None = None) -> int:
+    """Write :func:`runs_table` to ``out``; returns the number of rows.
+
+    Raises
+    ------
+    ImportError
+        ``fmt="parquet"`` without pyarrow (the message names the extra to install).
+    ValueError
+        An unknown format.
+    """
+    if fmt not in FORMATS:
+        raise ValueError(f"format {fmt!r}: use one of {list(FORMATS)}")
+    if fmt == "parquet" and importlib.util.find_spec("pyarrow") is None:
+        raise ImportError("--format parquet needs pyarrow -- fix: pip install "
+                          "'idto-study[parquet]' (or use --format csv)")
+    table = runs_table(store, study_name)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if fmt == "csv":
+        table.to_csv(out, index=False)
+    else:
+        table.to_parquet(out, index=False, engine="pyarrow")
+    return len(table)
