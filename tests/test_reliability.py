@@ -112,6 +112,10 @@ def children(pid: int) -> list[int]:
     return [int(p) for p in out.stdout.split()]
 
 
+def scratch_folders() -> list[Path]:
+    return list(Path(tempfile.gettempdir()).glob(f"{SCRATCH_PREFIX}*"))
+
+
 def alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -328,6 +332,7 @@ def test_hung_solver_is_killed_and_recorded_with_its_best_design(tmp_path):
     """Serial mode (one worker): a solver stuck outside any callback is killed after
     max_time + grace, stored as time_limit with the design it reported; the study goes on."""
     path = write(tmp_path, ["hang", "slow"], starts=2)
+    before = set(scratch_folders())
     p = cli(tmp_path, "run", str(path), "--grace", "1", "--quiet")
     assert p.returncode == 0, p.stderr
     assert "2 killed by the hard time limit" in p.stdout
@@ -340,7 +345,10 @@ def test_hung_solver_is_killed_and_recorded_with_its_best_design(tmp_path):
         assert 2.0 <= r["t_calc"] < 30  # max_time 1 s + grace 1 s, then the watchdog's poll
         assert r["x"] != r["x0"]  # the hang backend reported a moved design
     assert all(r["status"] != "time_limit" for r in recs if r["configuration"] == "slow")
-    assert not list(Path(tempfile.gettempdir()).glob(f"{SCRATCH_PREFIX}*"))
+    # the killed workers' scratch went with the study run (live processes' may exist)
+    leaked = [d for d in set(scratch_folders()) - before
+              if not alive(int(d.name[len(SCRATCH_PREFIX):].split("-")[0]))]
+    assert not leaked
 
 
 def test_dead_worker_is_replaced_and_its_run_recorded(tmp_path):
