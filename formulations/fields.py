@@ -94,7 +94,8 @@ UNIT = Field(number, lambda v: 0 < v <= 1, "must lie in (0, 1]",
 VEC3 = Field(vector(3))
 
 
-def parse_table(raw: Any, spec: Mapping[str, Field], where: str, prefix: str) -> dict[str, Any]:
+def parse_table(raw: Any, spec: Mapping[str, Field], where: str, prefix: str,
+                defaults: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Check that ``raw`` is a table with exactly the keys of ``spec`` and parse it.
 
     Parameters
@@ -107,6 +108,8 @@ def parse_table(raw: Any, spec: Mapping[str, Field], where: str, prefix: str) ->
         File name used in error messages.
     prefix : str
         Dotted name of the table (``"aircraft"``, ``"scenarios.exp1.spheres[0]"``).
+    defaults : mapping, optional
+        Keys that may be left out, with their values.
 
     Returns
     -------
@@ -124,6 +127,9 @@ def parse_table(raw: Any, spec: Mapping[str, Field], where: str, prefix: str) ->
     out: dict[str, Any] = {}
     for key, fld in spec.items():
         name = f"{prefix}.{key}"
+        if key not in raw and defaults is not None and key in defaults:
+            out[key] = defaults[key]
+            continue
         if key not in raw:
             raise fail(where, name, "missing required field", f"add `{key} = ...` to {prefix}")
         value = fld.parse(raw[key], where, name)

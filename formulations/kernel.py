@@ -25,13 +25,14 @@ NODE_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "V", "T", "L",
                "CL", "CD", "D", "s", "fpx", "fpy", "fpz")
 N_PERFORMANCE = 10
 FUEL, PAPER = 0, 1
+LOG_FLOOR, LOG_NAN, LOG_REAL = 0, 1, 2  # how PAPER's ln treats p <= 0
 LIFT_EPS = 1e-9  # |f_perp| below this: no lift direction (formulation step 6)
 V_FLOOR = 1e-12  # keeps x_w finite at a degenerate V = 0 (infeasible anyway)
 
 
 @njit(cache=True, error_model="numpy")
 def node_pass(x, fixed, h_acc, aircraft, limits, centres, radii, objective, log_floor,
-              want_grad, c, dc, integrand, dintegrand, want_nodes, nodes):
+              log_mode, want_grad, c, dc, integrand, dintegrand, want_nodes, nodes):
     """Fill per-node constraints ``c`` (B, N, J) and objective ``integrand`` (B, N).
 
     Parameters
@@ -43,6 +44,10 @@ def node_pass(x, fixed, h_acc, aircraft, limits, centres, radii, objective, log_
     limits : (z_min, z_max, T_min, T_max, V_max, M_min, M_max, s_max).
     centres, radii : spheres (K, 3) and radii + margin (K,).
     objective : FUEL or PAPER.
+    log_floor, log_mode : PAPER's ln(p): LOG_FLOOR mode ln(max(p, log_floor)); LOG_NAN
+        ln(p) for p > 0, -inf at 0 and NaN below (a non-real log as an evaluation
+        failure), derivatives NaN there; LOG_REAL ln|p| (the real part of MATLAB's
+        complex log), -inf at 0.
     dc, dintegrand : tangents (B, N, J, 7), (B, N, 7), written when ``want_grad``.
     nodes : (B, N, len(NODE_FIELDS)) written when ``want_nodes``.
     """
@@ -110,10 +115,17 @@ def node_pass(x, fixed, h_acc, aircraft, limits, centres, radii, objective, log_
             T = m * ft + D
             s = -xw[2]  # = 2 (q1 q3 - q2 q4) = -R[2, 0] for the wind-axes R
             power = T * V
+            p_ln = pscale * power
             if objective == FUEL:
-                integrand[b, n] = pscale * power
+                integrand[b, n] = p_ln
+            elif log_mode != LOG_FLOOR and p_ln == 0.0:
+                integrand[b, n] = -math.inf
+            elif log_mode == LOG_NAN and p_ln < 0.0:
+                integrand[b, n] = math.nan
+            elif log_mode == LOG_REAL:
+                integrand[b, n] = math.log(abs(p_ln))
             else:
-                integrand[b, n] = math.log(max(pscale * power, log_floor))
+                integrand[b, n] = math.log(max(p_ln, log_floor))
             # --- constraints
             cb = c[b, n]
             cb[0] = limits[0] - r[2]
@@ -162,7 +174,11 @@ def node_pass(x, fixed, h_acc, aircraft, limits, centres, radii, objective, log_
                 dpower = dT[d] * V + T * dV[d]
                 if objective == FUEL:
                     dintegrand[b, n, d] = pscale * dpower
-                elif pscale * power > log_floor:
+                elif log_mode == LOG_NAN:
+                    dintegrand[b, n, d] = dpower / power if p_ln > 0.0 else math.nan
+                elif log_mode == LOG_REAL:
+                    dintegrand[b, n, d] = dpower / power if p_ln != 0.0 else math.nan
+                elif p_ln > log_floor:
                     dintegrand[b, n, d] = dpower / power
                 else:
                     dintegrand[b, n, d] = 0.0

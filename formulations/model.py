@@ -8,8 +8,9 @@ Constraints per node, in the formulation's order (c <= 0 satisfied)::
     z_min, z_max, T_min, T_max, V_min, V_max, M_min, M_max, pitch_min, pitch_max, sphere_1..K
 
 aggregated over the nodes by ``max`` (the paper, C_j = max_n c_jn), ``ks``
-(Kreisselmeier-Steinhauser, a smooth upper bound of the max) or ``nodes`` (no
-aggregation: J x N constraints). Whatever the aggregation, feasibility is judged on the
+(Kreisselmeier-Steinhauser, a smooth upper bound of the max), ``segments`` (the max over
+each of G contiguous node groups: J x G constraints) or ``nodes`` (no aggregation: J x N
+constraints). Whatever the aggregation, feasibility is judged on the
 max-aggregated C_j (formulation: max_j C_j <= zeta_C inside the bounds).
 """
 from __future__ import annotations
@@ -122,13 +123,48 @@ class TrajectoryModel:
         w[[0, -1]] = 0.5
         self._trap = w / (self.n_nodes - 1)
         self._dummy = np.zeros((1, 1, 1, 1))
+        self._log_mode = {"floor": kernel.LOG_FLOOR, "nan": kernel.LOG_NAN,
+                          "real": kernel.LOG_REAL}[problem.model.log_domain]
+        g = min(problem.model.segments, self.n_nodes)
+        #: First node of each group of the ``segments`` aggregation (equal sizes +-1).
+        self._segment_starts = np.array([a[0] for a in np.array_split(np.arange(self.n_nodes), g)])
+        # Each lower/upper limit pair as (lower row, upper row, hi - lo): c_lower = -c_upper - width.
+        self.limit_pairs = ((0, 1, lim.z_max - lim.z_min), (2, 3, lim.thrust_max - lim.thrust_min),
+                            (4, 5, lim.speed_max - ac.v_stall), (6, 7, lim.load_max - lim.load_min),
+                            (8, 9, 2.0 * lim.pitch_sin_max))
 
     @property
     def program_constraint_names(self) -> tuple[str, ...]:
         """Names of the program's constraint vector (``name@node`` for ``nodes``)."""
-        if self.problem.model.aggregation == "nodes":
+        agg = self.problem.model.aggregation
+        if agg == "nodes":
             return tuple(f"{j}@{n}" for j in self.constraint_names for n in range(self.n_nodes))
+        if agg == "segments":
+            return tuple(f"{j}@seg{g}" for j in self.constraint_names
+                         for g in range(len(self._segment_starts)))
         return self.constraint_names
+
+    def two_sided_rows(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """For ``nodes``: the program rows as two-sided ones, (rows, lower bounds).
+
+        Each limit pair (z, T, V, M, pitch) at a node is one row, c_upper, with
+        -(hi - lo) <= c_upper <= 0 (the lower limit's row is c_lower = -c_upper - (hi -
+        lo)); the sphere rows keep -inf <= c <= 0. The same constraints in 5 + K rows a
+        node instead of 10 + K, so a solver's linear algebra (Ipopt's slacks) is smaller.
+        None for the other aggregations.
+        """
+        if self.problem.model.aggregation != "nodes":
+            return None
+        n = self.n_nodes
+        rows, lower = [], []
+        for _, upper, width in self.limit_pairs:
+            rows.append(np.arange(upper * n, (upper + 1) * n))
+            lower.append(np.full(n, -width))
+        for k in range(len(self._radii)):
+            j = len(PERFORMANCE_NAMES) + k
+            rows.append(np.arange(j * n, (j + 1) * n))
+            lower.append(np.full(n, -np.inf))
+        return np.concatenate(rows), np.concatenate(lower)
 
     # ------------------------------------------------------------------ inputs
     def check_design(self, design: np.ndarray, *, batch: bool = False) -> np.ndarray:
@@ -185,6 +221,16 @@ class TrajectoryModel:
             cons = c_max + np.log(sum_e) / rho
             if grad:
                 dcons = np.einsum("bnj,bnjd->bjd", e / sum_e[:, None, :], dc)
+        elif agg == "segments":  # constraint j of group g is entry j * G + g
+            starts = self._segment_starts
+            seg = np.maximum.reduceat(c, starts, axis=1)  # (B, G, J)
+            cons = seg.transpose(0, 2, 1).reshape(b, -1)
+            if grad:
+                ends = np.append(starts[1:], self.n_nodes)
+                arg = np.stack([s0 + c[:, s0:e0].argmax(axis=1) for s0, e0 in zip(starts, ends)],
+                               axis=1)  # (B, G, J): the active node of each group
+                dseg = np.take_along_axis(dc, arg[..., None], axis=1)  # (B, G, J, 7)
+                dcons = dseg.transpose(0, 2, 1, 3).reshape(b, -1, N_DESIGN)
         else:  # "nodes": constraint j at node n is entry j * N + n
             cons = c.transpose(0, 2, 1).reshape(b, -1)
             if grad:
@@ -202,7 +248,7 @@ class TrajectoryModel:
         q = np.empty((b, n, len(kernel.NODE_FIELDS))) if nodes else self._dummy[0]
         kernel.node_pass(x, self.curves.fixed, self.curves.h_acc, self._aircraft,
                          self._limits, self._centres, self._radii, self._objective_kind,
-                         LOG_FLOOR, grad, c, dc, integ, dinteg, nodes, q)
+                         LOG_FLOOR, self._log_mode, grad, c, dc, integ, dinteg, nodes, q)
         return c, dc, integ, dinteg, q
 
     # ---------------------------------------------------------------- judgement

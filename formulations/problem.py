@@ -25,8 +25,12 @@ from formulations.fields import (
 )
 
 OBJECTIVES = ("paper", "fuel")
-AGGREGATIONS = ("max", "nodes", "ks")
+AGGREGATIONS = ("max", "nodes", "ks", "segments")
 GRADIENT_MODES = ("exact", "fd")
+#: What ln() of Eq. 2 does at T V <= 0: clamp at LOG_FLOOR (ours); "nan": MATLAB's log
+#: is non-real below 0 and -Inf at 0, taken as an evaluation failure (NaN / -inf
+#: objective); "real": the real part of MATLAB's complex log, ln|T V ...| (-Inf at 0).
+LOG_DOMAINS = ("floor", "nan", "real")
 #: Upper limit of N: a DE batch of 70 designs at N nodes holds about 70 x 40 x N doubles
 #: per array (N = 20000: about 0.5 GB), so this is the most a 24 GiB machine runs safely.
 MAX_NODES = 20_000
@@ -74,6 +78,15 @@ class ModelOptions:
     ks_rho: float = 50.0
     gradient: str = "exact"
     feasibility_tol: float = 1e-3
+    #: Node groups of the ``segments`` aggregation (C_jg = max over the nodes of group g).
+    segments: int = 40
+    log_domain: str = "floor"
+
+
+#: Options added after run identities were introduced. At their defaults they compute
+#: what the model computed before they existed, so a run's identity leaves them out
+#: there (stored runs keep their identity); any other value enters it.
+ADDED_OPTIONS = ("segments", "log_domain")
 
 
 MODEL: dict[str, Field] = {
@@ -85,6 +98,9 @@ MODEL: dict[str, Field] = {
     "ks_rho": POSITIVE,
     "gradient": Field(choice(GRADIENT_MODES)),
     "feasibility_tol": NONNEGATIVE,
+    "segments": Field(integer, lambda v: 1 <= v <= MAX_NODES, f"must be an integer in 1..{MAX_NODES}",
+                      "use a few dozen groups (at most n_nodes)"),
+    "log_domain": Field(choice(LOG_DOMAINS)),
 }
 
 def check_model(model: ModelOptions, where: str) -> ModelOptions:
@@ -107,7 +123,11 @@ def check_model(model: ModelOptions, where: str) -> ModelOptions:
     ConfigError
         On a wrong type, unknown name or out-of-range value.
     """
-    return ModelOptions(**parse_table(asdict(model), MODEL, where, "model"))
+    out = ModelOptions(**parse_table(asdict(model), MODEL, where, "model"))
+    if out.aggregation == "segments" and out.segments > out.n_nodes:
+        raise ConfigError(f"{where}: model.segments: {out.segments} groups of {out.n_nodes} "
+                          "nodes -- fix: use at most n_nodes segments")
+    return out
 
 
 @dataclass(frozen=True)
@@ -187,8 +207,10 @@ def scenario_name(experiment: str | int) -> str:
 def problem_key(problem: Problem) -> str:
     """A 16-hex hash of everything of ``problem`` that fixes the objective and the judge.
 
-    The aggregation, KS rho and gradient mode change only what a solver sees, so they
-    are not part of it (problems that differ only there share a reference optimum).
+    The aggregation, KS rho, segments and gradient mode change only what a solver sees,
+    so they are not part of it (problems that differ only there share a reference
+    optimum). ``log_domain`` "nan" or "real" with Eq. 2 is another problem (unbounded
+    below as T V -> 0 at a node), so it is part of the key there and only there.
     """
     scen = problem.scenario
     data = dict(aircraft=asdict(problem.aircraft), limits=asdict(problem.limits),
@@ -197,5 +219,7 @@ def problem_key(problem: Problem) -> str:
                 spheres=[asdict(s) for s in scen.spheres], n_nodes=problem.model.n_nodes,
                 objective=problem.model.objective,
                 feasibility_tol=problem.model.feasibility_tol)
+    if problem.model.objective == "paper" and problem.model.log_domain != "floor":
+        data["log_domain"] = problem.model.log_domain
     text = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]

@@ -24,7 +24,12 @@ from pydrake.solvers import Binding, Constraint, Cost, MathematicalProgram
 from formulations.model import Evaluation
 from formulations.problem import GRADIENT_MODES
 
-FD_STEP = float(np.sqrt(np.finfo(float).eps))  # paper-like forward differences
+FD_STEP = float(np.sqrt(np.finfo(float).eps))  # fmincon's FiniteDifferenceStepSize default
+#: The forward-difference step rule, named in the identity of every run that uses it.
+FD_STEP_RULE = "fmincon: sqrt(eps) sign'(x) max(|x|, 1), reversed at a bound"
+#: What a budget stop returns: the best design seen (ours) or the last iterate (fmincon's
+#: exitflag 0: its current point, which may be infeasible).
+RETURNED = ("best", "final")
 
 
 class ModelLike(Protocol):
@@ -185,8 +190,9 @@ class CountingEvaluator:
     ----------
     model : ModelLike
     gradient : {"exact", "fd"}
-        ``fd`` mimics the paper's fmincon setup: forward differences with step
-        sqrt(eps) max(|x_j|, 1), every perturbed evaluation counted.
+        ``fd`` mimics the paper's fmincon setup: forward differences with fmincon's
+        default step sqrt(eps) sign'(x_j) max(|x_j|, 1) (sign'(0) = 1; the step is
+        reversed where it would leave the bounds), every perturbed evaluation counted.
     cache_size : int
         Designs kept (by exact bytes of x).
     """
@@ -207,12 +213,21 @@ class CountingEvaluator:
         self.on_best: Callable[[np.ndarray, float, bool, int], None] | None = None
         self._cache: OrderedDict[bytes, Evaluation] = OrderedDict()
         self._cache_size = cache_size
+        self.returned = "best"
+        self.last_x: np.ndarray | None = None  # the last design evaluated
+        self.last_iterate: np.ndarray | None = None  # the last one a gradient was asked at
 
-    def reset(self, budget: Budget | None = None, trace: Trace | None = None) -> None:
+    def reset(self, budget: Budget | None = None, trace: Trace | None = None,
+              returned: str = "best") -> None:
         """Start a new solve: zero the counters, forget the cache and best point.
 
-        ``trace``, when given, records every improvement of the best feasible objective.
+        ``trace``, when given, records every improvement of the best feasible objective;
+        ``returned`` is what :meth:`fallback` gives when a budget stops the solve.
         """
+        if returned not in RETURNED:
+            raise ValueError(f"returned = {returned!r}: use one of {list(RETURNED)}")
+        self.returned = returned
+        self.last_x = self.last_iterate = None
         self.counters = Counters()
         self.budget = budget or Budget()
         self.best = BestPoint()
@@ -220,6 +235,16 @@ class CountingEvaluator:
         self.exceeded = None
         self.fault = None
         self._cache.clear()
+
+    def fallback(self, x0: np.ndarray) -> np.ndarray:
+        """The design a solve stopped from outside returns: the best seen (``returned =
+        "best"``) or the final iterate (``"final"``: the last design a gradient was asked
+        at, else the last evaluated, as fmincon returns its current point), else ``x0``."""
+        if self.returned == "final":
+            last = self.last_iterate if self.last_iterate is not None else self.last_x
+        else:
+            last = self.best.x
+        return np.array(last if last is not None else x0, float)
 
     # -- budget ---------------------------------------------------------------------
     @contextlib.contextmanager
@@ -256,6 +281,7 @@ class CountingEvaluator:
             raise
 
     def _record(self, x: np.ndarray, ev: Evaluation) -> None:
+        self.last_x = x[-1]
         feas = self.model.feasible(x, ev.c_max)
         viol = np.maximum(ev.c_max.max(axis=-1), 0.0)
         improved, before = False, self.best.x
@@ -292,6 +318,8 @@ class CountingEvaluator:
     def at(self, design: np.ndarray, grad: bool = False) -> Evaluation:
         """Values (and gradients) at one design, from the cache when possible."""
         x = np.asarray(design, float).reshape(1, -1)
+        if grad:
+            self.last_iterate = x[0].copy()
         key = x.tobytes()
         hit = self._cache.get(key)
         if hit is not None and (not grad or hit.d_objective is not None):
@@ -316,12 +344,7 @@ class CountingEvaluator:
         return ev
 
     def _forward_differences(self, x: np.ndarray, hit: Evaluation | None) -> Evaluation:
-        n = x.shape[1]
-        step = FD_STEP * np.maximum(np.abs(x[0]), 1.0)
-        pts = x + np.diag(step)
-        # Perturb towards the interior where x sits on its upper bound.
-        flip = pts[np.arange(n), np.arange(n)] > self.model.upper
-        step[flip] *= -1.0
+        step = fd_steps(x[0], self.model.lower, self.model.upper)
         pts = x + np.diag(step)
         if hit is None:
             pts = np.vstack([x, pts])
@@ -333,6 +356,16 @@ class CountingEvaluator:
         d_con = ((ev.constraints[off:] - base.constraints[0]) / step[:, None]).T[None]
         self.counters.gradients += 1
         return Evaluation(base.objective, base.constraints, base.c_max, d_obj, d_con)
+
+
+def fd_steps(x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """fmincon's forward-difference steps: sqrt(eps) sign'(x) max(|x|, TypicalX = 1), with
+    sign'(0) = 1, reversed where x + step would leave [lower, upper] (fmincon keeps its
+    interior-point iterates within bounds, finite-difference points included)."""
+    sign = np.where(x < 0.0, -1.0, 1.0)
+    step = FD_STEP * sign * np.maximum(np.abs(x), 1.0)
+    out = (x + step > upper) | (x + step < lower)
+    return np.where(out, -step, step)
 
 
 @dataclass
@@ -381,14 +414,22 @@ def build_program(model: ModelLike, gradient: str = "exact") -> PlanningProgram:
             return AutoDiffXd(float(e.objective[0]), e.d_objective[0] @ ExtractGradient(z))
         return float(ev.at(z).objective[0])
 
+    rows_of = getattr(model, "two_sided_rows", None)
+    two_sided = rows_of() if rows_of is not None else None
+    if two_sided is None:
+        rows: slice | np.ndarray = slice(None)
+        lb = np.full(len(model.program_constraint_names), -np.inf)
+    else:  # per-node limits as two-sided rows (the same constraints, fewer rows)
+        rows, lb = two_sided
+
     def constraint(z: np.ndarray):
         if z.dtype == object:
             e = ev.at(ExtractValue(z).ravel(), grad=True)
-            return InitializeAutoDiff(e.constraints[0], e.d_constraints[0] @ ExtractGradient(z))
-        return ev.at(z).constraints[0]
+            return InitializeAutoDiff(e.constraints[0][rows],
+                                      e.d_constraints[0][rows] @ ExtractGradient(z))
+        return ev.at(z).constraints[0][rows]
 
-    m = len(model.program_constraint_names)
     cost_b = prog.AddCost(cost, vars=x, description="objective")
-    con_b = prog.AddConstraint(constraint, lb=np.full(m, -np.inf), ub=np.zeros(m), vars=x,
+    con_b = prog.AddConstraint(constraint, lb=lb, ub=np.zeros(len(lb)), vars=x,
                                description="constraints")
     return PlanningProgram(prog, x, model, ev, cost_b, con_b)

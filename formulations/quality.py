@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from formulations.model import TrajectoryModel
 from formulations.problem import ConfigError, Problem, problem_key
 
 #: Quality targets tau (formulation: success at tau = feasible and gap <= tau).
@@ -146,6 +147,19 @@ def quality(objective: float, feasible: bool, reference: Optimum | None,
     flags = {tau_label(t): bool(feasible and math.isfinite(g) and g <= t) for t in TAUS}
     return dict(gap=g, reference_objective=reference.objective, reference_t_f=reference.t_f,
                 reference_key=reference.key, quality=flags)
+
+
+def judge_on(problem: Problem, design: Any, n_nodes: int) -> dict[str, Any]:
+    """A returned design judged on another grid: objective, max C_j and feasibility with
+    ``n_nodes`` nodes (does a coarse grid pass designs that violate between its nodes?)."""
+    if design is None or not np.all(np.isfinite(np.asarray(design, float))):
+        return dict(objective=math.nan, max_violation=math.nan, success=False)
+    model = TrajectoryModel(problem.with_model(n_nodes=n_nodes))
+    x = np.asarray(design, float)
+    ev = model.evaluate(x)
+    objective = float(ev.objective[0])
+    return dict(objective=objective, max_violation=max(float(ev.c_max[0].max()), 0.0),
+                success=bool(model.feasible(x, ev.c_max)[0]) and math.isfinite(objective))
 
 
 #: Table 3's groups of a replanning (Exp 4) run.

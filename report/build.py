@@ -22,6 +22,7 @@ import pandas as pd
 from formulations.problem import ProblemFile
 from formulations.quality import IMPROVEMENT_TOL, ReferenceOptima
 from report import figures as _fig
+from report.findings_report import write_findings
 from report.layout import ablation_text_table, format_number, ranking_text_table, report_blocks
 from report.paper import PAPER_CITATION
 from report.quality import has_quality, quality_ranking, refresh_quality
@@ -519,6 +520,8 @@ def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str
         tables["quality_ranking"] = write_table(
             rank, [quality_block], out, "quality_ranking",
             title="Configurations ranked by time to quality (Exp 1–3)")
+    found = write_findings(runs, out, title=study_name or Path(store_path).stem, seed=seed,
+                           make_figures=make_figures)
     refs = reference_summary(runs)
     quality_text = _quality_text(refs)
     fig_paths: list[Path] = []
@@ -549,6 +552,10 @@ def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str
           to_markdown(blocks3) if blocks3 else "_No runs._\n"]
     if abl_block is not None:
         md += ["## Ablation runs", "", to_markdown(abl_block, heading_level=3)]
+    if found is not None:
+        md += ["## Findings of the ablation screen", "",
+               f"One table and one figure per factor, with {len(found['findings'])} generated "
+               "findings: [findings.md](findings.md).", ""]
     if pngs:
         md += ["## Figures", ""]
         for p in pngs:
@@ -569,6 +576,7 @@ def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str
                                     notes, data_notes, len(runs), generated, quality_text,
                                     quality_block), encoding="utf-8")
     files = [p for paths in tables.values() for p in paths] + fig_paths + [md_path, html_path]
+    files += found["files"] if found is not None else []
     return {"out_dir": out, "tables": tables, "figures": fig_paths, "markdown": md_path,
             "html": html_path, "files": files, "n_runs": int(len(runs)),
             "differences": notes, "data_notes": data_notes, "table2": t2, "table3": t3}

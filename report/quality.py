@@ -68,7 +68,12 @@ def refresh_quality(runs: pd.DataFrame, optima: Any) -> tuple[pd.DataFrame, int]
             continue
         if out is runs:
             out = runs.copy()
-        q = quality(float(r.get("objective", math.nan)), bool(r.get("success")), ref, key)
+        # A run on another grid was judged for quality on the reference grid (``judged``).
+        judged = isinstance(r.get("judged.objective"), (int, float)) and not pd.isna(
+            r.get("judged.objective"))
+        objective = r.get("judged.objective") if judged else r.get("objective", math.nan)
+        success = r.get("judged.success") if judged else r.get("success")
+        q = quality(float(objective), bool(success), ref, key)
         for k, v in q.items():
             if k == "quality":
                 for t, flag in v.items():

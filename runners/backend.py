@@ -26,7 +26,9 @@ class Param:
 
     Numbers must be finite and within ``[low, high]`` (``low`` is 0 unless declared: every
     tolerance, limit and size here is non-negative); ``None`` is a value only for a
-    setting whose default is ``None``.
+    setting whose default is ``None``. ``added`` marks a setting declared after run
+    identities were introduced whose default does what the backend did before it: at its
+    default it is left out of a run's identity, so stored runs keep theirs.
     """
 
     default: Any
@@ -35,6 +37,7 @@ class Param:
     choices: tuple | None = None
     low: float | None = 0.0
     high: float | None = None
+    added: bool = False
 
     def coerce(self, name: str, value: Any) -> Any:
         if value is None:
@@ -121,6 +124,21 @@ class Backend:
         for k, v in overrides.items():
             out[k] = self.parameters[k].coerce(k, v)
         return out
+
+    def setting_path(self, name: str, settings: dict[str, Any]) -> str | None:
+        """Where the ablation key ``settings.<name>`` goes in this backend's settings
+        (``name``, or a nested path for a stage's), None if it declares no such setting."""
+        return name if name in self.parameters else None
+
+    def evaluation_budget(self, settings: dict[str, Any], n: int) -> tuple[dict[str, Any], int | None]:
+        """Settings and ``max_evaluations`` for an evaluation budget of ``n`` (the ablation
+        key ``max_evaluations``): the solve's budget, with ``max_iter`` (if declared) set
+        to the same number, as the presets map the paper's limits (every iteration
+        evaluates at least once, so it never binds first). A multi-stage backend puts it
+        on its gradient stage instead."""
+        if "max_iter" in self.parameters:
+            settings = {**settings, "max_iter": n}
+        return settings, n
 
     def run(self, pp: PlanningProgram, x0: np.ndarray, settings: dict[str, Any], *,
             seed: int | None, budget: Budget) -> Outcome:

@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from formulations.model import TrajectoryModel
 from formulations.problem import Problem, problem_key
-from formulations.quality import ReferenceOptima, exp4_group, quality
+from formulations.quality import ReferenceOptima, exp4_group, judge_on, quality
 from runners.backend import load_plugins
 from runners.executors import (
     DEFAULT_GRACE,
@@ -151,11 +151,26 @@ def lost_record(task: Task, reason: str) -> dict[str, Any]:
 
 
 def with_quality(record: dict[str, Any], problem: Problem,
-                 optima: ReferenceOptima | None) -> dict[str, Any]:
-    """The record with its quality fields (gap etc.; formulations.quality), in the parent."""
+                 optima: ReferenceOptima | None, *, reference_nodes: int | None = None,
+                 judge_nodes: int | None = None) -> dict[str, Any]:
+    """The record with its quality fields (gap etc.; formulations.quality), in the parent.
+
+    A run on another grid than the problem file's (``reference_nodes``, an N ablation)
+    is judged for quality on that grid: its design re-evaluated there (``judged``), since
+    the reference optimum is the formulation's problem's. ``judge_nodes`` adds the
+    design's judgement on a fine grid (``fine``).
+    """
+    objective = float(record.get("objective", float("nan")))
+    feasible = bool(record.get("success"))
+    if reference_nodes is not None and reference_nodes != problem.model.n_nodes:
+        judged = judge_on(problem, record.get("x"), reference_nodes)
+        record["judged"] = dict(judged, n_nodes=reference_nodes)
+        problem = problem.with_model(n_nodes=reference_nodes)
+        objective, feasible = judged["objective"], judged["success"]
     ref = optima.get(problem) if optima is not None else None
-    record.update(quality(float(record.get("objective", float("nan"))),
-                          bool(record.get("success")), ref, problem_key(problem)))
+    record.update(quality(objective, feasible, ref, problem_key(problem)))
+    if judge_nodes is not None:
+        record["fine"] = dict(judge_on(problem, record.get("x"), judge_nodes), n_nodes=judge_nodes)
     return record
 
 
@@ -326,12 +341,16 @@ def _pending(tasks: list[Task], store: ResultStore, rerun: set[str], s: RunSumma
 def _store(out: dict[str, Any], store: ResultStore, ids: dict[str, Identity], rerun: set[str],
            optima: ReferenceOptima | None, s: RunSummary) -> None:
     t, key = out["task"], out["key"]
-    rec = with_quality(out["record"], t["problem"], optima)
+    rec = with_quality(out["record"], t["problem"], optima,
+                       reference_nodes=t.get("reference_nodes"), judge_nodes=t.get("judge_nodes"))
     ident = ids[key]
     meta = dict(study=t["study"], experiment=t["experiment"], configuration=t["configuration"],
                 start_index=t["start_index"], ablation_hash=ablation_hash(t["ablation"]),
                 scenario=t["scenario"], ablation_label=t["ablation_label"],
                 input_hash=ident.input_hash, config_hash=ident.config_hash)
+    for name in ("ablation_factor", "ablation_level", "ablation_context"):  # a screen's point
+        if name in t:
+            meta[name] = t[name]
     try:
         store.put(key, rec, meta=meta, inputs=ident.inputs, replace=key in rerun)
     except KeyError:  # another `run` on this store finished it first: keep its row

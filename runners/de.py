@@ -75,6 +75,9 @@ class DEOptions:
     max_generations: int | None = None
     f_tol: float = 1e-3
     x_tol: float = 1e-3
+    #: Penalty mode: generations run after the first feasible member, with the
+    #: feasibility-first order (feasible members then compete on F), before stopping.
+    more_generations: int = 0
 
 
 @dataclass
@@ -297,14 +300,26 @@ def differential_evolution(evaluate: EvaluateFn, lower, upper, x0=None, *,
         """Call the callback, then return a convergence stop reason or None."""
         if callback is not None:
             callback(gen, pop.copy(), F.copy(), Fp.copy())
-        if mode == "penalty":
-            return "feasible" if Fp.min() == 0.0 else None
+        if o.mode == "penalty":
+            return penalty_stop()
         b, w = _best_worst(F, Fp, mode)
         # Python floats: inf - inf gives nan (-> False) without a numpy warning.
         if Fp[b] == 0.0 and Fp[w] == 0.0 and abs(float(F[b]) - float(F[w])) <= o.f_tol:
             return "f_spread"
         if float(np.linalg.norm(pop[b] - pop[w])) <= o.x_tol:
             return "x_spread"
+        return None
+
+    extra = int(o.more_generations)
+
+    def penalty_stop() -> str | None:
+        nonlocal extra, mode
+        if Fp.min() != 0.0:
+            return None
+        if extra <= 0:
+            return "feasible"
+        extra -= 1
+        mode = "feasibility"  # feasible members now compete on the objective
         return None
 
     reason = report_and_check()

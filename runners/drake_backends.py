@@ -133,18 +133,35 @@ class Ipopt(_DrakeBackend):
             "absolute", "'x0-gradient' multiplies tol and dual_inf_tol by the infinity norm "
             "of the objective gradient at x0 (fmincon's relative optimality test)", str,
             ("absolute", "x0-gradient")),
+        # SPRAL, the only linear solver of Drake's Ipopt. Its default matching-based
+        # scaling and ordering redo the symbolic analysis at every factorisation, which
+        # dominates a solve with thousands of per-node constraints (benchmarks/aggregation.py).
+        "spral_scaling": Param("auto", "SPRAL scaling of the KKT matrix; 'auto': Ipopt's "
+                               "'matching' up to 1000 constraint rows, 'none' above", str,
+                               ("auto", "matching", "none", "mc64", "auction", "ruiz", "dynamic"),
+                               added=True),
+        "spral_order": Param("auto", "SPRAL elimination ordering; 'auto': Ipopt's 'matching' "
+                             "up to 1000 constraint rows, 'metis' above", str,
+                             ("auto", "matching", "metis"), added=True),
     }
     #: Our settings that are not Ipopt options.
     _OURS = ("tolerance_scaling",)
+    #: Above this many constraint rows "auto" analyses the KKT pattern once (no scaling,
+    #: METIS order) instead of at every factorisation; at or below it Ipopt's defaults.
+    MANY_ROWS = 1000
 
     def run(self, pp, x0, settings, *, seed, budget):
         if settings["tolerance_scaling"] == "x0-gradient":
             settings = {**settings, **relative_optimality(pp, x0, settings)}
+        if pp.constraint.evaluator().num_outputs() > self.MANY_ROWS:
+            auto = {"spral_scaling": "none", "spral_order": "metis"}
+            settings = {**settings, **{k: v for k, v in auto.items() if settings[k] == "auto"}}
         return super().run(pp, x0, settings, seed=seed, budget=budget)
 
     def native_options(self, settings, scratch):
         # The summary written to `scratch` is the only place Ipopt reports iterations.
-        opts = {k: v for k, v in settings.items() if k not in self._OURS}
+        # "auto" left at few rows: Ipopt's own defaults, not restated.
+        opts = {k: v for k, v in settings.items() if k not in self._OURS and v != "auto"}
         return {**opts, "print_level": 0, "output_file": scratch, "file_print_level": 3}
 
     def native_status(self, result) -> str:

@@ -78,6 +78,9 @@ class Hybrid(Backend):
         "local": Param("ipopt", "local-stage backend", str),
         "local_max_evaluations": Param(1000, "local-stage evaluation budget", int),
         "local_settings": Param({}, "settings of the local backend", dict),
+        "de_more_generations": Param(0, "DE generations after the first feasible member "
+                                        "(feasible members then compete on F); 0 is the "
+                                        "paper's stop at the first", int, added=True),
     }
 
     def settings(self, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -89,6 +92,19 @@ class Hybrid(Backend):
         out["local_settings"] = local.settings(out["local_settings"])
         return out
 
+    def setting_path(self, name: str, settings: dict[str, Any]) -> str | None:
+        """Its own setting, else its local backend's (``local_settings.<name>``)."""
+        if name in self.parameters:
+            return name
+        local = get_backend(settings.get("local", self.parameters["local"].default))
+        return f"local_settings.{name}" if name in local.parameters else None
+
+    def evaluation_budget(self, settings: dict[str, Any], n: int) -> tuple[dict[str, Any], int | None]:
+        """The budget of the local (gradient) stage, as the paper's 1000 evaluations."""
+        local = get_backend(settings.get("local", self.parameters["local"].default))
+        local_settings, _ = local.evaluation_budget(dict(settings.get("local_settings", {})), n)
+        return {**settings, "local_max_evaluations": n, "local_settings": local_settings}, None
+
     def solver_version(self, settings: dict[str, Any]) -> str:
         local = get_backend(settings["local"])
         return f"{super().solver_version(settings)}; local {local.solver_version(settings['local_settings'])}"
@@ -97,7 +113,8 @@ class Hybrid(Backend):
         local = get_backend(settings["local"])
         local_settings = local.settings(settings["local_settings"])
         opts = DEOptions(weight=settings["weight"], crossover=settings["crossover"],
-                         population=settings["population"], mode="penalty")
+                         population=settings["population"], mode="penalty",
+                         more_generations=settings["de_more_generations"])
         ev = pp.evaluator
         t0 = time.perf_counter()
         de_budget = budget & Budget.within(seconds=settings["de_max_time"], start=t0,
@@ -113,9 +130,9 @@ class Hybrid(Backend):
         try:
             with ev.limited(Budget.within(settings["local_max_evaluations"], used=n0)) as b:
                 out = local.run(pp, de.x, local_settings, seed=seed, budget=b)
-        except BudgetExceeded as exc:  # the paper's stage limit: keep the best design seen
-            best = ev.best.x if ev.best.x is not None else de.x
-            out = Outcome(best, f"budget: {exc}", Status.for_budget(exc.kind))
+        except BudgetExceeded as exc:  # the paper's stage limit: the best design seen
+            # (or, with returned = "final", the last iterate)
+            out = Outcome(ev.fallback(de.x), f"budget: {exc}", Status.for_budget(exc.kind))
         finally:
             local_stage = StageRecord(local.name, time.perf_counter() - t1,
                                       ev.counters.values - n0, ev.counters.gradients - g0)

@@ -18,9 +18,12 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from formulations.model import MODEL_VERSION
-from runners.backend import get_backend
+from formulations.problem import ADDED_OPTIONS, ModelOptions
+from formulations.program import FD_STEP_RULE
+from runners.backend import Backend, get_backend
 from runners.codec import dumps, to_jsonable
 from runners.plan import Task, task_key
+from runners.preset import Preset
 from runners.store import ResultStore
 
 __all__ = ["Identity", "Changes", "identity", "changes", "differences"]
@@ -37,19 +40,47 @@ def _hash(data: Any) -> str:
     return hashlib.sha256(dumps(data, canonical=True).encode("ascii")).hexdigest()[:16]
 
 
+def _recorded_settings(be: Backend, settings: dict[str, Any]) -> dict[str, Any]:
+    """Resolved settings without the ``added`` ones at their default (and so for the
+    local stage's settings of a multi-stage backend)."""
+    out = {}
+    for k, v in settings.items():
+        p = be.parameters.get(k)
+        if p is not None and p.added and v == p.default:
+            continue
+        if k == "local_settings" and isinstance(v, dict) and "local" in settings:
+            v = _recorded_settings(get_backend(settings["local"]), v)
+        out[k] = v
+    return out
+
+
 def inputs_document(task: Task) -> dict[str, Any]:
-    """Everything of ``task`` that fixes its result, except the start and the seed."""
-    preset = task["preset"]
+    """Everything of ``task`` that fixes its result, except the start and the seed.
+
+    What was added after identities were introduced (model options, preset fields and
+    backend settings so marked) enters only away from its default, whose results are
+    those of the code before it: stored runs keep their identity.
+    """
+    preset, problem = task["preset"], task["problem"]
     be = get_backend(preset.backend)
     settings = be.settings(preset.settings)
-    return to_jsonable({
-        "problem": asdict(task["problem"]),
-        "presets": {task["configuration"]: dict(
-            backend=preset.backend, settings=settings, max_evaluations=preset.max_evaluations,
-            max_time=preset.max_time, solver_version=be.solver_version(settings))},
-        "model_version": MODEL_VERSION,
-        "study": {"lhs_seed": task.get("lhs_seed")},
-    })
+    doc_problem = asdict(problem)
+    defaults = ModelOptions()
+    for name in ADDED_OPTIONS:
+        if getattr(problem.model, name) == getattr(defaults, name):
+            del doc_problem["model"][name]
+    doc_preset = dict(backend=preset.backend, settings=_recorded_settings(be, settings),
+                      max_evaluations=preset.max_evaluations, max_time=preset.max_time,
+                      solver_version=be.solver_version(settings))
+    for name in Preset.ADDED:
+        value = getattr(preset, name)
+        if value != Preset.__dataclass_fields__[name].default:
+            doc_preset[name] = value
+    doc = {"problem": doc_problem, "presets": {task["configuration"]: doc_preset},
+           "model_version": MODEL_VERSION, "study": {"lhs_seed": task.get("lhs_seed")}}
+    if problem.model.gradient == "fd":  # the step rule is code, not data: name it
+        doc["fd_step"] = FD_STEP_RULE
+    return to_jsonable(doc)
 
 
 def identity(task: Task) -> Identity:

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import hashlib
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+from dataclasses import replace as dc_replace
 from pathlib import Path
 from typing import Any
 
@@ -17,14 +18,52 @@ import numpy as np
 from scipy.stats import qmc
 
 from formulations.problem import ConfigError, ModelOptions, Problem, ProblemFile
+from runners.backend import get_backend
+from runners.codec import dumps, to_jsonable
 from runners.keys import ablation_hash, run_key
 from runners.preset import Preset
 from runners.store import ResultStore
 
 Task = dict[str, Any]
 
-#: Ablation keys that are model options; any other key must be ``settings.<name>``.
+#: Ablation keys that are model options; any other key must be ``settings.<name>`` or
+#: one of :data:`PRESET_KEYS`.
 MODEL_KEYS = set(ModelOptions.__dataclass_fields__)
+#: Ablation keys that are preset fields: what a budget stop returns, and the evaluation
+#: budget (:meth:`runners.backend.Backend.evaluation_budget` says where it goes).
+PRESET_KEYS = {"returned", "max_evaluations"}
+
+
+@dataclass(frozen=True)
+class Screen:
+    """A one-factor-at-a-time design: a base point, then each level of each factor alone.
+
+    ``factors`` maps a factor to its levels, each a label and the assignments it makes
+    (a plain factor ``returned = ["best"]`` has the level ``"best"`` assigning
+    ``returned = "best"``; a composite one names its levels, e.g. a hybrid's local solver
+    with that solver's settings). ``crossed`` factors are crossed with every point (the
+    objective of the modelling grid), so their interactions with each factor are
+    estimable.
+    """
+
+    base: dict[str, Any]
+    factors: dict[str, dict[str, dict[str, Any]]]
+    crossed: dict[str, list[Any]] = field(default_factory=dict)
+
+    def points(self) -> list[tuple[dict[str, Any], str, str, str]]:
+        """(point, factor, level, context) of every run point; the base is factor
+        ``"base"``, the context the label of the crossed values (``"objective=fuel"``)."""
+        keys = sorted(self.crossed)
+        out = []
+        for combo in itertools.product(*(self.crossed[k] for k in keys)):
+            crossed = dict(zip(keys, combo))
+            context = ablation_label(crossed)
+            around = {**self.base, **crossed}
+            out.append((around, "base", "base", context))
+            for factor, levels in self.factors.items():
+                for level, assign in levels.items():
+                    out.append(({**around, **assign}, factor, level, context))
+        return out
 
 
 @dataclass(frozen=True)
@@ -51,6 +90,10 @@ class Study:
     description: str = ""
     #: Modules that register backends (imported by every worker before it solves).
     plugins: tuple[str, ...] = ()
+    #: A one-factor-at-a-time design instead of the ``ablation`` grid.
+    screen: Screen | None = None
+    #: Re-judge every returned design on this many nodes (None: not done).
+    judge_nodes: int | None = None
 
     @property
     def file_hash(self) -> str:
@@ -76,18 +119,54 @@ class Study:
         return problem.with_model(**changes) if changes else problem
 
     def preset(self, configuration: str, point: dict[str, Any] | None = None) -> Preset:
-        """A configuration's preset at an ablation point (its ``settings.*`` applied)."""
-        changes = {k[len("settings."):]: v for k, v in (point or {}).items()
-                   if k.startswith("settings.")}
+        """A configuration's preset at an ablation point: its ``settings.*`` (where the
+        backend or its local stage declares them), ``returned`` and ``max_evaluations``."""
         preset = self.presets[configuration]
-        return preset.with_settings(**changes) if changes else preset
+        point = point or {}
+        be = get_backend(preset.backend)
+        changes = {}
+        for k, v in point.items():
+            if k.startswith("settings."):
+                path = be.setting_path(k[len("settings."):], preset.settings)
+                if path is not None:
+                    changes[path] = v
+        if changes:
+            preset = preset.with_settings(**changes)
+        if "returned" in point:
+            preset = dc_replace(preset, returned=point["returned"])
+        if "max_evaluations" in point:
+            settings, n = be.evaluation_budget(preset.settings, int(point["max_evaluations"]))
+            preset = dc_replace(preset, settings=settings,
+                                max_evaluations=preset.max_evaluations if n is None else n)
+        return preset
+
+    def applies(self, configuration: str, key: str) -> bool:
+        """Whether an ablation key changes anything for a configuration (a backend
+        setting its backend, or its local stage, does not declare does not)."""
+        if not key.startswith("settings."):
+            return True
+        preset = self.presets[configuration]
+        return get_backend(preset.backend).setting_path(key[len("settings."):],
+                                                        preset.settings) is not None
+
+    def effective(self, configuration: str, point: dict[str, Any]) -> dict[str, Any]:
+        """The part of a point that applies to a configuration."""
+        return {k: v for k, v in point.items() if self.applies(configuration, k)}
 
     def ablation_points(self) -> list[dict[str, Any]]:
-        """The cross product of the ablation grid ([{}] when there is none)."""
+        """The points of the screen or of the ablation grid ([{}] when there is none)."""
+        if self.screen is not None:
+            return [p for p, *_ in self.screen.points()]
         if not self.ablation:
             return [{}]
         keys = sorted(self.ablation)
         return [dict(zip(keys, vals)) for vals in itertools.product(*(self.ablation[k] for k in keys))]
+
+    def design_points(self) -> list[tuple[dict[str, Any], str | None, str | None, str | None]]:
+        """(point, factor, level, context) of each point; all None but the point for a grid."""
+        if self.screen is not None:
+            return self.screen.points()
+        return [(p, None, None, None) for p in self.ablation_points()]
 
 
 def solver_seed(lhs_seed: int, experiment: str, start: int) -> int:
@@ -135,21 +214,36 @@ def expand(study: Study, store: ResultStore | None = None, *,
             if bad:
                 raise ValueError(f"--configurations: unknown {bad}; valid: {sorted(known)}")
         tasks = []
-        for point in study.ablation_points():
-            starts_list = _starts_for(exp, lhs, store, ablation_label(point))
-            problem = study.problem(exp.scenario, point)
+        seen: set[tuple[str, str]] = set()  # (configuration, resolved problem and preset)
+        for full_point, factor, level, context in study.design_points():
             for conf in confs:
+                # A key that changes nothing for this configuration is dropped, and a
+                # point that then repeats one already run (the base, when a level's keys
+                # do not apply to it) is not run again.
+                point = study.effective(conf, full_point)
+                problem = study.problem(exp.scenario, point)
                 preset = study.preset(conf, point)
+                resolved = dumps(to_jsonable([asdict(problem), asdict(preset)]), canonical=True)
+                if (conf, resolved) in seen:
+                    continue
+                seen.add((conf, resolved))
+                label = ablation_label(point)
+                starts_list = _starts_for(exp, lhs, store, label)
                 for idx, x0 in starts_list:
-                    tasks.append(dict(
-                        study=study.name, problem=problem, preset=preset,
-                        plugins=study.plugins,
-                        experiment=exp.name, scenario=exp.scenario, configuration=conf,
-                        ablation=point, ablation_label=ablation_label(point),
-                        start_index=idx, x0=[float(v) for v in x0],
-                        seed=solver_seed(study.lhs_seed, exp.name, idx),
-                        lhs_seed=study.lhs_seed, workers=workers,
-                        group_from_start=exp.starts_from is not None))
+                    t = dict(study=study.name, problem=problem, preset=preset,
+                             plugins=study.plugins,
+                             experiment=exp.name, scenario=exp.scenario, configuration=conf,
+                             ablation=point, ablation_label=label,
+                             start_index=idx, x0=[float(v) for v in x0],
+                             seed=solver_seed(study.lhs_seed, exp.name, idx),
+                             lhs_seed=study.lhs_seed, workers=workers,
+                             group_from_start=exp.starts_from is not None,
+                             judge_nodes=study.judge_nodes,
+                             reference_nodes=study.problem_file.model.n_nodes)
+                    if factor is not None:
+                        t.update(ablation_factor=factor, ablation_level=level,
+                                 ablation_context=context)
+                    tasks.append(t)
         out[exp.name] = tasks
     return out
 

@@ -6,18 +6,30 @@ to :func:`runners.solve.solve_preset`, the one place a preset becomes a solve ca
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, ClassVar
+
+from formulations.program import RETURNED
+
+__all__ = ["RETURNED", "Preset"]
 
 
 @dataclass(frozen=True)
 class Preset:
-    """A backend with settings and per-solve budgets."""
+    """A backend with settings, per-solve budgets and what a budget stop returns.
+
+    ``returned = "best"`` (default) returns the best design seen when a budget stops the
+    solve; ``"final"`` the last iterate, as fmincon does at exitflag 0.
+    """
 
     name: str
     backend: str
     settings: dict[str, Any] = field(default_factory=dict)
     max_evaluations: int | None = None
     max_time: float | None = None
+    returned: str = "best"
+
+    #: Fields added after run identities were introduced (left out of one at their default).
+    ADDED: ClassVar[tuple[str, ...]] = ("returned",)
 
     def with_settings(self, **overrides: Any) -> Preset:
         """A copy with some settings replaced (``local_settings.tol`` style keys nest)."""

@@ -72,7 +72,7 @@ def solve(target: Problem | ModelLike | PlanningProgram, backend: str, *,
           x0: np.ndarray | None = None, seed: int | None = None,
           settings: dict[str, Any] | None = None, preset: str | None = None,
           max_evaluations: int | None = None, max_time: float | None = None,
-          silence: bool = True, trace: bool = True,
+          silence: bool = True, trace: bool = True, returned: str = "best",
           progress: Callable[[np.ndarray, float, bool, int], None] | None = None) -> SolveResult:
     """Solve one planning problem with one backend.
 
@@ -99,6 +99,9 @@ def solve(target: Problem | ModelLike | PlanningProgram, backend: str, *,
     trace : bool
         Record the anytime trace (best feasible objective at each improvement, with
         nFval and elapsed time) in ``SolveResult.trace``.
+    returned : {"best", "final"}
+        The design a budget stop (or a solver fault) returns: the best seen, or the
+        final iterate (fmincon's behaviour at exitflag 0).
     progress : callable, optional
         Told ``(x, objective, feasible, nfval)`` each time the best design changes (the
         batch runner's watchdog keeps it, for a run it has to kill).
@@ -121,7 +124,7 @@ def solve(target: Problem | ModelLike | PlanningProgram, backend: str, *,
     x0 = _start(pp.model, x0, seed)
     budget = Budget.within(max_evaluations, max_time, start=t0)
     ev = pp.evaluator
-    ev.reset(budget, Trace(t0) if trace else None)
+    ev.reset(budget, Trace(t0) if trace else None, returned)
     ev.on_best = progress
     refused = be.unsupported(pp) if ok else None
     if not ok:
@@ -149,7 +152,8 @@ def solve_preset(problem: Problem | ModelLike | PlanningProgram, preset: Preset,
     """
     return solve(problem, preset.backend, x0=x0, seed=seed, settings=preset.settings,
                  preset=preset.name or None, max_evaluations=preset.max_evaluations,
-                 max_time=max_time if max_time is not None else preset.max_time, **kwargs)
+                 max_time=max_time if max_time is not None else preset.max_time,
+                 returned=preset.returned, **kwargs)
 
 
 def _start(model: ModelLike, x0: np.ndarray | None, seed: int | None) -> np.ndarray:
@@ -184,17 +188,17 @@ def _returned(s: _Solve) -> tuple[np.ndarray, Status, str]:
     x = np.asarray(s.out.x, float).ravel()
     if ev.fault is not None and ev.exceeded is None:
         # The model raised; a solver that swallowed it (NLopt) returned NaN instead.
-        hint, x = Status.CRASHED, _best_or(ev, s.x0)
+        hint, x = Status.CRASHED, ev.fallback(s.x0)
         message = message or _exception_text(ev.fault)
     if ev.exceeded is not None and hint not in (Status.CRASHED, Status.UNSUPPORTED):
         # The budget fired inside the solver, which may have swallowed it (NLopt).
         hint = Status.for_budget(ev.exceeded.kind)
         message = message or str(ev.exceeded)
         if x.shape != model.lower.shape or not np.all(np.isfinite(x)):
-            x = _best_or(ev, s.x0)
+            x = ev.fallback(s.x0)
     if x.shape != model.lower.shape or not np.all(np.isfinite(x)):
         message = f"solver returned a non-finite design {x.tolist()}; " + message
-        hint, x = Status.NUMERICAL_ERROR, _best_or(ev, s.x0)
+        hint, x = Status.NUMERICAL_ERROR, ev.fallback(s.x0)
     elif np.any(x < model.lower) or np.any(x > model.upper):
         j = int(np.argmax((x < model.lower) | (x > model.upper)))
         message = (f"solver returned a design outside the bounds (component {j} = {x[j]:.6g}, "
@@ -255,11 +259,7 @@ def _failure(ev: CountingEvaluator, x0: np.ndarray, exc: Exception) -> Outcome:
     as another type, e.g. SNOPT's RuntimeError) or a crash."""
     if ev.exceeded is not None or isinstance(exc, BudgetExceeded):
         kind = ev.exceeded.kind if ev.exceeded is not None else exc.kind
-        return Outcome(_best_or(ev, x0), "budget exceeded", Status.for_budget(kind),
+        return Outcome(ev.fallback(x0), "budget exceeded", Status.for_budget(kind),
                        message=str(ev.exceeded or exc))
-    return Outcome(_best_or(ev, x0), f"exception: {type(exc).__name__}", Status.CRASHED,
+    return Outcome(ev.fallback(x0), f"exception: {type(exc).__name__}", Status.CRASHED,
                    message=_exception_text(exc))
-
-
-def _best_or(ev: CountingEvaluator, x0: np.ndarray) -> np.ndarray:
-    return ev.best.x.copy() if ev.best.x is not None else np.asarray(x0, float)

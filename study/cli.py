@@ -412,6 +412,7 @@ def cmd_presets(args) -> int:
     for name, p in presets.items():
         limits = ", ".join(f"{k} {v}" for k, v in (("max_evaluations", p.max_evaluations),
                                                       ("max_time", p.max_time)) if v is not None)
+        limits += "" if p.returned == "best" else f", returned {p.returned}"
         print(f"{name:22s} backend {p.backend:14s} {limits}")
         if args.verbose:
             for k, v in get_backend(p.backend).settings(p.settings).items():

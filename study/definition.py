@@ -10,10 +10,12 @@ from __future__ import annotations
 import re
 from dataclasses import replace as dc_replace
 from pathlib import Path
+from typing import Any
 
-from formulations.problem import ConfigError, check_model, scenario_name
+from formulations.problem import MAX_NODES, ConfigError, Problem, check_model, scenario_name
+from formulations.program import RETURNED
 from runners.backend import get_backend, load_plugins
-from runners.plan import MODEL_KEYS, Experiment, Study
+from runners.plan import MODEL_KEYS, PRESET_KEYS, Experiment, Screen, Study
 from runners.preset import Preset
 from study.config import load_problem, read_toml
 from study.presets import load_presets, parse_presets
@@ -22,7 +24,8 @@ STUDY_DIR = Path(__file__).parent
 #: Largest LHS size (the design of 100,000 starts is already 5.6 MB of starts).
 MAX_STARTS = 100_000
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
-_STUDY_KEYS = {"name", "problem", "presets", "starts", "lhs_seed", "description", "plugins"}
+_STUDY_KEYS = {"name", "problem", "presets", "starts", "lhs_seed", "description", "plugins",
+               "judge_nodes"}
 # A study file may also hold [model] (study-wide model options), [presets.*] (added to or
 # replacing the preset file's) and [ablation] (a grid of values, run as the product).
 _EXP_KEYS = {"name", "scenario", "configurations", "starts_from"}
@@ -64,10 +67,10 @@ def load_study(name_or_path: str | Path) -> Study:
     path = resolve_study_path(name_or_path)
     data = read_toml(path)
     where = str(path)
-    unknown = sorted(set(data) - {"study", "experiments", "ablation", "presets", "model"})
+    unknown = sorted(set(data) - {"study", "experiments", "ablation", "screen", "presets", "model"})
     if unknown:
         raise ConfigError(f"{where}: unknown table(s) {unknown}; valid: study, experiments, "
-                          "ablation, presets, model")
+                          "ablation, screen, presets, model")
     st = data.get("study")
     if not isinstance(st, dict):
         raise ConfigError(f"{where}: study: missing table [study]")
@@ -160,20 +163,96 @@ def load_study(name_or_path: str | Path) -> Study:
     ablation = data.get("ablation", {})
     if not isinstance(ablation, dict):
         raise ConfigError(f"{where}: ablation: must be a table of lists")
+    if ablation and "screen" in data:
+        raise ConfigError(f"{where}: ablation and screen: give one design -- fix: a grid "
+                          "([ablation]) or a one-factor-at-a-time screen ([screen]), not both")
+    probe = problem_file.problem(experiments[0].scenario)
     for k, vals in ablation.items():
-        if k not in MODEL_KEYS and not k.startswith("settings."):
-            raise ConfigError(f"{where}: ablation.{k}: unknown; use a model option "
-                              f"{sorted(MODEL_KEYS)} or 'settings.<backend setting>'")
         if not isinstance(vals, list) or not vals:
             raise ConfigError(f"{where}: ablation.{k}: must be a non-empty list of values")
-        if k in MODEL_KEYS:
-            for v in vals:  # validate each value now rather than mid-run
-                problem_file.problem(experiments[0].scenario).with_model(**{k: v})
+        for v in vals:  # validate each value now rather than mid-run
+            _check_assignment(k, v, f"{where}: ablation.{k}", probe)
+    screen = _screen(data.get("screen"), where, probe) if "screen" in data else None
+    judge_nodes = st.get("judge_nodes")
+    if judge_nodes is not None and (not isinstance(judge_nodes, int) or isinstance(judge_nodes, bool)
+                                    or not 8 <= judge_nodes <= MAX_NODES):
+        raise ConfigError(f"{where}: study.judge_nodes: must be an integer in 8..{MAX_NODES}; got "
+                          f"{judge_nodes!r} -- fix: e.g. 2000 (re-judge each design on a finer grid)")
     study = Study(path, st["name"], problem_file, presets, st["starts"], st["lhs_seed"],
                   experiments, {k: list(v) for k, v in ablation.items()},
-                  st.get("description", ""), plugins)
+                  st.get("description", ""), plugins, screen, judge_nodes)
     _check_settings(study, where)
+    _check_applies(study, where)
     return study
+
+
+def _check_assignment(key: str, value: Any, where: str, probe: Problem) -> None:
+    """One ablation or screen assignment: a known key with a valid value."""
+    if key in MODEL_KEYS:
+        probe.with_model(**{key: value})
+    elif key == "returned":
+        if value not in RETURNED:
+            raise ConfigError(f"{where}: returned = {value!r}: use one of {list(RETURNED)}")
+    elif key == "max_evaluations":
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ConfigError(f"{where}: max_evaluations = {value!r}: must be an integer >= 1")
+    elif not key.startswith("settings.") or key == "settings.":
+        raise ConfigError(f"{where}: {key!r} is unknown -- fix: use a model option "
+                          f"{sorted(MODEL_KEYS)}, one of {sorted(PRESET_KEYS)} or "
+                          "'settings.<backend setting>'")
+
+
+def _screen(raw: Any, where: str, probe: Problem) -> Screen:
+    """The ``[screen]`` table: ``base``, ``factors`` (a list of values, or a table of
+    named levels each a table of assignments) and optional ``crossed``."""
+    w = f"{where}: screen"
+    if not isinstance(raw, dict) or set(raw) - {"base", "factors", "crossed"} or "factors" not in raw:
+        raise ConfigError(f"{w}: give base = {{...}}, [screen.factors] and optionally crossed "
+                          "= {...} (no other keys)")
+    base = raw.get("base", {})
+    crossed = raw.get("crossed", {})
+    if not isinstance(base, dict) or not isinstance(crossed, dict):
+        raise ConfigError(f"{w}: base and crossed must be tables")
+    for k, v in base.items():
+        _check_assignment(k, v, f"{w}.base", probe)
+    for k, vals in crossed.items():
+        if not isinstance(vals, list) or not vals:
+            raise ConfigError(f"{w}.crossed.{k}: must be a non-empty list of values")
+        for v in vals:
+            _check_assignment(k, v, f"{w}.crossed.{k}", probe)
+    factors: dict[str, dict[str, dict[str, Any]]] = {}
+    raw_f = raw["factors"]
+    if not isinstance(raw_f, dict) or not raw_f:
+        raise ConfigError(f"{w}.factors: give at least one factor")
+    for name, spec in raw_f.items():
+        f = f"{w}.factors.{name}"
+        if isinstance(spec, list) and spec:
+            levels = {str(v): {name: v} for v in spec}
+        elif isinstance(spec, dict) and spec and all(isinstance(a, dict) and a for a in spec.values()):
+            levels = {str(label): dict(a) for label, a in spec.items()}
+        else:
+            raise ConfigError(f"{f}: give a list of values, or a table of named levels each a "
+                              "table of assignments")
+        for label, assign in levels.items():
+            for k, v in assign.items():
+                if k in crossed:
+                    raise ConfigError(f"{f}: {k!r} is also crossed -- fix: vary it in one place")
+                _check_assignment(k, v, f"{f}.{label}", probe)
+            if all(k in base and base[k] == v for k, v in assign.items()):
+                raise ConfigError(f"{f}.{label}: equals the base point -- fix: list only the "
+                                  "levels away from the base")
+        factors[str(name)] = levels
+    return Screen(dict(base), factors, {k: list(v) for k, v in crossed.items()})
+
+
+def _check_applies(study: Study, where: str) -> None:
+    """Every ``settings.*`` key of the design applies to at least one configuration."""
+    confs = sorted({c for e in study.experiments for c in e.configurations})
+    keys = {k for p in study.ablation_points() for k in p}
+    for k in sorted(keys):
+        if not any(study.applies(c, k) for c in confs):
+            raise ConfigError(f"{where}: {k}: no configuration of the study has that setting "
+                              f"({confs}) -- fix: check its name with 'idto-study backends -v'")
 
 
 def _plugins(value: object, where: str) -> tuple[str, ...]:
@@ -196,8 +275,8 @@ def _check_settings(study: Study, where: str) -> None:
     confs = sorted({c for e in study.experiments for c in e.configurations})
     for point in study.ablation_points():
         for conf in confs:
-            preset = study.preset(conf, point)
             try:
+                preset = study.preset(conf, point)
                 get_backend(preset.backend).settings(preset.settings)
             except ValueError as exc:
                 at = f" at ablation point {point}" if point else ""

@@ -5,11 +5,11 @@ from pathlib import Path
 from typing import Any
 
 from formulations.problem import ConfigError
-from runners.preset import Preset
+from runners.preset import RETURNED, Preset
 from study.config import read_toml
 
 DEFAULT_PRESET_FILE = Path(__file__).with_name("presets.toml")
-_KEYS = {"backend", "settings", "max_evaluations", "max_time"}
+_KEYS = {"backend", "settings", "max_evaluations", "max_time", "returned"}
 
 
 def parse_presets(tables: dict[str, Any], where: str) -> dict[str, Preset]:
@@ -37,8 +37,11 @@ def parse_presets(tables: dict[str, Any], where: str) -> dict[str, Preset]:
         mt = t.get("max_time")
         if mt is not None and (not isinstance(mt, (int, float)) or isinstance(mt, bool) or mt <= 0):
             raise ConfigError(f"{f}.max_time: must be a positive number of seconds")
+        returned = t.get("returned", "best")
+        if returned not in RETURNED:
+            raise ConfigError(f"{f}.returned: {returned!r} -- fix: use one of {list(RETURNED)}")
         out[name] = Preset(name, t["backend"], dict(t.get("settings", {})), me,
-                           None if mt is None else float(mt))
+                           None if mt is None else float(mt), returned)
     return out
 
 

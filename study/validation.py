@@ -24,6 +24,7 @@ from formulations.fields import (
     vector,
 )
 from formulations.problem import (
+    ADDED_OPTIONS,
     DESIGN_NAMES,
     MODEL,
     Aircraft,
@@ -34,6 +35,7 @@ from formulations.problem import (
     ProblemFile,
     Scenario,
     Sphere,
+    check_model,
     scenario_name,
 )
 
@@ -171,7 +173,10 @@ def validate_problem_dict(data: dict, path: Path) -> ProblemFile:
     _check_limits(limits, aircraft, where)
     bounds = Bounds(**parse_table(data["bounds"], BOUNDS, where, "bounds"))
     _check_bounds(bounds, where)
-    model = ModelOptions(**parse_table(data["model"], MODEL, where, "model"))
+    # Options added later may be left out of a problem file (their defaults apply).
+    added = {k: getattr(ModelOptions(), k) for k in ADDED_OPTIONS}
+    model = check_model(ModelOptions(**parse_table(data["model"], MODEL, where, "model", added)),
+                        where)
     boundary = BoundaryState(**parse_table(data["boundary"], BOUNDARY, where, "boundary"))
     scenarios = _scenarios(data["scenarios"], limits.sphere_margin, where)
     return ProblemFile(Path(path), aircraft, limits, bounds, model, boundary, scenarios)

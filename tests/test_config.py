@@ -222,7 +222,7 @@ REJECT = [
     ("objective-unknown", ("model", "objective"), "bogus", "model.objective", "['paper', 'fuel']"),
     ("objective-not-string", ("model", "objective"), 3, "model.objective", "string"),
     ("aggregation-unknown", ("model", "aggregation"), "sum", "model.aggregation",
-     "['max', 'nodes', 'ks']"),
+     "['max', 'nodes', 'ks', 'segments']"),
     ("gradient-unknown", ("model", "gradient"), "cs", "model.gradient", "['exact', 'fd']"),
     ("ks_rho-zero", ("model", "ks_rho"), 0.0, "model.ks_rho", "> 0"),
     ("feasibility_tol-negative", ("model", "feasibility_tol"), -1e-3, "model.feasibility_tol",

@@ -12,13 +12,14 @@ import math
 
 import numpy as np
 import pytest
-from conftest import DESIGN_NAMES, FORMULATION, SPHERES, model, random_designs
+from conftest import DESIGN_NAMES, FORMULATION, SPHERES, model, problem, random_designs
 
 from formulations.model import DesignError, TrajectoryModel
+from study.optima import packaged_optima
 
 EPS = np.finfo(float).eps
 OBJECTIVES = ("paper", "fuel")
-AGGREGATIONS = ("max", "ks", "nodes")
+AGGREGATIONS = ("max", "ks", "nodes", "segments")
 NAMES = ("z_min", "z_max", "T_min", "T_max", "V_min", "V_max", "M_min", "M_max",
          "pitch_min", "pitch_max")
 
@@ -159,6 +160,43 @@ def test_objectives_are_trapezoids_of_the_integrands(exp):
     assert floor_hit  # the ln floor is exercised by some of these designs
 
 
+@pytest.mark.parametrize("exp", [1, 3])
+def test_log_domain_emulates_matlab_log(exp):
+    """Eq. 2 with MATLAB's log: ``nan`` fails (NaN) wherever some T V < 0 (-inf at 0),
+    ``real`` takes the real part of the complex log, ln|T V ...|, checked against numpy's
+    complex log; where every T V > 0 both equal the clamped ln (the floor is inactive)."""
+    # Random designs (T < 0 somewhere on most) and the fuel optimum (T > 0 everywhere).
+    fuel_optimum = packaged_optima().get(problem(exp, objective="fuel")).design
+    designs = np.vstack([random_designs(950 + exp, 12), fuel_optimum])
+    m_nan, m_real = model(exp, log_domain="nan"), model(exp, log_domain="real")
+    m_floor = model(exp)
+    nan, real = m_nan.evaluate(designs).objective, m_real.evaluate(designs).objective
+    floor = m_floor.evaluate(designs).objective
+    F = FORMULATION
+    seen_negative = seen_positive = False
+    for x, fn, fr, ff in zip(designs, nan, real, floor):
+        tr = m_floor.trajectory(x)
+        p = tr.T * tr.V * F["sfc"] / (4.5 * F["eta"])
+        ref_real = np.trapezoid(np.log(p.astype(complex)).real, tr.t)
+        np.testing.assert_allclose(fr, ref_real, rtol=1e-12)
+        if np.any(p < 0):
+            seen_negative = True
+            assert np.isnan(fn)
+        else:
+            seen_positive = True
+            np.testing.assert_allclose(fn, ff, rtol=1e-12)
+    assert seen_negative and seen_positive
+    # Gradients: NaN where the objective is not finite, else ln's derivative (central
+    # differences through the model itself, as the gradient tests do).
+    ev = m_nan.evaluate(designs, grad=True)
+    bad = ~np.isfinite(ev.objective)
+    assert np.all(np.isnan(ev.d_objective[bad]).any(axis=1))
+    ok = np.flatnonzero(np.isfinite(ev.objective))
+    for i in ok[:2]:
+        np.testing.assert_allclose(ev.d_objective[i], m_floor.evaluate(designs[i], grad=True).d_objective[0],
+                                   rtol=1e-10)
+
+
 @pytest.mark.parametrize("n_nodes", [8, 50])
 def test_objectives_at_other_node_counts(n_nodes):
     m_paper = model(3, n_nodes=n_nodes, objective="paper")
@@ -218,6 +256,10 @@ def test_constraints_recomputed_from_node_fields(exp, aggregation):
             np.testing.assert_array_equal(ev.constraints[b], ev.c_max[b])
         elif aggregation == "nodes":  # entry j N + n is constraint j at node n
             np.testing.assert_array_equal(ev.constraints[b], tr.node_constraints.T.ravel())
+        elif aggregation == "segments":  # entry j G + g: max of constraint j over group g
+            groups = np.array_split(np.arange(n), m.problem.model.segments)
+            seg = np.stack([c[idx].max(axis=0) for idx in groups], axis=1)  # (J, G)
+            np.testing.assert_allclose(ev.constraints[b], seg.ravel(), rtol=0, atol=1e-12 * scale)
         else:
             rho = m.problem.model.ks_rho
             cm = c.max(axis=0)

@@ -13,11 +13,12 @@ import pytest
 from conftest_solvers import SMOOTH_DESIGN, SpyModel, exp3_model
 from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
 
+from formulations.model import Evaluation
 from formulations.program import FD_STEP, Budget, BudgetExceeded, CountingEvaluator, build_program
 from formulations.toy import ConstrainedRosenbrock
 
 OBJECTIVES = ("paper", "fuel")
-AGGREGATIONS = ("max", "ks", "nodes")
+AGGREGATIONS = ("max", "ks", "nodes", "segments")
 
 
 def designs(seed: int, n: int, model) -> np.ndarray:
@@ -41,11 +42,14 @@ def constraint_value(pp, x) -> np.ndarray:
 def test_bindings_equal_model_values_and_gradients(objective, aggregation):
     model = exp3_model(objective=objective, aggregation=aggregation)
     pp = build_program(model)
-    m = len(model.program_constraint_names)
+    rows = program_rows(model)
+    m = len(np.arange(len(model.program_constraint_names))[rows])
     assert pp.constraint.evaluator().num_outputs() == m
     assert len(pp.x) == 7
     for x in [SMOOTH_DESIGN, *designs(1, 3, model)]:
-        ref = model.evaluate(x, grad=True)
+        full = model.evaluate(x, grad=True)
+        ref = Evaluation(full.objective, full.constraints[:, rows], full.c_max,
+                         full.d_objective, full.d_constraints[:, rows])
         # Values (double input).
         np.testing.assert_allclose(cost_value(pp, x), ref.objective[0], rtol=1e-14, atol=0)
         con = constraint_value(pp, x)
@@ -62,6 +66,36 @@ def test_bindings_equal_model_values_and_gradients(objective, aggregation):
                                    atol=0)
 
 
+def program_rows(model):
+    two = model.two_sided_rows()
+    return slice(None) if two is None else two[0]
+
+
+def test_two_sided_per_node_rows_are_the_same_constraints():
+    """The per-node program keeps one row per limit pair with lb = -(hi - lo): on random
+    designs, lb <= row <= 0 holds exactly where both one-sided rows of the model hold,
+    and the dropped row is -row - (hi - lo)."""
+    model = exp3_model(objective="fuel", aggregation="nodes")
+    pp = build_program(model)
+    rows, lb = model.two_sided_rows()
+    n, lim, ac = model.n_nodes, model.problem.limits, model.problem.aircraft
+    assert len(rows) == (5 + len(model.problem.scenario.spheres)) * n
+    np.testing.assert_array_equal(pp.constraint.evaluator().lower_bound(), lb)
+    widths = {1: lim.z_max - lim.z_min, 3: lim.thrust_max - lim.thrust_min,
+              5: lim.speed_max - ac.v_stall, 7: lim.load_max - lim.load_min,
+              9: 2 * lim.pitch_sin_max}
+    for x in designs(7, 20, model):
+        c = model.evaluate(x).constraints[0].reshape(-1, n)  # (J, N), c <= 0 feasible
+        prog = constraint_value(pp, x)
+        for upper, width in widths.items():
+            np.testing.assert_allclose(c[upper - 1], -c[upper] - width, rtol=0, atol=1e-9)
+        ok_model = np.all(c <= 0, axis=0)
+        ok_prog = np.all(((prog >= lb) & (prog <= 0)).reshape(-1, n), axis=0)
+        margin = np.min(np.abs(np.concatenate([prog, prog - lb])))
+        if margin > 1e-9:  # away from round-off at a boundary the two must agree exactly
+            np.testing.assert_array_equal(ok_model, ok_prog)
+
+
 @pytest.mark.parametrize("aggregation", AGGREGATIONS)
 @pytest.mark.parametrize("objective", OBJECTIVES)
 def test_bindings_apply_the_chain_rule_through_the_seed(objective, aggregation):
@@ -71,7 +105,10 @@ def test_bindings_apply_the_chain_rule_through_the_seed(objective, aggregation):
     rng = np.random.default_rng(42)
     for x in [SMOOTH_DESIGN, *designs(2, 2, model)]:
         S = rng.normal(size=(7, 3))
-        ref = model.evaluate(x, grad=True)
+        full = model.evaluate(x, grad=True)
+        rows = program_rows(model)
+        ref = Evaluation(full.objective, full.constraints[:, rows], full.c_max,
+                         full.d_objective, full.d_constraints[:, rows])
         xa = InitializeAutoDiff(x, S)
         gc = ExtractGradient(pp.cost.evaluator().Eval(xa))
         gg = ExtractGradient(pp.constraint.evaluator().Eval(xa))
@@ -182,22 +219,27 @@ def test_fd_gradient_costs_seven_or_eight_values():
     assert ev.counters.values == 9
     pp.constraint.evaluator().Eval(InitializeAutoDiff(y))
     assert (ev.counters.values, ev.counters.gradients) == (16, 2)
-    # Each perturbation is one component by sqrt(eps) max(|x_j|, 1).
+    # Each perturbation is one component by fmincon's default forward step (MathWorks,
+    # fmincon FiniteDifferenceStepSize): sqrt(eps) sign'(x_j) max(|x_j|, TypicalX = 1).
     pts = spy.designs[-1]
     assert pts.shape == (7, 7)
     steps = pts - y
-    np.testing.assert_allclose(np.diag(steps), FD_STEP * np.maximum(np.abs(y), 1.0),
-                               rtol=1e-6)
+    assert np.any(y < 0) and np.any(y > 0)
+    sign_prime = np.array([-1.0 if v < 0 else 1.0 for v in y])
+    np.testing.assert_allclose(np.diag(steps), np.sqrt(np.finfo(float).eps) * sign_prime
+                               * np.maximum(np.abs(y), 1.0), rtol=1e-6)
     assert np.count_nonzero(steps - np.diag(np.diag(steps))) == 0
 
 
-def test_fd_steps_stay_inside_the_upper_bounds():
+@pytest.mark.parametrize("side", ["upper", "lower"])
+def test_fd_steps_stay_inside_the_bounds(side):
     spy = SpyModel(exp3_model(objective="fuel"))
     pp = build_program(spy, gradient="fd")
-    x = spy.upper.copy()  # every component on its upper bound
+    x = getattr(spy, side).copy()  # every component on that bound
     pp.cost.evaluator().Eval(InitializeAutoDiff(x))
     pts = spy.designs[-1]
     assert np.all(pts <= spy.upper) and np.all(pts >= spy.lower)
+    assert np.all(np.diag(pts[1:] - x) != 0)
 
 
 # -------------------------------------------------------------------- budgets
