@@ -7,9 +7,10 @@ percentile t_calc, nFval and time per evaluation, and the ratio of the median t_
 (per node over max), with a bootstrap interval over the paired starts. The per-node
 program is run as the project builds it now (two-sided rows, SPRAL analysed once:
 ``spral = "auto"``) and, for the cheap presets, as it was built before (one-sided rows,
-``spral_scaling = spral_order = "matching"``), which shows what the change bought.
+``spral_scaling = spral_order = "matching"``), which shows what the change bought (for
+fast-ip only: a per-node solve that runs to a 20000-evaluation budget takes minutes).
 
-Usage: python benchmarks/aggregation.py [--starts 20] [--json benchmarks/aggregation-result.json]
+Usage: python benchmarks/aggregation.py [--starts 10] [--json benchmarks/aggregation-result.json]
 """
 from __future__ import annotations
 
@@ -28,8 +29,8 @@ from study.definition import load_study
 from study.optima import packaged_optima
 
 #: (preset, objective, also the program as built before?)
-CASES = (("converged-ip", "fuel", True), ("fast-ip", "fuel", True),
-         ("paper-ip", "fuel", False), ("paper-ip", "paper", False))
+CASES = (("paper-ip", "paper", False), ("paper-ip", "fuel", False),
+         ("fast-ip", "fuel", True), ("converged-ip", "fuel", False))
 
 
 def _before(preset):
@@ -69,7 +70,7 @@ def _ratio(a, b):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--starts", type=int, default=20)
+    ap.add_argument("--starts", type=int, default=10)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     study = load_study("paper")

@@ -340,10 +340,17 @@ def _range_findings(tables: dict[str, pd.DataFrame],
         if not rows:
             continue
         f0, r0 = rows[0]
+        n0 = int(r0["n_pairs"])
+        blo, bhi = wilson_interval(round(r0["success_base_pct"] * n0 / 100), n0)
+        base_meets = 100 * blo <= phi and 100 * bhi >= plo
         out.append(Finding(
-            f"The base point gives {conf} a success of {r0['success_base_pct']:.1f} % on "
-            f"{r0['experiments']}; the paper reports {plo:g}-{phi:g} %.", f"factor `{f0}`",
-            r0["row"]))
+            f"The base point gives {conf} a success of {r0['success_base_pct']:.1f} % (Wilson "
+            f"95 % CI {100 * blo:.1f} to {100 * bhi:.1f}) on {r0['experiments']}; the paper "
+            f"reports {plo:g}-{phi:g} %"
+            + (", so the base is already consistent with it." if base_meets else "."),
+            f"factor `{f0}`", r0["row"]))
+        if base_meets:
+            continue
         meets = [(f, r) for f, r in rows if r["success_lo"] <= phi and r["success_hi"] >= plo]
         if meets:
             for f, r in meets:

@@ -321,3 +321,23 @@ def test_screen_study_report_writes_findings(tmp_path):
     df = ResultStore(tmp_path / "results" / "s" / "runs.sqlite", readonly=True).to_dataframe()
     coarse = df[df.ablation_factor == "n_nodes"]
     assert (coarse["judged.n_nodes"] == 400).all() and (df["fine.n_nodes"] == 800).all()
+
+
+def test_the_paper_range_is_judged_by_the_intervals():
+    n = 30
+    levels = {("base", "base"): [False] * n, ("f", "on"): [i % 3 != 0 for i in range(n)],
+              ("g", "on"): [True] * n}
+    df = screen_runs(_runs(levels, n))
+    tables = {f: effects(df, f) for f in ("f", "g")}
+    said = [s.text for s in findings(tables, paper_ranges={"c": (57.0, 74.0)})]
+    assert any("base point gives c a success of 0.0 %" in s for s in said)
+    # f: 66.7 % meets 57-74 %; g: 100 % (Wilson 88.6-100) does not
+    assert any(s.startswith("f = on gives c a success consistent") for s in said)
+    assert not any(s.startswith("g = on gives c") for s in said)
+    # a base already inside the range says so and lists no level
+    levels[("base", "base")] = [i % 3 != 0 for i in range(n)]
+    df = screen_runs(_runs(levels, n))
+    tables = {f: effects(df, f) for f in ("f", "g")}
+    said = [s.text for s in findings(tables, paper_ranges={"c": (57.0, 74.0)})]
+    assert any("already consistent" in s for s in said)
+    assert not any("gives c a success consistent" in s for s in said)
