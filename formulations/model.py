@@ -126,8 +126,12 @@ class TrajectoryModel:
         self._log_mode = {"floor": kernel.LOG_FLOOR, "nan": kernel.LOG_NAN,
                           "real": kernel.LOG_REAL}[problem.model.log_domain]
         g = min(problem.model.segments, self.n_nodes)
-        #: First node of each group of the ``segments`` aggregation (equal sizes +-1).
-        self._segment_starts = np.array([a[0] for a in np.array_split(np.arange(self.n_nodes), g)])
+        # Node indices of each group of the ``segments`` aggregation (equal sizes +-1), as a
+        # (G, L) table; a shorter group repeats its last node, which changes neither its max
+        # nor the first node that attains it.
+        groups = np.array_split(np.arange(self.n_nodes), g)
+        width = max(len(a) for a in groups)
+        self._segment_nodes = np.array([np.pad(a, (0, width - len(a)), mode="edge") for a in groups])
         # Each lower/upper limit pair as (lower row, upper row, hi - lo): c_lower = -c_upper - width.
         self.limit_pairs = ((0, 1, lim.z_max - lim.z_min), (2, 3, lim.thrust_max - lim.thrust_min),
                             (4, 5, lim.speed_max - ac.v_stall), (6, 7, lim.load_max - lim.load_min),
@@ -141,7 +145,7 @@ class TrajectoryModel:
             return tuple(f"{j}@{n}" for j in self.constraint_names for n in range(self.n_nodes))
         if agg == "segments":
             return tuple(f"{j}@seg{g}" for j in self.constraint_names
-                         for g in range(len(self._segment_starts)))
+                         for g in range(len(self._segment_nodes)))
         return self.constraint_names
 
     def two_sided_rows(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -222,13 +226,12 @@ class TrajectoryModel:
             if grad:
                 dcons = np.einsum("bnj,bnjd->bjd", e / sum_e[:, None, :], dc)
         elif agg == "segments":  # constraint j of group g is entry j * G + g
-            starts = self._segment_starts
-            seg = np.maximum.reduceat(c, starts, axis=1)  # (B, G, J)
+            grouped = c[:, self._segment_nodes]  # (B, G, L, J)
+            local = grouped.argmax(axis=2)  # (B, G, J): first active node within each group
+            seg = np.take_along_axis(grouped, local[:, :, None, :], axis=2)[:, :, 0]
             cons = seg.transpose(0, 2, 1).reshape(b, -1)
             if grad:
-                ends = np.append(starts[1:], self.n_nodes)
-                arg = np.stack([s0 + c[:, s0:e0].argmax(axis=1) for s0, e0 in zip(starts, ends)],
-                               axis=1)  # (B, G, J): the active node of each group
+                arg = self._segment_nodes[np.arange(len(self._segment_nodes))[None, :, None], local]
                 dseg = np.take_along_axis(dc, arg[..., None], axis=1)  # (B, G, J, 7)
                 dcons = dseg.transpose(0, 2, 1, 3).reshape(b, -1, N_DESIGN)
         else:  # "nodes": constraint j at node n is entry j * N + n

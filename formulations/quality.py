@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -149,12 +150,19 @@ def quality(objective: float, feasible: bool, reference: Optimum | None,
                 reference_key=reference.key, quality=flags)
 
 
+@lru_cache(maxsize=16)
+def _grid_model(problem: Problem, n_nodes: int) -> TrajectoryModel:
+    """The model of ``problem`` on ``n_nodes`` nodes, built once (a study re-judges every
+    run of a problem on the same grid)."""
+    return TrajectoryModel(problem.with_model(n_nodes=n_nodes))
+
+
 def judge_on(problem: Problem, design: Any, n_nodes: int) -> dict[str, Any]:
     """A returned design judged on another grid: objective, max C_j and feasibility with
     ``n_nodes`` nodes (does a coarse grid pass designs that violate between its nodes?)."""
     if design is None or not np.all(np.isfinite(np.asarray(design, float))):
         return dict(objective=math.nan, max_violation=math.nan, success=False)
-    model = TrajectoryModel(problem.with_model(n_nodes=n_nodes))
+    model = _grid_model(problem, n_nodes)
     x = np.asarray(design, float)
     ev = model.evaluate(x)
     objective = float(ev.objective[0])

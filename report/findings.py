@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from scipy.stats import bootstrap
 
 from report.metrics import bootstrap_mean_ci, wilson_interval
 from report.quality import add_targets
@@ -250,12 +251,12 @@ def _interaction_row(conf, kind, term, context, m, d1, d0, seed) -> dict:
 
 
 def _two_sample_ci(a: np.ndarray, b: np.ndarray, seed: int) -> tuple[float, float]:
-    """Percentile bootstrap of mean(a) - mean(b), two independent samples."""
-    rng = np.random.default_rng(seed)
-    ia = rng.integers(0, a.size, (2000, a.size))
-    ib = rng.integers(0, b.size, (2000, b.size))
-    d = a[ia].mean(axis=1) - b[ib].mean(axis=1)
-    return float(np.quantile(d, 0.025)), float(np.quantile(d, 0.975))
+    """Percentile bootstrap (scipy.stats.bootstrap) of mean(a) - mean(b), two
+    independent samples."""
+    res = bootstrap((a, b), lambda x, y, axis: x.mean(axis=axis) - y.mean(axis=axis),
+                    confidence_level=0.95, n_resamples=2000, method="percentile",
+                    paired=False, vectorized=True, rng=np.random.default_rng(seed))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 # ------------------------------------------------------------------------ sentences
@@ -309,11 +310,10 @@ def findings(tables: dict[str, pd.DataFrame], inter: pd.DataFrame | None = None,
                 said = True
             if not said:
                 quiet.append((f"{r['level']} for {r['configuration']}{_ctx(r['context'])}", r["row"]))
-        if quiet:
-            rows = [q[1] for q in quiet]
+        if quiet:  # one sentence, citing the first of its rows
             out.append(Finding(
                 f"No detectable effect (every interval includes no change) of {factor} = "
-                + "; ".join(q[0] for q in quiet) + ".", name, rows[0] if len(rows) == 1 else rows[0]))
+                + "; ".join(q[0] for q in quiet) + ".", name, quiet[0][1]))
     if ranges:
         out += _range_findings(tables, ranges)
     if inter is not None and not inter.empty:

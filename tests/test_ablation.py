@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import re
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -30,7 +31,7 @@ from runners.store import ResultStore
 from study.definition import ConfigError, load_study
 from study.optima import packaged_optima
 
-REFERENCE = __import__("pathlib").Path(__file__).parents[1] / "results" / "reference"
+REFERENCE = Path(__file__).parents[1] / "results" / "reference"
 
 
 # ------------------------------------------------------------------ identities kept
