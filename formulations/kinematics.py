@@ -46,7 +46,9 @@ class CurveData:
         self.p0 = np.asarray(problem.scenario.start, float)
         self.pf = np.asarray(problem.scenario.end, float)
         b = problem.boundary
-        self.v0 = self.vf = boundary_velocity(b.speed, b.gamma_deg, b.psi_deg)
+        self.vf = boundary_velocity(b.speed, b.gamma_deg, b.psi_deg)
+        sv = problem.scenario.start_velocity  # a replanning problem starts at a flown velocity
+        self.v0 = self.vf if sv is None else np.asarray(sv, float)
         self.fixed = np.ascontiguousarray(np.array([
             [hk[:, [_X0]] * self.p0 + hk[:, [_XF]] * self.pf,
              hk[:, [_V0]] * self.v0 + hk[:, [_VF]] * self.vf] for hk in h]))

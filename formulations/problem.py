@@ -150,6 +150,9 @@ class Scenario:
     start: tuple[float, float, float]
     end: tuple[float, float, float]
     spheres: tuple[Sphere, ...]
+    #: NED start velocity of a replanning problem (:mod:`formulations.replan`); None: the
+    #: boundary state's (Table 1), as in Exp 1-4.
+    start_velocity: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -221,5 +224,7 @@ def problem_key(problem: Problem) -> str:
                 feasibility_tol=problem.model.feasibility_tol)
     if problem.model.objective == "paper" and problem.model.log_domain != "floor":
         data["log_domain"] = problem.model.log_domain
+    if scen.start_velocity is not None:  # a replanning problem
+        data["start_velocity"] = list(scen.start_velocity)
     text = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]

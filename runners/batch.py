@@ -175,8 +175,9 @@ def with_quality(record: dict[str, Any], problem: Problem,
 
 
 # -------------------------------------------------------------------------- runner
-def environment(study: Study, workers: int) -> dict[str, Any]:
-    """Versions, machine and code identity, recorded once per store."""
+def environment(study: Any, workers: int) -> dict[str, Any]:
+    """Versions, machine and code identity, recorded once per store (a study or a
+    mission study: its name, path and file hash)."""
 
     cpu = platform.processor() or ""
     try:
@@ -196,7 +197,8 @@ def environment(study: Study, workers: int) -> dict[str, Any]:
                 scipy=scipy.__version__, numba=numba.__version__, cpu=cpu,
                 cores=os.cpu_count(), platform=platform.platform(), git_commit=commit,
                 git_dirty=dirty, study=study.name, study_file=str(study.path),
-                study_hash=study.file_hash, lhs_seed=study.lhs_seed, workers=workers)
+                study_hash=study.file_hash, lhs_seed=getattr(study, "lhs_seed", None),
+                workers=workers)
 
 
 @dataclass

@@ -145,9 +145,9 @@ def _validate(options: DEOptions, lower: np.ndarray, upper: np.ndarray,
                          f"{lower.shape} and {upper.shape}")
     if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
         raise ValueError("lower/upper: bounds must be finite")
-    if not np.all(lower < upper):
-        bad = np.flatnonzero(~(lower < upper)).tolist()
-        raise ValueError(f"lower: must be < upper component-wise; violated at indices {bad}")
+    if not np.all(lower <= upper):  # equal bounds fix a component (a replan's start acceleration)
+        bad = np.flatnonzero(~(lower <= upper)).tolist()
+        raise ValueError(f"lower: must be <= upper component-wise; violated at indices {bad}")
     if x0 is not None:
         if x0.shape != lower.shape:
             raise ValueError(f"x0: must have length D={lower.size}, got shape {x0.shape}")
@@ -247,7 +247,8 @@ def differential_evolution(evaluate: EvaluateFn, lower, upper, x0=None, *,
         objective and ``Fp >= 0`` the penalty (``0`` = feasible), both shape ``(H,)``.
         Called once for the initial population and once per generation.
     lower, upper : array_like, shape (D,)
-        Finite box bounds, ``lower < upper``.
+        Finite box bounds, ``lower <= upper`` (a component with equal bounds stays fixed:
+        mutation, crossover and re-draws all give it that value exactly).
     x0 : array_like, shape (D,), optional
         Initial guess, placed as the last member (index ``H-1``) of the first generation.
     seed : int, SeedSequence or Generator, optional

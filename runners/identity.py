@@ -69,6 +69,8 @@ def inputs_document(task: Task) -> dict[str, Any]:
     for name in ADDED_OPTIONS:
         if getattr(problem.model, name) == getattr(defaults, name):
             del doc_problem["model"][name]
+    if problem.scenario.start_velocity is None:  # added with replanning; None is Exp 1-4's
+        del doc_problem["scenario"]["start_velocity"]
     doc_preset = dict(backend=preset.backend, settings=_recorded_settings(be, settings),
                       max_evaluations=preset.max_evaluations, max_time=preset.max_time,
                       solver_version=be.solver_version(settings))

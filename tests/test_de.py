@@ -377,7 +377,7 @@ def test_max_evaluations_stop(limit, generations):
     (dict(options=DEOptions(weight=0.0)), "weight"),
     (dict(options=DEOptions(mode="bogus")), "mode"),
     (dict(options=DEOptions()), "budget"),        # penalty mode, no limit at all
-    (dict(lower=[0.0, 1.0]), "lower"),                           # lower[1] == upper[1]
+    (dict(lower=[0.0, 1.5]), "lower"),                           # lower[1] > upper[1]
     (dict(lower=[0.0, 0.0, 0.0]), "lower"),                      # length mismatch
     (dict(x0=[0.5]), "x0"),
     (dict(x0=[0.5, 1.5]), "x0"),
@@ -389,6 +389,20 @@ def test_validation_errors(kwargs, match):
         differential_evolution(unconstrained(sphere), args["lower"], args["upper"], args["x0"],
                                options=kwargs.get("options", DEOptions(max_generations=50)),
                                budget=kwargs.get("budget"))
+
+
+def test_equal_bounds_fix_a_component_exactly():
+    """A replan pins its start accelerations by equal bounds: every member keeps them."""
+    seen = []
+
+    def ev(X):
+        seen.append(X.copy())
+        return sphere(X), np.zeros(len(X))
+    lo, hi = np.array([-1.0, 0.3, -1.0]), np.array([1.0, 0.3, 1.0])
+    res = de30(ev, lo, hi, seed=3, options=replace(FEAS, max_generations=20))
+    members = np.vstack(seen)
+    assert np.all(members[:, 1] == 0.3) and res.x[1] == 0.3
+    assert members[:, 0].std() > 0.1  # the free components do move
 
 
 def test_generation_overhead_under_one_millisecond():
