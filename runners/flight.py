@@ -14,10 +14,12 @@ One mission (:func:`fly`):
    the start acceleration the plan in force commands there). Its latency is the wall
    clock of the planning call, measured here (a t_calc, everything included). The new
    plan takes over at t_k + period only if it is feasible and ready by then; otherwise
-   the slot is missed and the old plan flies on.
+   the slot is missed, *late* (not ready within the period) or *failed* (ready, but
+   infeasible), and the old plan flies on.
 4. **End.** No replan is started whose takeover would leave less than ``min_horizon`` of
    the plan in force; the flight ends when that plan ends (its t_f), or at
-   ``max_flight_time``.
+   ``max_flight_time``, or when the aircraft departs controlled flight (the integration
+   fails as the airspeed is lost): a failed mission, judged up to that moment.
 
 The flown record, sampled every ``sample_dt`` (the simulator's resolution for the
 judgement), gives the mission's measures (:func:`judge_flight`): the goal reached within
@@ -160,8 +162,21 @@ class _Loop:
     def state(self) -> np.ndarray:
         return self._sub(self.sim, self.plant).get_continuous_state_vector().CopyToVector()
 
-    def advance(self, t: float) -> None:
-        self.sim.AdvanceTo(t)
+    def advance(self, t: float) -> bool:
+        """Fly on to mission time t; False if the aircraft departed controlled flight
+        on the way (the integration failed: airspeed lost, forces unbounded)."""
+        try:
+            self.sim.AdvanceTo(t)
+        except RuntimeError as exc:
+            self.departure = f"{type(exc).__name__}: {exc}"
+            return False
+        return True
+
+    departure: str | None = None
+
+    @property
+    def time(self) -> float:
+        return self.sim.get_context().get_time()
 
     def predict(self, plan: Plan, t: float, state: np.ndarray, horizon: float):
         """(r, v, a) at t + horizon from ``state`` at t: the nominal plant, no wind, under
@@ -237,7 +252,8 @@ def fly(problem: Problem, mission: Mission, preset: Preset | None = None,
         takeover = t_k + period
         if takeover > plan.end - settings.min_horizon or takeover > settings.max_flight_time:
             break
-        loop.advance(t_k)
+        if not loop.advance(t_k):
+            break
         state = loop.state()
         for s in list(hidden):  # sensing: a hidden sphere within range
             if np.linalg.norm(state[:3] - s.centre) - s.radius <= settings.sensing_range:
@@ -251,10 +267,15 @@ def fly(problem: Problem, mission: Mission, preset: Preset | None = None,
         res = planner(prob, guess, mission.seed * 1000 + k + 1)
         latency = time.perf_counter() - c0
         on_time = bool(res.success) and latency <= period
+        # a slot is missed late (not ready within the period, whatever the design) or
+        # failed (ready in time, but infeasible)
+        outcome = "on_time" if on_time else "late" if latency > period else "failed"
         entry = dict(t=t_k, takeover=takeover, latency=latency, t_calc=res.t_calc,
-                     success=bool(res.success), on_time=on_time, status=str(res.status.value),
+                     success=bool(res.success), on_time=on_time, outcome=outcome,
+                     status=str(res.status.value),
                      objective=res.objective, known=len(known), t_f=float(res.x[6]))
-        loop.advance(takeover)
+        if not loop.advance(takeover):
+            break
         flown_state = loop.state()
         entry["prediction_error"] = float(np.linalg.norm(flown_state[:3] - r_p))
         entry["start"] = dict(r=r_p.tolist(), v=v_p.tolist(), a=a_p.tolist())
@@ -268,16 +289,23 @@ def fly(problem: Problem, mission: Mission, preset: Preset | None = None,
                                   nodes=_decimate(plan.t_nodes, plan.nodes)))
         k += 1
     t_end = min(plan.end, settings.max_flight_time)
-    loop.advance(t_end)
+    if loop.departure is None:
+        loop.advance(t_end)
+    if loop.departure is not None:  # judged up to the departure, a failed mission
+        t_end = loop.time
     record = judge_flight(base, mission, settings, *loop.log_data(), loop.state(), t_end)
+    record["departed"] = loop.departure is not None
+    if loop.departure is not None:
+        record.update(success=False, message=f"departed controlled flight at t = {t_end:.2f} s "
+                      f"(the integration failed: {loop.departure[:200]})")
     record.update(
         mission=mission.name, preflight=dict(success=bool(first.success), t_calc=first.t_calc,
                                              objective=first.objective, status=first.status.value,
                                              x=list(map(float, first.x))),
         replans=replans, revealed=revealed, n_replans=len(replans),
-        on_time=sum(r["on_time"] for r in replans),
-        late=sum(r["success"] and not r["on_time"] for r in replans),
-        failed=sum(not r["success"] for r in replans),
+        on_time=sum(r["outcome"] == "on_time" for r in replans),
+        late=sum(r["outcome"] == "late" for r in replans),
+        failed=sum(r["outcome"] == "failed" for r in replans),
         plans=flown if mission.record else [flown[0]])
     return record
 
@@ -311,13 +339,15 @@ def judge_flight(problem: Problem, mission: Mission, settings: FlightSettings, t
     tol = problem.model.feasibility_tol
     limits_held = bool(c.max() <= tol)
     spheres = mission.spheres()
-    if spheres:
-        centres = np.array([sp.centre for sp in spheres])
-        radii = np.array([sp.radius for sp in spheres])
-        clearance = np.linalg.norm(r[:, None, :] - centres[None], axis=2) - radii
-        min_clearance = float(clearance.min())
-    else:
-        min_clearance = float("inf")
+    clear = {}
+    for name, group in (("known", mission.scenario.spheres), ("hidden", mission.hidden)):
+        if group:
+            centres = np.array([sp.centre for sp in group])
+            radii = np.array([sp.radius for sp in group])
+            clear[name] = float((np.linalg.norm(r[:, None, :] - centres[None], axis=2) - radii).min())
+        else:
+            clear[name] = float("inf")
+    min_clearance = min(clear.values()) if spheres else float("inf")
     goal = np.asarray(problem.scenario.end, float)
     miss = float(np.linalg.norm(end[:3] - goal))
     reached = miss <= settings.goal_radius
@@ -325,7 +355,8 @@ def judge_flight(problem: Problem, mission: Mission, settings: FlightSettings, t
     path = float(np.linalg.norm(np.diff(np.vstack([r, end[:3]]), axis=0), axis=1).sum())
     out = dict(success=bool(reached and not entered and limits_held), reached_goal=bool(reached),
                entered_sphere=bool(entered), limits_held=limits_held, worst_limits=worst,
-               min_clearance=min_clearance, goal_miss=miss, fuel=float(end[6]),
+               min_clearance=min_clearance, min_clearance_known=clear["known"],
+               min_clearance_hidden=clear["hidden"], goal_miss=miss, fuel=float(end[6]),
                path_length=path, time_to_goal=float(t_end) if reached else float("nan"),
                flight_time=float(t_end), samples=len(t))
     step = max(1, int(round(0.2 / settings.sample_dt)))

@@ -1,8 +1,9 @@
 """idto-study: optimiser comparison for IDTO trajectory planning (Theron et al., ICAS 2018).
 
-Subcommands: evaluate (one design), plan (one solve), run / status (a study), report
-(tables and figures from a results store), reproduce (the paper studies and their
-reports: the main job), optima (reference optima), backends, presets.
+Subcommands: evaluate (one design), plan (one solve), fly (one closed-loop mission),
+run / status (a study or a mission study), report (tables and figures from a results
+store), reproduce (the paper studies and their reports: the main job), optima
+(reference optima), backends, presets.
 Results and reports go under the current folder unless --results / --out say otherwise.
 User errors (bad flags, files, designs) exit with code 2 and a one-line message; a plan
 whose design is infeasible exits with 1. This module is the only one that imports every
@@ -19,6 +20,8 @@ import os
 import signal
 import sys
 from collections.abc import Sequence
+from dataclasses import asdict
+from dataclasses import replace as dc_replace
 from pathlib import Path
 from typing import Any
 
@@ -31,11 +34,17 @@ from formulations.quality import IMPROVEMENT_TOL, gap, quality
 from report.build import build_report
 from report.compare import build_comparison
 from report.export import FORMATS, export_runs
+from report.missions import build_mission_report, flight_summary
+from report.replay import write_replay
 from runners.backend import backend_names, get_backend
 from runners.batch import EXECUTORS, InputsChanged, run_study
 from runners.codec import to_jsonable
 from runners.executors import DEFAULT_GRACE
+from runners.flight import fly
 from runners.identity import changes
+from runners.missions import InputsChanged as FlightsChanged
+from runners.missions import make_missions, run_missions
+from runners.missions import tasks as mission_tasks
 from runners.optima import (
     Candidate,
     certify,
@@ -49,7 +58,8 @@ from runners.preset import Preset
 from runners.solve import solve_preset
 from runners.store import ResultStore, StoreError
 from study.config import load_problem
-from study.definition import load_study
+from study.definition import load_study, resolve_study_path
+from study.missions import is_mission_study, load_mission_study
 from study.optima import DEFAULT_OPTIMA_FILE, packaged_optima
 from study.presets import get_preset, load_presets
 
@@ -253,7 +263,16 @@ def _open_store(path: Path, readonly: bool = False) -> ResultStore:
         raise UsageError(str(exc)) from None
 
 
+def _mission_study(name: str):
+    """The mission study a name or path gives, or None for an optimisation study."""
+    path = resolve_study_path(name)
+    return load_mission_study(path) if path.exists() and is_mission_study(path) else None
+
+
 def cmd_run(args) -> int:
+    ms = _mission_study(args.study)
+    if ms is not None:
+        return _run_missions(ms, args)
     study = load_study(args.study)
     sl = _slice(args)
     opts = _run_options(args)
@@ -278,6 +297,77 @@ def cmd_run(args) -> int:
     return 0
 
 
+def _run_missions(study, args) -> int:
+    """``run`` of a mission study: every configuration flies every mission."""
+    if args.experiments is not None:
+        raise UsageError("--experiments: a mission study has missions, not experiments -- fix: "
+                         "use --starts N for its first N missions")
+    if args.starts is not None and args.starts < 1:
+        raise UsageError(f"--starts must be >= 1; got {args.starts}")
+    opts = _run_options(args)
+    confs = _list(args.configurations, "--configurations")
+    for c in confs or ():
+        if c not in study.configurations:
+            raise UsageError(f"--configurations: {c!r} is not in {study.path} -- fix: use one of "
+                             f"{list(study.configurations)}")
+    store = _open_store(_store_path(study.name, args.results))
+    print(f"{study.name} ({study.path}): flights in {store.path}", flush=True)
+    try:
+        s = run_missions(study, store, configurations=confs, missions=args.starts,
+                         workers=opts["workers"], rerun_changed=opts["rerun_changed"],
+                         fresh=args.fresh, progress=not args.quiet, grace=opts["grace"],
+                         executor="inline" if opts["executor"] == "inline" else "process")
+    except FlightsChanged as exc:
+        raise UsageError(str(exc)) from None
+    print(f"\n{study.name}: {s.done} flights done, {s.skipped} already stored, {s.successes} of "
+          f"the new flights succeeded; {s.workers} worker{'s' if s.workers != 1 else ''}, wall "
+          f"time {s.wall_time:.1f} s")
+    print(flight_summary(store.to_dataframe()).to_string(index=False))
+    print(f"results: {store.path}")
+    return 0
+
+
+def cmd_fly(args) -> int:
+    """One mission of a mission study, flown with one configuration."""
+    study = _mission_study(args.study)
+    if study is None:
+        raise UsageError(f"{args.study}: not a mission study (kind = \"mission\") -- fix: use "
+                         "'mission' or a copy of study/mission.toml")
+    missions = make_missions(study.problem, study.spec)
+    names = [m.name for m in missions]
+    pick = args.mission
+    mission = (missions[int(pick)] if pick.isdigit() and int(pick) < len(missions)
+               else missions[names.index(pick)] if pick in names else None)
+    if mission is None:
+        raise UsageError(f"--mission {pick!r}: not a mission of {study.path} -- fix: give an "
+                         f"index 0..{len(missions) - 1} or a name such as {names[0]}")
+    presets = study.presets if args.preset in study.presets else load_presets()
+    preset = get_preset(args.preset, presets) if args.preset in presets else None
+    if preset is None:
+        raise UsageError(f"--preset {args.preset!r}: unknown -- fix: use one of {sorted(presets)}")
+    warm_up(study.problem)
+    if args.html:  # a replay needs the whole flown history
+        mission = dc_replace(mission, record=True)
+    record = fly(study.problem, mission, preset, study.flight)
+    if args.html:
+        spheres = ([asdict(s) for s in mission.scenario.spheres], [asdict(s) for s in mission.hidden])
+        write_replay({args.preset: record}, study.problem, Path(args.html), spheres=spheres)
+    if args.json:
+        print(json.dumps(to_jsonable({k: v for k, v in record.items()
+                                      if k not in ("history", "plans", "path")}), indent=1))
+    else:
+        r = record
+        print(f"{mission.name} flown with {args.preset}: "
+              f"{'SUCCESS' if r['success'] else 'FAILED'} (goal missed by {r['goal_miss']:.2f} m, "
+              f"{'a sphere entered' if r['entered_sphere'] else 'no sphere entered'}, limits "
+              f"{'held' if r['limits_held'] else 'not held'}); min clearance {r['min_clearance']:.2f} m; "
+              f"replans on time {r['on_time']}/{r['n_replans']} (late {r['late']}, failed {r['failed']}); "
+              f"fuel {1e3 * r['fuel']:.2f} g; path {r['path_length']:.1f} m; flight {r['flight_time']:.2f} s")
+        if args.html:
+            print(f"replay: {args.html}")
+    return 0 if record["success"] else 1
+
+
 def _print_overview(store) -> None:
     df = store.to_dataframe()
     if df.empty:
@@ -300,6 +390,15 @@ def _print_overview(store) -> None:
 
 
 def cmd_status(args) -> int:
+    ms = _mission_study(args.study)
+    if ms is not None:  # flights stored and missing per configuration
+        path = _store_path(ms.name, args.results)
+        have = _open_store(path, readonly=True).keys() if path.exists() else set()
+        todo = mission_tasks(ms, _list(args.configurations, "--configurations"), args.starts)
+        for c in dict.fromkeys(t["configuration"] for t in todo):
+            mine = [t for t in todo if t["configuration"] == c]
+            print(f"{ms.name} {c}: {sum(t['key'] in have for t in mine)} of {len(mine)} flights stored")
+        return 0
     study = load_study(args.study)
     sl = _slice(args)
     _check_slice(study, sl)
@@ -348,6 +447,17 @@ def _stored_study(args):
 
 
 def cmd_report(args) -> int:
+    ms = _mission_study(args.study)
+    if ms is not None:
+        path = _store_path(ms.name, args.results)
+        if not path.exists():
+            raise UsageError(f"no flights of {ms.name} at {path}; run 'idto-study run "
+                             f"{args.study}' first")
+        out = _report_dir(ms.name, args.out)
+        info = build_mission_report(path, out, study_name=ms.name, problem=ms.problem)
+        print(f"report of {info['n_flights']} flights written to {out}: {len(info['files'])} "
+              f"files; read {info['markdown']}")
+        return 0
     study, path = _stored_study(args)
     out = _report_dir(study.name, args.out)
     with _open_store(path, readonly=True) as store:
@@ -597,7 +707,17 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(func=cmd_plan)
 
-    sp = sub.add_parser("run", help="run (or resume) a study")
+    sp = sub.add_parser("fly", help="one mission of a mission study, flown in closed loop with "
+                                    "one configuration (exit 1 if the mission fails)")
+    sp.add_argument("study", nargs="?", default="mission", help="mission study (default: mission)")
+    sp.add_argument("--preset", "-p", default="realtime", help="configuration (default: realtime)")
+    sp.add_argument("--mission", "-m", default="0",
+                    help="mission index or name (default 0: exp3-hidden)")
+    sp.add_argument("--html", help="also write the interactive 3D replay (Meshcat) to this file")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=cmd_fly)
+
+    sp = sub.add_parser("run", help="run (or resume) a study, or fly a mission study")
     slice_args(sp)
     run_args(sp)
     g = sp.add_mutually_exclusive_group()

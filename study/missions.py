@@ -18,6 +18,7 @@ from typing import Any
 
 from formulations.fields import NONNEGATIVE, POSITIVE, ConfigError, Field, integer, parse_table, vector
 from formulations.problem import check_model, scenario_name
+from runners.backend import get_backend
 from runners.flight import FlightSettings
 from runners.missions import MissionSpec, MissionStudy
 from study.config import load_problem, read_toml
@@ -117,6 +118,11 @@ def load_mission_study(path: Path) -> MissionStudy:
     if len(set(confs)) != len(confs):
         raise ConfigError(f"{where}: study.configurations: a configuration is listed twice -- fix: "
                           "list each once")
+    for c in confs:  # settings resolved against the backend's declared parameters, now
+        try:
+            get_backend(presets[c].backend).settings(presets[c].settings)
+        except (KeyError, ValueError) as exc:
+            raise ConfigError(f"{where}: presets.{c}: {exc} -- fix: correct the preset") from None
     limit = st.get("flight_limit", 1800.0)
     if isinstance(limit, bool) or not isinstance(limit, (int, float)) or limit <= 0:
         raise ConfigError(f"{where}: study.flight_limit: must be a positive number of seconds")

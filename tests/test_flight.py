@@ -108,7 +108,7 @@ def test_a_slow_planner_misses_its_slots():
     late = fly(problem(), m, settings=settings, planner=slow, preflight=fast)
     assert late["n_replans"] >= 3
     assert late["on_time"] == 0 and late["late"] == late["n_replans"]
-    assert all(e["latency"] > settings.period and e["success"] for e in late["replans"])
+    assert all(e["latency"] > settings.period and e["outcome"] == "late" for e in late["replans"])
     never = fly(problem(), m, settings=replace(settings, period=100.0), planner=fast, preflight=fast)
     assert late["fuel"] == pytest.approx(never["fuel"], rel=1e-9)
     assert late["goal_miss"] == pytest.approx(never["goal_miss"], rel=1e-6)
@@ -151,3 +151,13 @@ def test_hidden_sphere_is_revealed_within_range():
     assert FORMULATION["m"] == problem().aircraft.mass and centre[0] == 110.0
     blind = fly(problem(), mission(), PRESETS["realtime"], FlightSettings(sensing_range=0.0))
     assert blind["revealed"] == [] or blind["revealed"][0][1] > t_seen
+
+
+def test_a_departure_is_a_failed_mission_judged_up_to_it():
+    """Flown open loop in a 1 m/s wind the aircraft loses its airspeed and the
+    integration fails: the flight says so and is judged up to that moment."""
+    plan = preset_planner(PRESETS["realtime"])
+    m = replace(mission(), gusts=Gusts((1.0, 0.0, 0.0), 0.0, 200.0))
+    rec = fly(problem(), m, settings=FlightSettings(period=100.0), planner=plan, preflight=plan)
+    assert rec["departed"] and not rec["success"] and "departed" in rec["message"]
+    assert 0 < rec["flight_time"] < rec["preflight"]["x"][6]

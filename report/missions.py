@@ -1,0 +1,266 @@
+"""The mission report: closed-loop flights read from a mission store (logged data only).
+
+Per configuration: mission success (goal within the radius, no sphere entered, every
+limit held at the simulator's resolution) with its Wilson interval, the parts of that
+judgement, the minimum clearance, the share of replans on time (Wilson, replans pooled),
+late and failed replans, the planning latency, fuel, path length and time to goal. The
+Exp 3 mission with the hidden sphere gets its own table, a 3D figure of the flown paths
+against the planned segments, time histories of the flown T, V, M and pitch term against
+their limits, and the interactive replay (:mod:`report.replay`). Each sentence of the
+"Findings" section is made from a number of the tables above it.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from formulations.problem import Problem  # noqa: E402
+from report.figures import _equal_3d, _save, _sphere_wire, configuration_colours  # noqa: E402
+from report.layout import TextTable  # noqa: E402
+from report.metrics import wilson_interval  # noqa: E402
+from report.replay import write_replay  # noqa: E402
+from report.writers import to_markdown  # noqa: E402
+from runners.store import ResultStore  # noqa: E402
+
+HIDDEN = "exp3-hidden"
+
+
+def _pct(k: int, n: int) -> tuple[float, float, float]:
+    lo, hi = wilson_interval(k, n) if n else (float("nan"), float("nan"))
+    return (100.0 * k / n if n else float("nan"), 100.0 * lo, 100.0 * hi)
+
+
+def _ci(k: int, n: int) -> str:
+    p, lo, hi = _pct(k, n)
+    return f"{p:.1f} [{lo:.1f}, {hi:.1f}]"
+
+
+def _median(flights: Sequence[dict[str, Any]], name: str, scale: float, digits: int) -> float | None:
+    values = [r[name] for r in flights if name in r]
+    return round(scale * float(np.median(values)), digits) if values else None
+
+
+def mission_table(records: Sequence[dict[str, Any]], configurations: Sequence[str]) -> pd.DataFrame:
+    """One row per configuration over the given flights."""
+    rows = []
+    for c in configurations:
+        fl = [r for r in records if r["configuration"] == c]
+        if not fl:
+            continue
+        n = len(fl)
+        ok = sum(bool(r["success"]) for r in fl)
+        replans = [e for r in fl for e in r.get("replans", [])]
+        on_time = sum(e["outcome"] == "on_time" for e in replans)
+        late = sum(e["outcome"] == "late" for e in replans)
+        failed = sum(e["outcome"] == "failed" for e in replans)
+        lat = np.array([e["latency"] for e in replans], float)
+        clear = np.array([r.get("min_clearance", np.nan) for r in fl], float)
+        reached = [r for r in fl if r.get("reached_goal")]
+        rows.append({
+            "Configuration": c, "Flights": n,
+            "Mission success [%] [95 % CI]": _ci(ok, n),
+            "Goal reached [%]": round(100 * len(reached) / n, 1),
+            "Sphere entered [%]": round(100 * sum(bool(r.get("entered_sphere")) for r in fl) / n, 1),
+            "Hidden sphere entered [%]": round(100 * sum(r.get("min_clearance_hidden", np.inf) < 0
+                                                         for r in fl) / n, 1),
+            "Departed [%]": round(100 * sum(bool(r.get("departed")) for r in fl) / n, 1),
+            "Limits held [%]": round(100 * sum(bool(r.get("limits_held")) for r in fl) / n, 1),
+            "Min clearance, median [m]": round(float(np.nanmedian(clear)), 2) if n else None,
+            "Min clearance, worst [m]": round(float(np.nanmin(clear)), 2) if n else None,
+            "Replans": len(replans),
+            "On time [%] [95 % CI]": _ci(on_time, len(replans)) if replans else "–",
+            "Late [%]": round(100 * late / len(replans), 1) if replans else None,
+            "Failed [%]": round(100 * failed / len(replans), 1) if replans else None,
+            "Latency median [ms]": round(1e3 * float(np.median(lat)), 1) if lat.size else None,
+            "Latency p95 [ms]": round(1e3 * float(np.percentile(lat, 95)), 1) if lat.size else None,
+            "Fuel median [g]": _median(fl, "fuel", 1e3, 3),
+            "Path median [m]": _median(fl, "path_length", 1.0, 1),
+            "Time to goal median [s]": _median(reached, "time_to_goal", 1.0, 2),
+        })
+    return pd.DataFrame(rows)
+
+
+def flight_summary(df: pd.DataFrame) -> pd.DataFrame:
+    """A short overview of a mission store's flights (the ``run`` command prints it)."""
+    if df.empty:
+        return pd.DataFrame()
+    g = df.groupby("configuration", sort=False)
+    return pd.DataFrame({"flights": g.size(),
+                         "success_pct": g["success"].mean().mul(100).round(1),
+                         "replans_on_time": g["on_time"].sum(),
+                         "replans": g["n_replans"].sum()}).reset_index()
+
+
+def _records(path: Path) -> tuple[list[dict[str, Any]], dict[str, dict[str, Any]], dict[str, Any]]:
+    with ResultStore(path, readonly=True) as store:
+        recs = store.records()
+        docs = {r["key"]: store.inputs(r["config_hash"]) or {} for r in recs}
+        env = store.environment()
+    return recs, docs, env
+
+
+def _spheres(doc: dict[str, Any]) -> tuple[list[dict], list[dict]]:
+    m = doc.get("mission", {})
+    return list(m.get("scenario", {}).get("spheres", [])), list(m.get("hidden", []))
+
+
+def fig_hidden_paths(recs: Sequence[dict[str, Any]], docs: dict[str, dict[str, Any]],
+                     configurations: Sequence[str], out: Path) -> list[Path]:
+    """3D: the flown path of each configuration on the hidden-sphere mission, against the
+    plans it flew (each from its takeover to the next)."""
+    flights = {r["configuration"]: r for r in recs if r.get("mission") == HIDDEN and "path" in r}
+    cols = min(3, max(1, len(flights)))
+    rows = int(np.ceil(len(flights) / cols)) or 1
+    fig = plt.figure(figsize=(5.2 * cols, 4.6 * rows))
+    colours = configuration_colours(list(configurations))
+    for i, c in enumerate([c for c in configurations if c in flights]):
+        r = flights[c]
+        ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
+        known, hidden = _spheres(docs[r["key"]])
+        for s in known:
+            _sphere_wire(ax, s["centre"], s["radius"])
+        for s in hidden:
+            _sphere_wire(ax, s["centre"], s["radius"], colour="tab:red")
+        plans = r.get("plans", [])
+        for k, p in enumerate(plans):
+            t_next = plans[k + 1]["takeover"] if k + 1 < len(plans) else np.inf
+            t, pr = np.array(p["nodes"]["t"]), np.array(p["nodes"]["r"])
+            sel = t <= t_next + 1e-9
+            ax.plot(pr[sel, 1], pr[sel, 0], -pr[sel, 2], color="0.55", lw=0.8, ls="--",
+                    label="planned (in force)" if k == 0 else None)
+        path = np.array(r["path"]["r"])
+        ax.plot(path[:, 1], path[:, 0], -path[:, 2], color=colours[c], lw=1.8, label="flown")
+        ax.set_title(f"{c}: {'success' if r['success'] else 'failed'}, "
+                     f"{r['on_time']}/{r['n_replans']} on time", fontsize=9)
+        ax.set_xlabel("East [m]")
+        ax.set_ylabel("North [m]")
+        ax.set_zlabel("Altitude [m]")
+        pts = np.vstack([path[:, [1, 0, 2]] * [1, 1, -1]] + [
+            np.array([[s["centre"][1], s["centre"][0], -s["centre"][2]]]) for s in known + hidden])
+        _equal_3d(ax, pts)
+        if i == 0:
+            ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle(f"{HIDDEN}: flown paths (solid) and the plans in force (dashed); the hidden sphere red")
+    fig.tight_layout()
+    files = _save(fig, out, "mission_paths")
+    plt.close(fig)
+    return files
+
+
+def fig_hidden_histories(recs: Sequence[dict[str, Any]], configurations: Sequence[str],
+                         problem: Problem, out: Path) -> list[Path]:
+    """T, V (airspeed), M and the pitch term flown on the hidden-sphere mission, with limits."""
+    lim, ac = problem.limits, problem.aircraft
+    panels = [("T", "Thrust T [N]", (lim.thrust_min, lim.thrust_max)),
+              ("V", "Airspeed V [m/s]", (ac.v_stall, lim.speed_max)),
+              ("M", "Load factor M", (lim.load_min, lim.load_max)),
+              ("s", "Pitch term s = sin(pitch)", (-lim.pitch_sin_max, lim.pitch_sin_max))]
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    colours = configuration_colours(list(configurations))
+    flights = {r["configuration"]: r for r in recs if r.get("mission") == HIDDEN and "history" in r}
+    for ax, (name, label, (lo, hi)) in zip(axes.ravel(), panels):
+        for c in configurations:
+            if c in flights:
+                h = flights[c]["history"]
+                ax.plot(h["t"], h[name], color=colours[c], lw=1.0, label=c)
+        for v in (lo, hi):
+            ax.axhline(v, color="k", ls=":", lw=0.9)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("Mission time [s]")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(f"{HIDDEN}: flown time histories against their limits (dotted)")
+    fig.tight_layout()
+    files = _save(fig, out, "mission_histories")
+    plt.close(fig)
+    return files
+
+
+def _md(df: pd.DataFrame) -> str:
+    if df.empty:
+        return "(no flights)"
+    cells = [["–" if v is None or (isinstance(v, float) and np.isnan(v)) else str(v) for v in row]
+             for row in df.itertuples(index=False)]
+    return to_markdown(TextTable("", list(df.columns), cells))
+
+
+def findings(table: pd.DataFrame, hidden: pd.DataFrame) -> list[str]:
+    """Sentences made from the tables' numbers (each names its row and column)."""
+    out = []
+    if table.empty:
+        return out
+    rate = table["Mission success [%] [95 % CI]"].str.split(" ").str[0].astype(float)
+    best, worst = table.loc[rate.idxmax()], table.loc[rate.idxmin()]
+    out.append(f"Highest mission success: {best['Configuration']} with "
+               f"{best['Mission success [%] [95 % CI]']} % of {best['Flights']} flights; lowest: "
+               f"{worst['Configuration']} with {worst['Mission success [%] [95 % CI]']} % "
+               "(table above, column 'Mission success').")
+    for _, row in table.iterrows():
+        if row["Replans"]:
+            out.append(f"{row['Configuration']}: {row['On time [%] [95 % CI]']} % of "
+                       f"{row['Replans']} replans on time, {row['Late [%]']} % late and "
+                       f"{row['Failed [%]']} % failed; median latency {row['Latency median [ms]']} ms "
+                       f"(p95 {row['Latency p95 [ms]']} ms) against the period.")
+    if not hidden.empty:
+        ok = hidden[hidden["Mission success [%] [95 % CI]"].str.startswith("100.0")]
+        out.append(f"On {HIDDEN} {len(ok)} of {len(hidden)} configurations reached the goal safely "
+                   f"({', '.join(ok['Configuration']) or 'none'}; table '{HIDDEN}').")
+    return out
+
+
+def build_mission_report(path: Path, out: Path, *, study_name: str, problem: Problem) -> dict[str, Any]:
+    """Write the mission report (report.md, tables as CSV, figures, replay.html) to ``out``."""
+    recs, docs, env = _records(path)
+    out.mkdir(parents=True, exist_ok=True)
+    configurations = list(dict.fromkeys(r["configuration"] for r in recs))
+    table = mission_table(recs, configurations)
+    randoms = [r for r in recs if r.get("mission") != HIDDEN]
+    hidden_recs = [r for r in recs if r.get("mission") == HIDDEN]
+    t_random = mission_table(randoms, configurations)
+    t_hidden = mission_table(hidden_recs, configurations)
+    files = []
+    for name, t in (("missions_all", table), ("missions_random", t_random), ("missions_hidden", t_hidden)):
+        f = out / f"{name}.csv"
+        t.to_csv(f, index=False)
+        files.append(f)
+    files += fig_hidden_paths(recs, docs, configurations, out)
+    files += fig_hidden_histories(recs, configurations, problem, out)
+    flights = {r["configuration"]: r for r in hidden_recs if "history" in r}
+    replay = None
+    if flights:
+        _, hidden = _spheres(docs[hidden_recs[0]["key"]])
+        known, _ = _spheres(docs[hidden_recs[0]["key"]])
+        replay = write_replay(flights, problem, out / "replay.html", spheres=(known, hidden))
+        files.append(replay)
+    doc0 = docs[recs[0]["key"]] if recs else {}
+    fl = doc0.get("flight", {})
+    lines = [f"# Closed-loop missions: {study_name}", "",
+             f"{len(recs)} flights ({len(configurations)} configurations) read from `{path.name}`; "
+             f"replanning period {fl.get('period')} s, sensing range {fl.get('sensing_range')} m, "
+             f"goal radius {fl.get('goal_radius')} m, judged every {fl.get('sample_dt')} s. "
+             f"Environment: {env.get('cpu', '?')}, {env.get('cores', '?')} cores, "
+             f"{env.get('workers', '?')} workers, commit {str(env.get('git_commit', ''))[:7]}.", "",
+             "Mission success = goal reached within the radius, no sphere entered (true radii), "
+             "every performance limit held within 1e-3 at every sample. Intervals: Wilson 95 %; "
+             "the on-time interval pools the replans of all flights (replans of one flight are "
+             "not independent, so it is narrower than it should be).", "",
+             "## All missions", "", _md(table), "",
+             "## Randomised missions", "", _md(t_random), "",
+             f"## {HIDDEN} (Exp 3, third sphere hidden until within sensing range)", "", _md(t_hidden), "",
+             "![flown paths](mission_paths.png)", "", "![time histories](mission_histories.png)", ""]
+    if replay is not None:
+        lines += [f"Interactive 3D replay (Meshcat, self-contained): [{replay.name}]({replay.name})", ""]
+    lines += ["## Findings", ""] + [f"- {s}" for s in findings(table, t_hidden)] + [""]
+    md = out / "report.md"
+    md.write_text("\n".join(lines))
+    files.append(md)
+    return dict(n_flights=len(recs), files=files, markdown=md)

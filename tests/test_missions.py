@@ -1,0 +1,155 @@
+"""Mission studies: the file reader's checks, the runner's store, the report and the replay.
+
+The replay is opened in a real headless browser (Debian's Chromium): its three.js
+canvas must be created and its animation controls present, offline.
+"""
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+from dataclasses import replace
+from pathlib import Path
+
+import matplotlib.image as mpimg
+import numpy as np
+import pandas as pd
+import pytest
+
+from formulations.problem import ConfigError
+from report.missions import build_mission_report
+from runners.missions import InputsChanged, run_missions, tasks
+from runners.store import ResultStore
+from study.cli import main
+from study.missions import load_mission_study
+
+MISSION_TOML = Path(__file__).parents[1] / "study" / "mission.toml"
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def small_study(tmp_path: Path, extra: str = "") -> Path:
+    text = MISSION_TOML.read_text().replace("random = 100", "random = 2")
+    text = re.sub(r"configurations = \[[^]]*\]", 'configurations = ["realtime", "fast-ip"]', text)
+    p = tmp_path / "mission-small.toml"
+    p.write_text(text + extra)
+    return p
+
+
+@pytest.mark.parametrize("edit,field", [
+    (("period = 1.0", "period = -1.0"), "flight.period"),
+    (("solve_cap = 1.5", "solve_cap = 1.0"), "flight.solve_cap"),
+    (("random = 2", "random = -3"), "missions.random"),
+    (("along = [0.35, 0.75]", "along = [0.8, 0.2]"), "missions.along"),
+    (("gust_sigma = 0.5", "gust_sigma = \"big\""), "disturbance.gust_sigma"),
+    (("mass_factor = 1.0", "mass_factor = 5.0"), "disturbance.mass_factor"),
+    (("scenario = \"exp3\"", "scenario = \"exp1\""), "missions.scenario"),
+    (('"realtime", "fast-ip"', '"realtime", "nope"'), "study.configurations"),
+    (("[flight]\nperiod", "[flight]\nperiodd = 2.0\nperiod"), "flight.periodd"),
+])
+def test_bad_mission_file_is_exit_2_before_any_flight(tmp_path, capsys, edit, field):
+    p = small_study(tmp_path)
+    p.write_text(p.read_text().replace(*edit))
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        load_mission_study(p)
+    assert main(["run", str(p), "--results", str(tmp_path / "res")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(p) in err[0] and "fix" in err[0]
+    assert not (tmp_path / "res").exists()
+
+
+def test_runner_stores_resumes_and_refuses_changed_inputs(tmp_path):
+    st = load_mission_study(small_study(tmp_path))
+    path = tmp_path / "runs.sqlite"
+    with ResultStore(path) as store:
+        s = run_missions(st, store, configurations=["realtime"], missions=2, executor="inline",
+                         progress=False)
+        assert (s.done, s.skipped) == (2, 0)
+        s = run_missions(st, store, configurations=["realtime"], missions=2, executor="inline",
+                         progress=False)
+        assert (s.done, s.skipped) == (0, 2)  # resumed: nothing flown twice
+        assert len(store) == 2
+        changed = replace(st, flight=replace(st.flight, goal_radius=7.0))
+        with pytest.raises(InputsChanged, match="other inputs"):
+            run_missions(changed, store, configurations=["realtime"], missions=2,
+                         executor="inline", progress=False)
+        s = run_missions(changed, store, configurations=["realtime"], missions=2,
+                         executor="inline", progress=False, rerun_changed=True)
+        assert s.rerun == 2 and len(store) == 2
+        recs = store.records()
+    assert {r["mission"] for r in recs} == {"exp3-hidden", "random-001"}
+    assert all(r["n_replans"] >= 5 for r in recs)
+
+
+def test_a_crashing_flight_is_a_failed_record_not_a_crashed_batch(tmp_path, monkeypatch):
+    st = load_mission_study(small_study(tmp_path))
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("simulated fault")
+    monkeypatch.setattr("runners.missions.fly", broken)
+    with ResultStore(tmp_path / "runs.sqlite") as store:
+        s = run_missions(st, store, configurations=["fast-ip"], missions=2, executor="inline",
+                         progress=False)
+        recs = store.records()
+    assert s.done == 2 and all(not r["success"] and r["status"] == "crashed" for r in recs)
+    assert all("simulated fault" in r["message"] for r in recs)
+
+
+def test_a_bad_preset_setting_is_refused_before_any_flight(tmp_path):
+    p = small_study(tmp_path, "\n[presets.fast-ip]\nbackend = \"ipopt\"\nsettings = { no_such = 1 }\n")
+    with pytest.raises(ConfigError, match=r"presets\.fast-ip.*no_such"):
+        load_mission_study(p)
+
+
+def test_report_and_replay_in_a_headless_browser(tmp_path):
+    st = load_mission_study(small_study(tmp_path))
+    path = tmp_path / "runs.sqlite"
+    with ResultStore(path) as store:
+        run_missions(st, store, configurations=["realtime"], missions=2, executor="inline",
+                     progress=False)
+    info = build_mission_report(path, tmp_path / "rep", study_name="small", problem=st.problem)
+    md = info["markdown"].read_text()
+    assert "exp3-hidden" in md and "Mission success" in md and "## Findings" in md
+    for f in ("mission_paths.png", "mission_histories.png", "replay.html"):
+        assert (tmp_path / "rep" / f).stat().st_size > 10_000
+    table = pd.read_csv(tmp_path / "rep" / "missions_all.csv")
+    assert list(table["Configuration"]) == ["realtime"] and table["Flights"].item() == 2
+    html = (tmp_path / "rep" / "replay.html").read_text()
+    assert "<script src=\"http" not in html  # self-contained: no remote script
+    if CHROMIUM is None:
+        if os.environ.get("CI"):
+            pytest.fail("CI needs Chromium for the replay check (.ci/run installs it)")
+        pytest.skip("no Chromium here: the replay is not checked in a browser")
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             f"--user-data-dir={tmp_path / 'chromium'}", "--virtual-time-budget=6000",
+             "--window-size=900,600"]
+    url = (tmp_path / "rep" / "replay.html").as_uri()
+    dom = subprocess.run([CHROMIUM, *flags, "--dump-dom", url], capture_output=True, text=True,
+                         timeout=120).stdout
+    assert 'data-engine="three.js' in dom  # the viewer ran and made its WebGL canvas
+    assert "Animations" in dom and "play" in dom  # the recording's controls
+    shot = tmp_path / "shot.png"
+    subprocess.run([CHROMIUM, *flags, f"--screenshot={shot}", url], capture_output=True,
+                   timeout=120)
+    img = mpimg.imread(shot)[..., :3]
+    blue = (img[..., 2] > img[..., 0] + 0.25) & (img[..., 2] > img[..., 1])  # the flown path
+    assert blue.sum() > 50, "no flown path drawn"
+
+
+def test_fly_command(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    p = small_study(tmp_path)
+    code = main(["fly", str(p), "--preset", "realtime", "--mission", "exp3-hidden"])
+    out = capsys.readouterr().out
+    assert code in (0, 1) and "exp3-hidden flown with realtime" in out and "replans on time" in out
+    assert main(["fly", str(p), "--mission", "99"]) == 2
+    assert "--mission" in capsys.readouterr().err
+    assert main(["fly", "paper"]) == 2  # not a mission study
+
+
+def test_tasks_cover_every_configuration_and_mission(tmp_path):
+    st = load_mission_study(small_study(tmp_path))
+    ts = tasks(st)
+    assert len(ts) == 2 * 3 and len({t["key"] for t in ts}) == 6
+    assert np.array_equal(ts[0]["mission"].x0, ts[3]["mission"].x0)  # the same for each configuration
