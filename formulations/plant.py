@@ -37,6 +37,16 @@ N_COMMAND = 8
 N_STATE = 7
 
 
+#: Below this fraction of the stall speed the aircraft has departed controlled flight: the
+#: plant stops the simulation there (an integrator would otherwise grind through
+#: ever-smaller steps as the forces blow up at zero airspeed).
+DEPARTURE_SPEED = 0.5
+
+
+class Departure(RuntimeError):
+    """The airspeed fell below ``DEPARTURE_SPEED`` times the stall speed."""
+
+
 @dataclass(frozen=True)
 class Mismatch:
     """The flown aircraft against the planned one: mass and drag scale factors."""
@@ -98,6 +108,8 @@ class PointMass(LeafSystem):
         ac = self._ac
         v_a = v - w
         speed = float(np.linalg.norm(v_a))
+        if speed < DEPARTURE_SPEED * ac.v_stall:
+            raise Departure(f"airspeed {speed:.2f} m/s, below {DEPARTURE_SPEED} V_stall")
         x_a = v_a / speed
         thrust, lift = u[0], u[1]
         lift_dir = -u[5:8] / np.linalg.norm(u[5:8])

@@ -21,6 +21,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+from scipy.stats import binomtest  # noqa: E402
 
 from formulations.problem import Problem  # noqa: E402
 from report.figures import _equal_3d, _save, _sphere_wire, configuration_colours  # noqa: E402
@@ -148,7 +149,7 @@ def fig_hidden_paths(recs: Sequence[dict[str, Any]], docs: dict[str, dict[str, A
         _equal_3d(ax, pts)
         if i == 0:
             ax.legend(fontsize=7, loc="upper left")
-    fig.suptitle(f"{HIDDEN}: flown paths (solid) and the plans in force (dashed); the hidden sphere red")
+    fig.suptitle(f"{HIDDEN}: flown (solid), plans in force (dashed), hidden sphere red")
     fig.tight_layout()
     files = _save(fig, out, "mission_paths")
     plt.close(fig)
@@ -193,27 +194,116 @@ def _md(df: pd.DataFrame) -> str:
     return to_markdown(TextTable("", list(df.columns), cells))
 
 
-def findings(table: pd.DataFrame, hidden: pd.DataFrame) -> list[str]:
-    """Sentences made from the tables' numbers (each names its row and column)."""
-    out = []
+OUTCOME = ["Configuration", "Flights", "Mission success [%] [95 % CI]", "Goal reached [%]",
+           "Sphere entered [%]", "Hidden sphere entered [%]", "Departed [%]", "Limits held [%]",
+           "Min clearance, median [m]", "Min clearance, worst [m]"]
+LOOP = ["Configuration", "Replans", "On time [%] [95 % CI]", "Late [%]", "Failed [%]",
+        "Latency median [ms]", "Latency p95 [ms]", "Fuel median [g]", "Path median [m]",
+        "Time to goal median [s]"]
+
+
+def paired(records: Sequence[dict[str, Any]], configurations: Sequence[str],
+           base: str = "paper-hybrid") -> pd.DataFrame:
+    """Each configuration against ``base`` on the same missions: the missions only one of
+    the two flew successfully, and the exact McNemar test on those (scipy binomtest)."""
+    ok = {(r["configuration"], r["mission"]): bool(r["success"]) for r in records}
+    missions = sorted({m for _, m in ok})
+    rows = []
+    for c in configurations:
+        if c == base or not any((base, m) in ok for m in missions):
+            continue
+        both = [m for m in missions if (c, m) in ok and (base, m) in ok]
+        only_c = sum(ok[(c, m)] and not ok[(base, m)] for m in both)
+        only_b = sum(ok[(base, m)] and not ok[(c, m)] for m in both)
+        p = binomtest(only_c, only_c + only_b, 0.5).pvalue if only_c + only_b else 1.0
+        diff = 100.0 * (only_c - only_b) / len(both) if both else float("nan")
+        rows.append({"Configuration": c, "Against": base, "Missions": len(both),
+                     "Only it succeeded": only_c, f"Only {base} succeeded": only_b,
+                     "Success difference [points]": round(diff, 1), "McNemar p": round(p, 4)})
+    return pd.DataFrame(rows)
+
+
+def reveal_table(records: Sequence[dict[str, Any]], configurations: Sequence[str]) -> pd.DataFrame:
+    """Replan outcomes before and after the hidden sphere is known (per configuration)."""
+    rows = []
+    for c in configurations:
+        fl = [r for r in records if r["configuration"] == c]
+        for phase, after in (("before", False), ("after", True)):
+            es = [e for r in fl for e in r.get("replans", [])
+                  if (e["known"] > _known_at_start(r)) == after]
+            if not es:
+                continue
+            rows.append({"Configuration": c, "Hidden sphere": f"{phase} it is seen", "Replans": len(es),
+                         **{f"{o.replace('_', ' ').capitalize()} [%]": round(
+                             100 * sum(e["outcome"] == o for e in es) / len(es), 1)
+                            for o in ("on_time", "late", "failed")}})
+    return pd.DataFrame(rows)
+
+
+def _known_at_start(record: dict[str, Any]) -> int:
+    """Spheres known before any reveal: the first replan's count minus reveals by then."""
+    replans = record.get("replans", [])
+    if not replans:
+        return 0
+    first = replans[0]
+    return first["known"] - sum(t <= first["t"] for _, t in record.get("revealed", []))
+
+
+def _rate(cell: str) -> float:
+    return float(cell.split(" ")[0])
+
+
+def consensus(records: Sequence[dict[str, Any]]) -> tuple[int, int, int]:
+    """(missions, missions every configuration flew successfully, missions none did)."""
+    by: dict[str, list[bool]] = {}
+    for r in records:
+        by.setdefault(r["mission"], []).append(bool(r["success"]))
+    return len(by), sum(all(v) for v in by.values()), sum(not any(v) for v in by.values())
+
+
+def findings(table: pd.DataFrame, hidden: pd.DataFrame, pairs: pd.DataFrame,
+             period: float | None, agree: tuple[int, int, int]) -> list[str]:
+    """Sentences made from the tables' numbers (each names its table and column)."""
+    out: list[str] = []
     if table.empty:
         return out
-    rate = table["Mission success [%] [95 % CI]"].str.split(" ").str[0].astype(float)
+    n, every, none = agree
+    out.append(f"Of the {n} missions, every configuration flew {every} successfully and none "
+               f"flew {none} (table 'Agreement'): on these missions any configuration's success "
+               f"lies between {100 * every / n:.1f} % and {100 * (n - none) / n:.1f} %.")
+    rate = table["Mission success [%] [95 % CI]"].map(_rate)
     best, worst = table.loc[rate.idxmax()], table.loc[rate.idxmin()]
-    out.append(f"Highest mission success: {best['Configuration']} with "
-               f"{best['Mission success [%] [95 % CI]']} % of {best['Flights']} flights; lowest: "
-               f"{worst['Configuration']} with {worst['Mission success [%] [95 % CI]']} % "
-               "(table above, column 'Mission success').")
+    out.append(f"Mission success (table 'All missions'): highest {best['Configuration']}, "
+               f"{best['Mission success [%] [95 % CI]']} % of {best['Flights']} flights; lowest "
+               f"{worst['Configuration']}, {worst['Mission success [%] [95 % CI]']} %.")
+    for _, row in pairs.iterrows():
+        verdict = "differs from" if row["McNemar p"] < 0.05 else "is not distinguishable from"
+        out.append(f"{row['Configuration']} {verdict} {row['Against']} on the same "
+                   f"{row['Missions']} missions (table 'Paired'): {row['Only it succeeded']} "
+                   f"missions only {row['Configuration']} flew successfully, "
+                   f"{row[f'Only {row.Against} succeeded']} only {row['Against']}, McNemar p = "
+                   f"{row['McNemar p']}.")
     for _, row in table.iterrows():
         if row["Replans"]:
             out.append(f"{row['Configuration']}: {row['On time [%] [95 % CI]']} % of "
-                       f"{row['Replans']} replans on time, {row['Late [%]']} % late and "
-                       f"{row['Failed [%]']} % failed; median latency {row['Latency median [ms]']} ms "
-                       f"(p95 {row['Latency p95 [ms]']} ms) against the period.")
+                       f"{row['Replans']} replans on time, {row['Late [%]']} % late (not ready "
+                       f"within the {period} s period), {row['Failed [%]']} % failed (ready but "
+                       f"infeasible); latency median {row['Latency median [ms]']} ms, p95 "
+                       f"{row['Latency p95 [ms]']} ms (table 'Replanning and cost').")
+    clear = table.set_index("Configuration")["Min clearance, median [m]"]
+    out.append(f"Median minimum clearance (table 'All missions'): largest {clear.idxmax()} "
+               f"{clear.max()} m, smallest {clear.idxmin()} {clear.min()} m. Every plan keeps "
+               "the formulation's 1 m margin at its nodes, so a clearance below 1 m is the "
+               "aircraft flying closer than any plan allowed.")
+    for _, row in table.iterrows():
+        if row["Sphere entered [%]"]:
+            out.append(f"{row['Configuration']} entered a sphere on {row['Sphere entered [%]']} % of "
+                       f"its flights, the hidden one on {row['Hidden sphere entered [%]']} % "
+                       "(table 'All missions').")
     if not hidden.empty:
-        ok = hidden[hidden["Mission success [%] [95 % CI]"].str.startswith("100.0")]
-        out.append(f"On {HIDDEN} {len(ok)} of {len(hidden)} configurations reached the goal safely "
-                   f"({', '.join(ok['Configuration']) or 'none'}; table '{HIDDEN}').")
+        ok = hidden[hidden["Mission success [%] [95 % CI]"].map(_rate) == 100.0]
+        out.append(f"On {HIDDEN}, {len(ok)} of {len(hidden)} configurations flew the mission "
+                   f"successfully: {', '.join(ok['Configuration']) or 'none'} (table '{HIDDEN}').")
     return out
 
 
@@ -227,8 +317,12 @@ def build_mission_report(path: Path, out: Path, *, study_name: str, problem: Pro
     hidden_recs = [r for r in recs if r.get("mission") == HIDDEN]
     t_random = mission_table(randoms, configurations)
     t_hidden = mission_table(hidden_recs, configurations)
+    pairs = paired(recs, configurations)
+    reveal = reveal_table(recs, configurations)
     files = []
-    for name, t in (("missions_all", table), ("missions_random", t_random), ("missions_hidden", t_hidden)):
+    for name, t in (("missions_all", table), ("missions_random", t_random),
+                    ("missions_hidden", t_hidden), ("missions_paired", pairs),
+                    ("missions_reveal", reveal)):
         f = out / f"{name}.csv"
         t.to_csv(f, index=False)
         files.append(f)
@@ -253,13 +347,24 @@ def build_mission_report(path: Path, out: Path, *, study_name: str, problem: Pro
              "every performance limit held within 1e-3 at every sample. Intervals: Wilson 95 %; "
              "the on-time interval pools the replans of all flights (replans of one flight are "
              "not independent, so it is narrower than it should be).", "",
-             "## All missions", "", _md(table), "",
-             "## Randomised missions", "", _md(t_random), "",
-             f"## {HIDDEN} (Exp 3, third sphere hidden until within sensing range)", "", _md(t_hidden), "",
+             "## All missions", "", _md(table[OUTCOME]), "",
+             "## Replanning and cost", "", _md(table[LOOP]), "",
+             "## Paired", "", "Each configuration against paper-hybrid (the paper's choice) on "
+             "the same missions; the exact McNemar test uses only the missions where exactly "
+             "one of the two succeeded.", "", _md(pairs), "",
+             "## Replans before and after the reveal", "", _md(reveal), "",
+             "## Randomised missions", "", _md(t_random[OUTCOME]), "", _md(t_random[LOOP]), "",
+             f"## {HIDDEN} (Exp 3, third sphere hidden until within sensing range)", "",
+             _md(t_hidden[OUTCOME]), "", _md(t_hidden[LOOP]), "",
              "![flown paths](mission_paths.png)", "", "![time histories](mission_histories.png)", ""]
     if replay is not None:
         lines += [f"Interactive 3D replay (Meshcat, self-contained): [{replay.name}]({replay.name})", ""]
-    lines += ["## Findings", ""] + [f"- {s}" for s in findings(table, t_hidden)] + [""]
+    agree = consensus(recs)
+    lines += ["## Agreement", "", _md(pd.DataFrame([{
+        "Missions": agree[0], "Flown successfully by every configuration": agree[1],
+        "By none": agree[2]}])), ""]
+    lines += ["## Findings", ""] + [f"- {s}" for s in findings(table, t_hidden, pairs,
+                                                              fl.get("period"), agree)] + [""]
     md = out / "report.md"
     md.write_text("\n".join(lines))
     files.append(md)

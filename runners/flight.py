@@ -18,8 +18,9 @@ One mission (:func:`fly`):
    infeasible), and the old plan flies on.
 4. **End.** No replan is started whose takeover would leave less than ``min_horizon`` of
    the plan in force; the flight ends when that plan ends (its t_f), or at
-   ``max_flight_time``, or when the aircraft departs controlled flight (the integration
-   fails as the airspeed is lost): a failed mission, judged up to that moment.
+   ``max_flight_time``, or when the aircraft departs controlled flight (its airspeed
+   below half the stall speed, :data:`formulations.plant.DEPARTURE_SPEED`, or the
+   integration failing): a failed mission, judged up to that moment.
 
 The flown record, sampled every ``sample_dt`` (the simulator's resolution for the
 judgement), gives the mission's measures (:func:`judge_flight`): the goal reached within
@@ -53,7 +54,7 @@ from runners.result import SolveResult
 from runners.solve import solve_preset
 
 #: Version of what a flight computes: part of every mission record's identity.
-FLIGHT_VERSION = "1"
+FLIGHT_VERSION = "2"
 
 Planner = Callable[[Problem, np.ndarray, int], SolveResult]
 
@@ -163,8 +164,8 @@ class _Loop:
         return self._sub(self.sim, self.plant).get_continuous_state_vector().CopyToVector()
 
     def advance(self, t: float) -> bool:
-        """Fly on to mission time t; False if the aircraft departed controlled flight
-        on the way (the integration failed: airspeed lost, forces unbounded)."""
+        """Fly on to mission time t; False if the aircraft departed controlled flight on
+        the way (airspeed below half the stall speed, or the integration failed)."""
         try:
             self.sim.AdvanceTo(t)
         except RuntimeError as exc:
@@ -296,8 +297,8 @@ def fly(problem: Problem, mission: Mission, preset: Preset | None = None,
     record = judge_flight(base, mission, settings, *loop.log_data(), loop.state(), t_end)
     record["departed"] = loop.departure is not None
     if loop.departure is not None:
-        record.update(success=False, message=f"departed controlled flight at t = {t_end:.2f} s "
-                      f"(the integration failed: {loop.departure[:200]})")
+        record.update(success=False, message=f"departed controlled flight at t = {t_end:.2f} s: "
+                      f"{loop.departure[:200]}")
     record.update(
         mission=mission.name, preflight=dict(success=bool(first.success), t_calc=first.t_calc,
                                              objective=first.objective, status=first.status.value,

@@ -153,7 +153,9 @@ def test_specs_cover_dataclass_fields():
                       (validation.BOUNDS, Bounds), (MODEL, ModelOptions),
                       (validation.BOUNDARY, BoundaryState), (validation.SPHERE, Sphere)]:
         assert set(spec) == {f.name for f in dataclasses.fields(cls)}, cls.__name__
-    assert set(validation.SCENARIO) | {"name"} == {f.name for f in dataclasses.fields(Scenario)}
+    # start_velocity is a replanning problem's (formulations.replan), not a problem file's
+    assert set(validation.SCENARIO) | {"name", "start_velocity"} == {
+        f.name for f in dataclasses.fields(Scenario)}
 
 
 @pytest.mark.parametrize("keys, value, check", [

@@ -154,10 +154,10 @@ def test_hidden_sphere_is_revealed_within_range():
 
 
 def test_a_departure_is_a_failed_mission_judged_up_to_it():
-    """Flown open loop in a 1 m/s wind the aircraft loses its airspeed and the
-    integration fails: the flight says so and is judged up to that moment."""
+    """Flown open loop in a 1 m/s wind the aircraft loses its airspeed (below half the
+    stall speed): the flight says so and is judged up to that moment."""
     plan = preset_planner(PRESETS["realtime"])
     m = replace(mission(), gusts=Gusts((1.0, 0.0, 0.0), 0.0, 200.0))
     rec = fly(problem(), m, settings=FlightSettings(period=100.0), planner=plan, preflight=plan)
-    assert rec["departed"] and not rec["success"] and "departed" in rec["message"]
+    assert rec["departed"] and not rec["success"] and "V_stall" in rec["message"]
     assert 0 < rec["flight_time"] < rec["preflight"]["x"][6]
