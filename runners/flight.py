@@ -54,7 +54,7 @@ from runners.result import SolveResult
 from runners.solve import solve_preset
 
 #: Version of what a flight computes: part of every mission record's identity.
-FLIGHT_VERSION = "2"
+FLIGHT_VERSION = "3"
 
 Planner = Callable[[Problem, np.ndarray, int], SolveResult]
 
@@ -261,7 +261,17 @@ def fly(problem: Problem, mission: Mission, preset: Preset | None = None,
                 known.append(s)
                 hidden.remove(s)
                 revealed.append((mission.hidden.index(s), t_k))
-        r_p, v_p, a_p = loop.predict(plan, t_k, state, period)
+        try:
+            r_p, v_p, a_p = loop.predict(plan, t_k, state, period)
+        except RuntimeError as exc:  # the nominal aircraft departs within the period: no plan
+            replans.append(dict(t=t_k, takeover=takeover, latency=0.0, t_calc=0.0, success=False,
+                                on_time=False, outcome="failed", status="no_prediction",
+                                objective=float("nan"), known=len(known), t_f=float("nan"),
+                                message=f"{type(exc).__name__}: {str(exc)[:200]}"))
+            if not loop.advance(takeover):
+                break
+            k += 1
+            continue
         prob = replanning_problem(base, r_p, v_p, a_p, spheres=known)
         guess = replan_guess(prob, plan.x, plan.end - takeover)
         c0 = time.perf_counter()

@@ -147,6 +147,11 @@ def inputs(task: Task) -> dict[str, Any]:
     return doc
 
 
+def flight_hash(task: Task) -> str:
+    """The hash of a flight's inputs (its identity in the store)."""
+    return _hash(inputs(task))
+
+
 def fly_task(task: Task, progress: Callable | None = None) -> dict[str, Any]:
     """Fly one task in this process; always returns a record (a fault is a failed flight)."""
     t0 = time.perf_counter()
@@ -194,7 +199,7 @@ def run_missions(study: MissionStudy, store: ResultStore, *, configurations: lis
     todo_all = tasks(study, configurations, missions)
     if fresh:
         store.delete([t["key"] for t in todo_all])
-    ids = {t["key"]: (_hash(inputs(t)), inputs(t)) for t in todo_all}
+    ids = {t["key"]: (flight_hash(t), inputs(t)) for t in todo_all}
     stored = store.identities()
     changed = [k for k in ids if k in stored and stored[k][0] != ids[k][0]]
     if changed and not rerun_changed:

@@ -43,7 +43,7 @@ from runners.executors import DEFAULT_GRACE
 from runners.flight import fly
 from runners.identity import changes
 from runners.missions import InputsChanged as FlightsChanged
-from runners.missions import make_missions, run_missions
+from runners.missions import flight_hash, make_missions, run_missions
 from runners.missions import tasks as mission_tasks
 from runners.optima import (
     Candidate,
@@ -393,11 +393,13 @@ def cmd_status(args) -> int:
     ms = _mission_study(args.study)
     if ms is not None:  # flights stored and missing per configuration
         path = _store_path(ms.name, args.results)
-        have = _open_store(path, readonly=True).keys() if path.exists() else set()
+        have = _open_store(path, readonly=True).identities() if path.exists() else {}
         todo = mission_tasks(ms, _list(args.configurations, "--configurations"), args.starts)
         for c in dict.fromkeys(t["configuration"] for t in todo):
             mine = [t for t in todo if t["configuration"] == c]
-            print(f"{ms.name} {c}: {sum(t['key'] in have for t in mine)} of {len(mine)} flights stored")
+            stale = sum(t["key"] in have and have[t["key"]][0] != flight_hash(t) for t in mine)
+            print(f"{ms.name} {c}: {sum(t['key'] in have for t in mine)} of {len(mine)} flights stored"
+                  + (f", {stale} made with other inputs (run --rerun-changed)" if stale else ""))
         return 0
     study = load_study(args.study)
     sl = _slice(args)

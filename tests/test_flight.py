@@ -161,3 +161,17 @@ def test_a_departure_is_a_failed_mission_judged_up_to_it():
     rec = fly(problem(), m, settings=FlightSettings(period=100.0), planner=plan, preflight=plan)
     assert rec["departed"] and not rec["success"] and "V_stall" in rec["message"]
     assert 0 < rec["flight_time"] < rec["preflight"]["x"][6]
+
+
+def test_a_departing_prediction_is_a_failed_slot_not_a_crash():
+    """A slow planner in a 1 m/s wind: the aircraft loses its airspeed; a replan whose
+    nominal prediction departs is a failed slot, and the flight ends departed."""
+    fast = preset_planner(PRESETS["realtime"])
+
+    def slow(prob, x0, seed):
+        time.sleep(0.6)
+        return fast(prob, x0, seed)
+    m = replace(mission(), gusts=Gusts((1.0, 0.0, 0.0), 0.0, 200.0))
+    rec = fly(problem(), m, settings=FlightSettings(period=0.5), planner=slow, preflight=fast)
+    assert rec["departed"] and not rec["success"]
+    assert rec["on_time"] == 0 and rec["late"] + rec["failed"] == rec["n_replans"]

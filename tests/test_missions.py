@@ -148,6 +148,20 @@ def test_fly_command(tmp_path, capsys, monkeypatch):
     assert main(["fly", "paper"]) == 2  # not a mission study
 
 
+def test_status_counts_stored_and_stale_flights(tmp_path, capsys):
+    p = small_study(tmp_path)
+    st = load_mission_study(p)
+    with ResultStore(tmp_path / "res" / st.name / "runs.sqlite") as store:
+        run_missions(st, store, configurations=["realtime"], missions=1, executor="inline",
+                     progress=False)
+    assert main(["status", str(p), "--results", str(tmp_path / "res")]) == 0
+    out = capsys.readouterr().out
+    assert "realtime: 1 of 3 flights stored" in out and "other inputs" not in out
+    p.write_text(p.read_text().replace("goal_radius = 5.0", "goal_radius = 6.0"))
+    assert main(["status", str(p), "--results", str(tmp_path / "res")]) == 0
+    assert "1 made with other inputs" in capsys.readouterr().out
+
+
 def test_tasks_cover_every_configuration_and_mission(tmp_path):
     st = load_mission_study(small_study(tmp_path))
     ts = tasks(st)
