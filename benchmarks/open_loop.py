@@ -7,7 +7,7 @@ mission study that way (the pre-flight plan of each configuration, then no repla
 period longer than any flight) and sets each flight beside the same configuration's
 closed-loop flight of the same mission in the committed reference store (paired).
 
-Usage: python benchmarks/open_loop.py [--configurations paper-hybrid,paper-ip,realtime]
+Usage: python benchmarks/open_loop.py [--configurations paper-hybrid,paper-ip]
        [--missions N] [--json benchmarks/open-loop-result.json]
 """
 from __future__ import annotations
@@ -33,7 +33,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--configurations", default="paper-hybrid,paper-ip,realtime")
+    ap.add_argument("--configurations", default="paper-hybrid,paper-ip")
     ap.add_argument("--closed", default=str(REPO / "results/reference/mission/runs.sqlite"),
                     help="the mission store with the closed-loop flights")
     ap.add_argument("--missions", type=int, default=None, help="the first N (default: all)")
@@ -43,17 +43,19 @@ def main() -> None:
     warm_up(study.problem)
     missions = make_missions(study.problem, study.spec)[:args.missions]
     never = replace(study.flight, period=10 * study.flight.max_flight_time)
-    with ResultStore(args.closed, readonly=True) as store:
-        closed = {(r["configuration"], r["mission"]): r for r in store.records()}
     out = {}
     for c in args.configurations.split(","):
         preset = study.presets.get(c)
         if preset is None:
             raise SystemExit(f"--configurations: {c!r} is not in {study.path}")
-        rows = []
+        flights = []
         for m in missions:
             pre = preset_planner(preset)
-            opened = fly(study.problem, m, settings=never, planner=pre, preflight=pre)
+            flights.append(fly(study.problem, m, settings=never, planner=pre, preflight=pre))
+        with ResultStore(args.closed, readonly=True) as store:  # read last: it may be growing
+            closed = {(r["configuration"], r["mission"]): r for r in store.records()}
+        rows = []
+        for m, opened in zip(missions, flights):
             ref = closed[(c, m.name)]
             rows.append(dict(mission=m.name, closed=bool(ref["success"]),
                              open=bool(opened["success"]), open_entered=bool(opened["entered_sphere"]),
@@ -76,7 +78,8 @@ def main() -> None:
         out[c] = dict(summary=summary, flights=rows)
         print(c, json.dumps(summary))
     if args.json:
-        Path(args.json).write_text(json.dumps(dict(missions=len(missions), configurations=out), indent=1))
+        Path(args.json).write_text(json.dumps(dict(missions=len(missions), closed_store=args.closed,
+                                                   configurations=out), indent=1))
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ import pytest
 
 from formulations.problem import ConfigError
 from report.missions import build_mission_report
-from runners.missions import InputsChanged, run_missions, tasks
+from runners.missions import InputsChanged, flight_hash, run_missions, tasks
 from runners.store import ResultStore
 from study.cli import main
 from study.missions import load_mission_study
@@ -160,6 +160,20 @@ def test_status_counts_stored_and_stale_flights(tmp_path, capsys):
     p.write_text(p.read_text().replace("goal_radius = 5.0", "goal_radius = 6.0"))
     assert main(["status", str(p), "--results", str(tmp_path / "res")]) == 0
     assert "1 made with other inputs" in capsys.readouterr().out
+
+
+def test_the_committed_mission_store_is_the_codes():
+    """Every committed reference flight was made with today's inputs and flight code (a
+    change to either without re-flying the study fails here)."""
+    path = MISSION_TOML.parents[1] / "results" / "reference" / "mission" / "runs.sqlite"
+    if not path.exists():
+        pytest.skip("no committed mission store")
+    st = load_mission_study(MISSION_TOML)
+    with ResultStore(path, readonly=True) as store:
+        ids = store.identities()
+    todo = tasks(st)
+    assert len(ids) == len(todo) == 606
+    assert all(ids[t["key"]][0] == flight_hash(t) for t in todo)
 
 
 def test_tasks_cover_every_configuration_and_mission(tmp_path):
