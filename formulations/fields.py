@@ -50,6 +50,21 @@ def integer(value: Any, where: str, field: str) -> int:
     return int(value)
 
 
+def text(value: Any, where: str, field: str) -> str:
+    """A string."""
+    if not isinstance(value, str):
+        raise fail(where, field, f"must be a string, got {kind(value)}", "quote it")
+    return value
+
+
+def boolean(value: Any, where: str, field: str) -> bool:
+    """true or false."""
+    if not isinstance(value, bool):
+        raise fail(where, field, f"must be true or false, got {kind(value)}",
+                   "write true or false")
+    return value
+
+
 def choice(options: tuple[str, ...]) -> Parser:
     """Parser for a string that must be one of ``options``."""
     def parse(value: Any, where: str, field: str) -> str:
@@ -132,10 +147,15 @@ def parse_table(raw: Any, spec: Mapping[str, Field], where: str, prefix: str,
             continue
         if key not in raw:
             raise fail(where, name, "missing required field", f"add `{key} = ...` to {prefix}")
-        value = fld.parse(raw[key], where, name)
-        if fld.ok is not None and not fld.ok(value):
-            raise fail(where, name, f"{fld.rule}, got {value!r}", fld.fix)
-        out[key] = value
+        out[key] = check_value(fld, raw[key], where, name)
     return out
+
+
+def check_value(fld: Field, value: Any, where: str, name: str) -> Any:
+    """One value parsed and checked by its field's rule (``where``/``name`` for the error)."""
+    value = fld.parse(value, where, name)
+    if fld.ok is not None and not fld.ok(value):
+        raise fail(where, name, f"{fld.rule}, got {value!r}", fld.fix)
+    return value
 
 

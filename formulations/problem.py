@@ -15,12 +15,11 @@ from pathlib import Path
 from typing import Any
 
 from formulations.fields import (
-    NONNEGATIVE,
-    POSITIVE,
     ConfigError,
     Field,
     choice,
     integer,
+    number,
     parse_table,
 )
 
@@ -95,9 +94,12 @@ MODEL: dict[str, Field] = {
                      "designs in memory"),
     "objective": Field(choice(OBJECTIVES)),
     "aggregation": Field(choice(AGGREGATIONS)),
-    "ks_rho": POSITIVE,
+    "ks_rho": Field(number, lambda v: 0 < v <= 1e6, "must be in (0, 1e6]",
+                    "use a KS sharpness of tens to hundreds, e.g. 50 (exp(rho C) overflows "
+                    "far above)"),
     "gradient": Field(choice(GRADIENT_MODES)),
-    "feasibility_tol": NONNEGATIVE,
+    "feasibility_tol": Field(number, lambda v: 0 <= v <= 1, "must be in [0, 1]",
+                             "use a small tolerance, e.g. 1e-6"),
     "segments": Field(integer, lambda v: 1 <= v <= MAX_NODES, f"must be an integer in 1..{MAX_NODES}",
                       "use a few dozen groups (at most n_nodes)"),
     "log_domain": Field(choice(LOG_DOMAINS)),

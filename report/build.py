@@ -22,6 +22,7 @@ import pandas as pd
 from formulations.problem import ProblemFile
 from formulations.quality import IMPROVEMENT_TOL, ReferenceOptima
 from report import figures as _fig
+from report.atomic import building, relocate
 from report.findings_report import write_findings
 from report.layout import ablation_text_table, format_number, ranking_text_table, report_blocks
 from report.paper import PAPER_CITATION
@@ -102,7 +103,8 @@ FIGURE_CAPTIONS: dict[str, str] = {
 
 # --------------------------------------------------------------------------- loading
 def load_runs(store_path: str | Path, study_name: str | None = None,
-              optima: ReferenceOptima | None = None) -> tuple[pd.DataFrame, dict[str, Any]]:
+              optima: ReferenceOptima | None = None, *,
+              skip_damaged: bool = False) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Runs (prepared, see :func:`report.runs.prepare_runs`) and environment of a store.
 
     Parameters
@@ -114,6 +116,9 @@ def load_runs(store_path: str | Path, study_name: str | None = None,
     optima : ReferenceOptima, optional
         Current reference optima: gaps logged against an older reference are
         re-derived from the logged objectives (see :func:`report.quality.refresh_quality`).
+    skip_damaged : bool
+        Leave out rows whose JSON cannot be read (their keys in ``runs.attrs["damaged"]``)
+        instead of raising :class:`runners.store.DamagedRecord`.
 
     Returns
     -------
@@ -122,14 +127,16 @@ def load_runs(store_path: str | Path, study_name: str | None = None,
     path = Path(store_path)
     if not path.exists():
         raise FileNotFoundError(f"results store not found: {path}")
-    with ResultStore(path, readonly=True) as store:
+    with ResultStore(path, readonly=True, skip_damaged=skip_damaged) as store:
         runs = store.to_dataframe()
         env = store.environment()
+        damaged = list(store.damaged)
     runs = prepare_runs(runs)
     if study_name is not None and runs["study"].notna().any():
         runs = runs[runs["study"] == study_name].reset_index(drop=True)
     runs, n = refresh_quality(runs, optima)
     runs.attrs["quality_refreshed"] = n
+    runs.attrs["damaged"] = damaged
     return runs, env
 
 
@@ -459,7 +466,7 @@ def _html_page(title: str, env_items: list[tuple[str, str]], env: Mapping[str, A
 def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str | None = None,
                  problem_file: ProblemFile | None = None,
                  optima: ReferenceOptima | None = None, seed: int = 0, n_resamples: int = 2000,
-                 make_figures: bool = True) -> dict[str, Any]:
+                 make_figures: bool = True, skip_damaged: bool = False) -> dict[str, Any]:
     """Write the whole report of a results store into ``out_dir``.
 
     Files: ``table2.{csv,md,tex}``, ``table3.{csv,md,tex}``, ``ablation.{csv,md,tex}``
@@ -493,10 +500,25 @@ def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str
         ``markdown``, ``html``, ``files`` (every path written), ``n_runs``,
         ``differences`` and ``data_notes`` (lists of str), ``table2``/``table3``
         (the long DataFrames).
+
+    The report is built in a temporary folder next to ``out_dir`` and replaces it whole
+    when complete (:func:`report.atomic.building`): a failing build leaves no
+    half-written folder and a previous report as it was.
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    runs, env = load_runs(store_path, study_name, optima)
+    runs, env = load_runs(store_path, study_name, optima, skip_damaged=skip_damaged)
+    damaged = runs.attrs["damaged"]
+    with building(out, keep=[store_path]) as tmp:
+        info = _write_report(runs, env, store_path, tmp, study_name=study_name,
+                             problem_file=problem_file, seed=seed, n_resamples=n_resamples,
+                             make_figures=make_figures)
+    return dict(relocate(info, tmp, out), damaged=damaged)
+
+
+def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Path, out: Path, *,
+                  study_name: str | None, problem_file: ProblemFile | None, seed: int,
+                  n_resamples: int, make_figures: bool) -> dict[str, Any]:
+    """The body of :func:`build_report`: every file written into ``out``."""
     t2 = table2(runs, n_resamples=n_resamples, seed=seed)
     t3 = table3(runs, n_resamples=n_resamples, seed=seed)
     blocks2, blocks3 = report_blocks(t2), report_blocks(t3)

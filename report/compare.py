@@ -14,6 +14,7 @@ from typing import Any
 
 import pandas as pd
 
+from report.atomic import building, relocate
 from report.build import CELLS_NOTE, load_runs, reference_summary
 from report.layout import TextTable, format_number, group_title, ranking_text_table
 from report.paper import PAPER_CITATION
@@ -73,9 +74,23 @@ def side_by_side(longs: dict[str, pd.DataFrame], *, paper: bool = True) -> list[
 def build_comparison(stores: dict[str, Path], reports: dict[str, Path], out_dir: Path, *,
                      n_resamples: int = 2000, seed: int = 0) -> dict[str, Any]:
     """Write ``report.md`` and ``index.html`` setting the studies of ``stores`` side by
-    side (labels are the dict keys); ``reports`` are the full reports to link."""
-    out_dir.mkdir(parents=True, exist_ok=True)
+    side (labels are the dict keys); ``reports`` are the full reports to link.
+
+    Built in a temporary folder that replaces ``out_dir`` whole when complete
+    (:func:`report.atomic.building`); the links to ``reports`` are relative to ``out_dir``.
+    """
+    out_dir = Path(out_dir)
     runs = {k: load_runs(p, None)[0] for k, p in stores.items()}
+    with building(out_dir, keep=list(stores.values())) as tmp:
+        info = _write_comparison(runs, reports, tmp, out_dir, n_resamples=n_resamples,
+                                 seed=seed)
+    return relocate(info, tmp, out_dir)
+
+
+def _write_comparison(runs: dict[str, pd.DataFrame], reports: dict[str, Path], tmp: Path,
+                      out_dir: Path, *, n_resamples: int, seed: int) -> dict[str, Any]:
+    """The body of :func:`build_comparison`: files written into ``tmp``, links relative to
+    ``out_dir`` (where ``tmp`` is moved)."""
     t2 = {k: table2(r, n_resamples=n_resamples, seed=seed) for k, r in runs.items()}
     t3 = {k: table3(r, n_resamples=n_resamples, seed=seed) for k, r in runs.items()}
     b2, b3 = side_by_side(t2), side_by_side(t3)
@@ -109,7 +124,7 @@ def build_comparison(stores: dict[str, Path], reports: dict[str, Path], out_dir:
     if ranks:
         md += ["## Configurations ranked by time to quality (Exp 1–3)", ""]
         md += [to_markdown(list(ranks.values()))]
-    (out_dir / "report.md").write_text("\n".join(md), encoding="utf-8")
+    (tmp / "report.md").write_text("\n".join(md), encoding="utf-8")
     esc = html.escape
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{esc(title)}"
              "</title><style>body{font-family:sans-serif;max-width:1500px;margin:24px auto;"
@@ -127,8 +142,8 @@ def build_comparison(stores: dict[str, Path], reports: dict[str, Path], out_dir:
         parts += ["<h2>Configurations ranked by time to quality (Exp 1–3)</h2>",
                   to_html(list(ranks.values()))]
     parts.append(f"<p>Generated {esc(generated)}.</p></body></html>")
-    (out_dir / "index.html").write_text("\n".join(parts), encoding="utf-8")
-    return {"markdown": out_dir / "report.md", "html": out_dir / "index.html",
+    (tmp / "index.html").write_text("\n".join(parts), encoding="utf-8")
+    return {"markdown": tmp / "report.md", "html": tmp / "index.html",
             "table2": t2, "table3": t3}
 
 

@@ -19,14 +19,22 @@ import numpy as np
 from formulations.program import Budget, PlanningProgram
 from runners.result import StageRecord
 
+#: The largest integer setting (a C ``int``: Ipopt, SNOPT and NLopt take their counts so).
+MAX_INT = 2**31 - 1
+#: The largest DE population: a generation is one batch of population x N nodes (at
+#: N = 400, about 0.6 GiB at this size).
+MAX_POPULATION = 2000
+
 
 @dataclass(frozen=True)
 class Param:
     """A declared backend setting: default, type, meaning, its range or its choices.
 
     Numbers must be finite and within ``[low, high]`` (``low`` is 0 unless declared: every
-    tolerance, limit and size here is non-negative); ``None`` is a value only for a
-    setting whose default is ``None``. ``added`` marks a setting declared after run
+    tolerance, limit and size here is non-negative; an integer's ``high`` is
+    :data:`MAX_INT` unless declared, the largest a C ``int`` holds); an integer setting
+    takes integers only (``1e20`` or ``3.0`` is refused, not truncated); ``None`` is a
+    value only for a setting whose default is ``None``. ``added`` marks a setting declared after run
     identities were introduced whose default does what the backend did before it: at its
     default it is left out of a run's identity, so stored runs keep theirs.
     """
@@ -47,8 +55,6 @@ class Param:
                              f"(default {self.default!r})")
         if self.type is float and isinstance(value, (int, float)) and not isinstance(value, bool):
             value = float(value)
-        elif self.type is int and isinstance(value, float) and value.is_integer():
-            value = int(value)
         if not isinstance(value, self.type) or isinstance(value, bool) and self.type is not bool:
             raise ValueError(f"setting {name} = {value!r}: expected {self.type.__name__}")
         if self.choices is not None and value not in self.choices:
@@ -56,14 +62,16 @@ class Param:
         if self.type in (int, float):
             if not math.isfinite(value):
                 raise ValueError(f"setting {name} = {value!r}: must be finite")
-            if (self.low is not None and value < self.low) or \
-                    (self.high is not None and value > self.high):
+            high = MAX_INT if self.high is None and self.type is int else self.high
+            if (self.low is not None and value < self.low) or (high is not None and value > high):
                 raise ValueError(f"setting {name} = {value!r}: must be in {self.range_text()}")
         return value
 
     def range_text(self) -> str:
-        lo = "-inf" if self.low is None else f"{self.low:g}"
-        hi = "inf" if self.high is None else f"{self.high:g}"
+        fmt = "{:d}" if self.type is int else "{:g}"
+        lo = "-inf" if self.low is None else fmt.format(int(self.low) if self.type is int else self.low)
+        high = MAX_INT if self.high is None and self.type is int else self.high
+        hi = "inf" if high is None else fmt.format(int(high) if self.type is int else high)
         return f"[{lo}, {hi}]"
 
 

@@ -16,8 +16,8 @@ import platform
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable
+from dataclasses import replace
 from importlib.metadata import version
 from pathlib import Path
 from typing import Any
@@ -31,15 +31,18 @@ from formulations.model import TrajectoryModel
 from formulations.problem import Problem, problem_key
 from formulations.quality import ReferenceOptima, exp4_group, judge_on, quality
 from runners.backend import load_plugins
-from runners.executors import (
-    DEFAULT_GRACE,
+from runners.engine import (
+    EXECUTORS,
+    Claims,
     Executor,
-    InlineExecutor,
-    Progress,
-    Supervision,
-    WorkerPool,
-    hard_limit,
+    InputsChanged,
+    RunSummary,
+    TaskKind,
+    run_tasks,
+    start_executor,
 )
+from runners.engine import make_executor as _make_executor
+from runners.executors import DEFAULT_GRACE, Progress
 from runners.identity import Identity, changes, identity
 from runners.keys import ablation_hash
 from runners.plan import Study, Task, expand, task_key
@@ -47,33 +50,15 @@ from runners.result import Status
 from runners.solve import solve_preset
 from runners.store import ResultStore
 
-#: The executors of :func:`make_executor`.
-EXECUTORS = ("process", "inline", "dask")
+__all__ = ["EXECUTORS", "InputsChanged", "RunSummary", "make_executor", "run_study", "run_task"]
 
 
-class InputsChanged(ValueError):
-    """Stored runs of the slice were made with other inputs (names what changed)."""
-
-
-# ------------------------------------------------------------------------ executors
 def make_executor(workers: int, warm_up_problem: Problem, kind: str = "process", *,
                   grace: float = DEFAULT_GRACE, plugins: Iterable[str] = (),
                   scheduler: str | None = None) -> Executor:
-    """An executor by kind: ``process`` (worker processes under the watchdog; one worker
-    is the serial mode), ``inline`` (this process, no hard limit) or ``dask`` (a
-    ``LocalCluster`` of ``workers`` processes, or the cluster at ``scheduler``)."""
-    if workers < 1:
-        raise ValueError(f"--workers must be >= 1; got {workers}")
-    sup = Supervision(lambda t: hard_limit(t, grace), timed_out_record, lost_record)
-    if kind == "inline":
-        return InlineExecutor(warm_up_problem, plugins)
-    if kind == "process":
-        return WorkerPool(workers, warm_up_problem, sup, plugins)
-    if kind == "dask":
-        # imported on demand: dask is an optional extra, and heavy to import
-        from runners.dask_executor import DaskExecutor
-        return DaskExecutor(workers, warm_up_problem, sup, plugins, scheduler=scheduler)
-    raise ValueError(f"unknown executor {kind!r}; valid: {list(EXECUTORS)}")
+    """An executor for a study's runs (see :func:`runners.engine.make_executor`)."""
+    return _make_executor(workers, warm_up_problem, kind, supervision=RUNS.supervision(grace),
+                          plugins=plugins, scheduler=scheduler)
 
 
 # -------------------------------------------------------------------------- worker
@@ -201,22 +186,6 @@ def environment(study: Any, workers: int) -> dict[str, Any]:
                 workers=workers)
 
 
-@dataclass
-class RunSummary:
-    done: int
-    skipped: int
-    successes: int
-    wall_time: float
-    #: Stored runs re-run because their inputs had changed (``rerun_changed``).
-    rerun: int = 0
-    #: Runs another process stored first (ours discarded, not duplicated).
-    raced: int = 0
-    #: Runs killed by the hard time limit.
-    killed: int = 0
-    #: Worker processes used.
-    workers: int = 1
-
-
 def slice_keys(study: Study, store: ResultStore, **sl: Any) -> list[str]:
     """Keys of the stored runs of a slice (what ``--fresh`` deletes)."""
     have = store.keys()
@@ -289,16 +258,15 @@ def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None
     if not n_todo and isinstance(executor, str):  # nothing to run: start no workers
         n_stored = sum(len(ts) for ts in plan.values())
         return RunSummary(0, n_stored, 0, time.perf_counter() - t0, workers=0)
-    if isinstance(executor, str):
-        n = max(1, min(workers, n_todo))  # no idle workers to spawn
-        ex = make_executor(n, study.problem(study.experiments[0].scenario), executor,
-                           grace=grace, plugins=study.plugins, scheduler=scheduler)
-    else:
-        ex = executor
+    ex = start_executor(RUNS, executor, n_todo, workers,
+                        study.problem(study.experiments[0].scenario), grace=grace,
+                        plugins=study.plugins, scheduler=scheduler)
     store.record_environment(environment(study, ex.workers))
-    s = RunSummary(0, 0, 0, 0.0, workers=ex.workers)
+    s = RunSummary(workers=ex.workers)
     bar = tqdm(total=sum(len(v) for v in plan.values()), disable=not progress,
                unit="run", dynamic_ncols=True)
+    claims = Claims(store)
+    kind = RUNS if optima is None else _with_optima(optima)
     try:
         for exp in study.experiments:
             if exp.name not in plan:
@@ -315,51 +283,45 @@ def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None
                 if not tasks:
                     bar.write(f"{exp.name}: no successful {exp.starts_from[1]} designs of "
                               f"{exp.starts_from[0]} in the store yet; run it first")
-            for out in ex.map_unordered(run_task, _pending(tasks, store, rerun, s, bar, ex.workers)):
-                _store(out, store, ids, rerun, optima, s)
-                bar.set_postfix_str(f"{exp.name} successes {s.successes}/{s.done}")
-                bar.update(1)
+            run_tasks(kind, tasks, store, ex, identities=_triples(ids), rerun=rerun,
+                      summary=s, claims=claims, bar=bar,
+                      postfix=lambda s, e=exp.name: f"{e} successes {s.successes}/{s.done}")
     finally:
         bar.close()
+        claims.close()
         ex.close()
     s.wall_time = time.perf_counter() - t0
     return s
 
 
-def _pending(tasks: list[Task], store: ResultStore, rerun: set[str], s: RunSummary,
-             bar: Any, workers: int) -> Iterator[Task]:
-    """The tasks still to run, decided as each is handed out: a run stored meanwhile by
-    another process is skipped, not repeated."""
-    for t in tasks:
-        key = task_key(t)
-        if key in rerun or not store.has(key):
-            t["workers"] = workers  # recorded with the run: how contended its timing was
-            yield t
-        else:
-            s.skipped += 1
-            bar.update(1)
+def _triples(ids: dict[str, Identity]) -> dict[str, tuple[str, str, dict[str, Any]]]:
+    return {k: (i.input_hash, i.config_hash, i.inputs) for k, i in ids.items()}
 
 
-def _store(out: dict[str, Any], store: ResultStore, ids: dict[str, Identity], rerun: set[str],
-           optima: ReferenceOptima | None, s: RunSummary) -> None:
-    t, key = out["task"], out["key"]
-    rec = with_quality(out["record"], t["problem"], optima,
-                       reference_nodes=t.get("reference_nodes"), judge_nodes=t.get("judge_nodes"))
-    ident = ids[key]
+def _run_meta(t: Task) -> dict[str, Any]:
+    """The store meta of a run (its identity is added by the engine)."""
     meta = dict(study=t["study"], experiment=t["experiment"], configuration=t["configuration"],
                 start_index=t["start_index"], ablation_hash=ablation_hash(t["ablation"]),
-                scenario=t["scenario"], ablation_label=t["ablation_label"],
-                input_hash=ident.input_hash, config_hash=ident.config_hash)
+                scenario=t["scenario"], ablation_label=t["ablation_label"])
     for name in ("ablation_factor", "ablation_level", "ablation_context"):  # a screen's point
         if name in t:
             meta[name] = t[name]
-    try:
-        store.put(key, rec, meta=meta, inputs=ident.inputs, replace=key in rerun)
-    except KeyError:  # another `run` on this store finished it first: keep its row
-        s.raced += 1
-        return
-    s.rerun += key in rerun
-    rerun.discard(key)
-    s.done += 1
-    s.successes += bool(rec.get("success"))
-    s.killed += rec.get("native_status") == "killed"
+    return meta
+
+
+def _max_time(t: Task) -> float | None:
+    return t["preset"].max_time
+
+
+#: Optimisation runs as the engine's tasks.
+RUNS = TaskKind("run", run_task, task_key, _max_time, timed_out_record, lost_record, _run_meta)
+
+
+def _with_optima(optima: ReferenceOptima) -> TaskKind:
+    """The run kind whose records get their quality fields in the parent."""
+    def finish(out: dict[str, Any]) -> dict[str, Any]:
+        t = out["task"]
+        return with_quality(out["record"], t["problem"], optima,
+                            reference_nodes=t.get("reference_nodes"),
+                            judge_nodes=t.get("judge_nodes"))
+    return replace(RUNS, finish=finish)

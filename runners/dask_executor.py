@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from formulations.problem import Problem
-from runners.executors import ATTEMPTS, Progress, RunFn, Supervision, setup_worker
+from runners.executors import ATTEMPTS, ExecutorError, Progress, RunFn, Supervision, setup_worker
 from runners.plan import Task
 
 try:  # optional: pip install "idto-study[dask]"
@@ -45,6 +45,8 @@ TOPIC = "idto-study"
 #: malloc after 64 KiB (measured slower here): the workers of our LocalCluster get this
 #: process's environment unchanged instead.
 WORKER_ENVIRON: dict[str, Any] = {}
+#: Seconds to wait for a scheduler before giving up (a wrong address fails in this time).
+CONNECT_TIMEOUT = 10.0
 #: Seconds between two progress events of one run.
 PROGRESS_PERIOD = 0.5
 log = logging.getLogger(__name__)
@@ -98,12 +100,29 @@ class DaskExecutor:
                  plugins: Iterable[str] = (), *, scheduler: str | None = None,
                  poll: float = 0.2) -> None:
         if distributed is None:
-            raise RuntimeError("the dask executor needs dask.distributed -- fix: "
-                               "pip install 'idto-study[dask]'")
+            raise ExecutorError("the dask executor needs dask.distributed -- fix: "
+                                "pip install 'idto-study[dask]'")
         self.supervision, self._poll = supervision, poll
         self._cluster = None
+        self.client = None
+        try:
+            self._start(workers, warm_up_problem, tuple(plugins), scheduler)
+        except Exception as exc:  # noqa: BLE001 - any failure to start is one line, exit 2
+            self.close()
+            where = f"the scheduler at {scheduler}" if scheduler else "a local Dask cluster"
+            raise ExecutorError(f"dask: could not start on {where} ({type(exc).__name__}: "
+                                f"{str(exc).splitlines()[0] if str(exc) else ''}) -- fix: "
+                                + ("check the address and that the scheduler runs"
+                                   if scheduler else "run with --executor process")) from None
+        self._lock = threading.Lock()
+        self._started: dict[str, tuple[float, str]] = {}
+        self._best: dict[str, Progress] = {}
+        self.client.subscribe_topic(TOPIC, self._event)
+
+    def _start(self, workers: int, warm_up_problem: Problem, plugins: tuple[str, ...],
+               scheduler: str | None) -> None:
         if scheduler:
-            self.client = Client(scheduler, timeout=30)
+            self.client = Client(scheduler, timeout=CONNECT_TIMEOUT)
         else:
             # as the pool: a run whose worker dies is tried ATTEMPTS times in all
             with dask.config.set({"distributed.scheduler.allowed-failures": ATTEMPTS - 1,
@@ -113,15 +132,13 @@ class DaskExecutor:
                 self._cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
                                              processes=True, dashboard_address=None,
                                              silence_logs=logging.CRITICAL)
-            self.client = Client(self._cluster)
-        self.client.register_plugin(_Setup(warm_up_problem, tuple(plugins), scheduler is None,
+            self.client = Client(self._cluster, timeout=CONNECT_TIMEOUT)
+        self.client.register_plugin(_Setup(warm_up_problem, plugins, scheduler is None,
                                            blas_threads()), name=_Setup.name)
         n = len(self.client.scheduler_info().get("workers", {}))
+        if scheduler and not n:
+            raise RuntimeError("the scheduler has no workers")
         self.workers = n if scheduler else workers
-        self._lock = threading.Lock()
-        self._started: dict[str, tuple[float, str]] = {}
-        self._best: dict[str, Progress] = {}
-        self.client.subscribe_topic(TOPIC, self._event)
 
     def _event(self, event: Any) -> None:
         _, msg = event
@@ -198,8 +215,9 @@ class DaskExecutor:
         threading.Thread(target=restart, daemon=True).start()
 
     def close(self) -> None:
-        with contextlib.suppress(Exception):
-            self.client.close()
+        if self.client is not None:
+            with contextlib.suppress(Exception):
+                self.client.close()
         if self._cluster is not None:
             with contextlib.suppress(Exception):
                 self._cluster.close()

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from formulations.program import Budget, BudgetExceeded, PlanningProgram
-from runners.backend import Backend, Outcome, Param, get_backend, register
+from runners.backend import MAX_POPULATION, Backend, Outcome, Param, get_backend, register
 from runners.de import DEOptions, differential_evolution
 from runners.result import StageRecord, Status
 
@@ -19,7 +19,8 @@ DE_PARAMS = {  # shared by every DE-based backend
     "weight": Param(1.5, "differential weight G", high=2.0),
     "crossover": Param(0.3, "crossover probability CR", high=1.0),
     # DE/rand/1 draws three distinct partners besides the target
-    "population": Param(70, "population size H", int, low=4),
+    # high: a generation's designs are evaluated as one batch of population x N nodes
+    "population": Param(70, "population size H", int, low=4, high=MAX_POPULATION),
 }
 
 

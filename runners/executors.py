@@ -17,6 +17,7 @@ import contextlib
 import ctypes
 import glob
 import logging
+import math
 import multiprocessing as mp
 import os
 import shutil
@@ -40,13 +41,22 @@ from runners.plan import Task
 
 #: Time a run may take beyond its preset's ``max_time`` before its worker is killed.
 DEFAULT_GRACE = 10.0
+#: The largest grace a user may give [s].
+MAX_GRACE = 3600.0
 #: The hard limit of a run whose preset sets no ``max_time`` [s].
 DEFAULT_RUN_LIMIT = 600.0
+#: No task's hard limit is longer than this [s] (one day), whatever its settings say.
+MAX_RUN_LIMIT = 86400.0
 #: Attempts of a run whose worker died under it (a killed or crashed process).
 ATTEMPTS = 2
 SCRATCH_PREFIX = "idto-study-"
 
 RunFn = Callable[..., dict]
+
+
+class ExecutorError(RuntimeError):
+    """An executor could not start (a Dask scheduler unreachable, a cluster that failed,
+    workers that die while starting); the message is one line."""
 
 
 @dataclass(frozen=True)
@@ -82,11 +92,36 @@ class Executor(Protocol):
     def close(self) -> None: ...
 
 
-def hard_limit(task: Task, grace: float = DEFAULT_GRACE) -> float:
-    """A run's hard wall-clock limit: its preset's ``max_time`` (else
-    :data:`DEFAULT_RUN_LIMIT`) plus ``grace``."""
-    max_time = task["preset"].max_time
-    return (max_time if max_time is not None else DEFAULT_RUN_LIMIT) + grace
+def hard_limit(seconds: float | None, grace: float = DEFAULT_GRACE) -> float:
+    """A task's hard wall-clock limit: its own limit ``seconds`` (None, NaN, infinite or
+    not positive: :data:`DEFAULT_RUN_LIMIT`; at most :data:`MAX_RUN_LIMIT`) plus
+    ``grace`` (clipped to [0, :data:`MAX_GRACE`]). Always finite: the validation of the
+    files refuses such values first, and this is the watchdog's own guard."""
+    ok = seconds is not None and math.isfinite(seconds) and seconds > 0
+    base = min(float(seconds), MAX_RUN_LIMIT) if ok else DEFAULT_RUN_LIMIT
+    g = grace if math.isfinite(grace) else DEFAULT_GRACE
+    return base + min(max(g, 0.0), MAX_GRACE)
+
+
+@contextlib.contextmanager
+def in_process_limit(seconds: float, message: str, exit_code: int = 1) -> Iterator[None]:
+    """A hard wall-clock limit for work done in this process (``plan``, ``fly``): past
+    ``seconds`` a watchdog thread prints ``message`` (one line, to stderr) and ends the
+    process with ``exit_code``, whatever the solver is doing (a C solver does not return
+    to Python to be interrupted). Nothing is lost: such commands store nothing."""
+    def expire() -> None:
+        with contextlib.suppress(OSError, ValueError):
+            sys.stderr.write(message + "\n")
+            sys.stderr.flush()
+        os._exit(exit_code)
+
+    timer = threading.Timer(seconds, expire)
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
 
 
 # ------------------------------------------------------------------- worker state
@@ -295,8 +330,9 @@ class WorkerPool:
                     if not w.ready:  # died while starting: a broken set-up, not a run
                         self._failed_starts += 1
                         if self._failed_starts > 2 * self.workers:
-                            raise RuntimeError(f"worker processes exit while starting (exit "
-                                               f"code {code}); run with --workers 1 to see why")
+                            raise ExecutorError(f"worker processes exit while starting (exit "
+                                                f"code {code}) -- fix: run with --executor "
+                                                "inline to see why")
                     self._pool[i] = self._spawn()
                     if task is not None:
                         if attempt < ATTEMPTS:

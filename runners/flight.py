@@ -45,6 +45,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, TrajectorySource
 
 from formulations.dynamics import rotation_to_quaternion
+from formulations.fields import Field, fail, number
 from formulations.model import PERFORMANCE_NAMES, TrajectoryModel
 from formulations.plant import Gusts, Mismatch, PlanCommands, PointMass, gust_series, plan_commands
 from formulations.problem import Problem, Scenario, Sphere
@@ -59,9 +60,20 @@ FLIGHT_VERSION = "3"
 Planner = Callable[[Problem, np.ndarray, int], SolveResult]
 
 
+#: The most samples a flight may log (``max_flight_time / sample_dt``): each is a few
+#: dozen floats, so this bounds a flight's memory to about 0.5 GiB.
+MAX_SAMPLES = 1_000_000
+
+
+def _within(low: float, high: float, fix: str, *, open_low: bool = False) -> Field:
+    ok = (lambda v: low < v <= high) if open_low else (lambda v: low <= v <= high)
+    return Field(number, ok, f"must be in {'(' if open_low else '['}{low:g}, {high:g}]", fix)
+
+
 @dataclass(frozen=True)
 class FlightSettings:
-    """The closed loop's settings (one home: a mission study's ``[flight]`` table)."""
+    """The closed loop's settings (one home: a mission study's ``[flight]`` table; their
+    rules in :data:`FLIGHT_FIELDS`)."""
 
     period: float = 1.0
     sensing_range: float = 60.0
@@ -71,6 +83,33 @@ class FlightSettings:
     solve_cap: float = 1.5
     accuracy: float = 1e-8
     max_flight_time: float = 120.0
+
+    def check(self, where: str) -> FlightSettings:
+        """The cross-field rule: the flown record must fit in memory."""
+        n = self.max_flight_time / self.sample_dt
+        if n > MAX_SAMPLES:
+            raise fail(where, "flight.max_flight_time", f"{self.max_flight_time:g} s at "
+                       f"sample_dt {self.sample_dt:g} s would log {n:.3g} samples (at most "
+                       f"{MAX_SAMPLES:g})", "shorten max_flight_time or coarsen sample_dt")
+        return self
+
+
+#: The range of each flight setting [s, m]: finite, physical, and bounded so that no
+#: flight can run or allocate without limit.
+FLIGHT_FIELDS: dict[str, Field] = {
+    "period": _within(0.0, 60.0, "use a replanning period of a few seconds, e.g. 1.0",
+                      open_low=True),
+    "sensing_range": _within(0.0, 10_000.0, "give a range in metres, e.g. 60.0"),
+    "goal_radius": _within(0.0, 1000.0, "give a radius in metres, e.g. 5.0", open_low=True),
+    "min_horizon": _within(1.0, 600.0, "use at least 1 s (the lower bound of t_f), e.g. 2.0"),
+    "sample_dt": _within(0.0, 0.1, "use a resolution of 0.1 s or finer, e.g. 0.02",
+                         open_low=True),
+    "solve_cap": _within(1.0, 10.0, "use 1.5 (a cap of one period or less would change "
+                         "which replans are on time)", open_low=True),
+    "accuracy": _within(1e-12, 1e-4, "use 1e-8"),
+    "max_flight_time": _within(0.0, 3600.0, "give a bound in seconds, e.g. 120.0",
+                               open_low=True),
+}
 
 
 @dataclass(frozen=True)

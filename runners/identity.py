@@ -36,7 +36,8 @@ class Identity:
     inputs: dict[str, Any]
 
 
-def _hash(data: Any) -> str:
+def input_hash(data: Any) -> str:
+    """The hash that identifies an inputs document (16 hex digits of its canonical JSON)."""
     return hashlib.sha256(dumps(data, canonical=True).encode("ascii")).hexdigest()[:16]
 
 
@@ -87,9 +88,9 @@ def inputs_document(task: Task) -> dict[str, Any]:
 
 def identity(task: Task) -> Identity:
     doc = inputs_document(task)
-    config_hash = _hash(doc)
+    config_hash = input_hash(doc)
     per_run = {"config": config_hash, "x0": to_jsonable(task["x0"]), "seed": task["seed"]}
-    return Identity(_hash(per_run), config_hash, doc)
+    return Identity(input_hash(per_run), config_hash, doc)
 
 
 def differences(old: Any, new: Any, path: str = "") -> list[str]:

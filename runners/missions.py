@@ -22,21 +22,19 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from formulations.fields import Field, boolean, integer, number, text, vector
 from formulations.plant import Gusts, Mismatch
 from formulations.problem import Problem, Sphere
 from runners.batch import environment
-from runners.executors import DEFAULT_GRACE, InlineExecutor, Supervision, WorkerPool
+from runners.engine import Claims, Executor, InputsChanged, RunSummary, TaskKind, run_tasks, start_executor
+from runners.executors import DEFAULT_GRACE
 from runners.flight import FlightSettings, Mission, fly, mission_document
-from runners.identity import _hash, inputs_document
+from runners.identity import input_hash, inputs_document
 from runners.preset import Preset
 from runners.store import ResultStore
 
 Task = dict[str, Any]
 HIDDEN_MISSION = "exp3-hidden"
-
-
-class InputsChanged(ValueError):
-    """Stored flights of the study were made with other inputs."""
 
 
 @dataclass(frozen=True)
@@ -66,6 +64,44 @@ class MissionSpec:
     steady_max: float = 1.0
     mass_factor: float = 1.0
     drag_factor: float = 1.0
+
+
+def _range(parse: Any, low: float, high: float, fix: str) -> Field:
+    return Field(parse, lambda v: low <= v <= high, f"must be in [{low:g}, {high:g}]", fix)
+
+
+def _pair(high: float, rule: str, fix: str, *, low: float = 0.0, upper_open: bool = False) -> Field:
+    def ok(v: tuple[float, float]) -> bool:
+        return low < v[0] <= v[1] and (v[1] < high if upper_open else v[1] <= high)
+    return Field(vector(2), ok, rule, fix)
+
+
+#: The rules of a mission study's ``[missions]`` table (lengths in m).
+MISSION_FIELDS: dict[str, Field] = {
+    "scenario": Field(text),
+    "hidden_mission": Field(boolean),
+    "random": _range(integer, 0, 10_000, "use 100"),
+    "seed": Field(integer, lambda v: 0 <= v < 2**63, "must be in 0..2**63-1",
+                  "use a seed such as 2026"),
+    "offset": _range(number, 0.0, 1000.0, "move the known spheres by tens of metres, e.g. 15.0"),
+    "hidden_offset": _range(number, 0.0, 1000.0, "e.g. 10.0"),
+    "along": _pair(1.0, "must be [low, high] inside (0, 1)", "give fractions of the way from "
+                   "start to goal, e.g. [0.35, 0.75]", upper_open=True),
+    "radius": _pair(1000.0, "must be [low, high] with 0 < low <= high <= 1000",
+                    "give radii in metres, e.g. [8.0, 12.0]"),
+}
+#: The rules of its ``[disturbance]`` table (wind in m/s, lengths in m): a wind or gust
+#: beyond a strong gale is refused, as is a mismatch beyond a factor of two.
+DISTURBANCE_FIELDS: dict[str, Field] = {
+    "gust_sigma": _range(number, 0.0, 10.0, "give a gust intensity in m/s, e.g. 0.5"),
+    "gust_length": _range(number, 1.0, 100_000.0, "give a length scale in metres, e.g. 200.0"),
+    "steady_max": _range(number, 0.0, 30.0, "give a steady wind speed in m/s, e.g. 1.0"),
+    "mass_factor": _range(number, 0.5, 2.0, "use 1.0 for none"),
+    "drag_factor": _range(number, 0.5, 2.0, "use 1.0 for none"),
+}
+#: The rule of a mission study's ``flight_limit`` [s]: finite, at most one day.
+FLIGHT_LIMIT = Field(number, lambda v: 0 < v <= 86400.0, "must be a number of seconds in (0, 86400]",
+                     "give a finite limit, e.g. 1800.0")
 
 
 @dataclass(frozen=True)
@@ -149,7 +185,7 @@ def inputs(task: Task) -> dict[str, Any]:
 
 def flight_hash(task: Task) -> str:
     """The hash of a flight's inputs (its identity in the store)."""
-    return _hash(inputs(task))
+    return input_hash(inputs(task))
 
 
 def fly_task(task: Task, progress: Callable | None = None) -> dict[str, Any]:
@@ -180,60 +216,54 @@ def _lost(task: Task, reason: str) -> dict[str, Any]:
     return dict(key=task["key"], task=task, record=failed_record(task, "crashed", reason))
 
 
-@dataclass
-class FlySummary:
-    done: int = 0
-    skipped: int = 0
-    successes: int = 0
-    rerun: int = 0
-    wall_time: float = 0.0
-    workers: int = 1
+def _flight_meta(t: Task) -> dict[str, Any]:
+    return dict(study=t["study"], experiment=t["mission"].name.split("-")[0],
+                configuration=t["configuration"], start_index=t["index"],
+                mission=t["mission"].name)
+
+
+def _flight_record(out: dict[str, Any]) -> dict[str, Any]:
+    return dict(out["record"], workers=out["task"].get("workers", 1))
+
+
+#: Closed-loop flights as the engine's tasks.
+FLIGHTS = TaskKind("flight", fly_task, lambda t: t["key"], lambda t: t["limit"], _timed_out,
+                   _lost, _flight_meta, _flight_record)
 
 
 def run_missions(study: MissionStudy, store: ResultStore, *, configurations: list[str] | None = None,
                  missions: int | None = None, workers: int = 1, rerun_changed: bool = False,
-                 fresh: bool = False, executor: str = "process", progress: bool = True,
-                 grace: float = DEFAULT_GRACE) -> FlySummary:
-    """Fly (or resume) a mission study slice; see the module docstring."""
+                 fresh: bool = False, executor: Executor | str = "process", progress: bool = True,
+                 grace: float = DEFAULT_GRACE, scheduler: str | None = None) -> RunSummary:
+    """Fly (or resume) a mission study slice on the engine (:func:`runners.engine.run_tasks`);
+    see the module docstring."""
     t0 = time.perf_counter()
     todo_all = tasks(study, configurations, missions)
     if fresh:
         store.delete([t["key"] for t in todo_all])
-    ids = {t["key"]: (flight_hash(t), inputs(t)) for t in todo_all}
+    ids = {t["key"]: (h := flight_hash(t), h, inputs(t)) for t in todo_all}
     stored = store.identities()
-    changed = [k for k in ids if k in stored and stored[k][0] != ids[k][0]]
+    changed = {k for k in ids if k in stored and stored[k][0] != ids[k][0]}
     if changed and not rerun_changed:
         raise InputsChanged(f"{store.path}: {len(changed)} stored flights made with other inputs "
-                            f"(e.g. {changed[0]}) -- fix: --rerun-changed re-flies them, or "
-                            "--results DIR starts a new store")
-    pending = [t for t in todo_all if t["key"] not in stored or t["key"] in changed]
-    s = FlySummary(skipped=len(todo_all) - len(pending))
-    if not pending:
-        s.wall_time, s.workers = time.perf_counter() - t0, 0
-        return s
-    n = max(1, min(workers, len(pending)))
-    sup = Supervision(lambda t: t["limit"] + grace, _timed_out, _lost)
-    ex = (InlineExecutor(study.problem) if executor == "inline"
-          else WorkerPool(n, study.problem, sup))
-    s.workers = ex.workers
+                            f"(e.g. {sorted(changed)[0]}) -- fix: --rerun-changed re-flies them, "
+                            "or --results DIR starts a new store")
+    n_todo = sum(t["key"] not in stored or t["key"] in changed for t in todo_all)
+    if not n_todo and isinstance(executor, str):
+        return RunSummary(skipped=len(todo_all), wall_time=time.perf_counter() - t0, workers=0)
+    ex = start_executor(FLIGHTS, executor, n_todo, workers, study.problem, grace=grace,
+                        scheduler=scheduler)
     store.record_environment(environment(study, ex.workers))
-    bar = tqdm(total=len(pending), disable=not progress, unit="flight", dynamic_ncols=True)
+    s = RunSummary(workers=ex.workers)
+    bar = tqdm(total=len(todo_all), disable=not progress, unit="flight", dynamic_ncols=True)
+    claims = Claims(store)
     try:
-        for out in ex.map_unordered(fly_task, pending):
-            t, key = out["task"], out["key"]
-            h, doc = ids[key]
-            rec = dict(out["record"], workers=ex.workers)
-            meta = dict(study=study.name, experiment=t["mission"].name.split("-")[0],
-                        configuration=t["configuration"], start_index=t["index"],
-                        mission=t["mission"].name, input_hash=h, config_hash=h)
-            store.put(key, rec, meta=meta, inputs=doc, replace=key in changed)
-            s.rerun += key in changed
-            s.done += 1
-            s.successes += bool(rec.get("success"))
-            bar.set_postfix_str(f"missions succeeded {s.successes}/{s.done}")
-            bar.update(1)
+        run_tasks(FLIGHTS, todo_all, store, ex, identities=ids, rerun=changed, summary=s,
+                  claims=claims, bar=bar,
+                  postfix=lambda s: f"missions succeeded {s.successes}/{s.done}")
     finally:
         bar.close()
+        claims.close()
         ex.close()
     s.wall_time = time.perf_counter() - t0
     return s

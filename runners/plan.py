@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import re
 from dataclasses import asdict, dataclass, field
 from dataclasses import replace as dc_replace
 from pathlib import Path
@@ -17,7 +18,8 @@ from typing import Any
 import numpy as np
 from scipy.stats import qmc
 
-from formulations.problem import ConfigError, ModelOptions, Problem, ProblemFile
+from formulations.fields import Field, fail, integer, text
+from formulations.problem import MAX_NODES, ConfigError, ModelOptions, Problem, ProblemFile
 from runners.backend import get_backend
 from runners.codec import dumps, to_jsonable
 from runners.keys import ablation_hash, run_key
@@ -75,9 +77,36 @@ class Experiment:
     starts_from: tuple[str, str] | None = None
 
 
+#: Largest LHS size (the design of 100,000 starts is already 5.6 MB of starts).
+MAX_STARTS = 100_000
+_FOLDER_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
+
+
+def folder_name(value: Any, where: str, name: str) -> str:
+    """A study name: it names the results folder, so letters, digits, '.', '_', '-'."""
+    if not isinstance(value, str) or not _FOLDER_NAME.fullmatch(value) or ".." in value:
+        raise fail(where, name, f"{value!r} is not a folder name",
+                   "use letters, digits, '.', '_' and '-' (it names the results folder)")
+    return value
+
+
+#: The rules of a study file's ``[study]`` scalars (a mission study shares ``name``).
+STUDY_FIELDS: dict[str, Field] = {
+    "name": Field(folder_name),
+    "starts": Field(integer, lambda v: 1 <= v <= MAX_STARTS, f"must be an integer in "
+                    f"1..{MAX_STARTS}", "use 100 (the paper's LHS size) or fewer"),
+    "lhs_seed": Field(integer, lambda v: 0 <= v < 2**63, "must be an integer in 0..2**63-1 "
+                      "(a numpy seed)", "use a seed such as 2018"),
+    "problem": Field(text),
+    "description": Field(text),
+    "judge_nodes": Field(integer, lambda v: 8 <= v <= MAX_NODES, f"must be an integer in "
+                         f"8..{MAX_NODES}", "e.g. 2000 (re-judge each design on a finer grid)"),
+}
+
+
 @dataclass
 class Study:
-    """A parsed, validated study file."""
+    """A parsed, validated study file (its ``[study]`` rules: :data:`STUDY_FIELDS`)."""
 
     path: Path
     name: str

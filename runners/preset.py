@@ -8,9 +8,27 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
+from formulations.fields import Field, choice, integer, number
 from formulations.program import RETURNED
 
-__all__ = ["RETURNED", "Preset"]
+__all__ = ["MAX_EVALUATIONS", "MAX_TIME", "PRESET_FIELDS", "RETURNED", "Preset"]
+
+#: The longest per-solve wall-clock budget a preset may set [s] (one day).
+MAX_TIME = 86400.0
+#: The largest per-solve evaluation budget a preset may set.
+MAX_EVALUATIONS = 100_000_000
+
+#: The rules of a preset's budget fields (one home: the TOML reader, an ablation's
+#: assignments and the CLI's ``--max-time`` all check with these).
+PRESET_FIELDS: dict[str, Field] = {
+    "max_evaluations": Field(integer, lambda v: 1 <= v <= MAX_EVALUATIONS,
+                             f"must be an integer in 1..{MAX_EVALUATIONS}",
+                             "give a whole number of evaluations, e.g. 3000"),
+    "max_time": Field(number, lambda v: 0 < v <= MAX_TIME,
+                      f"must be a number of seconds in (0, {MAX_TIME:g}]",
+                      "give a finite positive budget, e.g. 300.0"),
+    "returned": Field(choice(RETURNED)),
+}
 
 
 @dataclass(frozen=True)

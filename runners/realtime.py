@@ -31,6 +31,7 @@ import numpy as np
 from scipy.optimize import Bounds, minimize
 
 from formulations.model import TrajectoryModel
+from formulations.problem import MAX_NODES
 from formulations.program import Budget, PlanningProgram
 from runners.backend import Backend, Outcome, Param, register
 from runners.de import DEOptions, differential_evolution
@@ -71,7 +72,7 @@ class RealTime(Backend):
     description = "real-time planner: coarse-grid DE for the basin, then SLSQP on the full model"
     stochastic = True
     parameters = {
-        "coarse_nodes": Param(8, "nodes of the global stage's model", int, low=8),
+        "coarse_nodes": Param(8, "nodes of the global stage's model", int, low=8, high=MAX_NODES),
         **DE_PARAMS,
         "generations": Param(40, "DE generation limit", int, low=1),
         "ftol": Param(1e-6, "SLSQP ftol on the scaled objective"),

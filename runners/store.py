@@ -53,6 +53,14 @@ input_hash TEXT, config_hash TEXT, meta TEXT, record TEXT)``
 ``environment_history(id INTEGER PRIMARY KEY, recorded REAL, info TEXT)``
     Every *distinct* environment recorded, in order (the first one
     included), so that a run resumed on another machine stays visible.
+``claims(key TEXT PRIMARY KEY, owner TEXT, host TEXT, pid INTEGER, heartbeat REAL)``
+    The runs a process is executing now (:meth:`ResultStore.claim`), so that a second
+    process on the same store skips them instead of repeating them. A claim is *stale*
+    when its process is gone (same host) or its heartbeat is older than ``stale_after``;
+    a stale claim may be taken over. :meth:`ResultStore.put` drops the run's claim in
+    its own transaction. The table is created by the first claim (a store of an older
+    idto-study gets it without a schema change: readers ignore it; a store that is only
+    read or resumed without claims is left byte for byte as it was).
 
 Version 1 stores (``settings_hash``, no identity) are migrated in place when opened
 for writing; a store opened read-only (``readonly=True``: ``status``, ``report``,
@@ -70,6 +78,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import socket
 import sqlite3
 import tempfile
 import time
@@ -82,7 +91,7 @@ import pandas as pd
 
 from runners.codec import dumps, flatten, loads, to_jsonable
 
-__all__ = ["ResultStore", "StoreError"]
+__all__ = ["DamagedRecord", "ResultStore", "StoreError"]
 
 SCHEMA_VERSION = 2
 
@@ -143,11 +152,29 @@ CREATE TABLE IF NOT EXISTS inputs (
 PRAGMA user_version = {SCHEMA_VERSION};
 """
 
+_CLAIMS = """
+CREATE TABLE IF NOT EXISTS claims (
+    key       TEXT PRIMARY KEY,
+    owner     TEXT NOT NULL,
+    host      TEXT NOT NULL,
+    pid       INTEGER NOT NULL,
+    heartbeat REAL NOT NULL
+)"""
+
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 
 
 class StoreError(ValueError):
     """A results file that cannot be used (damaged, not a store, newer schema)."""
+
+
+class DamagedRecord(StoreError):
+    """One stored row whose JSON cannot be read; names the run by key."""
+
+    def __init__(self, path: Path, key: str, exc: Exception) -> None:
+        super().__init__(f"{path}: run {key!r}: damaged record ({type(exc).__name__}: {exc}) "
+                         "-- fix: --skip-damaged leaves it out, or delete the row and re-run it")
+        self.key = key
 
 
 class ResultStore:
@@ -186,8 +213,12 @@ class ResultStore:
     """
 
     def __init__(self, path: str | Path, *, timeout: float = 60.0, synchronous: str = "NORMAL",
-                 readonly: bool = False) -> None:
+                 readonly: bool = False, skip_damaged: bool = False) -> None:
         self.path = Path(path)
+        #: Leave out rows whose JSON cannot be read (their keys in :attr:`damaged`)
+        #: instead of raising :class:`DamagedRecord`.
+        self.skip_damaged = bool(skip_damaged)
+        self.damaged: list[str] = []
         self.timeout = float(timeout)
         self.synchronous = str(synchronous).upper()
         self.readonly = bool(readonly)
@@ -195,13 +226,20 @@ class ResultStore:
             raise ValueError(f"invalid synchronous mode {synchronous!r}")
         self._check_file()
         if not self.readonly:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            if not self.path.exists():
-                self._create()
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                if not self.path.exists():
+                    self._create()
+            except OSError as exc:  # e.g. a path through a file, or a read-only folder
+                raise StoreError(f"{self.path}: cannot create the results store ({exc.strerror}: "
+                                 f"{exc.filename}) -- fix: give --results a folder you can "
+                                 "write") from None
         self._conn: sqlite3.Connection | None = None
         self._pid = os.getpid()
         self._closed = False
         self._conn = self._connect()
+        self._inode = _inode(self.path)
+        _OPEN[self._inode] = _OPEN.get(self._inode, 0) + 1
 
     # -- connection handling -------------------------------------------------
     def _check_file(self) -> None:
@@ -211,8 +249,20 @@ class ResultStore:
             if self.readonly:
                 raise StoreError(f"{self.path}: no such results store")
             return
-        with open(self.path, "rb") as fh:
-            head = fh.read(len(_SQLITE_MAGIC))
+        if not self.path.is_file():
+            raise StoreError(f"{self.path}: not a results store (a folder or a special file) "
+                             "-- fix: move it away, or give another --results folder")
+        if _inode(self.path) in _OPEN:
+            # Open in this process already (and so checked): reading it here would close
+            # a descriptor of a file SQLite has locked, which drops every POSIX lock this
+            # process holds on it (other processes would then miss our commits).
+            return
+        try:
+            with open(self.path, "rb") as fh:
+                head = fh.read(len(_SQLITE_MAGIC))
+        except OSError as exc:
+            raise StoreError(f"{self.path}: cannot read the results store ({exc.strerror}) -- "
+                             "fix: check its permissions") from None
         if head != _SQLITE_MAGIC:
             what = "an empty file" if not head else "not an SQLite database"
             raise StoreError(f"{self.path}: not a results store ({what}) -- fix: move the file "
@@ -322,6 +372,10 @@ class ResultStore:
         """Close the database connection (idempotent)."""
         if self._conn is not None and self._pid == os.getpid():
             self._conn.close()
+            if _OPEN.get(self._inode, 0) > 1:
+                _OPEN[self._inode] -= 1
+            else:
+                _OPEN.pop(self._inode, None)
         self._conn = None
         self._closed = True
 
@@ -333,11 +387,12 @@ class ResultStore:
 
     def __getstate__(self) -> dict[str, Any]:
         return {"path": self.path, "timeout": self.timeout, "synchronous": self.synchronous,
-                "readonly": self.readonly}
+                "readonly": self.readonly, "skip_damaged": self.skip_damaged}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__init__(state["path"], timeout=state["timeout"], synchronous=state["synchronous"],
-                      readonly=state.get("readonly", False))
+                      readonly=state.get("readonly", False),
+                      skip_damaged=state.get("skip_damaged", False))
 
     def __repr__(self) -> str:
         return f"ResultStore({str(self.path)!r})"
@@ -481,6 +536,8 @@ class ResultStore:
                 raise TypeError("put: inputs need meta['config_hash'] to be stored under")
             statements.append(("INSERT OR IGNORE INTO inputs(hash, doc) VALUES (?, ?)",
                                (meta_data["config_hash"], dumps(dict(inputs), canonical=True))))
+        if self._claims_table():
+            statements.append(("DELETE FROM claims WHERE key = ?", (key,)))  # stored: done
         if replace:
             statements.append(("DELETE FROM runs WHERE key = ?", (key,)))
         statements.append(
@@ -523,14 +580,36 @@ class ResultStore:
         row = self._db.execute("SELECT key, meta, record FROM runs WHERE key = ?", (key,)).fetchone()
         if row is None:
             raise KeyError(key)
-        return self._merge(*row) if with_meta else loads(row[2])
+        return self._merge(*row) if with_meta else self._decode(*row)[1]
 
-    @staticmethod
-    def _merge(key: str, meta_json: str, record_json: str) -> dict[str, Any]:
-        merged = _meta(meta_json)
-        merged.update(loads(record_json))
-        merged["key"] = key
-        return merged
+    def _merge(self, key: str, meta_json: str, record_json: str) -> dict[str, Any]:
+        meta, record = self._decode(key, meta_json, record_json)
+        meta.update(record)
+        meta["key"] = key
+        return meta
+
+    def _decode(self, key: str, meta_json: str, record_json: str) -> tuple[dict, dict]:
+        try:
+            meta, record = _meta(meta_json), loads(record_json)
+            if not isinstance(meta, dict) or not isinstance(record, dict):
+                raise ValueError("not a JSON object")
+        except (ValueError, TypeError) as exc:
+            raise DamagedRecord(self.path, key, exc) from None
+        return meta, record
+
+    def _rows(self) -> list[tuple[str, dict, dict]]:
+        """Every row decoded, in insertion order; a damaged one raises
+        :class:`DamagedRecord`, or with ``skip_damaged`` is left out (named in ``damaged``)."""
+        out, self.damaged = [], []
+        for key, meta_json, record_json in self._db.execute(
+                "SELECT key, meta, record FROM runs ORDER BY seq"):
+            try:
+                out.append((key, *self._decode(key, meta_json, record_json)))
+            except DamagedRecord:
+                if not self.skip_damaged:
+                    raise
+                self.damaged.append(key)
+        return out
 
     def records(self) -> list[dict[str, Any]]:
         """Return all records in insertion order, each merged with its meta.
@@ -540,9 +619,13 @@ class ResultStore:
         list of dict
             ``{**meta, **record, "key": key}`` per run (record fields win
             over meta fields of the same name).
+
+        Raises
+        ------
+        DamagedRecord
+            A row cannot be decoded (unless the store skips damaged rows).
         """
-        rows = self._db.execute("SELECT key, meta, record FROM runs ORDER BY seq").fetchall()
-        return [self._merge(*row) for row in rows]
+        return [{**meta, **record, "key": key} for key, meta, record in self._rows()]
 
     def to_dataframe(self) -> Any:
         """Return one row per run as a :class:`pandas.DataFrame`.
@@ -554,12 +637,11 @@ class ResultStore:
             dicts flattened with ``'.'`` (``{"a": {"b": 1}}`` -> ``a.b``);
             lists are kept as Python lists.  Rows are in insertion order.
         """
-        rows = self._db.execute("SELECT key, meta, record FROM runs ORDER BY seq").fetchall()
         flat = []
-        for key, meta_json, record_json in rows:
+        for key, meta, record in self._rows():
             row: dict[str, Any] = {"key": key}
-            row.update(_meta(meta_json))
-            row.update(flatten(loads(record_json)))
+            row.update(meta)
+            row.update(flatten(record))
             row["key"] = key
             flat.append(row)
         if not flat:
@@ -585,6 +667,58 @@ class ResultStore:
             return 0
         cursors = self._write(("DELETE FROM runs WHERE key = ?", (k,)) for k in key_list)
         return sum(max(c.rowcount, 0) for c in cursors)
+
+    # -- claims --------------------------------------------------------------
+    def _claims_table(self, create: bool = False) -> bool:
+        """Whether the store has its ``claims`` table (made by the first claim, so that
+        a store that is only read, or written without claims, is left as it was)."""
+        if not getattr(self, "_has_claims", False):
+            have = self._db.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND "
+                                    "name = 'claims'").fetchone() is not None
+            if not have and create:
+                self._db.execute(_CLAIMS)
+                have = True
+            self._has_claims = have
+        return self._has_claims
+
+    def claim(self, key: str, owner: str, *, stale_after: float = 60.0) -> bool:
+        """Claim the run ``key`` for ``owner`` (one transaction); False if another live
+        process holds it. A stale claim (its process gone on this host, or no heartbeat
+        for ``stale_after`` seconds) is taken over."""
+        now, host = time.time(), socket.gethostname()
+        self._claims_table(create=True)
+        db = self._db
+        db.execute("BEGIN IMMEDIATE")
+        try:
+            row = db.execute("SELECT owner, host, pid, heartbeat FROM claims WHERE key = ?",
+                             (key,)).fetchone()
+            ours = row is None or row[0] == owner or _stale(row[1:], host, now, stale_after)
+            if ours:
+                db.execute("INSERT OR REPLACE INTO claims(key, owner, host, pid, heartbeat) "
+                           "VALUES (?, ?, ?, ?, ?)", (key, owner, host, os.getpid(), now))
+            db.execute("COMMIT")
+        except BaseException:
+            if db.in_transaction:
+                db.execute("ROLLBACK")
+            raise
+        return ours
+
+    def release(self, owner: str, keys: Iterable[str] | None = None) -> None:
+        """Drop the claims of ``owner`` (all of them, or those of ``keys``)."""
+        if not self._claims_table():
+            return
+        if keys is None:
+            self._write([("DELETE FROM claims WHERE owner = ?", (owner,))])
+        else:
+            self._write(("DELETE FROM claims WHERE key = ? AND owner = ?", (k, owner))
+                        for k in keys)
+
+    def claims(self) -> dict[str, dict[str, Any]]:
+        """``key -> {owner, host, pid, heartbeat}`` of every claim held now (live or stale)."""
+        if not self._claims_table():  # no process has claimed anything in it yet
+            return {}
+        rows = self._db.execute("SELECT key, owner, host, pid, heartbeat FROM claims").fetchall()
+        return {k: dict(owner=o, host=h, pid=p, heartbeat=t) for k, o, h, p, t in rows}
 
     # -- identity ------------------------------------------------------------
     def identities(self) -> dict[str, tuple[str | None, str | None]]:
@@ -625,6 +759,48 @@ class ResultStore:
 
     def _version(self) -> int:
         return int(self._db.execute("PRAGMA user_version").fetchone()[0])
+
+
+#: (device, inode) -> number of stores this process has open on that file.
+_OPEN: dict[tuple[int, int], int] = {}
+
+
+def _inode(path: Path) -> tuple[int, int]:
+    try:
+        st = path.stat()
+    except OSError:
+        return (-1, -1)
+    return (st.st_dev, st.st_ino)
+
+
+def beat_claims(path: str | Path, owner: str, stop: Any, period: float,
+                timeout: float = 60.0) -> None:
+    """Until ``stop`` (a :class:`threading.Event`) is set, mark the claims of ``owner``
+    alive every ``period`` s, on a connection of this thread's own (SQLite connections
+    are not shared between threads)."""
+    conn = sqlite3.connect(path, timeout=timeout, isolation_level=None)
+    try:
+        while not stop.wait(period):
+            conn.execute("UPDATE claims SET heartbeat = ? WHERE owner = ?", (time.time(), owner))
+    finally:
+        conn.close()
+
+
+def _stale(holder: tuple[str, int, float], host: str, now: float, stale_after: float) -> bool:
+    """Whether a claim ``(host, pid, heartbeat)`` is stale: its process is gone (known only
+    on its own host) or it has not beaten for ``stale_after`` seconds."""
+    c_host, pid, beat = holder
+    if now - beat > stale_after:
+        return True
+    if c_host != host:
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    return False
 
 
 def _meta(meta_json: str) -> dict[str, Any]:

@@ -28,9 +28,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from formulations.fields import Field, check_value, integer, number
 from formulations.model import DesignError, TrajectoryModel, warm_up
-from formulations.problem import ConfigError, Problem, problem_key
+from formulations.problem import DESIGN_NAMES, ConfigError, Problem, problem_key
 from formulations.quality import IMPROVEMENT_TOL, gap, quality
+from report.atomic import ReportError
 from report.build import build_report
 from report.compare import build_comparison
 from report.export import FORMATS, export_runs
@@ -39,10 +41,10 @@ from report.replay import write_replay
 from runners.backend import backend_names, get_backend
 from runners.batch import EXECUTORS, InputsChanged, run_study
 from runners.codec import to_jsonable
-from runners.executors import DEFAULT_GRACE
+from runners.engine import ExecutorError
+from runners.executors import DEFAULT_GRACE, MAX_GRACE, hard_limit, in_process_limit
 from runners.flight import fly
 from runners.identity import changes
-from runners.missions import InputsChanged as FlightsChanged
 from runners.missions import flight_hash, make_missions, run_missions
 from runners.missions import tasks as mission_tasks
 from runners.optima import (
@@ -54,7 +56,7 @@ from runners.optima import (
     polish_and_certify,
 )
 from runners.plan import expand, task_key
-from runners.preset import Preset
+from runners.preset import PRESET_FIELDS, Preset
 from runners.solve import solve_preset
 from runners.store import ResultStore, StoreError
 from study.config import load_problem
@@ -76,7 +78,26 @@ def _floats(text: str, what: str, n: int = 7) -> np.ndarray:
     if len(vals) != n:
         raise UsageError(f"{what}: give exactly {n} values "
                          "(a_x0,a_xf,a_y0,a_yf,a_z0,a_zf,t_f); got " f"{len(vals)}")
+    bad = [i for i, v in enumerate(vals) if not math.isfinite(v)]
+    if bad:
+        raise UsageError(f"{what}: component {bad[0]} ({DESIGN_NAMES[bad[0]]}) is "
+                         f"{vals[bad[0]]} -- fix: give finite numbers")
     return np.array(vals)
+
+
+def _flag(flag: str, value: Any, rule: Field) -> Any:
+    """A flag's value checked by the rule of the field it sets (one home for each rule)."""
+    try:
+        return check_value(rule, value, "", flag)
+    except ConfigError as exc:
+        raise UsageError(str(exc).removeprefix(": ")) from None
+
+
+#: The rules of the flags that are not a file field.
+SEED = Field(integer, lambda v: 0 <= v < 2**32, "must be an integer in 0..2**32-1",
+             "give a seed such as 0")
+GRACE = Field(number, lambda v: 0 <= v <= MAX_GRACE, f"must be a number of seconds in [0, "
+              f"{MAX_GRACE:g}]", f"e.g. {DEFAULT_GRACE:g}")
 
 
 def _problem(args) -> Problem:
@@ -151,8 +172,10 @@ def cmd_plan(args) -> int:
     else:
         preset = Preset("", be.name)
     preset = preset.with_settings(**_overrides(args.set))
-    if args.max_time is not None and not (math.isfinite(args.max_time) and args.max_time > 0):
-        raise UsageError(f"--max-time: must be a positive number of seconds; got {args.max_time}")
+    if args.max_time is not None:
+        _flag("--max-time", args.max_time, PRESET_FIELDS["max_time"])
+    if args.seed is not None:
+        _flag("--seed", args.seed, SEED)
     x0 = None
     if args.x0 is not None:
         x0 = _floats(args.x0, "--x0")
@@ -166,8 +189,12 @@ def cmd_plan(args) -> int:
         raise UsageError(f"--set / preset {preset.name or preset.backend}: {exc} -- fix: see "
                          f"'idto-study backends -v'") from None
     warm_up(prob)  # so that t_calc is the planning call, not the kernel's one-off load
-    res = solve_preset(prob, preset, x0=x0, seed=0 if args.seed is None else args.seed,
-                       max_time=args.max_time)
+    limit = hard_limit(args.max_time or preset.max_time)
+    with in_process_limit(limit, f"idto-study plan: error: the solve overran its hard limit of "
+                                 f"{limit:g} s and was stopped -- fix: give --max-time or a "
+                                 "preset with max_time"):
+        res = solve_preset(prob, preset, x0=x0, seed=0 if args.seed is None else args.seed,
+                           max_time=args.max_time)
     ref = packaged_optima().get(prob)  # judged after the solve; the planner never sees it
     q = quality(res.objective, res.success, ref)
     if args.json:
@@ -189,7 +216,11 @@ def cmd_plan(args) -> int:
 # ------------------------------------------------------------------- run / status
 def _results_root(results: str | None) -> Path:
     """``--results``, else ``./results`` (the current folder, never the install)."""
-    return Path(results) if results else Path.cwd() / "results"
+    root = Path(results) if results else Path.cwd() / "results"
+    if root.exists() and not root.is_dir():
+        raise UsageError(f"--results {root}: is a file, not a folder -- fix: give a folder "
+                         "(it is created if missing)")
+    return root
 
 
 def _store_path(study_name: str, results: str | None) -> Path:
@@ -240,9 +271,7 @@ def _workers(requested: int) -> int:
 
 def _run_options(args) -> dict[str, Any]:
     """The executor options of run / reproduce, checked before any store is touched."""
-    grace = getattr(args, "grace", DEFAULT_GRACE)
-    if not (math.isfinite(grace) and grace >= 0):
-        raise UsageError(f"--grace: must be a number of seconds >= 0; got {grace}")
+    grace = _flag("--grace", getattr(args, "grace", DEFAULT_GRACE), GRACE)
     scheduler = getattr(args, "scheduler", None)
     executor = getattr(args, "executor", "process")
     if scheduler:
@@ -284,14 +313,7 @@ def cmd_run(args) -> int:
                             progress=not args.quiet, optima=packaged_optima())
     except InputsChanged as exc:
         raise UsageError(str(exc)) from None
-    extra = "".join(f", {n} {what}" for n, what in (
-        (summary.rerun, "re-run because their inputs changed"),
-        (summary.raced, "stored first by another run"),
-        (summary.killed, "killed by the hard time limit")) if n)
-    print(f"\n{study.name}: {summary.done} runs done, {summary.skipped} already stored, "
-          f"{summary.successes} of the new runs succeeded{extra}; "
-          f"{summary.workers} worker{'s' if summary.workers != 1 else ''}, "
-          f"wall time {summary.wall_time:.1f} s")
+    print("\n" + summary.line(study.name))
     _print_overview(store)
     print(f"results: {store.path}")
     return 0
@@ -302,29 +324,35 @@ def _run_missions(study, args) -> int:
     if args.experiments is not None:
         raise UsageError("--experiments: a mission study has missions, not experiments -- fix: "
                          "use --starts N for its first N missions")
-    if args.starts is not None and args.starts < 1:
-        raise UsageError(f"--starts must be >= 1; got {args.starts}")
+    confs, n = _mission_slice(study, args)
     opts = _run_options(args)
+    store = _open_store(_store_path(study.name, args.results))
+    print(f"{study.name} ({study.path}): flights in {store.path}", flush=True)
+    try:
+        s = run_missions(study, store, configurations=confs, missions=n,
+                         workers=opts["workers"], rerun_changed=opts["rerun_changed"],
+                         fresh=args.fresh, progress=not args.quiet, grace=opts["grace"],
+                         executor=opts["executor"], scheduler=opts["scheduler"])
+    except InputsChanged as exc:
+        raise UsageError(str(exc)) from None
+    print("\n" + s.line(study.name, "flight"))
+    print(flight_summary(store.to_dataframe()).to_string(index=False))
+    print(f"results: {store.path}")
+    return 0
+
+
+def _mission_slice(study, args) -> tuple[list[str] | None, int | None]:
+    """``--configurations`` and ``--starts`` of a mission study, checked."""
     confs = _list(args.configurations, "--configurations")
     for c in confs or ():
         if c not in study.configurations:
             raise UsageError(f"--configurations: {c!r} is not in {study.path} -- fix: use one of "
                              f"{list(study.configurations)}")
-    store = _open_store(_store_path(study.name, args.results))
-    print(f"{study.name} ({study.path}): flights in {store.path}", flush=True)
-    try:
-        s = run_missions(study, store, configurations=confs, missions=args.starts,
-                         workers=opts["workers"], rerun_changed=opts["rerun_changed"],
-                         fresh=args.fresh, progress=not args.quiet, grace=opts["grace"],
-                         executor="inline" if opts["executor"] == "inline" else "process")
-    except FlightsChanged as exc:
-        raise UsageError(str(exc)) from None
-    print(f"\n{study.name}: {s.done} flights done, {s.skipped} already stored, {s.successes} of "
-          f"the new flights succeeded; {s.workers} worker{'s' if s.workers != 1 else ''}, wall "
-          f"time {s.wall_time:.1f} s")
-    print(flight_summary(store.to_dataframe()).to_string(index=False))
-    print(f"results: {store.path}")
-    return 0
+    n_all = study.spec.random + study.spec.hidden_mission
+    if args.starts is not None and not 1 <= args.starts <= n_all:
+        raise UsageError(f"--starts: must be in 1..{n_all} (the study's missions); got "
+                         f"{args.starts}")
+    return confs, args.starts
 
 
 def cmd_fly(args) -> int:
@@ -348,7 +376,11 @@ def cmd_fly(args) -> int:
     warm_up(study.problem)
     if args.html:  # a replay needs the whole flown history
         mission = dc_replace(mission, record=True)
-    record = fly(study.problem, mission, preset, study.flight)
+    limit = hard_limit(study.flight_limit)
+    with in_process_limit(limit, f"idto-study fly: error: the flight overran its hard limit "
+                                 f"of {limit:g} s and was stopped -- fix: raise "
+                                 "study.flight_limit in the mission study"):
+        record = fly(study.problem, mission, preset, study.flight)
     if args.html:
         spheres = ([asdict(s) for s in mission.scenario.spheres], [asdict(s) for s in mission.hidden])
         write_replay({args.preset: record}, study.problem, Path(args.html), spheres=spheres)
@@ -393,8 +425,9 @@ def cmd_status(args) -> int:
     ms = _mission_study(args.study)
     if ms is not None:  # flights stored and missing per configuration
         path = _store_path(ms.name, args.results)
+        confs, n = _mission_slice(ms, args)
         have = _open_store(path, readonly=True).identities() if path.exists() else {}
-        todo = mission_tasks(ms, _list(args.configurations, "--configurations"), args.starts)
+        todo = mission_tasks(ms, confs, n)
         for c in dict.fromkeys(t["configuration"] for t in todo):
             mine = [t for t in todo if t["configuration"] == c]
             stale = sum(t["key"] in have and have[t["key"]][0] != flight_hash(t) for t in mine)
@@ -456,7 +489,10 @@ def cmd_report(args) -> int:
             raise UsageError(f"no flights of {ms.name} at {path}; run 'idto-study run "
                              f"{args.study}' first")
         out = _report_dir(ms.name, args.out)
-        info = build_mission_report(path, out, study_name=ms.name, problem=ms.problem)
+        info = build_mission_report(path, out, study_name=ms.name, problem=ms.problem,
+                                    configurations=list(ms.configurations),
+                                    skip_damaged=args.skip_damaged)
+        _say_damaged(path, info["damaged"])
         print(f"report of {info['n_flights']} flights written to {out}: {len(info['files'])} "
               f"files; read {info['markdown']}")
         return 0
@@ -468,20 +504,30 @@ def cmd_report(args) -> int:
         raise UsageError(f"{path} holds no runs: nothing to report; run "
                          f"'idto-study run {args.study}' first")
     info = build_report(path, out, study_name=study.name, problem_file=study.problem_file,
-                        optima=packaged_optima())
+                        optima=packaged_optima(), skip_damaged=getattr(args, "skip_damaged", False))
+    _say_damaged(path, info["damaged"])
     print(f"report of {info['n_runs']} runs written to {out}: {len(info['files'])} files; "
           f"open {info['html']} or read {info['markdown']}")
     return 0
+
+
+def _say_damaged(path: Path, keys: list[str]) -> None:
+    if keys:
+        print(f"idto-study: {len(keys)} damaged record{'s' if len(keys) != 1 else ''} of {path} "
+              f"left out (--skip-damaged): {', '.join(keys[:3])}"
+              + (f" and {len(keys) - 3} more" if len(keys) > 3 else ""), file=sys.stderr)
 
 
 def cmd_export(args) -> int:
     study, path = _stored_study(args)
     out = Path(args.out) if args.out else path.with_name(f"runs.{args.format}")
     with _open_store(path, readonly=True) as store:
+        store.skip_damaged = args.skip_damaged
         try:
             n = export_runs(store, out, args.format, study_name=study.name)
         except ImportError as exc:
             raise UsageError(str(exc)) from None
+        _say_damaged(path, store.damaged)
     print(f"{n} runs of {study.name} written to {out}")
     return 0
 
@@ -753,6 +799,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("study", help="study name or path")
     sp.add_argument("--results", help="results root (default: ./results)")
     sp.add_argument("--out", help="output folder (default: ./report/STUDY)")
+    sp.add_argument("--skip-damaged", action="store_true",
+                    help="leave out stored records that cannot be read (named on stderr)")
     sp.set_defaults(func=cmd_report)
 
     sp = sub.add_parser("export", help="one flat row per run, as CSV or Parquet")
@@ -760,6 +808,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--results", help="results root (default: ./results)")
     sp.add_argument("--format", choices=FORMATS, default="csv")
     sp.add_argument("--out", help="output file (default: RESULTS/STUDY/runs.FORMAT)")
+    sp.add_argument("--skip-damaged", action="store_true",
+                    help="leave out stored records that cannot be read (named on stderr)")
     sp.set_defaults(func=cmd_export)
 
     sp = sub.add_parser("optima", help="find, check or adopt the reference optima")
@@ -818,7 +868,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         status = args.func(args)
         sys.stdout.flush()  # inside the try: a closed pipe shows up at this flush
         return status
-    except (UsageError, ConfigError, StoreError) as exc:
+    except (UsageError, ConfigError, StoreError, ReportError, ExecutorError) as exc:
         print(f"idto-study {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # e.g. `idto-study status paper | head`: not an error

@@ -17,6 +17,12 @@ from study.validation import validate_problem_dict
 DEFAULT_PROBLEM_FILE = Path(__file__).with_name("problem.toml")
 
 
+def data_file(base: Path, name: str) -> Path:
+    """A problem or preset file named by a study: next to the study file, else packaged."""
+    local = base / name
+    return local if local.exists() or Path(name).is_absolute() else Path(__file__).parent / name
+
+
 def read_toml(path: Path) -> dict[str, Any]:
     """Parse a TOML file; a missing, unreadable or malformed file is a :class:`ConfigError`."""
     try:

@@ -7,23 +7,19 @@ run as the cross product (:func:`runners.plan.expand` makes the run tasks).
 """
 from __future__ import annotations
 
-import re
 from dataclasses import replace as dc_replace
 from pathlib import Path
 from typing import Any
 
-from formulations.problem import MAX_NODES, ConfigError, Problem, check_model, scenario_name
-from formulations.program import RETURNED
+from formulations.fields import check_value, parse_table
+from formulations.problem import ConfigError, Problem, check_model, scenario_name
 from runners.backend import get_backend, load_plugins
-from runners.plan import MODEL_KEYS, PRESET_KEYS, Experiment, Screen, Study
-from runners.preset import Preset
-from study.config import load_problem, read_toml
+from runners.plan import MODEL_KEYS, PRESET_KEYS, STUDY_FIELDS, Experiment, Screen, Study
+from runners.preset import PRESET_FIELDS, Preset
+from study.config import data_file, load_problem, read_toml
 from study.presets import load_presets, parse_presets
 
 STUDY_DIR = Path(__file__).parent
-#: Largest LHS size (the design of 100,000 starts is already 5.6 MB of starts).
-MAX_STARTS = 100_000
-_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 _STUDY_KEYS = {"name", "problem", "presets", "starts", "lhs_seed", "description", "plugins",
                "judge_nodes"}
 # A study file may also hold [model] (study-wide model options), [presets.*] (added to or
@@ -56,12 +52,6 @@ def resolve_study_path(name_or_path: str | Path) -> Path:
                       f"-- fix: give a path or one of {packaged_studies()}")
 
 
-def _data_file(base: Path, name: str) -> Path:
-    """A problem or preset file named by a study: next to the study file, else packaged."""
-    local = base / name
-    return local if local.exists() or Path(name).is_absolute() else STUDY_DIR / name
-
-
 def load_study(name_or_path: str | Path) -> Study:
     """Load and validate a study file; errors name the file, the field and the fix."""
     path = resolve_study_path(name_or_path)
@@ -77,24 +67,12 @@ def load_study(name_or_path: str | Path) -> Study:
     bad = sorted(set(st) - _STUDY_KEYS)
     if bad:
         raise ConfigError(f"{where}: study: unknown key(s) {bad}; valid: {sorted(_STUDY_KEYS)}")
-    for key, typ in (("name", str), ("starts", int), ("lhs_seed", int)):
-        if not isinstance(st.get(key), typ) or isinstance(st.get(key), bool):
-            raise ConfigError(f"{where}: study.{key}: missing or not a {typ.__name__}")
-    if not 1 <= st["starts"] <= MAX_STARTS:
-        raise ConfigError(f"{where}: study.starts: must be in 1..{MAX_STARTS}; got {st['starts']}")
-    if not 0 <= st["lhs_seed"] < 2**63:
-        raise ConfigError(f"{where}: study.lhs_seed: must be an integer in 0..2**63-1 (a numpy "
-                          f"seed); got {st['lhs_seed']}")
-    if not _NAME.fullmatch(st["name"]) or ".." in st["name"]:
-        raise ConfigError(f"{where}: study.name: {st['name']!r} is not a folder name -- fix: "
-                          "use letters, digits, '.', '_' and '-' (it names the results folder)")
-    for key in ("problem", "description"):
-        if key in st and not isinstance(st[key], str):
-            raise ConfigError(f"{where}: study.{key}: must be a string"
-                              + (" (a problem file name or path)" if key == "problem" else ""))
+    given = {k: st[k] for k in STUDY_FIELDS if k in st}
+    v = parse_table(given, STUDY_FIELDS, where, "study",
+                    defaults=dict(problem="problem.toml", description="", judge_nodes=None))
     base = path.parent
     plugins = _plugins(st.get("plugins", []), where)
-    problem_file = load_problem(_data_file(base, st.get("problem", "problem.toml")))
+    problem_file = load_problem(data_file(base, v["problem"]))
     overrides = data.get("model", {})
     if overrides:  # study-wide model options, e.g. the objective
         if not isinstance(overrides, dict):
@@ -112,7 +90,7 @@ def load_study(name_or_path: str | Path) -> Study:
         raise ConfigError(f"{where}: study.presets: give a preset file or a list of them")
     presets: dict[str, Preset] = {}
     for f in preset_files:  # later files override earlier ones, the study's own last
-        presets.update(load_presets(_data_file(base, f)))
+        presets.update(load_presets(data_file(base, f)))
     presets.update(parse_presets(data.get("presets", {}), where))
     exps = data.get("experiments")
     if not isinstance(exps, list) or not exps:
@@ -173,14 +151,9 @@ def load_study(name_or_path: str | Path) -> Study:
         for v in vals:  # validate each value now rather than mid-run
             _check_assignment(k, v, f"{where}: ablation.{k}", probe)
     screen = _screen(data.get("screen"), where, probe) if "screen" in data else None
-    judge_nodes = st.get("judge_nodes")
-    if judge_nodes is not None and (not isinstance(judge_nodes, int) or isinstance(judge_nodes, bool)
-                                    or not 8 <= judge_nodes <= MAX_NODES):
-        raise ConfigError(f"{where}: study.judge_nodes: must be an integer in 8..{MAX_NODES}; got "
-                          f"{judge_nodes!r} -- fix: e.g. 2000 (re-judge each design on a finer grid)")
-    study = Study(path, st["name"], problem_file, presets, st["starts"], st["lhs_seed"],
-                  experiments, {k: list(v) for k, v in ablation.items()},
-                  st.get("description", ""), plugins, screen, judge_nodes)
+    study = Study(path, v["name"], problem_file, presets, v["starts"], v["lhs_seed"],
+                  experiments, {k: list(vals) for k, vals in ablation.items()},
+                  v["description"], plugins, screen, v["judge_nodes"])
     _check_settings(study, where)
     _check_applies(study, where)
     return study
@@ -190,12 +163,8 @@ def _check_assignment(key: str, value: Any, where: str, probe: Problem) -> None:
     """One ablation or screen assignment: a known key with a valid value."""
     if key in MODEL_KEYS:
         probe.with_model(**{key: value})
-    elif key == "returned":
-        if value not in RETURNED:
-            raise ConfigError(f"{where}: returned = {value!r}: use one of {list(RETURNED)}")
-    elif key == "max_evaluations":
-        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-            raise ConfigError(f"{where}: max_evaluations = {value!r}: must be an integer >= 1")
+    elif key in PRESET_KEYS:
+        check_value(PRESET_FIELDS[key], value, where, key)
     elif not key.startswith("settings.") or key == "settings.":
         raise ConfigError(f"{where}: {key!r} is unknown -- fix: use a model option "
                           f"{sorted(MODEL_KEYS)}, one of {sorted(PRESET_KEYS)} or "

@@ -4,8 +4,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from formulations.fields import parse_table
 from formulations.problem import ConfigError
-from runners.preset import RETURNED, Preset
+from runners.preset import PRESET_FIELDS, Preset
 from study.config import read_toml
 
 DEFAULT_PRESET_FILE = Path(__file__).with_name("presets.toml")
@@ -31,17 +32,11 @@ def parse_presets(tables: dict[str, Any], where: str) -> dict[str, Preset]:
             raise ConfigError(f"{f}.backend: missing or not a string -- fix: name a backend")
         if not isinstance(t.get("settings", {}), dict):
             raise ConfigError(f"{f}.settings: must be a table")
-        me = t.get("max_evaluations")
-        if me is not None and (not isinstance(me, int) or isinstance(me, bool) or me < 1):
-            raise ConfigError(f"{f}.max_evaluations: must be a positive integer")
-        mt = t.get("max_time")
-        if mt is not None and (not isinstance(mt, (int, float)) or isinstance(mt, bool) or mt <= 0):
-            raise ConfigError(f"{f}.max_time: must be a positive number of seconds")
-        returned = t.get("returned", "best")
-        if returned not in RETURNED:
-            raise ConfigError(f"{f}.returned: {returned!r} -- fix: use one of {list(RETURNED)}")
-        out[name] = Preset(name, t["backend"], dict(t.get("settings", {})), me,
-                           None if mt is None else float(mt), returned)
+        given = {k: t[k] for k in PRESET_FIELDS if k in t}
+        v = parse_table(given, {k: PRESET_FIELDS[k] for k in given}, where, f"presets.{name}")
+        out[name] = Preset(name, t["backend"], dict(t.get("settings", {})),
+                           v.get("max_evaluations"), v.get("max_time"),
+                           v.get("returned", "best"))
     return out
 
 

@@ -122,8 +122,8 @@ def test_screen_runs_the_base_then_each_level_where_it_applies(tmp_path):
     ('[screen]\nbase = { returned = "final" }\n[screen.factors]\nreturned = ["final"]\n',
      "equals the base point"),
     ('[screen]\n[screen.factors]\nreturnd = ["best"]\n', "'returnd' is unknown"),
-    ('[screen]\n[screen.factors]\nreturned = ["last"]\n', "returned = 'last'"),
-    ('[screen]\n[screen.factors]\nmax_evaluations = [0]\n', "must be an integer >= 1"),
+    ('[screen]\n[screen.factors]\nreturned = ["last"]\n', "returned: unknown value 'last'"),
+    ('[screen]\n[screen.factors]\nmax_evaluations = [0]\n', "must be an integer in 1.."),
     ('[screen]\n[screen.factors]\n"settings.no_such" = [1]\n', "no configuration of the study"),
     ('[screen]\n[screen.factors]\nlog_domain = ["complex"]\n', "model.log_domain"),
     ('[ablation]\nobjective = ["fuel"]\n[screen]\n[screen.factors]\nreturned = ["best"]\n',
@@ -145,7 +145,7 @@ def test_bad_screens_are_refused_with_the_field(tmp_path, screen, needle):
 def test_bad_screen_is_exit_2_before_any_store(tmp_path):
     path = _study(tmp_path, '[screen]\n[screen.factors]\nreturned = ["last"]\n')
     p = run_cli(tmp_path, "run", str(path), "--quiet")
-    assert p.returncode == 2 and "returned = 'last'" in p.stderr and str(path) in p.stderr
+    assert p.returncode == 2 and "returned: unknown value 'last'" in p.stderr and str(path) in p.stderr
     assert not (tmp_path / "results").exists()
 
 

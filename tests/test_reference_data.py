@@ -63,7 +63,7 @@ def _store(study: str) -> pd.DataFrame:
     path = ROOT / "results" / "reference" / study / "runs.sqlite"
     if not path.exists():
         pytest.skip(f"no committed reference run {path}")
-    with ResultStore(path) as store:
+    with ResultStore(path, readonly=True) as store:  # the committed file stays untouched
         return store.to_dataframe()
 
 

@@ -290,7 +290,7 @@ def test_bad_study_file_is_exit_2_before_any_store(tmp_path, case):
 
 
 @pytest.mark.parametrize("args, needle", [
-    (["--set", "max_iter=-5"], "max_iter = -5: must be in [1, inf]"),
+    (["--set", "max_iter=-5"], "max_iter = -5: must be in [1, 2147483647]"),
     (["--set", "tol=null"], "tol = null"),
     (["--set", "tol=nan"], "tol = 'nan'"),
     (["--max-time", "0"], "--max-time"),
@@ -424,8 +424,8 @@ def test_two_runs_on_one_store_share_the_work(tmp_path):
     recs = rows(db)
     assert len(recs) == 24
     done = [int(o.split(" runs done")[0].rsplit("\n", 1)[-1].split()[-1]) for o in (out_a, out_b)]
-    # together they did each run about once (a run both had in hand is stored once)
-    assert 24 <= sum(done) <= 26, (out_a, out_b)
+    # together they did each run once: the second skips what the first has claimed
+    assert sum(done) == 24, (out_a, out_b)
 
 
 def test_damaged_and_foreign_stores_are_refused_untouched(tmp_path):
