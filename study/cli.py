@@ -426,13 +426,15 @@ def cmd_status(args) -> int:
     if ms is not None:  # flights stored and missing per configuration
         path = _store_path(ms.name, args.results)
         confs, n = _mission_slice(ms, args)
-        have = _open_store(path, readonly=True).identities() if path.exists() else {}
+        store = _open_store(path, readonly=True) if path.exists() else None
+        have = store.identities() if store is not None else {}
         todo = mission_tasks(ms, confs, n)
         for c in dict.fromkeys(t["configuration"] for t in todo):
             mine = [t for t in todo if t["configuration"] == c]
             stale = sum(t["key"] in have and have[t["key"]][0] != flight_hash(t) for t in mine)
             print(f"{ms.name} {c}: {sum(t['key'] in have for t in mine)} of {len(mine)} flights stored"
                   + (f", {stale} made with other inputs (run --rerun-changed)" if stale else ""))
+        _print_claims(store)
         return 0
     study = load_study(args.study)
     sl = _slice(args)
@@ -463,11 +465,21 @@ def cmd_status(args) -> int:
             print(f"  {exp:5s} waits for its source runs")
     if ch:
         print(f"inputs changed: {ch.summary()} ('run --rerun-changed' re-runs them)")
+    _print_claims(store)
     env = store.environment()
     if env:
         print(f"environment: python {env.get('python')}, drake {env.get('drake')}, "
               f"{env.get('cpu')} x{env.get('cores')}, commit {str(env.get('git_commit'))[:10]}")
     return 0
+
+
+def _print_claims(store: ResultStore | None) -> None:
+    """Tasks another ``run`` is executing now (claimed in the store, not yet stored)."""
+    claims = store.claims() if store is not None else {}
+    if claims:
+        pids = sorted({f"{c['host']}:{c['pid']}" for c in claims.values()})
+        print(f"running now: {len(claims)} task{'s' if len(claims) != 1 else ''} claimed by "
+              f"{', '.join(pids)} (a claim whose process is gone is taken over by the next run)")
 
 
 # ------------------------------------------------------------------ report / main

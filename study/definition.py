@@ -68,11 +68,11 @@ def load_study(name_or_path: str | Path) -> Study:
     if bad:
         raise ConfigError(f"{where}: study: unknown key(s) {bad}; valid: {sorted(_STUDY_KEYS)}")
     given = {k: st[k] for k in STUDY_FIELDS if k in st}
-    v = parse_table(given, STUDY_FIELDS, where, "study",
+    head = parse_table(given, STUDY_FIELDS, where, "study",
                     defaults=dict(problem="problem.toml", description="", judge_nodes=None))
     base = path.parent
     plugins = _plugins(st.get("plugins", []), where)
-    problem_file = load_problem(data_file(base, v["problem"]))
+    problem_file = load_problem(data_file(base, head["problem"]))
     overrides = data.get("model", {})
     if overrides:  # study-wide model options, e.g. the objective
         if not isinstance(overrides, dict):
@@ -151,9 +151,9 @@ def load_study(name_or_path: str | Path) -> Study:
         for v in vals:  # validate each value now rather than mid-run
             _check_assignment(k, v, f"{where}: ablation.{k}", probe)
     screen = _screen(data.get("screen"), where, probe) if "screen" in data else None
-    study = Study(path, v["name"], problem_file, presets, v["starts"], v["lhs_seed"],
+    study = Study(path, head["name"], problem_file, presets, head["starts"], head["lhs_seed"],
                   experiments, {k: list(vals) for k, vals in ablation.items()},
-                  v["description"], plugins, screen, v["judge_nodes"])
+                  head["description"], plugins, screen, head["judge_nodes"])
     _check_settings(study, where)
     _check_applies(study, where)
     return study

@@ -46,11 +46,11 @@ def load_mission_study(path: Path) -> MissionStudy:
     if bad:
         raise ConfigError(f"{where}: study: unknown key(s) {bad}; valid: {sorted(_STUDY_KEYS)}")
     given = {k: st[k] for k in ("name", "problem", "description") if k in st}
-    v = parse_table(given, {k: STUDY_FIELDS[k] for k in ("name", "problem", "description")},
+    head = parse_table(given, {k: STUDY_FIELDS[k] for k in ("name", "problem", "description")},
                     where, "study", defaults=dict(problem="problem.toml", description=""))
-    name = v["name"]
+    name = head["name"]
     base = path.parent
-    problem_file = load_problem(data_file(base, v["problem"]))
+    problem_file = load_problem(data_file(base, head["problem"]))
     model = problem_file.model
     if data.get("model"):
         model = check_model(dc_replace(model, **_known(data["model"], model, where, "model")), where)
@@ -93,7 +93,7 @@ def load_mission_study(path: Path) -> MissionStudy:
     problem = problem_file.problem(scen)
     problem = dc_replace(problem, model=model)
     return MissionStudy(name, path, problem, {c: presets[c] for c in confs}, tuple(confs), flight,
-                        spec, v["description"], float(limit),
+                        spec, head["description"], float(limit),
                         hashlib.sha256(path.read_bytes()).hexdigest()[:16])
 
 
