@@ -39,6 +39,7 @@ from runners.executors import (
     RunFn,
     Supervision,
     WorkerPool,
+    check_interrupt,
     hard_limit,
 )
 from runners.store import ResultStore, beat_claims
@@ -186,6 +187,7 @@ def _pending(kind: TaskKind, tasks: Iterable[Task], store: ResultStore, rerun: s
     """The tasks still to run, decided as each is handed out: one stored meanwhile by
     another process is skipped, one it has claimed is left to it."""
     for t in tasks:
+        check_interrupt()
         key = kind.key(t)
         if key not in rerun and store.has(key):
             s.skipped += 1

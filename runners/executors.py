@@ -196,10 +196,12 @@ class InlineExecutor:
     def __init__(self, warm_up_problem: Problem, plugins: Iterable[str] = ()) -> None:
         logging.getLogger("drake").setLevel(logging.CRITICAL)
         load_plugins(tuple(plugins))
-        warm_up(warm_up_problem)
+        with deferred_interrupt():  # numba loads its cache through ctypes callbacks
+            warm_up(warm_up_problem)
 
     def map_unordered(self, fn, tasks):
         for t in tasks:
+            check_interrupt()
             with _interrupt_guard() as hit:
                 out = fn(t)
             if hit:
@@ -219,6 +221,7 @@ def _interrupt_guard() -> Iterator[list]:
 
     def handler(signum, frame):
         hit.append(signum)
+        INTERRUPTED.set()
         raise KeyboardInterrupt
 
     old = signal.signal(signal.SIGINT, handler)
@@ -226,6 +229,59 @@ def _interrupt_guard() -> Iterator[list]:
         yield hit
     except KeyboardInterrupt:
         hit.append(signal.SIGINT)
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+#: Set by a Ctrl-C (SIGINT) once seen, and never cleared: a library that catches the
+#: KeyboardInterrupt (numba while loading its cache, NLopt in a callback) cannot make
+#: the study go on, since the engine and the executors check it between tasks.
+INTERRUPTED = threading.Event()
+
+
+def note_interrupt(signum: int, frame: Any) -> None:
+    """The SIGINT handler of a command: remember the interrupt, then raise it."""
+    INTERRUPTED.set()
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def deferred_interrupt() -> Iterator[None]:
+    """Take a Ctrl-C only once the block ends: for code that calls back into Python from
+    C, where a KeyboardInterrupt raised in the callback is swallowed with a traceback
+    ("Exception ignored on calling ctypes callback", numba's JIT cache in llvmlite) and
+    the study would go on. Inside, a Ctrl-C only sets :data:`INTERRUPTED`."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, lambda signum, frame: INTERRUPTED.set())
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+    check_interrupt()
+
+
+def check_interrupt() -> None:
+    """Raise KeyboardInterrupt if a Ctrl-C has been seen (even one swallowed since)."""
+    if INTERRUPTED.is_set():
+        raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def sigint_ignored_by_children() -> Iterator[None]:
+    """Ignore SIGINT while a worker process is started: an ignored signal stays ignored
+    across exec, and Python then installs no KeyboardInterrupt handler, so the worker
+    never sees a Ctrl-C, not even while it imports (before this, a Ctrl-C there printed
+    the worker's KeyboardInterrupt traceback beside the parent's one line). A blocked
+    mask would not do: multiprocessing's spawn clears it in the child. The cost: a
+    Ctrl-C that lands in the few milliseconds of the fork is not seen."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
     finally:
         signal.signal(signal.SIGINT, old)
 
@@ -255,7 +311,8 @@ class _Worker:
         self.best = ctx.Array("d", 11, lock=False)
         self.proc = ctx.Process(target=_worker_main, daemon=True, args=(
             child, self.best, fn, problem, plugins, scratch_root, os.getpid()))
-        self.proc.start()
+        with sigint_ignored_by_children():  # the worker starts deaf to Ctrl-C
+            self.proc.start()
         child.close()
         self.ready = False
         self.task: Task | None = None
@@ -304,6 +361,7 @@ class WorkerPool:
         exhausted = False
         sup = self.supervision
         while True:
+            check_interrupt()
             for w in self._pool:  # hand out work
                 if w.ready and w.task is None and not exhausted:
                     if retry:

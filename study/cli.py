@@ -42,7 +42,15 @@ from runners.backend import backend_names, get_backend
 from runners.batch import EXECUTORS, InputsChanged, run_study
 from runners.codec import to_jsonable
 from runners.engine import ExecutorError
-from runners.executors import DEFAULT_GRACE, MAX_GRACE, hard_limit, in_process_limit
+from runners.executors import (
+    DEFAULT_GRACE,
+    INTERRUPTED,
+    MAX_GRACE,
+    deferred_interrupt,
+    hard_limit,
+    in_process_limit,
+    note_interrupt,
+)
 from runners.flight import fly
 from runners.identity import changes
 from runners.missions import flight_hash, make_missions, run_missions
@@ -188,7 +196,8 @@ def cmd_plan(args) -> int:
     except ValueError as exc:
         raise UsageError(f"--set / preset {preset.name or preset.backend}: {exc} -- fix: see "
                          f"'idto-study backends -v'") from None
-    warm_up(prob)  # so that t_calc is the planning call, not the kernel's one-off load
+    with deferred_interrupt():  # so that t_calc is the planning call, not the kernel's load
+        warm_up(prob)
     limit = hard_limit(args.max_time or preset.max_time)
     with in_process_limit(limit, f"idto-study plan: error: the solve overran its hard limit of "
                                  f"{limit:g} s and was stopped -- fix: give --max-time or a "
@@ -373,7 +382,8 @@ def cmd_fly(args) -> int:
     preset = get_preset(args.preset, presets) if args.preset in presets else None
     if preset is None:
         raise UsageError(f"--preset {args.preset!r}: unknown -- fix: use one of {sorted(presets)}")
-    warm_up(study.problem)
+    with deferred_interrupt():
+        warm_up(study.problem)
     if args.html:  # a replay needs the whole flown history
         mission = dc_replace(mission, record=True)
     limit = hard_limit(study.flight_limit)
@@ -876,6 +886,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.getLogger("drake").setLevel(logging.ERROR)
     with contextlib.suppress(ValueError):  # `kill PID` cleans up as Ctrl-C does
         signal.signal(signal.SIGTERM, _terminate)
+        signal.signal(signal.SIGINT, note_interrupt)  # a swallowed Ctrl-C is remembered
+    INTERRUPTED.clear()  # each command starts uninterrupted (main may be called again)
     try:
         status = args.func(args)
         sys.stdout.flush()  # inside the try: a closed pipe shows up at this flush

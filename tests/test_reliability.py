@@ -363,16 +363,30 @@ def test_dead_worker_is_replaced_and_its_run_recorded(tmp_path):
                for r in recs if r["configuration"] == "slow")
 
 
+@pytest.fixture
+def busy_machine():
+    """Two CPU-bound processes beside the test (as on a loaded machine), stopped after."""
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    yield
+    for h in hogs:
+        h.kill()
+        h.wait()
+
+
+@pytest.mark.parametrize("delay", [0.0, 8.0], ids=["while-starting", "inside-the-solve"])
 @pytest.mark.parametrize("executor", ["process", "inline"])
-def test_ctrl_c_during_an_nlopt_solve_stops_at_once(tmp_path, executor):
+def test_ctrl_c_during_an_nlopt_solve_stops_at_once(tmp_path, executor, delay, busy_machine):
     """NLopt swallows a KeyboardInterrupt raised in a callback (it returns NaN): the
-    interrupted run must not be stored as a numerical error and the study must stop."""
+    interrupted run must not be stored as a numerical error and the study must stop, on a
+    busy machine, whether the Ctrl-C lands while the workers start (their imports: a
+    worker now starts with SIGINT ignored; the inline executor takes it after the
+    compiled model's loading) or inside the minute-long solve."""
     path = write(tmp_path, ["isres-long"], starts=3, name="cc")
     db = tmp_path / "results" / "cc" / "runs.sqlite"
     proc = popen(tmp_path, "run", str(path), "--quiet", "--executor", executor)
     try:
         wait_for(db.exists, what="the store")
-        time.sleep(8.0)  # start-up and warm-up done, well inside the first ~60 s solve
+        time.sleep(delay)
         assert proc.poll() is None
         os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole group
         out, err = proc.communicate(timeout=60)
