@@ -421,13 +421,15 @@ class WorkerPool:
         return None, not w.proc.is_alive()
 
     def _stop_workers(self) -> None:
-        for w in self._pool:
-            if w.task is None and w.proc.is_alive():
-                with contextlib.suppress(OSError):
-                    w.conn.send(None)
+        # Idle workers are asked to exit; busy ones, and ones still starting (which read
+        # nothing before their warm-up ends: a Ctrl-C then waited 5 s), are killed at once.
+        idle = [w for w in self._pool if w.ready and w.task is None and w.proc.is_alive()]
+        for w in idle:
+            with contextlib.suppress(OSError):
+                w.conn.send(None)
         deadline = time.monotonic() + 5
         for w in self._pool:
-            if w.task is None:
+            if w in idle:
                 w.proc.join(max(deadline - time.monotonic(), 0))
             w.kill()
         self._pool = []
