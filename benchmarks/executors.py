@@ -98,4 +98,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from guard import run  # benchmarks/guard.py: the hard time limit
+    run(main)

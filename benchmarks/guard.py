@@ -1,0 +1,29 @@
+"""A hard wall-clock limit for every benchmark script, so that a regression cannot hang it.
+
+``run(main)`` calls ``main()`` under :func:`runners.executors.in_process_limit`: past
+``IDTO_BENCH_LIMIT`` seconds (default 7200, two hours: the longest benchmark here takes
+under one) the script prints one line and exits 1, whatever the solver is doing.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+from collections.abc import Callable
+
+from runners.executors import in_process_limit
+
+DEFAULT_LIMIT = 7200.0
+
+
+def run(main: Callable[[], object]) -> None:
+    try:
+        limit = float(os.environ.get("IDTO_BENCH_LIMIT", DEFAULT_LIMIT))
+    except ValueError:
+        limit = DEFAULT_LIMIT
+    if not (math.isfinite(limit) and limit > 0):  # a bad value never disables the limit
+        limit = DEFAULT_LIMIT
+    name = os.path.basename(sys.argv[0])
+    with in_process_limit(limit, f"{name}: error: over its hard limit of {limit:g} s "
+                                 "(IDTO_BENCH_LIMIT) and stopped"):
+        main()
