@@ -18,6 +18,7 @@ import sys
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import replace
+from functools import partial
 from importlib.metadata import version
 from pathlib import Path
 from typing import Any
@@ -25,7 +26,6 @@ from typing import Any
 import numba
 import numpy as np
 import scipy
-from tqdm import tqdm
 
 from formulations.model import TrajectoryModel
 from formulations.problem import Problem, problem_key
@@ -33,13 +33,12 @@ from formulations.quality import ReferenceOptima, exp4_group, judge_on, quality
 from runners.backend import load_plugins
 from runners.engine import (
     EXECUTORS,
-    Claims,
     Executor,
     InputsChanged,
     RunSummary,
     TaskKind,
     run_tasks,
-    start_executor,
+    session,
 )
 from runners.engine import make_executor as _make_executor
 from runners.executors import DEFAULT_GRACE, Progress
@@ -258,16 +257,13 @@ def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None
     if not n_todo and isinstance(executor, str):  # nothing to run: start no workers
         n_stored = sum(len(ts) for ts in plan.values())
         return RunSummary(0, n_stored, 0, time.perf_counter() - t0, workers=0)
-    ex = start_executor(RUNS, executor, n_todo, workers,
-                        study.problem(study.experiments[0].scenario), grace=grace,
-                        plugins=study.plugins, scheduler=scheduler)
-    store.record_environment(environment(study, ex.workers))
-    s = RunSummary(workers=ex.workers)
-    bar = tqdm(total=sum(len(v) for v in plan.values()), disable=not progress,
-               unit="run", dynamic_ncols=True)
-    claims = Claims(store)
     kind = RUNS if optima is None else _with_optima(optima)
-    try:
+    identities = _triples(ids)
+    with session(kind, store, executor, n_todo, workers,
+                 study.problem(study.experiments[0].scenario), partial(environment, study),
+                 total=sum(len(v) for v in plan.values()), progress=progress, grace=grace,
+                 plugins=study.plugins, scheduler=scheduler) as run:
+        s, bar = run.summary, run.bar
         for exp in study.experiments:
             if exp.name not in plan:
                 continue
@@ -276,20 +272,16 @@ def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None
                 sub = expand(study, store, **{**sl, "experiments": [exp.name]})
                 more_ids, more = check_inputs(study, store, sub, rerun_changed=rerun_changed,
                                               stamp=stamp)
-                ids.update(more_ids)
+                identities.update(_triples(more_ids))
                 rerun |= more
                 tasks = sub[exp.name]
                 bar.total = bar.total - len(plan[exp.name]) + len(tasks)
                 if not tasks:
                     bar.write(f"{exp.name}: no successful {exp.starts_from[1]} designs of "
                               f"{exp.starts_from[0]} in the store yet; run it first")
-            run_tasks(kind, tasks, store, ex, identities=_triples(ids), rerun=rerun,
-                      summary=s, claims=claims, bar=bar,
+            run_tasks(kind, tasks, store, run.executor, identities=identities, rerun=rerun,
+                      summary=s, claims=run.claims, bar=bar,
                       postfix=lambda s, e=exp.name: f"{e} successes {s.successes}/{s.done}")
-    finally:
-        bar.close()
-        claims.close()
-        ex.close()
     s.wall_time = time.perf_counter() - t0
     return s
 

@@ -21,6 +21,7 @@ only loop that hands tasks to an executor (:mod:`runners.executors`,
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import threading
@@ -28,6 +29,8 @@ import uuid
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
+
+from tqdm import tqdm
 
 from formulations.problem import Problem
 from runners.executors import (
@@ -45,8 +48,8 @@ from runners.executors import (
 from runners.store import ResultStore, beat_claims
 
 Task = dict[str, Any]
-__all__ = ["EXECUTORS", "Claims", "ExecutorError", "InputsChanged", "RunSummary", "TaskKind",
-           "make_executor", "run_tasks", "start_executor"]
+__all__ = ["EXECUTORS", "Claims", "ExecutorError", "InputsChanged", "RunSummary", "Session",
+           "TaskKind", "make_executor", "run_tasks", "session", "start_executor"]
 
 #: The executors of :func:`make_executor`.
 EXECUTORS = ("process", "inline", "dask")
@@ -218,6 +221,39 @@ def _store(kind: TaskKind, out: dict[str, Any], store: ResultStore,
     s.done += 1
     s.successes += bool(rec.get("success"))
     s.killed += rec.get("native_status") == "killed" or rec.get("status") == "killed"
+
+
+@dataclass
+class Session:
+    """What a study slice runs with: its executor, summary, progress bar and claims."""
+
+    executor: Executor
+    summary: RunSummary
+    bar: Any
+    claims: Claims
+
+
+@contextlib.contextmanager
+def session(kind: TaskKind, store: ResultStore, executor: Executor | str, n_todo: int,
+            workers: int, warm_up_problem: Problem, environment: Callable[[int], dict], *,
+            total: int, progress: bool = True, grace: float = DEFAULT_GRACE,
+            plugins: Iterable[str] = (), scheduler: str | None = None) -> Iterator[Session]:
+    """Start the executor, record the environment (``environment(workers)``) and open the
+    progress bar and the claims; close all of them however the slice ends."""
+    ex = start_executor(kind, executor, n_todo, workers, warm_up_problem, grace=grace,
+                        plugins=plugins, scheduler=scheduler)
+    bar = claims = None
+    try:
+        store.record_environment(environment(ex.workers))
+        bar = tqdm(total=total, disable=not progress, unit=kind.noun, dynamic_ncols=True)
+        claims = Claims(store)
+        yield Session(ex, RunSummary(workers=ex.workers), bar, claims)
+    finally:
+        if bar is not None:
+            bar.close()
+        if claims is not None:
+            claims.close()
+        ex.close()
 
 
 def start_executor(kind: TaskKind, executor: Executor | str, n_todo: int, workers: int,

@@ -16,17 +16,17 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from formulations.fields import Field, boolean, integer, number, text, vector
 from formulations.plant import Gusts, Mismatch
 from formulations.problem import Problem, Sphere
 from runners.batch import environment
-from runners.engine import Claims, Executor, InputsChanged, RunSummary, TaskKind, run_tasks, start_executor
+from runners.engine import Executor, InputsChanged, RunSummary, TaskKind, run_tasks, session
 from runners.executors import DEFAULT_GRACE
 from runners.flight import FlightSettings, Mission, fly, mission_document
 from runners.identity import input_hash, inputs_document
@@ -251,19 +251,12 @@ def run_missions(study: MissionStudy, store: ResultStore, *, configurations: lis
     n_todo = sum(t["key"] not in stored or t["key"] in changed for t in todo_all)
     if not n_todo and isinstance(executor, str):
         return RunSummary(skipped=len(todo_all), wall_time=time.perf_counter() - t0, workers=0)
-    ex = start_executor(FLIGHTS, executor, n_todo, workers, study.problem, grace=grace,
-                        scheduler=scheduler)
-    store.record_environment(environment(study, ex.workers))
-    s = RunSummary(workers=ex.workers)
-    bar = tqdm(total=len(todo_all), disable=not progress, unit="flight", dynamic_ncols=True)
-    claims = Claims(store)
-    try:
-        run_tasks(FLIGHTS, todo_all, store, ex, identities=ids, rerun=changed, summary=s,
-                  claims=claims, bar=bar,
+    with session(FLIGHTS, store, executor, n_todo, workers, study.problem,
+                 partial(environment, study), total=len(todo_all), progress=progress,
+                 grace=grace, scheduler=scheduler) as run:
+        s = run.summary
+        run_tasks(FLIGHTS, todo_all, store, run.executor, identities=ids, rerun=changed,
+                  summary=s, claims=run.claims, bar=run.bar,
                   postfix=lambda s: f"missions succeeded {s.successes}/{s.done}")
-    finally:
-        bar.close()
-        claims.close()
-        ex.close()
     s.wall_time = time.perf_counter() - t0
     return s
