@@ -24,9 +24,9 @@ import numpy as np
 from formulations.model import TrajectoryModel, warm_up
 from formulations.quality import quality
 from report.metrics import bootstrap_mean_ci
-from runners.solve import solve_preset
-from study.definition import load_study
-from study.optima import packaged_optima
+from runners.backends.solve import solve_preset
+from study.optima_file import packaged_optima
+from study.study_file import load_study
 
 #: (preset, objective, also the program as built before?)
 CASES = (("paper-ip", "paper", False), ("paper-ip", "fuel", False),

@@ -26,10 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from runners.batch import make_executor, run_study
-from runners.store import ResultStore
-from study.definition import load_study
-from study.optima import packaged_optima
+from runners.engine.store import ResultStore
+from runners.studies.runs import make_executor, run_study
+from study.optima_file import packaged_optima
+from study.study_file import load_study
 
 KINDS = ("process", "dask")
 

@@ -1,6 +1,6 @@
 """A hard wall-clock limit for every benchmark script, so that a regression cannot hang it.
 
-``run(main)`` calls ``main()`` under :func:`runners.executors.in_process_limit`: past
+``run(main)`` calls ``main()`` under :func:`runners.engine.executors.in_process_limit`: past
 ``IDTO_BENCH_LIMIT`` seconds (default 7200, two hours: the longest benchmark here takes
 under one) the script prints one line and exits 1, whatever the solver is doing.
 """
@@ -11,7 +11,7 @@ import os
 import sys
 from collections.abc import Callable
 
-from runners.executors import in_process_limit
+from runners.engine.executors import in_process_limit
 
 DEFAULT_LIMIT = 7200.0
 

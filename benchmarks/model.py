@@ -17,7 +17,7 @@ from pydrake.autodiffutils import InitializeAutoDiff
 
 from formulations.model import TrajectoryModel
 from formulations.program import build_program
-from study.config import load_problem
+from study.problem_file import load_problem
 
 
 def _times(fn, repeat: int) -> np.ndarray:

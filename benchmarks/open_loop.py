@@ -22,11 +22,11 @@ from scipy.stats import binomtest
 
 from formulations.model import warm_up
 from report.metrics import wilson_interval
-from runners.flight import fly, preset_planner
-from runners.missions import make_missions
-from runners.store import ResultStore
-from study.definition import resolve_study_path
-from study.missions import load_mission_study
+from runners.engine.store import ResultStore
+from runners.flight.closed_loop import fly, preset_planner
+from runners.flight.missions import make_missions
+from study.mission_file import load_mission_study
+from study.study_file import resolve_study_path
 
 REPO = Path(__file__).resolve().parents[1]
 

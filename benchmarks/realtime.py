@@ -18,10 +18,10 @@ from scipy.stats import binomtest
 
 from formulations.model import warm_up
 from formulations.quality import quality
-from runners.plan import solver_seed
-from runners.solve import solve_preset
-from study.definition import load_study
-from study.optima import packaged_optima
+from runners.backends.solve import solve_preset
+from runners.studies.study import solver_seed
+from study.optima_file import packaged_optima
+from study.study_file import load_study
 
 TARGETS = {"exp1-3": dict(within_pct=99.0, median_ms=10.0, p95_ms=30.0),
            "exp4": dict(within_pct=99.0, median_ms=3.0, p95_ms=10.0)}

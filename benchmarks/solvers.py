@@ -14,11 +14,11 @@ import numpy as np
 from formulations.model import warm_up
 from formulations.quality import quality
 from report.paper import paper_table2
-from runners.plan import solver_seed
-from runners.solve import solve_preset
-from study.definition import load_study
-from study.optima import packaged_optima
-from study.presets import load_presets
+from runners.backends.solve import solve_preset
+from runners.studies.study import solver_seed
+from study.optima_file import packaged_optima
+from study.preset_file import load_presets
+from study.study_file import load_study
 
 
 def main() -> None:

@@ -15,10 +15,10 @@ import json
 import numpy as np
 
 from formulations.model import warm_up
-from runners.plan import solver_seed
-from runners.solve import solve_preset
-from study.definition import load_study
-from study.presets import load_presets
+from runners.backends.solve import solve_preset
+from runners.studies.study import solver_seed
+from study.preset_file import load_presets
+from study.study_file import load_study
 
 
 def main() -> None:

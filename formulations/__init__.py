@@ -1,0 +1,2 @@
+"""The formulation floor: the planning problem written once (data, curves, kernel,
+model, objectives, the Drake program, quality, replanning, the plant)."""

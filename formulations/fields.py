@@ -65,15 +65,17 @@ def boolean(value: Any, where: str, field: str) -> bool:
     return value
 
 
-def choice(options: tuple[str, ...]) -> Parser:
-    """Parser for a string that must be one of ``options``."""
+def choice(options: tuple[str, ...] | Callable[[], tuple[str, ...]]) -> Parser:
+    """Parser for a string that must be one of ``options`` (or of what a registry's
+    ``names()`` gives when the value is parsed, for names plugins may add)."""
     def parse(value: Any, where: str, field: str) -> str:
+        valid = options() if callable(options) else options
         if not isinstance(value, str):
             raise fail(where, field, f"must be a string, got {kind(value)}",
-                        f"use one of {list(options)} (quoted)")
-        if value not in options:
-            raise fail(where, field, f"unknown value {value!r}; valid: {list(options)}",
-                        f"use one of {list(options)}")
+                        f"use one of {list(valid)} (quoted)")
+        if value not in valid:
+            raise fail(where, field, f"unknown value {value!r}; valid: {list(valid)}",
+                        f"use one of {list(valid)}")
         return value
     return parse
 

@@ -22,6 +22,7 @@ import numpy as np
 from formulations import kernel
 from formulations.dynamics import Attitude, wind_attitude
 from formulations.kinematics import N_DESIGN, CurveData
+from formulations.objectives import get_objective
 from formulations.problem import DESIGN_NAMES, Problem
 
 #: Version of what the model computes, part of every run's identity: bump it with any
@@ -110,6 +111,9 @@ class TrajectoryModel:
         paper = problem.model.objective == "paper"
         scale = ac.sfc / ((EQ2_DIVISOR if paper else 1.0) * ac.eta)
         self._objective_kind = kernel.PAPER if paper else kernel.FUEL
+        # A registered objective: g(p) of the kernel's fuel-flow integrand (chain rule).
+        obj = get_objective(problem.model.objective)
+        self._added_objective = None if obj.compiled else obj
         self._aircraft = np.array([ac.mass, ac.wing_area, ac.rho, ac.g, ac.cd1, ac.cd2,
                                    ac.cd3, ac.v_stall, scale])
         self._limits = np.array([lim.z_min, lim.z_max, lim.thrust_min, lim.thrust_max,
@@ -204,6 +208,10 @@ class TrajectoryModel:
         """
         x = np.ascontiguousarray(np.atleast_2d(np.asarray(designs, float)))
         c, dc, integ, dinteg, _ = self._node_pass(x, grad, nodes=False)
+        if self._added_objective is not None:
+            if grad:
+                dinteg = self._added_objective.derivative(integ)[..., None] * dinteg
+            integ = self._added_objective.integrand(integ)
         tf = x[:, 6]
         mean = integ @ self._trap  # (B,): the trapezoidal integral divided by t_f
         obj = tf * mean

@@ -98,7 +98,10 @@ class PointMass(LeafSystem):
         self.DeclareContinuousState(N_STATE)
         self.command = self.DeclareVectorInputPort("command", N_COMMAND)
         self.wind = self.DeclareVectorInputPort("wind", 3)
-        self.DeclareVectorOutputPort("state", N_STATE, self._output)
+        # The state output depends on the state only (no feedthrough from the command), so
+        # that a controller that reads it (a closed loop) makes no algebraic loop.
+        self.DeclareVectorOutputPort("state", N_STATE, self._output,
+                                     prerequisites_of_calc={self.all_state_ticket()})
 
     def _output(self, context, output) -> None:
         output.SetFromVector(context.get_continuous_state_vector().CopyToVector())

@@ -1,7 +1,7 @@
 """The planning problem as data: aircraft, limits, bounds, model options, scenarios.
 
 Frozen dataclasses shared by every layer (the model reads them, the runner ships them to
-workers, the study files are parsed into them by :mod:`study.config`). The model
+workers, the study files are parsed into them by :mod:`study.problem_file`). The model
 options' rules live here (:func:`check_model`, so :meth:`Problem.with_model` can apply
 them to an ablation point); the rest of a problem file's rules are in
 :mod:`study.validation`. :func:`problem_key` identifies a problem for the reference optima.
@@ -22,8 +22,8 @@ from formulations.fields import (
     number,
     parse_table,
 )
+from formulations.objectives import objective_names
 
-OBJECTIVES = ("paper", "fuel")
 AGGREGATIONS = ("max", "nodes", "ks", "segments")
 GRADIENT_MODES = ("exact", "fd")
 #: What ln() of Eq. 2 does at T V <= 0: clamp at LOG_FLOOR (ours); "nan": MATLAB's log
@@ -92,7 +92,7 @@ MODEL: dict[str, Field] = {
     "n_nodes": Field(integer, lambda v: 8 <= v <= MAX_NODES, f"must be an integer in 8..{MAX_NODES}",
                      "use 8 or more nodes (the paper uses 400); the cap keeps a batch of DE "
                      "designs in memory"),
-    "objective": Field(choice(OBJECTIVES)),
+    "objective": Field(choice(objective_names)),  # the built-ins and any registered
     "aggregation": Field(choice(AGGREGATIONS)),
     "ks_rho": Field(number, lambda v: 0 < v <= 1e6, "must be in (0, 1e6]",
                     "use a KS sharpness of tens to hundreds, e.g. 50 (exp(rho C) overflows "

@@ -100,12 +100,6 @@ class Budget:
                       first.deadline if first else None,
                       first.deadline_name if first else "deadline")
 
-    def time_left(self, now: float | None = None) -> float | None:
-        """Seconds to the deadline (None without one; may be negative)."""
-        if self.deadline is None:
-            return None
-        return self.deadline - (time.perf_counter() if now is None else now)
-
     def expired(self, used: int, more: int = 0, now: float | None = None) -> str | None:
         """``"time"`` or ``"evaluations"`` if ``more`` evaluations after ``used`` would
         break a limit, else None."""

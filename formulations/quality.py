@@ -1,7 +1,7 @@
 """Solution quality: reference optima as data, the gap to them and success at a target tau.
 
 An optima file (the packaged ``study/optima.json``, written by ``idto-study optima``,
-see :mod:`runners.optima`) holds one entry per problem: its design, objective, max C_j,
+see :mod:`runners.studies.optimum_search`) holds one entry per problem: its design, objective, max C_j,
 how it was found and certified, and the commit. A problem is identified by
 :func:`problem_key`, a hash of every field that changes the objective or the feasible
 set under the judge (aircraft, limits, bounds, boundary state, scenario geometry, N,
@@ -90,7 +90,7 @@ class ReferenceOptima:
                                                              o.n_nodes))
         data = {"about": "Reference optima (best known, not proven global) of the IDTO "
                          "problems; written by 'idto-study optima', read by the runner "
-                         "and the report. See docs in runners/optima.py.",
+                         "and the report. See docs in runners/studies/optimum_search.py.",
                 "optima": [asdict(o) for o in items]}
         out.write_text(json.dumps(data, indent=1) + "\n")
         return out

@@ -31,8 +31,8 @@ from report.quality_figures import make_quality_figures
 from report.runs import PAPER_CONFIGURATIONS, baseline_runs, experiment_label, prepare_runs
 from report.tables import REFERENCE_GROUP, ablation_table, table2, table3
 from report.writers import to_html, to_markdown, write_table
-from runners.codec import flatten
-from runners.store import ResultStore
+from runners.engine.codec import flatten
+from runners.engine.store import ResultStore
 
 __all__ = ["build_report", "load_runs", "differences", "environment_summary",
            "CAUSES_PARAGRAPH", "FIGURE_CAPTIONS"]
@@ -118,7 +118,7 @@ def load_runs(store_path: str | Path, study_name: str | None = None,
         re-derived from the logged objectives (see :func:`report.quality.refresh_quality`).
     skip_damaged : bool
         Leave out rows whose JSON cannot be read (their keys in ``runs.attrs["damaged"]``)
-        instead of raising :class:`runners.store.DamagedRecord`.
+        instead of raising :class:`runners.engine.store.DamagedRecord`.
 
     Returns
     -------
@@ -440,7 +440,7 @@ def _html_page(title: str, env_items: list[tuple[str, str]], env: Mapping[str, A
     parts.append("<h2>Figures</h2>")
     for png in figure_pngs:
         data = base64.b64encode(png.read_bytes()).decode("ascii")
-        cap = FIGURE_CAPTIONS.get(png.stem, png.stem)
+        cap = _fig.caption(png.stem, FIGURE_CAPTIONS)
         parts.append(f"<figure><img alt='{esc(png.stem)}' src='data:image/png;base64,{data}'>"
                      f"<figcaption>{esc(cap)} ({esc(png.name)}, "
                      f"{esc(png.with_suffix('.pdf').name)})</figcaption></figure>")
@@ -476,7 +476,7 @@ def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str
     Parameters
     ----------
     store_path : str or Path
-        SQLite results store (:class:`runners.store.ResultStore`).
+        SQLite results store (:class:`runners.engine.store.ResultStore`).
     out_dir : str or Path
         Output directory (created).
     study_name : str, optional
@@ -582,7 +582,7 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
         md += ["## Figures", ""]
         for p in pngs:
             md += [f"![{p.stem}]({p.name})", "",
-                   f"*{FIGURE_CAPTIONS.get(p.stem, p.stem)}* "
+                   f"*{_fig.caption(p.stem, FIGURE_CAPTIONS)}* "
                    f"([PDF]({p.with_suffix('.pdf').name}))", ""]
     md += ["## Differences from the paper", ""]
     md += [f"- {n}" for n in notes] or ["No configuration with a paper counterpart has runs."]

@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from formulations.problem import DESIGN_NAMES
-from runners.store import ResultStore
+from runners.engine.store import ResultStore
 
 FORMATS = ("csv", "parquet")
 

@@ -22,6 +22,7 @@ from matplotlib.lines import Line2D
 
 from formulations.model import TrajectoryModel
 from formulations.problem import ProblemFile
+from formulations.registry import Registry
 from report.metrics import wilson_interval
 from report.paper import paper_table2
 from report.quality import HEADLINE_TAU, tau_column
@@ -44,6 +45,10 @@ __all__ = [
     "fig_success",
     "fig_time_histories",
     "make_figures",
+    "FIGURES",
+    "ReportFigure",
+    "caption",
+    "save",
 ]
 
 DPI = 150
@@ -67,14 +72,14 @@ def configuration_colours(configurations: Sequence[str]) -> dict[str, str]:
             for i, c in enumerate(order_configurations(configurations))}
 
 
-def _experiments(df: pd.DataFrame, include: Sequence[str] | None = None) -> list[str]:
+def experiment_order(df: pd.DataFrame, include: Sequence[str] | None = None) -> list[str]:
     exps = [e for e in df["experiment"].dropna().unique()
             if include is None or e in include]
     return sorted(exps, key=lambda e: (experiment_number(e) is None,
                                        experiment_number(e) or 0, str(e)))
 
 
-def _save(fig: Figure, out_dir: str | Path, name: str) -> list[Path]:
+def save(fig: Figure, out_dir: str | Path, name: str) -> list[Path]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     png, pdf = out_dir / f"{name}.png", out_dir / f"{name}.pdf"
@@ -83,20 +88,20 @@ def _save(fig: Figure, out_dir: str | Path, name: str) -> list[Path]:
     return [png, pdf]
 
 
-def _no_data(ax: Any, text: str = "no data") -> None:
+def no_data(ax: Any, text: str = "no data") -> None:
     ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes,
             fontsize=11, color="0.4")
 
 
-def _prepare(runs: pd.DataFrame, baseline: bool = True) -> pd.DataFrame:
+def prepared_runs(runs: pd.DataFrame, baseline: bool = True) -> pd.DataFrame:
     df = prepare_runs(runs)
     return baseline_runs(df) if baseline else df
 
 
 def _per_experiment_panels(runs: pd.DataFrame):
     """Baseline runs, their experiments, a colour per configuration, one column each."""
-    df = _prepare(runs)
-    exps = _experiments(df)
+    df = prepared_runs(runs)
+    exps = experiment_order(df)
     return df, exps, configuration_colours(df["configuration"].dropna()), max(len(exps), 1)
 
 
@@ -143,7 +148,7 @@ def _pool(sub: pd.DataFrame, configuration: str | None) -> tuple[pd.DataFrame, s
 
 
 # --------------------------------------------------------------------------- (a) Fig. 1
-def _sphere_wire(ax: Any, centre: Sequence[float], radius: float, colour: str = "0.45") -> None:
+def sphere_wire(ax: Any, centre: Sequence[float], radius: float, colour: str = "0.45") -> None:
     u = np.linspace(0.0, 2.0 * np.pi, 25)
     v = np.linspace(0.0, np.pi, 13)
     n, e, d = centre
@@ -155,7 +160,7 @@ def _sphere_wire(ax: Any, centre: Sequence[float], radius: float, colour: str = 
     ax.plot_wireframe(ys, xs, -zs, color=colour, linewidth=0.4, alpha=0.7)
 
 
-def _equal_3d(ax: Any, points: np.ndarray) -> None:
+def equal_3d(ax: Any, points: np.ndarray) -> None:
     """Equal scaling on all three axes: limits = data ranges, box aspect = their sizes."""
     lo, hi = points.min(axis=0), points.max(axis=0)
     span = hi - lo
@@ -188,14 +193,14 @@ def fig_trajectories(runs: pd.DataFrame, out_dir: str | Path, *, n: int = 10, se
     list of pathlib.Path
         The PNG and PDF written.
     """
-    df = _prepare(runs)
-    exps = _experiments(df, experiments)
+    df = prepared_runs(runs)
+    exps = experiment_order(df, experiments)
     ncols = min(max(len(exps), 1), 2)
     nrows = max(1, int(np.ceil(len(exps) / 2)))
     fig = Figure(figsize=(max(7.5, 6.4 * ncols), 5.6 * nrows), layout="constrained")
     if not exps or problem_file is None:
-        _no_data(fig.add_subplot(), "no runs" if not exps else NO_PROBLEM)
-        return _save(fig, out_dir, name)
+        no_data(fig.add_subplot(), "no runs" if not exps else NO_PROBLEM)
+        return save(fig, out_dir, name)
     models = _Models(problem_file)
     rng = np.random.default_rng(seed)
     for i, exp in enumerate(exps):
@@ -210,7 +215,7 @@ def fig_trajectories(runs: pd.DataFrame, out_dir: str | Path, *, n: int = 10, se
         points = []
         if scenario is not None:
             for s in scenario.spheres:
-                _sphere_wire(ax, s.centre, s.radius)
+                sphere_wire(ax, s.centre, s.radius)
                 c = np.asarray(s.centre, float)
                 for sign in (-1.0, 1.0):
                     points.append([c[1] + sign * s.radius, c[0] + sign * s.radius,
@@ -240,7 +245,7 @@ def fig_trajectories(runs: pd.DataFrame, out_dir: str | Path, *, n: int = 10, se
                        depthshade=False, label="end")
             points += [[s0[1], s0[0], -s0[2]], [s1[1], s1[0], -s1[2]]]
         if points:
-            _equal_3d(ax, np.asarray(points, float))
+            equal_3d(ax, np.asarray(points, float))
         if not drawn:
             ax.text2D(0.5, 0.5, "no successful run", transform=ax.transAxes, ha="center",
                       color="0.4")
@@ -252,7 +257,7 @@ def fig_trajectories(runs: pd.DataFrame, out_dir: str | Path, *, n: int = 10, se
         ax.legend(loc="upper left", fontsize=7, ncol=2, frameon=False)
         ax.view_init(elev=22, azim=-60)
     fig.suptitle("Randomly chosen successful trajectories (spheres to scale, equal axes)")
-    return _save(fig, out_dir, name)
+    return save(fig, out_dir, name)
 
 
 # --------------------------------------------------------------------------- (b) distributions
@@ -271,7 +276,7 @@ def fig_distributions(runs: pd.DataFrame, out_dir: str | Path, *, seed: int = 0,
     rng = np.random.default_rng(seed)
     if not exps:
         for ax in axes.ravel():
-            _no_data(ax, "no runs")
+            no_data(ax, "no runs")
     for j, exp in enumerate(exps):
         sub = df[df["experiment"] == exp]
         configs = order_configurations(sub["configuration"])
@@ -307,7 +312,7 @@ def fig_distributions(runs: pd.DataFrame, out_dir: str | Path, *, seed: int = 0,
             if any_data:
                 ax.set_yscale("log")
             else:
-                _no_data(ax)
+                no_data(ax)
             ax.set_xticks(range(len(configs)))
             ax.set_xticklabels(configs, rotation=30, ha="right", fontsize=8)
             ax.set_xlim(-0.6, max(len(configs), 1) - 0.4)
@@ -322,7 +327,7 @@ def fig_distributions(runs: pd.DataFrame, out_dir: str | Path, *, seed: int = 0,
     fig.legend(handles=handles, loc="outside lower center", ncol=2, frameon=False)
     fig.suptitle("Planning time and model evaluations per configuration "
                  "(boxes: successful runs)")
-    return _save(fig, out_dir, name)
+    return save(fig, out_dir, name)
 
 
 # --------------------------------------------------------------------------- (c) ECDF
@@ -342,7 +347,7 @@ def fig_ecdf(runs: pd.DataFrame, out_dir: str | Path, *,
     fig = Figure(figsize=(max(7.0, 3.9 * ncols + 0.8), 4.2), layout="constrained")
     axes = fig.subplots(1, ncols, squeeze=False, sharey=True)[0]
     if not exps:
-        _no_data(axes[0], "no runs")
+        no_data(axes[0], "no runs")
     for ax, exp in zip(axes, exps):
         sub = df[df["experiment"] == exp]
         drawn, lo, hi = False, np.inf, 0.0
@@ -371,14 +376,14 @@ def fig_ecdf(runs: pd.DataFrame, out_dir: str | Path, *,
                             ha="right" if hi < 1.0 else "left", color="0.25")
             ax.legend(fontsize=6.5, loc="lower right", framealpha=0.85)
         else:
-            _no_data(ax, "no successful run")
+            no_data(ax, "no successful run")
         ax.set_ylim(0.0, 1.02)
         ax.grid(True, which="both", alpha=0.3)
         ax.set_title(experiment_label(exp))
         ax.set_xlabel("t_calc / t_f (log)", fontsize=8)
     axes[0].set_ylabel("share of all runs done and successful")
     fig.suptitle("Runtime ECDF of planning time over flight time (every run counts)")
-    return _save(fig, out_dir, name)
+    return save(fig, out_dir, name)
 
 
 # --------------------------------------------------------------------------- (d) success rate
@@ -399,7 +404,7 @@ def fig_success(runs: pd.DataFrame, out_dir: str | Path, *, confidence: float = 
                  layout="constrained")
     axes = fig.subplots(1, ncols, squeeze=False, sharey=True)[0]
     if not exps:
-        _no_data(axes[0], "no runs")
+        no_data(axes[0], "no runs")
     col = tau_column(HEADLINE_TAU)
     for ax, exp in zip(axes, exps):
         sub = df[df["experiment"] == exp]
@@ -436,7 +441,7 @@ def fig_success(runs: pd.DataFrame, out_dir: str | Path, *, confidence: float = 
                Line2D([], [], marker="D", linestyle="", color="k", label="paper (Table 2)")]
     fig.legend(handles=handles, loc="outside lower center", ncol=3, fontsize=8, frameon=False)
     fig.suptitle("Success and within-1 % rates per configuration")
-    return _save(fig, out_dir, name)
+    return save(fig, out_dir, name)
 
 
 # --------------------------------------------------------------------------- (e) histories
@@ -464,12 +469,12 @@ def fig_time_histories(runs: pd.DataFrame, out_dir: str | Path, *,
     -------
     list of pathlib.Path
     """
-    df = _prepare(runs)
-    exps = _experiments(df)
+    df = prepared_runs(runs)
+    exps = experiment_order(df)
     fig = Figure(figsize=(11.0, 7.2), layout="constrained")
     if problem_file is None:
-        _no_data(fig.add_subplot(), NO_PROBLEM)
-        return _save(fig, out_dir, "fig_time_histories")
+        no_data(fig.add_subplot(), NO_PROBLEM)
+        return save(fig, out_dir, "fig_time_histories")
     models = _Models(problem_file)
     axes = fig.subplots(2, 2, sharex=False).ravel()
     try:
@@ -508,24 +513,53 @@ def fig_time_histories(runs: pd.DataFrame, out_dir: str | Path, *,
         span = hi - lo
         ax.set_ylim(lo - 0.08 * span, hi + 0.08 * span)
         if not drawn:
-            _no_data(ax, "no successful run")
+            no_data(ax, "no successful run")
     if drawn:
         handles, labels = axes[0].get_legend_handles_labels()
         fig.legend(handles, labels, loc="outside lower center", ncol=min(drawn, 4),
                    fontsize=8, frameon=False)
     fig.suptitle("Time histories of one successful trajectory per experiment "
                  "(dashed: limits, shaded: allowed band)")
-    return _save(fig, out_dir, name)
+    return save(fig, out_dir, name)
+
+
+# --------------------------------------------------------------------------- added
+class ReportFigure:
+    """A figure another package adds to every study report: ``name`` (its file stem),
+    ``caption``, and :meth:`draw`, which reads the logged runs only and returns the paths
+    it wrote (use :func:`save` for the PNG and PDF). Register an instance in
+    :data:`FIGURES` on import (a study's ``plugins``) or in the ``idto_study.figures``
+    entry-point group (docs/contributing.md)."""
+    name: str = ""
+    caption: str = ""
+
+    def draw(self, runs: pd.DataFrame, out_dir: Path, *, seed: int,
+             problem_file: Any) -> list[Path]:
+        raise NotImplementedError
+
+
+#: The added figures, drawn after the built-in ones.
+FIGURES: Registry[ReportFigure] = Registry("figure", ReportFigure, "idto_study.figures")
 
 
 # --------------------------------------------------------------------------- all
 def make_figures(runs: pd.DataFrame, out_dir: str | Path, *, seed: int = 0,
                  problem_file: Any = None) -> list[Path]:
-    """All five figures (:data:`FIGURE_NAMES`); returns every path written."""
+    """The five built-in figures (:data:`FIGURE_NAMES`), then every added one
+    (:data:`FIGURES`); returns every path written."""
     paths: list[Path] = []
     paths += fig_trajectories(runs, out_dir, seed=seed, problem_file=problem_file)
     paths += fig_distributions(runs, out_dir, seed=seed)
     paths += fig_ecdf(runs, out_dir)
     paths += fig_success(runs, out_dir)
     paths += fig_time_histories(runs, out_dir, problem_file=problem_file)
+    for name in FIGURES.names():
+        paths += FIGURES.get(name).draw(runs, Path(out_dir), seed=seed, problem_file=problem_file)
     return paths
+
+
+def caption(stem: str, captions: dict[str, str]) -> str:
+    """The caption of a figure file: a built-in's from ``captions``, an added one's own."""
+    if stem in captions:
+        return captions[stem]
+    return FIGURES.get(stem).caption if stem in FIGURES.names() else stem

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from report.figures import _experiments, _no_data, _prepare, _save, configuration_colours
+from report.figures import configuration_colours, experiment_order, no_data, prepared_runs, save
 from report.quality import (
     HEADLINE_TAU,
     N_DESIGN,
@@ -32,9 +32,9 @@ _STYLES = {1e-1: ":", 1e-2: "-", 1e-3: "--"}
 
 
 def _runs(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
-    df = _prepare(runs)
+    df = prepared_runs(runs)
     df = df[df["experiment"].isin(["exp1", "exp2", "exp3", "exp4"])]
-    return df, _experiments(df)
+    return df, experiment_order(df)
 
 
 def _row_of_panels(runs: pd.DataFrame, height: float):
@@ -46,7 +46,7 @@ def _row_of_panels(runs: pd.DataFrame, height: float):
     axes = fig.subplots(1, ncols, squeeze=False, sharey=True)[0]
     if not has_quality(df):
         for ax in axes:
-            _no_data(ax, "no reference optimum for these runs")
+            no_data(ax, "no reference optimum for these runs")
     return df, exps, fig, axes
 
 
@@ -68,8 +68,8 @@ def fig_data_profiles(runs: pd.DataFrame, out_dir: str | Path, *,
     axes = fig.subplots(2, ncols, squeeze=False)
     if not has_quality(df):
         for ax in axes.ravel():
-            _no_data(ax, "no reference optimum for these runs")
-        return _save(fig, out_dir, name)
+            no_data(ax, "no reference optimum for these runs")
+        return save(fig, out_dir, name)
     df = add_targets(df, TAUS)
     colours = configuration_colours(df["configuration"].dropna())
     for j, exp in enumerate(exps):
@@ -103,7 +103,7 @@ def fig_data_profiles(runs: pd.DataFrame, out_dir: str | Path, *,
     fig.suptitle("Data profiles: gap to F* <= tau (dotted 10 %, solid 1 %, dashed 0.1 %)\n"
                  "every run counts: a curve tops out at the success-at-tau rate",
                  fontsize=10)
-    return _save(fig, out_dir, name)
+    return save(fig, out_dir, name)
 
 
 def fig_performance_profiles(runs: pd.DataFrame, out_dir: str | Path, *,
@@ -112,7 +112,7 @@ def fig_performance_profiles(runs: pd.DataFrame, out_dir: str | Path, *,
     """Dolan-Moré performance profiles of time-to-1 %, one panel per experiment."""
     df, exps, fig, axes = _row_of_panels(runs, 4.2)
     if not has_quality(df):
-        return _save(fig, out_dir, name)
+        return save(fig, out_dir, name)
     df = add_targets(df, (tau,))
     colours = configuration_colours(df["configuration"].dropna())
     alphas = np.logspace(0, 3, 300)
@@ -134,7 +134,7 @@ def fig_performance_profiles(runs: pd.DataFrame, out_dir: str | Path, *,
     fig.suptitle("Performance profiles (Dolan-Moré) of time to within 1 % of F*\n"
                  "height at alpha = 1: share of starts on which a configuration is fastest",
                  fontsize=10)
-    return _save(fig, out_dir, name)
+    return save(fig, out_dir, name)
 
 
 def fig_convergence(runs: pd.DataFrame, out_dir: str | Path, *,
@@ -144,7 +144,7 @@ def fig_convergence(runs: pd.DataFrame, out_dir: str | Path, *,
     feasible point, so the median appears once half of the runs are feasible)."""
     df, exps, fig, axes = _row_of_panels(runs, 4.4)
     if not has_quality(df):
-        return _save(fig, out_dir, name)
+        return save(fig, out_dir, name)
     colours = configuration_colours(df["configuration"].dropna())
     floor = 1e-7
     for ax, exp in zip(axes, exps):
@@ -178,7 +178,7 @@ def fig_convergence(runs: pd.DataFrame, out_dir: str | Path, *,
         ax.legend(fontsize=7, loc="upper right")
     axes[0].set_ylabel(f"best feasible gap (F - F*) / |F*| (floor {floor:g})")
     fig.suptitle("Convergence: median best feasible gap\nand interquartile band", fontsize=10)
-    return _save(fig, out_dir, name)
+    return save(fig, out_dir, name)
 
 
 def make_quality_figures(runs: pd.DataFrame, out_dir: str | Path) -> list[Path]:

@@ -24,6 +24,7 @@ __all__ = [
     "experiment_sort_key",
     "order_configurations",
     "paper_name",
+    "overview",
 ]
 
 #: Our configuration name -> the paper's column name.
@@ -74,7 +75,7 @@ def prepare_runs(runs: pd.DataFrame | None) -> pd.DataFrame:
     Parameters
     ----------
     runs : pandas.DataFrame or None
-        As returned by :meth:`runners.store.ResultStore.to_dataframe`, or a frame
+        As returned by :meth:`runners.engine.store.ResultStore.to_dataframe`, or a frame
         already prepared.
 
     Returns
@@ -163,3 +164,24 @@ def order_configurations(configurations: Iterable[Any]) -> list[str]:
 def paper_name(configuration: str) -> str | None:
     """The paper's name of one of our configurations (None if the paper has none)."""
     return PAPER_CONFIGURATIONS.get(configuration)
+
+
+def overview(df: pd.DataFrame) -> pd.DataFrame:
+    """One row per (experiment, configuration, ablation point): runs, success, median
+    t_calc and nFval of the successes, and quality where every run records it (the table
+    ``run`` prints after a study)."""
+    if df.empty:
+        return pd.DataFrame()
+    df = df.assign(ablation_label=df.get("ablation_label", pd.Series("", index=df.index)).fillna(""))
+    rows = []
+    for (e, c, a), d in df.groupby(["experiment", "configuration", "ablation_label"], sort=False):
+        ok = d[d.success.astype(bool)]
+        row = dict(experiment=e, configuration=c, ablation=a or "-", runs=len(d),
+                   success_pct=round(100 * len(ok) / len(d), 1),
+                   t_calc_median_ms=round(1e3 * ok.t_calc.median(), 1) if len(ok) else None,
+                   nfval_median=ok.nfval.median() if len(ok) else None)
+        if "quality.tau_1e-02" in d.columns and d["quality.tau_1e-02"].notna().all():
+            row["within_1pct"] = round(100 * d["quality.tau_1e-02"].astype(bool).mean(), 1)
+            row["gap_median_pct"] = round(100 * ok.gap.median(), 3) if len(ok) else None
+        rows.append(row)
+    return pd.DataFrame(rows)

@@ -13,7 +13,7 @@ import numpy as np
 
 from formulations.model import TrajectoryModel
 from formulations.problem import Problem
-from study.config import load_problem
+from study.problem_file import load_problem
 
 #: The formulation page, by hand (SI units, NED).
 FORMULATION = {

@@ -21,15 +21,15 @@ from formulations.model import TrajectoryModel
 from formulations.program import build_program
 from formulations.toy import ConstrainedRosenbrock
 from report.findings import effects, findings, interactions, screen_runs
-from runners.batch import with_quality
-from runners.de import DEOptions, differential_evolution
-from runners.drake_backends import Ipopt, _DrakeBackend
-from runners.identity import identity
-from runners.plan import expand, task_key
-from runners.solve import solve
-from runners.store import ResultStore
-from study.definition import ConfigError, load_study
-from study.optima import packaged_optima
+from runners.backends.differential_evolution import DEOptions, differential_evolution
+from runners.backends.drake_solvers import DrakeBackend, Ipopt
+from runners.backends.solve import solve
+from runners.engine.store import ResultStore
+from runners.studies.identity import identity
+from runners.studies.runs import with_quality
+from runners.studies.study import expand, task_key
+from study.optima_file import packaged_optima
+from study.study_file import ConfigError, load_study
 
 REFERENCE = Path(__file__).parents[1] / "results" / "reference"
 
@@ -218,7 +218,7 @@ def test_spral_auto_analyses_large_programs_once(monkeypatch, aggregation, expec
         seen["native"] = self.native_options(settings, "/dev/null")
         raise RuntimeError("captured")
 
-    monkeypatch.setattr(_DrakeBackend, "run", capture)
+    monkeypatch.setattr(DrakeBackend, "run", capture)
     pp = build_program(TrajectoryModel(exp3(aggregation=aggregation, objective="fuel")))
     be = Ipopt()
     with pytest.raises(RuntimeError, match="captured"):

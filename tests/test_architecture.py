@@ -50,3 +50,58 @@ def test_ruff_fails_on_a_lint_error(tmp_path):
     r = _run([sys.executable, "-m", "ruff", "check", "--config", str(REPO / "pyproject.toml"),
               str(tmp_path / "bad.py")], tmp_path)
     assert r.returncode != 0 and "F401" in r.stdout, r.stdout + r.stderr
+
+
+# ------------------------------------------------------------------ the house, second pass
+PACKAGES = ("formulations", "runners", "report", "study")
+
+
+def _modules(folders=PACKAGES) -> list[Path]:
+    return [p for d in folders for p in sorted((REPO / d).rglob("*.py"))]
+
+
+def private_imports(files: list[Path]) -> list[str]:
+    """``from pkg.module import _name`` of a project module: another module's private name."""
+    import ast
+    bad = []
+    for p in files:
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module \
+                    and node.module.split(".")[0] in PACKAGES:
+                bad += [f"{p.name}:{node.lineno} {node.module}.{a.name}" for a in node.names
+                        if a.name.startswith("_") and not a.name.startswith("__")]
+    return bad
+
+
+def test_no_module_imports_another_modules_private_name(tmp_path):
+    files = _modules((*PACKAGES, "tests", "benchmarks"))
+    assert private_imports(files) == []
+    bad = tmp_path / "bad.py"
+    bad.write_text("from report.figures import _hidden\n")
+    assert private_imports([bad]) == ["bad.py:1 report.figures._hidden"]
+
+
+def test_every_module_says_what_its_room_is_for():
+    import ast
+    missing = [str(p.relative_to(REPO)) for p in _modules()
+               if p.name != "__init__.py" and not ast.get_docstring(ast.parse(p.read_text()))]
+    assert missing == []
+
+
+def test_one_loop_puts_tasks_into_a_store():
+    """Only the engine (runners/engine/loop.py) calls ``store.put``: every study kind runs
+    on it (grep finds no second loop over tasks that puts into a store)."""
+    import ast
+    callers = set()
+    for p in _modules():
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) \
+                    and node.func.attr == "put" and isinstance(node.func.value, ast.Name) \
+                    and "store" in node.func.value.id:
+                callers.add(str(p.relative_to(REPO)))
+    assert callers == {"runners/engine/loop.py"}
+
+
+def test_the_cli_is_thin_and_the_readme_a_front_page():
+    assert len((REPO / "study" / "cli.py").read_text().splitlines()) < 350
+    assert len((REPO / "README.md").read_text().splitlines()) <= 250

@@ -1,4 +1,4 @@
-"""Tests of the study runner (:mod:`runners.batch`) on small, cheap study files.
+"""Tests of the study runner (:mod:`runners.studies.runs`) on small, cheap study files.
 
 Every study here lives in ``tmp_path`` and points at the packaged problem and preset
 files by absolute path; results always go to a store under ``tmp_path``. The solver
@@ -23,13 +23,13 @@ from conftest import IPOPT_1E3, TEST_PRESETS
 from formulations.model import TrajectoryModel
 from formulations.problem import ConfigError
 from formulations.quality import EXP4_GROUPS, exp4_group
-from runners.batch import make_executor, run_study, run_task
-from runners.executors import InlineExecutor, WorkerPool
-from runners.plan import expand, solver_seed, task_key
-from runners.store import ResultStore
-from study.config import DEFAULT_PROBLEM_FILE, load_problem
-from study.definition import load_study
-from study.presets import DEFAULT_PRESET_FILE
+from runners.engine.executors import InlineExecutor, WorkerPool
+from runners.engine.store import ResultStore
+from runners.studies.runs import make_executor, run_study, run_task
+from runners.studies.study import expand, solver_seed, task_key
+from study.preset_file import DEFAULT_PRESET_FILE
+from study.problem_file import DEFAULT_PROBLEM_FILE, load_problem
+from study.study_file import load_study
 
 PRESETS = TEST_PRESETS + f"""
 [presets.frozen-ip]          # one evaluation: the solver cannot move the start

@@ -18,8 +18,8 @@ import pytest
 from conftest import TEST_PRESETS
 
 from study.cli import main
-from study.config import DEFAULT_PROBLEM_FILE
-from study.presets import DEFAULT_PRESET_FILE
+from study.preset_file import DEFAULT_PRESET_FILE
+from study.problem_file import DEFAULT_PROBLEM_FILE
 
 REPO = Path(__file__).resolve().parent.parent
 CONSTRAINTS = ["z_min", "z_max", "T_min", "T_max", "V_min", "V_max", "M_min", "M_max",
@@ -322,8 +322,8 @@ def test_optima_adopt_replaces_a_worse_reference(study_file, tmp_path, capsys):
     import dataclasses
 
     from formulations.quality import load_optima
-    from runners.store import ResultStore
-    from study.optima import DEFAULT_OPTIMA_FILE
+    from runners.engine.store import ResultStore
+    from study.optima_file import DEFAULT_OPTIMA_FILE
     real = next(o for o in load_optima(DEFAULT_OPTIMA_FILE).entries.values()
                 if o.scenario == "exp1" and o.objective_name == "fuel")
     worse = dataclasses.replace(real, objective=real.objective * 1.01, found_by="a worse one")

@@ -1,4 +1,4 @@
-"""Tests of the problem file loader (study.config) and its validation (study.validation)."""
+"""Tests of the problem file loader (study.problem_file) and its validation (study.validation)."""
 from __future__ import annotations
 
 import copy
@@ -27,7 +27,7 @@ from formulations.problem import (
     Sphere,
 )
 from study import validation
-from study.config import DEFAULT_PROBLEM_FILE, load_problem
+from study.problem_file import DEFAULT_PROBLEM_FILE, load_problem
 
 DELETE = object()  # sentinel: remove the key instead of setting it
 

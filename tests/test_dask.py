@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 from test_reliability import ENV, alive, n_rows, popen, rows, wait_for, write
 
-from runners.batch import make_executor, run_study
-from runners.store import ResultStore
-from study.definition import load_study
+from runners.engine.store import ResultStore
+from runners.studies.runs import make_executor, run_study
+from study.study_file import load_study
 
 distributed = pytest.importorskip("distributed")
 

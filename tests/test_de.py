@@ -1,4 +1,4 @@
-"""Tests of runners.de (our DE/rand/1/exp), including an oracle comparison with scipy."""
+"""Tests of runners.backends.differential_evolution (our DE/rand/1/exp), with scipy's DE as oracle."""
 from __future__ import annotations
 
 import time
@@ -10,13 +10,13 @@ import pytest
 from scipy.optimize import differential_evolution as scipy_de
 
 from formulations.program import Budget
-from runners.de import (
+from runners.backends.differential_evolution import (
     DEOptions,
-    _best_worst,
-    _exp_crossover_mask,
-    _not_worse,
-    _partners,
+    best_worst,
     differential_evolution,
+    exp_crossover_mask,
+    not_worse,
+    partners,
 )
 
 
@@ -98,7 +98,7 @@ def test_partners_distinct_and_uniform():
     H, n = 6, 8000
     counts = np.zeros((H, H))
     for _ in range(n):
-        r = _partners(rng, H)
+        r = partners(rng, H)
         assert np.all(r != np.arange(H)[:, None])
         assert np.all(r[:, 0] != r[:, 1]) and np.all(r[:, 0] != r[:, 2]) and np.all(r[:, 1] != r[:, 2])
         for k in range(3):
@@ -112,7 +112,7 @@ def test_partners_distinct_and_uniform():
 def test_exponential_crossover_mask(CR):
     rng = np.random.default_rng(1)
     H, D = 20000, 5
-    mask = _exp_crossover_mask(rng, H, D, CR)
+    mask = exp_crossover_mask(rng, H, D, CR)
     L = mask.sum(axis=1)
     assert L.min() >= 1 and L.max() <= D
     # a single cyclic run: exactly one False->True transition (unless all True)
@@ -139,15 +139,15 @@ def test_feasibility_first_comparison():
     fn, fpn, fo, fpo = (np.array([c[0][0] for c in cases]), np.array([c[0][1] for c in cases]),
                         np.array([c[1][0] for c in cases]), np.array([c[1][1] for c in cases]))
     expected = np.array([c[2] for c in cases])
-    np.testing.assert_array_equal(_not_worse(fn, fpn, fo, fpo, "feasibility"), expected)
+    np.testing.assert_array_equal(not_worse(fn, fpn, fo, fpo, "feasibility"), expected)
     # penalty mode ignores F
-    np.testing.assert_array_equal(_not_worse(fn, fpn, fo, fpo, "penalty"), fpn <= fpo)
+    np.testing.assert_array_equal(not_worse(fn, fpn, fo, fpo, "penalty"), fpn <= fpo)
 
     F = np.array([-9.0, 3.0, 1.0, -20.0, 2.0])
     Fp = np.array([0.5, 0.0, 0.0, 2.0, 0.0])
-    assert _best_worst(F, Fp, "feasibility") == (2, 3)   # best feasible min F, worst max Fp
-    assert _best_worst(F, np.zeros(5), "feasibility") == (3, 1)
-    assert _best_worst(F, Fp, "penalty")[0] == 2          # Fp ties broken by F
+    assert best_worst(F, Fp, "feasibility") == (2, 3)   # best feasible min F, worst max Fp
+    assert best_worst(F, np.zeros(5), "feasibility") == (3, 1)
+    assert best_worst(F, Fp, "penalty")[0] == 2          # Fp ties broken by F
 
 
 def test_feasibility_mode_prefers_feasible_over_better_objective():
@@ -292,7 +292,7 @@ def test_out_of_bound_components_redrawn_inside():
     # and G = 5 really does push mutant components outside (sanity of the test)
     rng = np.random.default_rng(0)
     P = rng.random((20, 4))
-    r = _partners(rng, 20)
+    r = partners(rng, 20)
     V = P[r[:, 0]] + 5.0 * (P[r[:, 1]] - P[r[:, 2]])
     assert np.mean((V < 0) | (V > 1)) > 0.5
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 import pytest
 
 from formulations.problem import ConfigError
-from runners.plan import solver_seed
-from study.config import DEFAULT_PROBLEM_FILE
-from study.definition import load_study
-from study.presets import DEFAULT_PRESET_FILE
+from runners.studies.study import solver_seed
+from study.preset_file import DEFAULT_PRESET_FILE
+from study.problem_file import DEFAULT_PROBLEM_FILE
+from study.study_file import load_study
 
 
 @pytest.mark.parametrize("name", ["paper", "paper-fuel", "backends", "backends-fuel", "ablation"])

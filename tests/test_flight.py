@@ -1,4 +1,4 @@
-"""The closed loop (runners.flight, formulations.plant): simulation against the plan.
+"""The closed loop (runners.flight.closed_loop, formulations.plant): simulation against the plan.
 
 Oracles: the plan's curve from scipy's BPoly (not the model's Bezier code) for the
 flown path; Drake's Simulator integrates the plant. Missions from the packaged mission
@@ -16,9 +16,9 @@ from scipy.interpolate import BPoly
 from test_replan import v_boundary
 
 from formulations.plant import Gusts, Mismatch, gust_series
-from runners.flight import FlightSettings, Mission, fly, preset_planner
-from runners.missions import MissionSpec, make_missions
-from study.presets import load_presets
+from runners.flight.closed_loop import FlightSettings, Mission, fly, preset_planner
+from runners.flight.missions import MissionSpec, make_missions
+from study.preset_file import load_presets
 
 PRESETS = load_presets()
 #: A feasible Exp 3 design (tests/test_inverse_dynamics.py, SMOOTH).
@@ -31,7 +31,7 @@ def problem():
 
 def fixed(x):
     """A planner that always returns the design ``x`` (as a solve would, judged)."""
-    from runners.solve import solve
+    from runners.backends.solve import solve
 
     def plan(prob, x0, seed):
         return solve(prob, "scipy-slsqp", x0=x, settings={"maxiter": 1}, trace=False)

@@ -21,8 +21,8 @@ from test_cli import assert_user_error
 from test_missions import small_study
 from test_reliability import ENV, cli, n_rows, popen, rows, wait_for, write
 
-from runners.executors import DEFAULT_RUN_LIMIT, MAX_RUN_LIMIT, hard_limit
-from runners.store import ResultStore, StoreError
+from runners.engine.executors import DEFAULT_RUN_LIMIT, MAX_RUN_LIMIT, hard_limit
+from runners.engine.store import ResultStore, StoreError
 
 REPO = Path(__file__).resolve().parent.parent
 DESIGN = "1,2,-1,0.5,2,-3,14"
@@ -74,7 +74,7 @@ def test_every_hard_limit_is_finite():
 
 
 def test_an_in_process_command_has_a_hard_limit_of_its_own(tmp_path):
-    code = ("import time\nfrom runners.executors import in_process_limit\n"
+    code = ("import time\nfrom runners.engine.executors import in_process_limit\n"
             "with in_process_limit(0.5, 'idto-study plan: error: over the limit'):\n"
             "    time.sleep(60)\n")
     t0 = time.monotonic()
@@ -121,10 +121,10 @@ def test_an_unreachable_dask_scheduler_is_one_line_and_quick(tmp_path):
 
 def test_a_dask_cluster_that_fails_to_start_is_one_error(monkeypatch):
     pytest.importorskip("distributed")
-    import runners.dask_executor as de
-    from runners.batch import make_executor
-    from runners.executors import ExecutorError
-    from study.config import load_problem
+    import runners.engine.dask_cluster as de
+    from runners.engine.executors import ExecutorError
+    from runners.studies.runs import make_executor
+    from study.problem_file import load_problem
 
     def broken(*a, **k):
         raise RuntimeError("Nanny failed to start.\nmore lines")

@@ -18,11 +18,11 @@ import pandas as pd
 import pytest
 
 from formulations.problem import ConfigError
-from report.missions import build_mission_report
-from runners.missions import InputsChanged, flight_hash, run_missions, tasks
-from runners.store import ResultStore
+from report.mission_report import build_mission_report
+from runners.engine.store import ResultStore
+from runners.flight.missions import InputsChanged, flight_hash, run_missions, tasks
 from study.cli import main
-from study.missions import load_mission_study
+from study.mission_file import load_mission_study
 
 MISSION_TOML = Path(__file__).parents[1] / "study" / "mission.toml"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -86,7 +86,7 @@ def test_a_crashing_flight_is_a_failed_record_not_a_crashed_batch(tmp_path, monk
 
     def broken(*args, **kwargs):
         raise RuntimeError("simulated fault")
-    monkeypatch.setattr("runners.missions.fly", broken)
+    monkeypatch.setattr("runners.flight.missions.fly", broken)
     with ResultStore(tmp_path / "runs.sqlite") as store:
         s = run_missions(st, store, configurations=["fast-ip"], missions=2, executor="inline",
                          progress=False)

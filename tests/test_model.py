@@ -15,7 +15,7 @@ import pytest
 from conftest import DESIGN_NAMES, FORMULATION, SPHERES, model, problem, random_designs
 
 from formulations.model import DesignError, TrajectoryModel
-from study.optima import packaged_optima
+from study.optima_file import packaged_optima
 
 EPS = np.finfo(float).eps
 OBJECTIVES = ("paper", "fuel")

@@ -20,19 +20,19 @@ import numpy as np
 import pytest
 
 from formulations.problem import ConfigError
-from runners import backend as backend_mod
-from runners.backend import Backend, Param, register
-from runners.solve import solve
-from study.config import load_problem
-from study.definition import load_study
+from runners.backends import base as backend_mod
+from runners.backends.base import Backend, Param, register
+from runners.backends.solve import solve
+from study.problem_file import load_problem
+from study.study_file import load_study
 
 #: A random-search backend: the smallest honest optimiser (seeded, counted, judged).
 TOY_SOURCE = textwrap.dedent('''
     """A toy random-search backend, packaged outside idto-study."""
     import numpy as np
 
-    from runners.backend import Backend, Outcome, Param
-    from runners.result import Status
+    from runners.backends.base import Backend, Outcome, Param
+    from runners.backends.result import Status
 
 
     class RandomSearch(Backend):
@@ -130,7 +130,7 @@ def test_a_study_files_plugins_list_imports_the_module(tmp_path):
     mods = tmp_path / "mods"
     mods.mkdir()
     (mods / "toy_listed.py").write_text(TOY_SOURCE.replace("toy-random-search", "toy-listed")
-                                        + "\nfrom runners.backend import register\n"
+                                        + "\nfrom runners.backends.base import register\n"
                                           "register(RandomSearch)\n")
     work = tmp_path / "work"
     work.mkdir()

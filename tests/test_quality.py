@@ -25,8 +25,8 @@ from report.quality import (
     quality_ranking,
     to_target,
 )
-from runners.drake_backends import relative_optimality
-from runners.solve import solve
+from runners.backends.drake_solvers import relative_optimality
+from runners.backends.solve import solve
 
 IPOPT_PAPER = dict(tol=1e-3, dual_inf_tol=1e-3, constr_viol_tol=1e-3, compl_inf_tol=1e-3,
                    max_iter=300)

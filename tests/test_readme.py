@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from study.cli import _join_vector_options, build_parser
+from study.cli import build_parser, join_vector_options
 
 REPO = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
@@ -67,7 +67,7 @@ def test_every_long_readme_command_parses():
             continue
         words = shlex.split(command)
         if words[0] == "idto-study":
-            parser.parse_args(_join_vector_options(words[1:]))  # SystemExit on a bad flag
+            parser.parse_args(join_vector_options(words[1:]))  # SystemExit on a bad flag
         else:
             assert (REPO / words[1]).is_file(), command
             r = subprocess.run([sys.executable, str(REPO / words[1]), "--help"],

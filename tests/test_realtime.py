@@ -7,8 +7,8 @@ import pytest
 from conftest_solvers import exp3, exp3_model
 
 from formulations.program import build_program
-from runners.realtime import coarse_model
-from runners.solve import solve
+from runners.backends.realtime import coarse_model
+from runners.backends.solve import solve
 
 #: A feasible Exp 3 design (fuel objective) away from the optimum: t_f 2 s too long.
 FEASIBLE_START = np.array([-6.760507042734963, 3.066415522551358, 3.1621740686359514,

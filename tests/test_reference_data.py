@@ -19,11 +19,11 @@ from formulations.model import TrajectoryModel
 from formulations.problem import problem_key
 from formulations.quality import IMPROVEMENT_TOL, load_optima
 from report.tables import table2
-from runners.optima import certify
-from runners.store import ResultStore
-from study.config import load_problem
-from study.definition import load_study
-from study.optima import DEFAULT_OPTIMA_FILE
+from runners.engine.store import ResultStore
+from runners.studies.optimum_search import certify
+from study.optima_file import DEFAULT_OPTIMA_FILE
+from study.problem_file import load_problem
+from study.study_file import load_study
 
 ROOT = Path(__file__).resolve().parent.parent
 REFERENCE_STUDIES = ("paper", "paper-fuel", "backends", "backends-fuel")

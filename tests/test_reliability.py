@@ -22,14 +22,14 @@ import pytest
 from conftest import TEST_PRESETS
 from test_cli import assert_user_error
 
-from runners.batch import InputsChanged, run_study
-from runners.executors import SCRATCH_PREFIX, sweep_scratch
-from runners.identity import differences
-from runners.store import ResultStore, StoreError
-from study.cli import _workers
-from study.config import DEFAULT_PROBLEM_FILE
-from study.definition import load_study
-from study.presets import DEFAULT_PRESET_FILE
+from runners.engine.executors import SCRATCH_PREFIX, sweep_scratch
+from runners.engine.store import ResultStore, StoreError
+from runners.studies.identity import differences
+from runners.studies.runs import InputsChanged, run_study
+from study.api import worker_count
+from study.preset_file import DEFAULT_PRESET_FILE
+from study.problem_file import DEFAULT_PROBLEM_FILE
+from study.study_file import load_study
 
 REPO = Path(__file__).resolve().parent.parent
 FAULTKIT = Path(__file__).resolve().parent / "faultkit"
@@ -315,9 +315,10 @@ def test_empty_experiment_list_and_workers(tmp_path, monkeypatch, capsys):
     assert_user_error(cli(tmp_path, "run", str(path), "--scheduler", "tcp://h:1"),
                       "--executor dask")
     monkeypatch.setattr(os, "cpu_count", lambda: 2)
-    assert _workers(2) == 2 and capsys.readouterr().err == ""
-    assert _workers(3) == 3 and "above the 2 cores" in capsys.readouterr().err
-    assert _workers(50) == 4 and "capped at 4" in capsys.readouterr().err
+    warned: list[str] = []
+    assert worker_count(2, warned.append) == 2 and warned == []
+    assert worker_count(3, warned.append) == 3 and "above the 2 cores" in warned.pop()
+    assert worker_count(50, warned.append) == 4 and "capped at 4" in warned.pop()
 
 
 def test_workers_are_capped_at_the_number_of_runs(tmp_path):
@@ -540,7 +541,7 @@ def test_report_draws_the_spheres_of_the_studys_own_problem_file(tmp_path, monke
     assert run_study(load_study(path), ResultStore(results / "own" / "runs.sqlite"),
                      progress=False, executor="inline").done == 1
     drawn: list[tuple] = []
-    monkeypatch.setattr(figures, "_sphere_wire",
+    monkeypatch.setattr(figures, "sphere_wire",
                         lambda ax, centre, radius: drawn.append((tuple(centre), radius)))
     assert main(["report", str(path), "--results", str(results),
                  "--out", str(tmp_path / "rep")]) == 0
@@ -550,10 +551,10 @@ def test_report_draws_the_spheres_of_the_studys_own_problem_file(tmp_path, monke
 def test_an_unconverged_infeasible_design_is_infeasible_not_feasible_not_optimal():
     """Found with the fault kit: a backend's "did not converge" hint on a design that
     fails the judge was stored as feasible_not_optimal."""
-    from runners.backend import load_plugins
-    from runners.preset import Preset
-    from runners.solve import solve_preset
-    from study.config import load_problem
+    from runners.backends.base import load_plugins
+    from runners.backends.preset import Preset
+    from runners.backends.solve import solve_preset
+    from study.problem_file import load_problem
 
     load_plugins(["fault_backends"])
     prob = load_problem().problem("exp1")

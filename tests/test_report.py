@@ -22,10 +22,10 @@ from report.tables import (
     table3,
 )
 from report.writers import to_latex, to_markdown
-from runners.keys import run_key
-from runners.solve import solve
-from runners.store import ResultStore
-from study.config import load_problem
+from runners.backends.solve import solve
+from runners.engine.keys import run_key
+from runners.engine.store import ResultStore
+from study.problem_file import load_problem
 
 PAPER_COLUMNS = [m for m, _ in TABLE2_METRICS if m not in QUALITY_METRICS]
 

@@ -1,7 +1,7 @@
 """Reports of partial stores, and reports built whole or not at all.
 
 The stores are slices of the committed reference stores (``results/reference``), copied
-flight by flight (run by run) through the :class:`runners.store.ResultStore` API: nothing
+flight by flight (run by run) through the :class:`runners.engine.store.ResultStore` API: nothing
 is flown or solved here.
 """
 from __future__ import annotations
@@ -14,9 +14,9 @@ import pytest
 from report.atomic import NotAReportFolder, NothingToReport, building, relocate
 from report.build import build_report
 from report.compare import build_comparison
-from report.missions import HIDDEN, build_mission_report
-from runners.store import ResultStore
-from study.missions import load_mission_study
+from report.mission_report import HIDDEN, build_mission_report
+from runners.engine.store import ResultStore
+from study.mission_file import load_mission_study
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION_STORE = ROOT / "results" / "reference" / "mission" / "runs.sqlite"
@@ -194,7 +194,7 @@ def test_a_failing_mission_report_leaves_the_previous_one(tmp_path, problem, mon
 
     def broken(*args, **kwargs):
         raise RuntimeError("figure failed")
-    monkeypatch.setattr("report.missions.fig_hidden_histories", broken)
+    monkeypatch.setattr("report.mission_report.fig_hidden_histories", broken)
     with pytest.raises(RuntimeError, match="figure failed"):
         build_mission_report(tmp_path / "runs.sqlite", out, study_name="mission",
                              problem=problem)

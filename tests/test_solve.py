@@ -1,4 +1,4 @@
-"""Tests of runners.solve.solve over every backend: accuracy on a known optimum, fault
+"""Tests of runners.backends.solve.solve over every backend: accuracy on a known optimum, fault
 handling (exceptions, NaN, time and evaluation budgets, bad designs), caller errors,
 the hybrid's two stages, determinism and the presets.
 
@@ -18,13 +18,13 @@ from conftest_solvers import (
     feasible_exp3_fuel_design,
 )
 
-import runners.evolution as evolution
+import runners.backends.de_hybrid as evolution
 from formulations.toy import ConstrainedRosenbrock
-from runners import backend as backend_mod
-from runners.backend import Backend, Outcome, backend_names, get_backend, register
-from runners.result import STATUSES, SolveResult
-from runners.solve import solve
-from study.presets import load_presets
+from runners.backends import base as backend_mod
+from runners.backends.base import Backend, Outcome, backend_names, get_backend, register
+from runners.backends.result import STATUSES, SolveResult
+from runners.backends.solve import solve
+from study.preset_file import load_presets
 
 ALL_BACKENDS = ("de", "hybrid", "ipopt", "nlopt-auglag", "nlopt-ccsaq", "nlopt-cobyla",
                 "nlopt-isres", "nlopt-mma", "nlopt-slsqp", "realtime", "scipy-slsqp",
@@ -360,7 +360,7 @@ def test_the_verdict_says_what_ended_the_solve(success, status, verdict):
 
 
 def test_every_status_has_one_message():
-    from runners.result import STATUS_MESSAGES, STATUSES, Status
+    from runners.backends.result import STATUS_MESSAGES, STATUSES, Status
     assert set(STATUS_MESSAGES) == set(Status) and len(STATUSES) == len(set(STATUSES))
     assert Status.for_budget("time") == "time_limit"
     assert Status.for_budget("evaluations") == "evaluation_limit"

@@ -1,4 +1,4 @@
-"""Tests for :mod:`runners.store` (SQLite results store)."""
+"""Tests for :mod:`runners.engine.store` (SQLite results store)."""
 
 from __future__ import annotations
 
@@ -17,9 +17,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from runners.codec import from_jsonable, to_jsonable
-from runners.keys import ablation_hash, run_key
-from runners.store import ResultStore
+from runners.engine.codec import from_jsonable, to_jsonable
+from runners.engine.keys import ablation_hash, run_key
+from runners.engine.store import ResultStore
 
 SPAWN = mp.get_context("spawn")
 

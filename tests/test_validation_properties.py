@@ -19,16 +19,16 @@ from hypothesis import strategies as st
 from test_missions import small_study
 
 from formulations.problem import MAX_NODES, ConfigError
-from runners.backend import MAX_INT, backend_names, get_backend
-from runners.executors import MAX_RUN_LIMIT, hard_limit
-from runners.flight import FLIGHT_FIELDS, MAX_SAMPLES
-from runners.missions import DISTURBANCE_FIELDS, MISSION_FIELDS
-from runners.preset import MAX_EVALUATIONS, MAX_TIME, PRESET_FIELDS
+from runners.backends.base import MAX_INT, backend_names, get_backend
+from runners.backends.preset import MAX_EVALUATIONS, MAX_TIME, PRESET_FIELDS
+from runners.engine.executors import MAX_RUN_LIMIT, hard_limit
+from runners.flight.closed_loop import FLIGHT_FIELDS, MAX_SAMPLES
+from runners.flight.missions import DISTURBANCE_FIELDS, MISSION_FIELDS
 from study.cli import main
-from study.config import DEFAULT_PROBLEM_FILE
-from study.definition import load_study
-from study.missions import load_mission_study
-from study.presets import DEFAULT_PRESET_FILE, load_presets
+from study.mission_file import load_mission_study
+from study.preset_file import DEFAULT_PRESET_FILE, load_presets
+from study.problem_file import DEFAULT_PROBLEM_FILE
+from study.study_file import load_study
 
 SETTINGS = settings(max_examples=30, deadline=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture,

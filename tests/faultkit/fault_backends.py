@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 
-from runners.backend import Backend, Outcome, Param, register
-from runners.result import Status
+from runners.backends.base import Backend, Outcome, Param, register
+from runners.backends.result import Status
 
 
 @register

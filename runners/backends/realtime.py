@@ -1,0 +1,116 @@
+"""A real-time planner (``realtime``): a coarse global stage, then one SLSQP polish.
+
+The landscape has several local optima (on Exp 3 with the fuel objective SQP often stops
+at about 18.24 g where the best known is 16.31 g; on Exp 1 a basin 30 % above the optimum
+holds every configuration of the paper study on 10-24 % of the starts), so one local
+solve from a random start cannot be relied on; the paper's DE finds the basin but runs
+70 designs a generation on the full model. This planner keeps the DE's job and makes it
+cheap:
+
+1. **Replanning.** A feasible start ``x0`` (a previous plan) is polished directly.
+2. **Global stage.** Otherwise our DE (feasibility-first, ``population`` members,
+   ``generations`` generations, seeded by the solve's seed) runs on a coarse copy of the
+   model (``coarse_nodes`` nodes instead of N: the kernel's cost is linear in N, and the
+   basin, not the last digit, is what this stage decides). Every coarse evaluation is
+   counted in nFval like a full one.
+3. **Polish.** SLSQP (scipy) from the DE's best on the full model, through the program's
+   counting evaluator (values and exact gradients, cached, so a value and a gradient at
+   one x are one evaluation), the objective scaled by its start value. The evaluator is
+   called directly rather than through Drake's AutoDiff bindings, whose wrapping costs
+   about 0.3 ms per gradient call, twice the model's own 0.14 ms.
+
+The returned design is judged by :func:`runners.backends.solve.solve` like every other backend's;
+nothing is kept between calls and the reference optima are never read.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from scipy.optimize import Bounds, minimize
+
+from formulations.model import TrajectoryModel
+from formulations.problem import MAX_NODES
+from formulations.program import Budget, PlanningProgram
+from runners.backends.base import Backend, Outcome, Param, register
+from runners.backends.de_hybrid import DE_PARAMS
+from runners.backends.differential_evolution import DEOptions, differential_evolution
+from runners.backends.result import StageRecord, Status
+
+
+def coarse_model(pp: PlanningProgram, nodes: int) -> TrajectoryModel | None:
+    """The program's model on ``nodes`` nodes (None when not coarser, or not an IDTO model)."""
+    problem = getattr(pp.model, "problem", None)
+    if problem is None or nodes >= problem.model.n_nodes:
+        return None
+    return TrajectoryModel(problem.with_model(n_nodes=nodes))
+
+
+def polish(pp: PlanningProgram, x: np.ndarray, ftol: float, maxiter: int) -> Any:
+    """SLSQP on the full model through the program's evaluator, from ``x``."""
+    ev = pp.evaluator
+    # with its gradient: SLSQP's first request (value and gradient at x) is then a cache hit
+    scale = abs(float(ev.at(x, grad=True).objective[0])) or 1.0
+
+    def fun(z):
+        e = ev.at(z, grad=True)
+        return float(e.objective[0]) / scale, e.d_objective[0] / scale
+
+    return minimize(fun, x, jac=True, method="SLSQP", bounds=Bounds(pp.lower, pp.upper),
+                    constraints=[{"type": "ineq", "fun": lambda z: -ev.at(z).constraints[0],
+                                  "jac": lambda z: -ev.at(z, grad=True).d_constraints[0]}],
+                    options={"ftol": ftol, "maxiter": maxiter})
+
+
+@register
+class RealTime(Backend):
+    """Coarse DE for the basin (skipped from a feasible start), then an SLSQP polish."""
+
+    name = "realtime"
+    solver_library = "scipy"
+    description = "real-time planner: coarse-grid DE for the basin, then SLSQP on the full model"
+    stochastic = True
+    parameters = {
+        "coarse_nodes": Param(8, "nodes of the global stage's model", int, low=8, high=MAX_NODES),
+        **DE_PARAMS,
+        "generations": Param(40, "DE generation limit", int, low=1),
+        "ftol": Param(1e-6, "SLSQP ftol on the scaled objective"),
+        "maxiter": Param(60, "SLSQP iteration limit", int, low=1),
+    }
+
+    def run(self, pp: PlanningProgram, x0: np.ndarray, settings: dict[str, Any], *,
+            seed: int | None, budget: Budget) -> Outcome:
+        ev = pp.evaluator
+        stages: list[StageRecord] = []
+        start = np.asarray(x0, float)
+        if not bool(pp.model.feasible(start, ev.at(start).c_max)[0]):
+            coarse = coarse_model(pp, settings["coarse_nodes"])
+            n0 = ev.counters.values
+
+            def evaluate(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                e = ev.screen(coarse, X) if coarse is not None else ev.batch(X)
+                return e.objective, pp.model.penalty(e.c_max)
+
+            de = differential_evolution(
+                evaluate, pp.lower, pp.upper, start, seed=seed, budget=budget,
+                options=DEOptions(weight=settings["weight"], crossover=settings["crossover"],
+                                  population=settings["population"], mode="feasibility",
+                                  max_generations=settings["generations"]))
+            stages.append(StageRecord("coarse-de", de.elapsed, ev.counters.values - n0,
+                                      generations=de.generations,
+                                      reached_feasible=de.feasible,
+                                      native_status=de.stop_reason))
+            start = de.x
+        n1, t1 = ev.counters.values, time.perf_counter()
+        res = polish(pp, start, settings["ftol"], settings["maxiter"])
+        stages.append(StageRecord("slsqp", time.perf_counter() - t1, ev.counters.values - n1,
+                                  iterations=int(res.nit),
+                                  native_status=f"{res.status}: {res.message}"))
+        best = ev.best.x if ev.best.x is not None else np.asarray(x0, float)
+        if res.status == 0:
+            hint = Status.SOLVED
+        else:
+            hint = Status.FEASIBLE_NOT_OPTIMAL if ev.best.feasible else Status.INFEASIBLE
+        return Outcome(np.asarray(best, float), f"SLSQP {res.status}: {res.message}", hint,
+                       int(res.nit), stages=stages)

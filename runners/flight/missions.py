@@ -1,0 +1,289 @@
+"""Mission studies: configurations x missions, each mission flown in closed loop, stored.
+
+:class:`MissionStudy` is what :mod:`study.mission_file` makes of a mission study file.
+:func:`make_missions` draws its missions from a seed: first the Exp 3 mission with its
+third sphere hidden until the aircraft is within sensing range (Exp 4 as the paper
+intended it), then ``random`` missions whose obstacles, gusts and initial guesses come
+from a seeded distribution (:class:`MissionSpec`); the same seed gives the same missions.
+:func:`run_missions` flies each (configuration, mission) once with the study's executor
+and writes each flight to a :class:`~runners.engine.store.ResultStore` as it ends, with the hash
+of its inputs: a re-run skips the stored flights, and refuses (or, ``rerun_changed``,
+re-flies) a flight whose inputs have changed.
+"""
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from formulations.fields import Field, boolean, integer, number, text, vector
+from formulations.plant import Gusts, Mismatch
+from formulations.problem import Problem, Sphere
+from runners.backends.preset import Preset
+from runners.engine.executors import DEFAULT_GRACE
+from runners.engine.loop import (
+    Executor,
+    InputsChanged,
+    RunSummary,
+    StudyStatus,
+    TaskKind,
+    run_tasks,
+    session,
+)
+from runners.engine.store import ResultStore
+from runners.flight.closed_loop import FlightSettings, Mission, fly, mission_document
+from runners.studies.identity import config_document, digest
+from runners.studies.runs import environment
+
+Task = dict[str, Any]
+HIDDEN_MISSION = "exp3-hidden"
+
+
+@dataclass(frozen=True)
+class MissionSpec:
+    """How the missions are drawn (a mission study's ``[missions]`` and ``[disturbance]``).
+
+    Known spheres: the scenario's first two, each centre moved by up to ``offset`` m per
+    axis and its radius drawn in ``radius``; the hidden sphere: on the straight line from
+    start to goal at a fraction drawn in ``along``, moved off it by up to
+    ``hidden_offset`` m per axis, radius in ``radius``. Wind: a horizontal steady wind of
+    speed up to ``steady_max`` m/s in a random direction plus gusts of intensity
+    ``gust_sigma`` (length scale ``gust_length`` m); the model mismatch scales the flown
+    mass and drag. The initial guess of the pre-flight plan is drawn uniformly in the
+    design bounds (the same for every configuration).
+    """
+
+    scenario: str = "exp3"
+    hidden_mission: bool = True
+    random: int = 100
+    seed: int = 2026
+    offset: float = 15.0
+    hidden_offset: float = 10.0
+    along: tuple[float, float] = (0.35, 0.75)
+    radius: tuple[float, float] = (8.0, 12.0)
+    gust_sigma: float = 0.5
+    gust_length: float = 200.0
+    steady_max: float = 1.0
+    mass_factor: float = 1.0
+    drag_factor: float = 1.0
+
+
+def _range(parse: Any, low: float, high: float, fix: str) -> Field:
+    return Field(parse, lambda v: low <= v <= high, f"must be in [{low:g}, {high:g}]", fix)
+
+
+def _pair(high: float, rule: str, fix: str, *, low: float = 0.0, upper_open: bool = False) -> Field:
+    def ok(v: tuple[float, float]) -> bool:
+        return low < v[0] <= v[1] and (v[1] < high if upper_open else v[1] <= high)
+    return Field(vector(2), ok, rule, fix)
+
+
+#: The rules of a mission study's ``[missions]`` table (lengths in m).
+MISSION_FIELDS: dict[str, Field] = {
+    "scenario": Field(text),
+    "hidden_mission": Field(boolean),
+    "random": _range(integer, 0, 10_000, "use 100"),
+    "seed": Field(integer, lambda v: 0 <= v < 2**63, "must be in 0..2**63-1",
+                  "use a seed such as 2026"),
+    "offset": _range(number, 0.0, 1000.0, "move the known spheres by tens of metres, e.g. 15.0"),
+    "hidden_offset": _range(number, 0.0, 1000.0, "e.g. 10.0"),
+    "along": _pair(1.0, "must be [low, high] inside (0, 1)", "give fractions of the way from "
+                   "start to goal, e.g. [0.35, 0.75]", upper_open=True),
+    "radius": _pair(1000.0, "must be [low, high] with 0 < low <= high <= 1000",
+                    "give radii in metres, e.g. [8.0, 12.0]"),
+}
+#: The rules of its ``[disturbance]`` table (wind in m/s, lengths in m): a wind or gust
+#: beyond a strong gale is refused, as is a mismatch beyond a factor of two.
+DISTURBANCE_FIELDS: dict[str, Field] = {
+    "gust_sigma": _range(number, 0.0, 10.0, "give a gust intensity in m/s, e.g. 0.5"),
+    "gust_length": _range(number, 1.0, 100_000.0, "give a length scale in metres, e.g. 200.0"),
+    "steady_max": _range(number, 0.0, 30.0, "give a steady wind speed in m/s, e.g. 1.0"),
+    "mass_factor": _range(number, 0.5, 2.0, "use 1.0 for none"),
+    "drag_factor": _range(number, 0.5, 2.0, "use 1.0 for none"),
+}
+#: The rule of a mission study's ``flight_limit`` [s]: finite, at most one day.
+FLIGHT_LIMIT = Field(number, lambda v: 0 < v <= 86400.0, "must be a number of seconds in (0, 86400]",
+                     "give a finite limit, e.g. 1800.0")
+
+
+@dataclass(frozen=True)
+class MissionStudy:
+    name: str
+    path: Path
+    problem: Problem
+    presets: dict[str, Preset]
+    configurations: tuple[str, ...]
+    flight: FlightSettings
+    spec: MissionSpec
+    description: str = ""
+    #: The wall-clock limit of one flight in a worker [s] (a hung planner ends it).
+    flight_limit: float = 1800.0
+    file_hash: str = field(default="", compare=False)
+    #: Modules imported in the parent and every worker (backends, objectives, controllers).
+    plugins: tuple[str, ...] = ()
+
+
+def make_missions(problem: Problem, spec: MissionSpec) -> list[Mission]:
+    """The study's missions, in order (index = position), from ``spec.seed``."""
+    scen = problem.scenario
+    rng = np.random.default_rng(spec.seed)
+    lower, upper = np.asarray(problem.bounds.lower), np.asarray(problem.bounds.upper)
+    mismatch = Mismatch(spec.mass_factor, spec.drag_factor)
+    out = []
+
+    def wind(r: np.random.Generator) -> Gusts:
+        speed, heading = r.uniform(0.0, spec.steady_max), r.uniform(0.0, 2 * np.pi)
+        return Gusts((speed * np.cos(heading), speed * np.sin(heading), 0.0), spec.gust_sigma,
+                     spec.gust_length)
+
+    if spec.hidden_mission:
+        r = np.random.default_rng([spec.seed, 0])
+        out.append(Mission(HIDDEN_MISSION, replace(scen, spheres=tuple(scen.spheres[:2])),
+                           hidden=tuple(scen.spheres[2:]), gusts=wind(r),
+                           gust_seed=int(r.integers(2**31)), mismatch=mismatch,
+                           x0=tuple(map(float, r.uniform(lower, upper))), seed=0, record=True))
+    start, end = np.asarray(scen.start, float), np.asarray(scen.end, float)
+    for i in range(spec.random):
+        known = tuple(Sphere(tuple(map(float, np.asarray(s.centre) + rng.uniform(
+            -spec.offset, spec.offset, 3))), float(rng.uniform(*spec.radius)))
+            for s in scen.spheres[:2])
+        u = rng.uniform(*spec.along)
+        centre = start + u * (end - start) + rng.uniform(-spec.hidden_offset, spec.hidden_offset, 3)
+        hidden = (Sphere(tuple(map(float, centre)), float(rng.uniform(*spec.radius))),)
+        out.append(Mission(f"random-{i + 1:03d}", replace(scen, name=f"{scen.name}-random",
+                                                           spheres=known),
+                           hidden=hidden, gusts=wind(rng), gust_seed=int(rng.integers(2**31)),
+                           mismatch=mismatch, x0=tuple(map(float, rng.uniform(lower, upper))),
+                           seed=i + 1, record=False))
+    return out
+
+
+def mission_key(configuration: str, mission: Mission) -> str:
+    return f"{configuration}/{mission.name}"
+
+
+def tasks(study: MissionStudy, configurations: list[str] | None = None,
+          missions: int | None = None) -> list[Task]:
+    """One task per (configuration, mission), missions first to last."""
+    ms = make_missions(study.problem, study.spec)[:missions]
+    out = []
+    for c in configurations or study.configurations:
+        if c not in study.configurations:
+            raise ValueError(f"{study.path}: unknown configuration {c!r}; the study has "
+                             f"{list(study.configurations)}")
+        for i, m in enumerate(ms):
+            out.append(dict(key=mission_key(c, m), configuration=c, index=i, mission=m,
+                            problem=study.problem, preset=study.presets[c],
+                            flight=study.flight, study=study.name, limit=study.flight_limit))
+    return out
+
+
+def inputs(task: Task) -> dict[str, Any]:
+    """Everything that fixes a flight: the problem and preset (as for a run), the mission,
+    the flight settings and the flight code's version."""
+    doc = config_document(dict(preset=task["preset"], problem=task["problem"],
+                               configuration=task["configuration"], lhs_seed=None))
+    doc.update(mission_document(task["mission"], task["flight"]))
+    return doc
+
+
+def flight_hash(task: Task) -> str:
+    """The hash of a flight's inputs (its identity in the store)."""
+    return digest(inputs(task))
+
+
+def fly_task(task: Task, progress: Callable | None = None) -> dict[str, Any]:
+    """Fly one task in this process; always returns a record (a fault is a failed flight)."""
+    t0 = time.perf_counter()
+    try:
+        rec = fly(task["problem"], task["mission"], task["preset"], task["flight"])
+        rec["status"] = "flown"
+    except Exception as exc:  # a planner or simulator fault: a failed mission, not a crash
+        rec = failed_record(task, "crashed", f"{type(exc).__name__}: {exc}")
+    rec.update(pid=os.getpid(), task_time=time.perf_counter() - t0)
+    return dict(key=task["key"], task=task, record=rec)
+
+
+def failed_record(task: Task, status: str, message: str) -> dict[str, Any]:
+    return dict(mission=task["mission"].name, success=False, status=status, message=message,
+                reached_goal=False, entered_sphere=False, limits_held=False, n_replans=0,
+                on_time=0, late=0, failed=0, replans=[])
+
+
+def _timed_out(task: Task, best: Any, elapsed: float) -> dict[str, Any]:
+    rec = failed_record(task, "killed", f"flight killed after {elapsed:.0f} s (the study's "
+                        "flight_limit plus grace)")
+    return dict(key=task["key"], task=task, record=dict(rec, task_time=elapsed))
+
+
+def _lost(task: Task, reason: str) -> dict[str, Any]:
+    return dict(key=task["key"], task=task, record=failed_record(task, "crashed", reason))
+
+
+def _flight_meta(t: Task) -> dict[str, Any]:
+    return dict(study=t["study"], experiment=t["mission"].name.split("-")[0],
+                configuration=t["configuration"], start_index=t["index"],
+                mission=t["mission"].name)
+
+
+def _flight_record(out: dict[str, Any]) -> dict[str, Any]:
+    return dict(out["record"], workers=out["task"].get("workers", 1))
+
+
+#: Closed-loop flights as the engine's tasks.
+FLIGHTS = TaskKind("flight", fly_task, lambda t: t["key"], lambda t: t["limit"], _timed_out,
+                   _lost, _flight_meta, _flight_record)
+
+
+def run_missions(study: MissionStudy, store: ResultStore, *, configurations: list[str] | None = None,
+                 missions: int | None = None, workers: int = 1, rerun_changed: bool = False,
+                 fresh: bool = False, executor: Executor | str = "process", progress: bool = True,
+                 grace: float = DEFAULT_GRACE, scheduler: str | None = None) -> RunSummary:
+    """Fly (or resume) a mission study slice on the engine (:func:`runners.engine.loop.run_tasks`);
+    see the module docstring."""
+    t0 = time.perf_counter()
+    todo_all = tasks(study, configurations, missions)
+    if fresh:
+        store.delete([t["key"] for t in todo_all])
+    ids = {t["key"]: (h := flight_hash(t), h, inputs(t)) for t in todo_all}
+    stored = store.identities()
+    changed = {k for k in ids if k in stored and stored[k][0] != ids[k][0]}
+    if changed and not rerun_changed:
+        raise InputsChanged(f"{store.path}: {len(changed)} stored flights made with other inputs "
+                            f"(e.g. {sorted(changed)[0]}) -- fix: --rerun-changed re-flies them, "
+                            "or --results DIR starts a new store")
+    n_todo = sum(t["key"] not in stored or t["key"] in changed for t in todo_all)
+    if not n_todo and isinstance(executor, str):
+        return RunSummary(skipped=len(todo_all), wall_time=time.perf_counter() - t0, workers=0)
+    with session(FLIGHTS, store, executor, n_todo, workers, study.problem,
+                 partial(environment, study), total=len(todo_all), progress=progress,
+                 grace=grace, scheduler=scheduler, plugins=study.plugins) as run:
+        s = run.summary
+        run_tasks(FLIGHTS, todo_all, store, run.executor, identities=ids, rerun=changed,
+                  summary=s, claims=run.claims, bar=run.bar,
+                  postfix=lambda s: f"missions succeeded {s.successes}/{s.done}")
+    s.wall_time = time.perf_counter() - t0
+    return s
+
+
+def mission_status(study: MissionStudy, store: ResultStore | None,
+                   configurations: list[str] | None = None,
+                   missions: int | None = None) -> StudyStatus:
+    """Flights stored (and stored with other inputs) per configuration, and the flights
+    being flown now (read-only)."""
+    have = store.identities() if store is not None else {}
+    todo = tasks(study, configurations, missions)
+    out = StudyStatus()
+    for c in dict.fromkeys(t["configuration"] for t in todo):
+        mine = [t for t in todo if t["configuration"] == c]
+        stale = sum(t["key"] in have and have[t["key"]][0] != flight_hash(t) for t in mine)
+        out.lines.append(f"{study.name} {c}: {sum(t['key'] in have for t in mine)} of {len(mine)} "
+                         "flights stored"
+                         + (f", {stale} made with other inputs (run --rerun-changed)" if stale else ""))
+    return out.claimed(store)

@@ -1,0 +1,551 @@
+"""The library API: everything the command line does, as functions that return data.
+
+``study/cli.py`` parses arguments, calls one function of this module and prints what it
+returns; a script or a notebook calls the same functions (docs/api.md). A user error
+raises :class:`UsageError` (one line that names the field and the fix: the CLI exits 2)
+before any run starts. Messages meant for the user while a long call runs go to ``say``
+(progress, stdout) and ``warn`` (stderr); both are silent unless given.
+
+This is the only module that reads study files *and* writes reports: it sits above both
+(the layer rule in pyproject.toml), and below the CLI.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from dataclasses import replace as dc_replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from formulations.fields import Field, check_value, integer, number
+from formulations.model import DesignError, TrajectoryModel, warm_up
+from formulations.objectives import objective_names
+from formulations.problem import DESIGN_NAMES, ConfigError, Problem
+from formulations.quality import quality
+from report.build import build_report
+from report.compare import build_comparison
+from report.export import export_runs
+from report.mission_report import build_mission_report, flight_summary
+from report.replay import write_replay
+from report.runs import overview
+from runners.backends.base import backend_names, get_backend
+from runners.backends.preset import PRESET_FIELDS, Preset
+from runners.backends.solve import solve_preset
+from runners.engine.codec import to_jsonable
+from runners.engine.executors import (
+    DEFAULT_GRACE,
+    MAX_GRACE,
+    deferred_interrupt,
+    hard_limit,
+    in_process_limit,
+)
+from runners.engine.loop import InputsChanged, RunSummary
+from runners.engine.store import ResultStore, StoreError
+from runners.flight.closed_loop import fly
+from runners.flight.missions import MissionStudy, make_missions, mission_status, run_missions
+from runners.studies import optimum_search
+from runners.studies.runs import StudyStatus, run_study, study_status
+from runners.studies.study import Study, expand
+from study.mission_file import is_mission_study, load_mission_study
+from study.optima_file import DEFAULT_OPTIMA_FILE, packaged_optima
+from study.preset_file import get_preset, load_presets
+from study.problem_file import load_problem
+from study.study_file import load_study, resolve_study_path
+
+Say = Callable[[str], None]
+
+
+def _quiet(_: str) -> None:
+    pass
+
+
+class UsageError(ValueError):
+    """A user error: one line that names the field and the fix (the CLI exits 2)."""
+
+
+# ------------------------------------------------------------------ input rules
+def design_from_text(text: str, what: str, n: int = 7) -> np.ndarray:
+    """``"1,2,-1,0.5,2,-3,14"`` -> a design (finite numbers, exactly ``n`` of them)."""
+    try:
+        vals = [float(v) for v in text.replace(" ", "").split(",")]
+    except ValueError:
+        raise UsageError(f"{what}: give {n} comma-separated numbers; got {text!r}") from None
+    if len(vals) != n:
+        raise UsageError(f"{what}: give exactly {n} values "
+                         "(a_x0,a_xf,a_y0,a_yf,a_z0,a_zf,t_f); got " f"{len(vals)}")
+    bad = [i for i, v in enumerate(vals) if not math.isfinite(v)]
+    if bad:
+        raise UsageError(f"{what}: component {bad[0]} ({DESIGN_NAMES[bad[0]]}) is "
+                         f"{vals[bad[0]]} -- fix: give finite numbers")
+    return np.array(vals)
+
+
+def check_flag(flag: str, value: Any, rule: Field) -> Any:
+    """A flag's value checked by the rule of the field it sets (one home for each rule)."""
+    try:
+        return check_value(rule, value, "", flag)
+    except ConfigError as exc:
+        raise UsageError(str(exc).removeprefix(": ")) from None
+
+
+#: The rules of the arguments that are not a file field.
+SEED = Field(integer, lambda v: 0 <= v < 2**32, "must be an integer in 0..2**32-1",
+             "give a seed such as 0")
+GRACE = Field(number, lambda v: 0 <= v <= MAX_GRACE, f"must be a number of seconds in [0, "
+              f"{MAX_GRACE:g}]", f"e.g. {DEFAULT_GRACE:g}")
+
+
+def name_list(text: str | None, what: str, prefix: str = "") -> list[str] | None:
+    """``"1,3"`` -> ``["exp1", "exp3"]`` (with ``prefix``); None stays None (= all)."""
+    if text is None:
+        return None
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise UsageError(f"{what}: empty list -- fix: name at least one, or leave the "
+                         "option out for all")
+    return [f"{prefix}{t}" if prefix and t.isdigit() else t for t in items]
+
+
+def worker_count(requested: int, warn: Say = _quiet) -> int:
+    """Workers, capped at twice the cores (warned above the core count)."""
+    if requested < 1:
+        raise UsageError(f"--workers must be >= 1; got {requested}")
+    cores = os.cpu_count() or 1
+    if requested > 2 * cores:
+        warn(f"idto-study: --workers {requested} capped at {2 * cores} (twice the {cores} cores)")
+        return 2 * cores
+    if requested > cores:
+        warn(f"idto-study: warning: --workers {requested} is above the {cores} cores; runs "
+             "compete for them, so t_calc is inflated")
+    return requested
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How a study runs (not what it computes): checked before any store is touched."""
+    workers: int = 1
+    executor: str = "process"
+    grace: float = DEFAULT_GRACE
+    scheduler: str | None = None
+    rerun_changed: bool = False
+    stamp: bool = False
+
+    def checked(self, warn: Say = _quiet) -> RunOptions:
+        grace = check_flag("--grace", self.grace, GRACE)
+        if self.scheduler:
+            if self.executor != "dask":
+                raise UsageError("--scheduler needs --executor dask")
+            if not self.scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
+                raise UsageError(f"--scheduler {self.scheduler!r}: give an address such as "
+                                 "tcp://HOST:8786")
+        return dc_replace(self, grace=grace, workers=worker_count(self.workers, warn))
+
+
+# ------------------------------------------------------------------ where things go
+def results_root(results: str | Path | None) -> Path:
+    """``results``, else ``./results`` (the current folder, never the install)."""
+    root = Path(results) if results else Path.cwd() / "results"
+    if root.exists() and not root.is_dir():
+        raise UsageError(f"--results {root}: is a file, not a folder -- fix: give a folder "
+                         "(it is created if missing)")
+    return root
+
+
+def store_path(study_name: str, results: str | Path | None) -> Path:
+    return results_root(results) / study_name / "runs.sqlite"
+
+
+def report_dir(study_name: str, out: str | Path | None) -> Path:
+    return Path(out) if out else Path.cwd() / "report" / study_name
+
+
+def open_store(path: Path, readonly: bool = False) -> ResultStore:
+    try:
+        return ResultStore(path, readonly=readonly)
+    except StoreError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def mission_study(name: str) -> MissionStudy | None:
+    """The mission study a name or path gives, or None for an optimisation study."""
+    path = resolve_study_path(name)
+    return load_mission_study(path) if path.exists() and is_mission_study(path) else None
+
+
+def load(name: str) -> Study | MissionStudy:
+    """A study by name or path: a mission study or an optimisation study."""
+    return mission_study(name) or load_study(name)
+
+
+# ------------------------------------------------------------------ one design, one solve
+def problem(experiment: str, problem_file: str | None = None,
+            objective: str | None = None) -> Problem:
+    pf = load_problem(problem_file) if problem_file else load_problem()
+    prob = pf.problem(experiment)
+    return prob.with_model(objective=objective) if objective else prob
+
+
+def evaluate(prob: Problem, x: np.ndarray) -> dict[str, Any]:
+    """Objective, constraints, feasibility and end rolls of one design."""
+    model = TrajectoryModel(prob)
+    try:
+        model.check_design(x)
+    except DesignError as exc:
+        raise UsageError(f"--design: {exc}") from None
+    ev = model.evaluate(x)
+    c = dict(zip(model.constraint_names, map(float, ev.c_max[0])))
+    att = model.trajectory(x).attitude
+    return dict(objective=float(ev.objective[0]), constraints=c,
+                max_violation=max(0.0, max(c.values())),
+                feasible=bool(model.feasible(x, ev.c_max)[0]),
+                objective_name=prob.model.objective,
+                roll_start_deg=math.degrees(att.roll[0]), roll_end_deg=math.degrees(att.roll[-1]),
+                roll_table1_deg=prob.boundary.phi_deg)  # Table 1's roll: not imposed
+
+
+def settings_from_text(items: list[str] | None) -> dict[str, Any]:
+    """``["tol=1e-6", "local=slsqp"]`` -> settings (JSON values, else strings)."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, val = item.partition("=")
+        if not sep or not key:
+            raise UsageError(f"--set {item!r}: use key=value")
+        try:
+            out[key] = json.loads(val)
+        except json.JSONDecodeError:
+            out[key] = val
+    return out
+
+
+def plan_preset(backend: str | None, preset: str | None,
+                overrides: dict[str, Any] | None = None) -> Preset:
+    """The preset of one solve: a named preset, or a backend's defaults, with overrides."""
+    try:
+        be = get_backend(backend) if backend else None
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if preset:
+        p = get_preset(preset, load_presets())
+        if be is not None and be.name != p.backend:
+            raise UsageError(f"--preset {p.name} is for backend {p.backend}, not {be.name}")
+    elif be is None:
+        raise UsageError("give --backend or --preset (see 'idto-study presets')")
+    else:
+        p = Preset("", be.name)
+    p = p.with_settings(**(overrides or {}))
+    try:
+        get_backend(p.backend).settings(p.settings)  # bad settings: refused now
+    except ValueError as exc:
+        raise UsageError(f"--set / preset {p.name or p.backend}: {exc} -- fix: see "
+                         f"'idto-study backends -v'") from None
+    return p
+
+
+def plan(prob: Problem, preset: Preset, *, x0: np.ndarray | None = None, seed: int | None = None,
+         max_time: float | None = None) -> tuple[Any, dict[str, Any], Any]:
+    """One solve under a hard limit: ``(SolveResult, quality, reference optimum or None)``.
+    The reference optimum is looked up after the solve: the planner never sees it."""
+    if max_time is not None:
+        check_flag("--max-time", max_time, PRESET_FIELDS["max_time"])
+    if seed is not None:
+        check_flag("--seed", seed, SEED)
+    if x0 is not None:
+        lo, hi = np.asarray(prob.bounds.lower), np.asarray(prob.bounds.upper)
+        if np.any(x0 < lo) or np.any(x0 > hi):
+            j = int(np.argmax((x0 < lo) | (x0 > hi)))
+            raise UsageError(f"--x0: component {j} = {x0[j]} is outside [{lo[j]}, {hi[j]}]")
+    with deferred_interrupt():  # so that t_calc is the planning call, not the kernel's load
+        warm_up(prob)
+    limit = hard_limit(max_time or preset.max_time)
+    with in_process_limit(limit, f"idto-study plan: error: the solve overran its hard limit of "
+                                 f"{limit:g} s and was stopped -- fix: give --max-time or a "
+                                 "preset with max_time"):
+        res = solve_preset(prob, preset, x0=x0, seed=0 if seed is None else seed,
+                           max_time=max_time)
+    ref = packaged_optima().get(prob)
+    return res, quality(res.objective, res.success, ref), ref
+
+
+def plan_document(res: Any, q: dict[str, Any]) -> dict[str, Any]:
+    """The JSON of ``plan --json``: the record's outcome and its gap to the reference."""
+    return to_jsonable(dict(
+        design=res.x, success=res.success, verdict=res.verdict, t_calc=res.t_calc,
+        nfval=res.nfval, t_f=res.t_f, objective=res.objective,
+        max_violation=res.max_violation, status=res.status,
+        native_status=res.native_status, backend=res.backend, preset=res.preset,
+        ngrad=res.ngrad, iterations=res.iterations, stages=res.to_dict()["stages"],
+        gap=q["gap"], reference_objective=q["reference_objective"]))
+
+
+# ------------------------------------------------------------------ studies
+@dataclass(frozen=True)
+class Slice:
+    """Which part of a study: experiments, configurations, the first N starts (None: all)."""
+    experiments: list[str] | None = None
+    configurations: list[str] | None = None
+    starts: int | None = None
+
+    def of(self, study: Study) -> dict[str, Any]:
+        """The slice as ``expand`` keywords, checked against the study."""
+        sl = asdict(self)
+        try:
+            expand(study, None, **sl)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        return sl
+
+    def of_missions(self, study: MissionStudy) -> tuple[list[str] | None, int | None]:
+        if self.experiments is not None:
+            raise UsageError("--experiments: a mission study has missions, not experiments -- "
+                             "fix: use --starts N for its first N missions")
+        for c in self.configurations or ():
+            if c not in study.configurations:
+                raise UsageError(f"--configurations: {c!r} is not in {study.path} -- fix: use "
+                                 f"one of {list(study.configurations)}")
+        n_all = study.spec.random + study.spec.hidden_mission
+        if self.starts is not None and not 1 <= self.starts <= n_all:
+            raise UsageError(f"--starts: must be in 1..{n_all} (the study's missions); got "
+                             f"{self.starts}")
+        return self.configurations, self.starts
+
+
+@dataclass
+class RunDone:
+    """What :func:`run` did: the summary, the store, and a table of what it holds."""
+    study: Study | MissionStudy
+    summary: RunSummary
+    store: Path
+    table: pd.DataFrame
+    noun: str = "run"
+
+
+def run(name: str, part: Slice = Slice(), options: RunOptions = RunOptions(), *,
+        results: str | Path | None = None, fresh: bool = False, progress: bool = False,
+        say: Say = _quiet, warn: Say = _quiet) -> RunDone:
+    """Run (or resume) a study or a mission study slice: every task kind on one engine."""
+    st = load(name)
+    if isinstance(st, MissionStudy):
+        confs, n = part.of_missions(st)
+        sl = None
+    else:
+        sl = part.of(st)  # before creating a store
+    opts = options.checked(warn)
+    store = open_store(store_path(st.name, results))
+    what = "flights" if sl is None else "results"
+    say(f"{st.name} ({st.path}): {what} in {store.path}")
+    kw = dict(workers=opts.workers, rerun_changed=opts.rerun_changed, fresh=fresh,
+              progress=progress, grace=opts.grace, executor=opts.executor,
+              scheduler=opts.scheduler)
+    try:
+        if sl is None:
+            summary = run_missions(st, store, configurations=confs, missions=n, **kw)
+            return RunDone(st, summary, store.path, flight_summary(store.to_dataframe()), "flight")
+        summary = run_study(st, store, **sl, **kw, stamp=opts.stamp, optima=packaged_optima())
+    except InputsChanged as exc:
+        raise UsageError(str(exc)) from None
+    return RunDone(st, summary, store.path, overview(store.to_dataframe()))
+
+
+def status(name: str, part: Slice = Slice(), *,
+           results: str | Path | None = None) -> StudyStatus:
+    """What is stored, missing, stale and claimed of a study slice (read-only)."""
+    st = load(name)
+    path = store_path(st.name, results)
+    if isinstance(st, MissionStudy):
+        confs, n = part.of_missions(st)
+        store = open_store(path, readonly=True) if path.exists() else None
+        return mission_status(st, store, confs, n)
+    sl = part.of(st)
+    store = open_store(path, readonly=True) if path.exists() else None
+    return study_status(st, store, path, sl)
+
+
+def _stored(name: str, results: str | Path | None, what: str = "results") -> tuple[Any, Path]:
+    st = load(name)
+    path = store_path(st.name, results)
+    if not path.exists():
+        raise UsageError(f"no {what} {'of' if what == 'flights' else 'for study'} {st.name} at "
+                         f"{path}; run 'idto-study run {name}' first")
+    return st, path
+
+
+def damaged_line(path: Path, keys: list[str]) -> str | None:
+    """The warning that names the damaged records left out of a report or export."""
+    if not keys:
+        return None
+    return (f"idto-study: {len(keys)} damaged record{'s' if len(keys) != 1 else ''} of {path} "
+            f"left out (--skip-damaged): {', '.join(keys[:3])}"
+            + (f" and {len(keys) - 3} more" if len(keys) > 3 else ""))
+
+
+def report(name: str, *, results: str | Path | None = None, out: str | Path | None = None,
+           skip_damaged: bool = False) -> dict[str, Any]:
+    """Write a study's report from its store (logged data only); returns what was written
+    (``files``, ``markdown``, ``html``, ``damaged``, ``n_runs`` or ``n_flights``, ``out``)."""
+    st = load(name)
+    if isinstance(st, MissionStudy):
+        st, path = _stored(name, results, "flights")
+        out = report_dir(st.name, out)
+        info = build_mission_report(path, out, study_name=st.name, problem=st.problem,
+                                    configurations=list(st.configurations),
+                                    skip_damaged=skip_damaged)
+        return {**info, "out": out, "store": path}
+    st, path = _stored(name, results)
+    out = report_dir(st.name, out)
+    with open_store(path, readonly=True) as store:
+        n_runs = len(store)
+    if not n_runs:
+        raise UsageError(f"{path} holds no runs: nothing to report; run "
+                         f"'idto-study run {name}' first")
+    info = build_report(path, out, study_name=st.name, problem_file=st.problem_file,
+                        optima=packaged_optima(), skip_damaged=skip_damaged)
+    return {**info, "out": out, "store": path}
+
+
+def export(name: str, fmt: str = "csv", *, results: str | Path | None = None,
+           out: str | Path | None = None, skip_damaged: bool = False) -> dict[str, Any]:
+    """One flat row per run, as CSV or Parquet: ``{n, out, store, damaged}``."""
+    st, path = _stored(name, results)
+    out = Path(out) if out else path.with_name(f"runs.{fmt}")
+    with open_store(path, readonly=True) as store:
+        store.skip_damaged = skip_damaged
+        try:
+            n = export_runs(store, out, fmt, study_name=st.name)
+        except ImportError as exc:
+            raise UsageError(str(exc)) from None
+        return dict(n=n, out=out, store=path, damaged=list(store.damaged), study=st.name)
+
+
+#: The studies of :func:`reproduce`: label -> study (Eq. 2 as printed, and the fuel objective).
+REPRODUCE_STUDIES = {"Eq. 2": "paper", "fuel": "paper-fuel"}
+
+
+def reproduce(starts: int | None = None, options: RunOptions = RunOptions(), *,
+              results: str | Path | None = None, out: str | Path | None = None,
+              progress: bool = False, say: Say = _quiet, warn: Say = _quiet,
+              done: Callable[[RunDone, dict[str, Any]], None] | None = None) -> dict[str, Any]:
+    """The main job: the paper study with both objectives, each reported, then side by
+    side. ``done(run, report)`` is called after each study."""
+    out_root = Path(out) if out else Path.cwd() / "report"
+    stores, reports = {}, {}
+    for label, name in REPRODUCE_STUDIES.items():
+        say(f"== {name} ({label}) ==")
+        r = run(name, Slice(starts=starts), options, results=results, progress=progress,
+                say=say, warn=warn)
+        info = report(name, results=results, out=out_root / name)
+        if done is not None:
+            done(r, info)
+        stores[label], reports[label] = r.store, out_root / name
+    return build_comparison(stores, reports, out_root / "reproduce")
+
+
+# ------------------------------------------------------------------ closed-loop flight
+def fly_one(name: str = "mission", preset: str = "realtime", mission: str = "0",
+            html: str | Path | None = None) -> tuple[Any, dict[str, Any]]:
+    """One mission of a mission study flown with one configuration: ``(mission, record)``;
+    with ``html``, also its 3D replay."""
+    st = mission_study(name)
+    if st is None:
+        raise UsageError(f"{name}: not a mission study (kind = \"mission\") -- fix: use "
+                         "'mission' or a copy of study/mission.toml")
+    missions = make_missions(st.problem, st.spec)
+    names = [m.name for m in missions]
+    m = (missions[int(mission)] if mission.isdigit() and int(mission) < len(missions)
+         else missions[names.index(mission)] if mission in names else None)
+    if m is None:
+        raise UsageError(f"--mission {mission!r}: not a mission of {st.path} -- fix: give an "
+                         f"index 0..{len(missions) - 1} or a name such as {names[0]}")
+    presets = st.presets if preset in st.presets else load_presets()
+    if preset not in presets:
+        raise UsageError(f"--preset {preset!r}: unknown -- fix: use one of {sorted(presets)}")
+    with deferred_interrupt():
+        warm_up(st.problem)
+    if html:  # a replay needs the whole flown history
+        m = dc_replace(m, record=True)
+    limit = hard_limit(st.flight_limit)
+    with in_process_limit(limit, f"idto-study fly: error: the flight overran its hard limit "
+                                 f"of {limit:g} s and was stopped -- fix: raise "
+                                 "study.flight_limit in the mission study"):
+        record = fly(st.problem, m, get_preset(preset, presets), st.flight)
+    if html:
+        spheres = ([asdict(s) for s in m.scenario.spheres], [asdict(s) for s in m.hidden])
+        write_replay({preset: record}, st.problem, Path(html), spheres=spheres)
+    return m, record
+
+
+# ------------------------------------------------------------------ registries
+def backend_table(verbose: bool = False) -> list[str]:
+    """One line per backend (available or why not), with its declared settings."""
+    lines = []
+    for name in backend_names():
+        be = get_backend(name)
+        ok, why = be.available()
+        lines.append(f"{name:20s} {'available' if ok else 'UNAVAILABLE: ' + why:12s}  "
+                     f"{be.description}")
+        if verbose:
+            lines += [f"    {k:24s} = {p.default!r:12}  {p.doc}" for k, p in be.parameters.items()]
+    return lines
+
+
+def preset_table(study: str | None = None, verbose: bool = False) -> list[str]:
+    """One line per preset (backend, budgets), with every resolved setting."""
+    presets = load_study(study).presets if study else load_presets()
+    lines = []
+    for name, p in presets.items():
+        limits = ", ".join(f"{k} {v}" for k, v in (("max_evaluations", p.max_evaluations),
+                                                      ("max_time", p.max_time)) if v is not None)
+        limits += "" if p.returned == "best" else f", returned {p.returned}"
+        lines.append(f"{name:22s} backend {p.backend:14s} {limits}")
+        if verbose:
+            lines += [f"    {k:24s} = {v!r}{'' if k in p.settings else '  (default)'}"
+                      for k, v in get_backend(p.backend).settings(p.settings).items()]
+    return lines
+
+
+# ------------------------------------------------------------------ reference optima
+def optima_problems(problem_file: str | None = None, experiments: str | None = None,
+                    objectives: str | None = None, nodes: int | None = None) -> list[Problem]:
+    """The problems an optima command covers (default Exp 1-3 x both objectives)."""
+    pf = load_problem(problem_file) if problem_file else load_problem()
+    scenarios = name_list(experiments, "--experiments", "exp") or ["exp1", "exp2", "exp3"]
+    objs = name_list(objectives, "--objectives") or ["paper", "fuel"]
+    for o in objs:
+        if o not in objective_names():
+            raise UsageError(f"--objectives: {o!r} is unknown; use one of {list(objective_names())}")
+    kw = dict(n_nodes=nodes) if nodes else {}
+    return [pf.problem(s).with_model(objective=o, **kw) for s in scenarios for o in objs]
+
+
+def optima(problems: list[Problem], *, check: bool = False, adopt: str | None = None,
+           starts: int | None = None, results: str | Path | None = None,
+           out: str | Path | None = None, options: RunOptions = RunOptions(),
+           say: Say = _quiet, warn: Say = _quiet) -> bool:
+    """Check, adopt or search the reference optima of ``problems``; False if a check failed.
+    A search keeps its multistart solves in ``RESULTS/optima/runs.sqlite`` (it resumes)."""
+    if starts is not None and starts < 0:
+        raise UsageError(f"--starts must be >= 0; got {starts}")
+    path = Path(out) if out else DEFAULT_OPTIMA_FILE
+    ref = packaged_optima(path)
+    warm_up(problems[0])
+    if check:
+        return optimum_search.check_all(problems, ref, say)
+    if adopt:
+        st, store = _stored(adopt, results)
+        with open_store(store, readonly=True) as s:
+            df = s.to_dataframe()
+        if optimum_search.adopt(df, st.problem_file, st.name, ref, say):
+            ref.save(path)
+        return True
+    opts = options.checked(warn)
+    with open_store(store_path("optima", results)) as store:
+        say(f"multistart solves in {store.path}")
+        optimum_search.search_all(problems, ref, path, starts, say, store=store,
+                                  workers=opts.workers, executor=opts.executor)
+    say(f"reference optima in {path}")
+    return True

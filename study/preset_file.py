@@ -1,0 +1,56 @@
+"""Named solver configurations (presets) loaded from TOML, overridable per run."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from formulations.fields import parse_table
+from formulations.problem import ConfigError
+from runners.backends.preset import PRESET_FIELDS, Preset
+from study.problem_file import read_toml
+
+DEFAULT_PRESET_FILE = Path(__file__).with_name("presets.toml")
+_KEYS = {"backend", "settings", "max_evaluations", "max_time", "returned"}
+
+
+def parse_presets(tables: dict[str, Any], where: str) -> dict[str, Preset]:
+    """Presets from a ``presets`` TOML table; errors name the file and field."""
+    out: dict[str, Preset] = {}
+    if not isinstance(tables, dict):
+        raise ConfigError(f"{where}: presets: must be a table of tables")
+    for name, t in tables.items():
+        f = f"{where}: presets.{name}"
+        if not isinstance(t, dict):
+            raise ConfigError(f"{f}: must be a table")
+        unknown = sorted(set(t) - _KEYS)
+        if "gradient" in unknown:  # one home: the model options
+            raise ConfigError(f"{f}.gradient: the gradient mode is a model option -- fix: set "
+                              "gradient in the study's [model] table (or the problem file)")
+        if unknown:
+            raise ConfigError(f"{f}: unknown key(s) {unknown}; valid: {sorted(_KEYS)}")
+        if not isinstance(t.get("backend"), str):
+            raise ConfigError(f"{f}.backend: missing or not a string -- fix: name a backend")
+        if not isinstance(t.get("settings", {}), dict):
+            raise ConfigError(f"{f}.settings: must be a table")
+        given = {k: t[k] for k in PRESET_FIELDS if k in t}
+        v = parse_table(given, {k: PRESET_FIELDS[k] for k in given}, where, f"presets.{name}")
+        out[name] = Preset(name, t["backend"], dict(t.get("settings", {})),
+                           v.get("max_evaluations"), v.get("max_time"),
+                           v.get("returned", "best"))
+    return out
+
+
+def load_presets(path: str | Path = DEFAULT_PRESET_FILE) -> dict[str, Preset]:
+    """The presets of a TOML file (its ``[presets.*]`` tables)."""
+    path = Path(path)
+    data = read_toml(path)
+    return parse_presets(data.get("presets", {}), str(path))
+
+
+def get_preset(name: str, presets: dict[str, Preset] | None = None) -> Preset:
+    """A preset by name; unknown names list the valid ones."""
+    presets = presets if presets is not None else load_presets()
+    try:
+        return presets[name]
+    except KeyError:
+        raise ConfigError(f"unknown preset {name!r}; valid: {sorted(presets)}") from None
