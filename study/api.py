@@ -366,12 +366,13 @@ def status(name: str, part: Slice = Slice(), *,
     return study_status(st, store, path, sl)
 
 
-def _stored(name: str, results: str | Path | None, what: str = "results") -> tuple[Any, Path]:
+def _stored(name: str, results: str | Path | None) -> tuple[Study | MissionStudy, Path]:
+    """The study (loaded once) and the path of its store, which must exist."""
     st = load(name)
     path = store_path(st.name, results)
     if not path.exists():
-        raise UsageError(f"no {what} {'of' if what == 'flights' else 'for study'} {st.name} at "
-                         f"{path}; run 'idto-study run {name}' first")
+        what = "flights of" if isinstance(st, MissionStudy) else "results for study"
+        raise UsageError(f"no {what} {st.name} at {path}; run 'idto-study run {name}' first")
     return st, path
 
 
@@ -388,15 +389,13 @@ def report(name: str, *, results: str | Path | None = None, out: str | Path | No
            skip_damaged: bool = False) -> dict[str, Any]:
     """Write a study's report from its store (logged data only); returns what was written
     (``files``, ``markdown``, ``html``, ``damaged``, ``n_runs`` or ``n_flights``, ``out``)."""
-    st = load(name)
+    st, path = _stored(name, results)
     if isinstance(st, MissionStudy):
-        st, path = _stored(name, results, "flights")
         out = report_dir(st.name, out)
         info = build_mission_report(path, out, study_name=st.name, problem=st.problem,
                                     configurations=list(st.configurations),
                                     skip_damaged=skip_damaged)
         return {**info, "out": out, "store": path}
-    st, path = _stored(name, results)
     out = report_dir(st.name, out)
     with open_store(path, readonly=True) as store:
         n_runs = len(store)
