@@ -374,6 +374,25 @@ def busy_machine():
         h.wait()
 
 
+@pytest.mark.skipif(not hasattr(signal, "sigtimedwait"), reason="needs sigtimedwait (Linux)")
+def test_a_ctrl_c_while_a_worker_process_starts_is_kept_not_lost():
+    """A worker is started with SIGINT ignored (so it never prints a traceback of its own);
+    a Ctrl-C landing in that window must still stop the study. A fresh-clone CI run lost
+    one there (the start takes seconds on a busy machine) and the study went on. The signal
+    is sent inside the window, in a process of its own (the flag it sets is never cleared)."""
+    code = ("import os, signal\n"
+            "from runners.engine.executors import INTERRUPTED, sigint_ignored_by_children\n"
+            "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+            "with sigint_ignored_by_children():\n"
+            "    os.kill(os.getpid(), signal.SIGINT)\n"
+            "    ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN\n"
+            "print(ignored, INTERRUPTED.is_set())\n")
+    out = subprocess.run([sys.executable, "-c", code], env=ENV, capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["True", "True"], out.stdout
+
+
 @pytest.mark.parametrize("delay", [0.0, 8.0], ids=["while-starting", "inside-the-solve"])
 @pytest.mark.parametrize("executor", ["process", "inline"])
 def test_ctrl_c_during_an_nlopt_solve_stops_at_once(tmp_path, executor, delay, busy_machine):

@@ -285,16 +285,28 @@ def sigint_ignored_by_children() -> Iterator[None]:
     across exec, and Python then installs no KeyboardInterrupt handler, so the worker
     never sees a Ctrl-C, not even while it imports (before this, a Ctrl-C there printed
     the worker's KeyboardInterrupt traceback beside the parent's one line). A blocked
-    mask would not do: multiprocessing's spawn clears it in the child. The cost: a
-    Ctrl-C that lands in the few milliseconds of the fork is not seen."""
+    mask alone would not do: multiprocessing's spawn clears it in the child.
+
+    The parent blocks SIGINT meanwhile, so that a Ctrl-C landing in the start (which takes
+    seconds on a busy machine, not milliseconds) is kept pending rather than discarded
+    (Linux never discards a blocked signal as ignored): it is taken here, synchronously,
+    and noted in :data:`INTERRUPTED`, which the pool checks before its next step. A fresh-
+    clone CI run lost such a Ctrl-C and the study went on with its minute-long solves."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    keep = hasattr(signal, "sigtimedwait")  # Linux; elsewhere a Ctrl-C there is not seen
+    if keep:
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     old = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         yield
     finally:
         signal.signal(signal.SIGINT, old)
+        if keep:
+            if signal.sigtimedwait([signal.SIGINT], 0) is not None:
+                INTERRUPTED.set()
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 # ------------------------------------------------------------------- worker pool
