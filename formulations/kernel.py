@@ -26,6 +26,9 @@ NODE_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "V", "T", "L",
 N_PERFORMANCE = 10
 FUEL, PAPER = 0, 1
 LOG_FLOOR, LOG_NAN, LOG_REAL = 0, 1, 2  # how PAPER's ln treats p <= 0
+#: What LOG_NAN computes, named in a run's identity (runners.studies.identity): until this
+#: rule, the nan mode still floored 0 < p < 1e-9 at 1e-9, so stored runs of it are re-run.
+LOG_NAN_RULE = "ln(p) for p > 0 (no floor), -inf at p = 0, NaN below (MATLAB's real log)"
 LIFT_EPS = 1e-9  # |f_perp| below this: no lift direction (formulation step 6)
 V_FLOOR = 1e-12  # keeps x_w finite at a degenerate V = 0 (infeasible anyway)
 
@@ -124,6 +127,8 @@ def node_pass(x, fixed, h_acc, aircraft, limits, centres, radii, objective, log_
                 integrand[b, n] = math.nan
             elif log_mode == LOG_REAL:
                 integrand[b, n] = math.log(abs(p_ln))
+            elif log_mode == LOG_NAN:  # p > 0 here: MATLAB's log, no floor below 1e-9
+                integrand[b, n] = math.log(p_ln)
             else:
                 integrand[b, n] = math.log(max(p_ln, log_floor))
             # --- constraints

@@ -24,12 +24,20 @@ from formulations.quality import IMPROVEMENT_TOL, ReferenceOptima
 from report import figures as _fig
 from report.atomic import building, relocate
 from report.findings_report import write_findings
-from report.layout import ablation_text_table, format_number, ranking_text_table, report_blocks
+from report.layout import (
+    ablation_text_table,
+    format_number,
+    ranking_text_table,
+    report_blocks,
+    verdict_summary,
+    verdict_text_table,
+)
 from report.paper import PAPER_CITATION
 from report.quality import has_quality, quality_ranking, refresh_quality
 from report.quality_figures import make_quality_figures
 from report.runs import PAPER_CONFIGURATIONS, baseline_runs, experiment_label, prepare_runs
 from report.tables import REFERENCE_GROUP, ablation_table, table2, table3
+from report.verdicts import verdict_counts, verdict_table
 from report.writers import to_html, to_markdown, write_table
 from runners.engine.codec import flatten
 from runners.engine.store import ResultStore
@@ -411,7 +419,8 @@ ul.notes li{margin-bottom:.35em} .scroll{overflow-x:auto}
 def _html_page(title: str, env_items: list[tuple[str, str]], env: Mapping[str, Any],
                blocks2: list, blocks3: list, abl_block: Any, figure_pngs: list[Path],
                notes: list[str], data_notes: list[str], n_runs: int, generated: str,
-               quality_text: str = "", quality_block: Any = None) -> str:
+               quality_text: str = "", quality_block: Any = None, verdict_block: Any = None,
+               verdict_line: str = "") -> str:
     esc = html.escape
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
              f"<title>{esc(title)}</title><style>{_CSS}</style></head><body>"]
@@ -424,6 +433,11 @@ def _html_page(title: str, env_items: list[tuple[str, str]], env: Mapping[str, A
     parts.append(f"<p class='meta'>{esc(CELLS_NOTE)}</p>")
     if quality_text:
         parts.append(f"<p class='meta'>{esc(quality_text)}</p>")
+    if verdict_block is not None:
+        parts.append("<h2>Verdicts: what this study reproduced</h2>"
+                     f"<p>{esc(verdict_line)}</p><div class='scroll'>" + to_html(verdict_block)
+                     + "</div>" + (f"<p class='meta'>{esc(verdict_block.caption)}</p>"
+                                   if verdict_block.caption else ""))
     if quality_block is not None:
         parts.append("<h2>Configurations ranked by time to quality (Exp 1–3)</h2>"
                      f"<p class='meta'>{esc(quality_block.caption)}</p>"
@@ -499,7 +513,8 @@ def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str
         ``out_dir``, ``tables`` (name -> [csv, md, tex]), ``figures`` (paths),
         ``markdown``, ``html``, ``files`` (every path written), ``n_runs``,
         ``differences`` and ``data_notes`` (lists of str), ``table2``/``table3``
-        (the long DataFrames).
+        (the long DataFrames) and ``verdicts`` (:func:`report.verdicts.verdict_table`;
+        written as ``verdict.{csv,md,tex}`` when the study has the paper's configurations).
 
     The report is built in a temporary folder next to ``out_dir`` and replaces it whole
     when complete (:func:`report.atomic.building`): a failing build leaves no
@@ -519,6 +534,7 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
                   study_name: str | None, problem_file: ProblemFile | None, seed: int,
                   n_resamples: int, make_figures: bool) -> dict[str, Any]:
     """The body of :func:`build_report`: every file written into ``out``."""
+    objective = problem_file.model.objective if problem_file is not None else None
     t2 = table2(runs, n_resamples=n_resamples, seed=seed)
     t3 = table3(runs, n_resamples=n_resamples, seed=seed)
     blocks2, blocks3 = report_blocks(t2), report_blocks(t3)
@@ -533,6 +549,12 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
         abl_block = ablation_text_table(abl)
         tables["ablation"] = write_table(abl, [abl_block], out, "ablation",
                                          title="Ablation runs")
+    verdicts = verdict_table(runs, objective=objective, n_resamples=n_resamples, seed=seed)
+    verdict_block = None
+    if not verdicts.empty:
+        verdict_block = verdict_text_table(verdicts)
+        tables["verdict"] = write_table(verdicts, [verdict_block], out, "verdict",
+                                        title="Verdicts: what this study reproduced")
     q_runs = baseline_runs(runs)
     q_runs = q_runs[q_runs["experiment"].isin(["exp1", "exp2", "exp3"])]
     quality_block = None
@@ -565,6 +587,9 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
           "|" + "---|" * len(env_items),
           "| " + " | ".join(v.replace("|", "\\|") for _, v in env_items) + " |", "",
           CELLS_NOTE, "", quality_text, ""]
+    if verdict_block is not None:
+        md += ["## Verdicts: what this study reproduced", "",
+               verdict_summary(verdict_counts(verdicts)), "", to_markdown(verdict_block)]
     if quality_block is not None:
         md += ["## Configurations ranked by time to quality (Exp 1–3)", "",
                to_markdown(quality_block)]
@@ -596,9 +621,12 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
     html_path = out / "index.html"
     html_path.write_text(_html_page(title, env_items, env, blocks2, blocks3, abl_block, pngs,
                                     notes, data_notes, len(runs), generated, quality_text,
-                                    quality_block), encoding="utf-8")
+                                    quality_block, verdict_block,
+                                    verdict_summary(verdict_counts(verdicts))),
+                         encoding="utf-8")
     files = [p for paths in tables.values() for p in paths] + fig_paths + [md_path, html_path]
     files += found["files"] if found is not None else []
     return {"out_dir": out, "tables": tables, "figures": fig_paths, "markdown": md_path,
             "html": html_path, "files": files, "n_runs": int(len(runs)),
-            "differences": notes, "data_notes": data_notes, "table2": t2, "table3": t3}
+            "differences": notes, "data_notes": data_notes, "table2": t2, "table3": t3,
+            "verdicts": verdicts}

@@ -28,6 +28,8 @@ __all__ = [
     "group_title",
     "ablation_text_table",
     "ranking_text_table",
+    "verdict_text_table",
+    "verdict_summary",
 ]
 
 #: LaTeX labels of the metrics (math typeset); other labels are escaped text.
@@ -329,3 +331,21 @@ def ranking_text_table(rank: pd.DataFrame, title: str = "") -> TextTable:
                      caption="Ranked by the median time to within 1 % of F* over all runs "
                              "(∞: fewer than half of the runs get there), then by the "
                              "within-1 % rate. Gap median over the feasible runs.")
+
+
+def verdict_text_table(verdicts: pd.DataFrame, title: str = "") -> TextTable:
+    """A formatted block of :func:`report.verdicts.verdict_table` output: one row a claim."""
+    header = ["Claim", "Paper", "Ours", "95 % CI", "Unit", "Verdict"]
+    rows = [[f"{r['claim']} ({r['claim_id']})", format_number(r["paper_value"]),
+             format_number(r["our_value"]), _interval(r["our_ci_low"], r["our_ci_high"]),
+             str(r["unit"]), str(r["verdict"])] for _, r in verdicts.iterrows()]
+    notes = sorted({str(n) for n in verdicts.get("note", []) if not missing(n)})
+    return TextTable(title=title, header=header, rows=rows, short_header=list(header),
+                     caption=("Note: " + " ".join(notes)) if notes else "")
+
+
+def verdict_summary(counts: dict[str, int]) -> str:
+    """"6 reproduced, 27 not reproduced, ... of 40 claims" with the rule's home."""
+    total = sum(counts.values())
+    return (", ".join(f"{n} {v}" for v, n in counts.items()) + f" of {total} claims of the "
+            "paper's Tables 2 and 3 (rule: docs/results.md, \"Verdicts\").")

@@ -40,6 +40,8 @@ __all__ = [
     "relative_difference_pct",
     "wilson_interval",
     "bootstrap_mean_ci",
+    "bootstrap_ratio_ci",
+    "rate_difference_ci",
     "summarise_group",
     "summarise",
 ]
@@ -309,6 +311,65 @@ def bootstrap_mean_ci(
                             rng=np.random.default_rng(seed), vectorized=True)
             lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
     return (lo, hi)
+
+
+def bootstrap_ratio_ci(a: ArrayLike, b: ArrayLike, confidence: float = 0.95,
+                       n_resamples: int = 2000, seed: int = 0) -> tuple[float, float, float]:
+    """mean(a) / mean(b) of two independent samples, with its BCa bootstrap interval.
+
+    Each sample is resampled on its own (:func:`scipy.stats.bootstrap` with two samples,
+    ``paired=False``); a degenerate BCa falls back to the percentile interval, and two
+    constant samples give the degenerate interval (ratio, ratio).
+
+    Returns
+    -------
+    (float, float, float)
+        The ratio and its lower and upper bound; NaN where a sample has fewer than two
+        finite values or ``mean(b)`` is 0.
+    """
+    x, y = _as_float_array(a), _as_float_array(b)
+    x, y = x[np.isfinite(x)], y[np.isfinite(y)]
+    if x.size < 2 or y.size < 2 or y.mean() == 0:
+        return (math.nan, math.nan, math.nan)
+    ratio = float(x.mean() / y.mean())
+    if np.all(x == x[0]) and np.all(y == y[0]):
+        return (ratio, ratio, ratio)
+
+    def stat(u: np.ndarray, v: np.ndarray, axis: int = -1) -> np.ndarray:
+        return np.mean(u, axis=axis) / np.mean(v, axis=axis)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # BCa on degenerate resamples: NaN, then percentile
+        for method in ("BCa", "percentile"):
+            res = bootstrap((x, y), stat, confidence_level=confidence, n_resamples=n_resamples,
+                            method=method, rng=np.random.default_rng(seed), vectorized=True,
+                            paired=False)
+            lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+            if np.isfinite(lo) and np.isfinite(hi):
+                break
+    return (ratio, lo, hi)
+
+
+def rate_difference_ci(k1: int, n1: int, k2: int, n2: int,
+                       confidence: float = 0.95) -> tuple[float, float, float]:
+    """p1 - p2 of two binomial proportions with Newcombe's hybrid score interval.
+
+    Built from the two Wilson intervals (Newcombe 1998, method 10), so it stays inside
+    [-1, 1] and is sensible at 0 % and 100 %, where a Wald interval collapses.
+
+    Returns
+    -------
+    (float, float, float)
+        The difference and its bounds, as fractions; NaN when a sample is empty.
+    """
+    if n1 == 0 or n2 == 0:
+        return (math.nan, math.nan, math.nan)
+    p1, p2 = k1 / n1, k2 / n2
+    l1, u1 = wilson_interval(k1, n1, confidence)
+    l2, u2 = wilson_interval(k2, n2, confidence)
+    d = p1 - p2
+    return (d, d - math.sqrt((p1 - l1) ** 2 + (u2 - p2) ** 2),
+            d + math.sqrt((u1 - p1) ** 2 + (p2 - l2) ** 2))
 
 
 def _check_columns(runs: pd.DataFrame, extra: Sequence[str] = ()) -> None:

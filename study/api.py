@@ -423,6 +423,9 @@ def export(name: str, fmt: str = "csv", *, results: str | Path | None = None,
 
 #: The studies of :func:`reproduce`: label -> study (Eq. 2 as printed, and the fuel objective).
 REPRODUCE_STUDIES = {"Eq. 2": "paper", "fuel": "paper-fuel"}
+#: The committed reference runs (present in a clone of the repository, which is what
+#: ``pip install -e .`` installs from): what :func:`reproduce` checks its runs against.
+REFERENCE_RESULTS = Path(__file__).resolve().parents[1] / "results" / "reference"
 
 
 def reproduce(starts: int | None = None, options: RunOptions = RunOptions(), *,
@@ -432,7 +435,7 @@ def reproduce(starts: int | None = None, options: RunOptions = RunOptions(), *,
     """The main job: the paper study with both objectives, each reported, then side by
     side. ``done(run, report)`` is called after each study."""
     out_root = Path(out) if out else Path.cwd() / "report"
-    stores, reports = {}, {}
+    stores, reports, objectives = {}, {}, {}
     for label, name in REPRODUCE_STUDIES.items():
         say(f"== {name} ({label}) ==")
         r = run(name, Slice(starts=starts), options, results=results, progress=progress,
@@ -441,7 +444,12 @@ def reproduce(starts: int | None = None, options: RunOptions = RunOptions(), *,
         if done is not None:
             done(r, info)
         stores[label], reports[label] = r.store, out_root / name
-    return build_comparison(stores, reports, out_root / "reproduce")
+        objectives[label] = load_study(name).problem_file.model.objective
+    references = {label: REFERENCE_RESULTS / name / "runs.sqlite"
+                  for label, name in REPRODUCE_STUDIES.items()
+                  if (REFERENCE_RESULTS / name / "runs.sqlite").is_file()}
+    return build_comparison(stores, reports, out_root / "reproduce", objectives=objectives,
+                            references=references)
 
 
 # ------------------------------------------------------------------ closed-loop flight

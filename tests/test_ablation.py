@@ -25,7 +25,7 @@ from runners.backends.differential_evolution import DEOptions, differential_evol
 from runners.backends.drake_solvers import DrakeBackend, Ipopt
 from runners.backends.solve import solve
 from runners.engine.store import ResultStore
-from runners.studies.identity import identity
+from runners.studies.identity import changes, digest, identity
 from runners.studies.runs import with_quality
 from runners.studies.study import expand, task_key
 from study.optima_file import packaged_optima
@@ -342,3 +342,25 @@ def test_the_paper_range_is_judged_by_the_intervals():
     said = [s.text for s in findings(tables, paper_ranges={"c": (57.0, 74.0)})]
     assert any("already consistent" in s for s in said)
     assert not any("gives c a success consistent" in s for s in said)
+
+
+def test_a_log_nan_run_made_before_its_rule_is_named_precisely(tmp_path):
+    """A stored run of ``log_domain = nan`` (Eq. 2) made before the rule entered its
+    identity re-runs, and only ``log_nan`` is named as changed: the stored document's
+    "nan" value (decoded as a float by the store) is not a difference."""
+    study = load_study("ablation-fidelity")
+    tasks = [t for t in expand(study, starts=1)["exp3"] if t["configuration"] == "paper-ip"]
+    nan_task = next(t for t in tasks if t["problem"].model.log_domain == "nan"
+                    and t["problem"].model.objective == "paper")
+    floor_task = next(t for t in tasks if t["problem"].model.log_domain == "floor")
+    with ResultStore(tmp_path / "s.sqlite") as store:
+        for t in (nan_task, floor_task):
+            ident = identity(t)
+            old_doc = {k: v for k, v in ident.config.items() if k != "log_nan"}
+            old_hash = digest(old_doc)
+            old_input = digest({"config": old_hash, "x0": t["x0"], "seed": t["seed"]})
+            store.put(task_key(t), {"x0": t["x0"], "seed": t["seed"]},
+                      meta={"input_hash": old_input, "config_hash": old_hash}, inputs=old_doc)
+        ch = changes(store, [nan_task, floor_task])
+    assert ch.changed == [task_key(nan_task)]  # the floor run keeps its identity
+    assert dict(ch.what) == {"log_nan": 1}

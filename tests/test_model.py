@@ -184,7 +184,9 @@ def test_log_domain_emulates_matlab_log(exp):
             assert np.isnan(fn)
         else:
             seen_positive = True
-            np.testing.assert_allclose(fn, ff, rtol=1e-12)
+            np.testing.assert_allclose(fn, np.trapezoid(np.log(p), tr.t), rtol=1e-12)
+            if p.min() >= 1e-9:  # the floor inactive: the clamped ln is the same
+                np.testing.assert_allclose(fn, ff, rtol=1e-12)
     assert seen_negative and seen_positive
     # Gradients: NaN where the objective is not finite, else ln's derivative (central
     # differences through the model itself, as the gradient tests do).
@@ -195,6 +197,29 @@ def test_log_domain_emulates_matlab_log(exp):
     for i in ok[:2]:
         np.testing.assert_allclose(ev.d_objective[i], m_floor.evaluate(designs[i], grad=True).d_objective[0],
                                    rtol=1e-10)
+
+
+#: A paper-hybrid design of the committed ablation-fidelity store (Exp 1, start 2, Eq. 2
+#: with log_domain = nan): one node has 0 < T V SFC / (4.5 eta) < 1e-9, where the nan mode
+#: used to clamp at the 1e-9 floor (an independent re-evaluation found 62 such runs).
+TINY_POWER_DESIGN = [4.083551795018215, 2.0768415973358003, -6.727044122294899,
+                     -7.607739407234584, 4.18431311422553, -4.1159441778452575,
+                     29.340827162538925]
+
+
+def test_log_domain_nan_is_matlabs_log_below_the_floor_too():
+    """``nan`` takes ln p for every p > 0, however small (MATLAB's log), checked against
+    numpy's log integrated by the trapezoid rule; the floor mode differs there."""
+    x = np.array(TINY_POWER_DESIGN)
+    m_nan, m_floor = model(1, log_domain="nan"), model(1)
+    tr = m_floor.trajectory(x)
+    p = tr.T * tr.V * FORMULATION["sfc"] / (4.5 * FORMULATION["eta"])
+    assert np.all(p > 0) and np.any(p < 1e-9)  # the case at issue, not a vacuous one
+    f = m_nan.evaluate(x).objective[0]
+    np.testing.assert_allclose(f, np.trapezoid(np.log(p), tr.t), rtol=1e-12)
+    assert m_floor.evaluate(x).objective[0] > f + 1e-3  # ln(1e-9) > ln p at that node
+    d = m_nan.evaluate(x, grad=True).d_objective[0]
+    assert np.all(np.isfinite(d))
 
 
 @pytest.mark.parametrize("n_nodes", [8, 50])

@@ -21,6 +21,7 @@ from formulations.quality import IMPROVEMENT_TOL, load_optima
 from report.tables import table2
 from runners.engine.store import ResultStore
 from runners.studies.optimum_search import certify
+from runners.studies.study import expand, task_key
 from study.optima_file import DEFAULT_OPTIMA_FILE
 from study.problem_file import load_problem
 from study.study_file import load_study
@@ -115,3 +116,38 @@ def test_report_quality_rows_agree_with_reevaluated_designs(study):
         if len(ok):
             assert rows.loc["gap_median_pct", "ours"] == pytest.approx(
                 100 * np.median(ok.regap), rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("study", REFERENCE_STUDIES + ("ablation-fidelity", "ablation-fidelity-100",
+                                                      "ablation-modelling"))
+def test_every_stored_objective_is_its_designs(study):
+    """Each committed run's objective, re-evaluated from its stored design on the problem
+    its study gives that run (ablation points included: log_domain, objective, N, ...),
+    is the stored one (NaN where it is NaN). This caught the ``log_domain = nan`` runs
+    made while that mode still floored ln p below 1e-9."""
+    path = ROOT / "results" / "reference" / study / "runs.sqlite"
+    if not path.exists():
+        pytest.skip(f"no committed reference run {path}")
+    st = load_study(study)
+    with ResultStore(path, readonly=True) as store:
+        recs = {r["key"]: r for r in store.records()}
+        plan = expand(st, store)
+    models, checked, wrong = {}, 0, []
+    for t in (t for ts in plan.values() for t in ts):
+        r = recs.get(task_key(t))
+        x = np.asarray(r["x"], float) if r is not None and r.get("x") is not None else None
+        if x is None or x.shape != (7,) or not np.isfinite(x).all():
+            continue
+        mk = repr(t["problem"])
+        if mk not in models:
+            models[mk] = TrajectoryModel(t["problem"])
+        m = models[mk]
+        now = float(m.evaluate(x).objective[0])
+        stored = float("nan") if r["objective"] is None else float(r["objective"])
+        checked += 1
+        if not (np.isnan(now) and np.isnan(stored)) and not now == pytest.approx(
+                stored, rel=1e-12, abs=1e-15):
+            wrong.append((task_key(t), t["ablation_label"], stored, now))
+    assert checked >= 0.9 * len(recs), (checked, len(recs))
+    assert not wrong, f"{len(wrong)} of {checked} differ, e.g. {wrong[:3]}"

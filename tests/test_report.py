@@ -491,3 +491,32 @@ def test_side_by_side_report(store_path, tmp_path) -> None:
     row = next(line for line in md.splitlines() if line.startswith("| t_calc μ [s]"))
     assert row.count(format_number(mu)) >= 2  # the same store twice: both columns agree
     assert (tmp_path / "both" / "index.html").exists()
+
+
+def test_the_report_opens_with_its_verdicts(built) -> None:
+    """verdict.csv with the documented columns; the section comes before Table 2; claims
+    on a configuration the fixture has no runs of (the DE) are not testable."""
+    from report.verdicts import COLUMNS
+    out = Path(built["out_dir"])
+    v = pd.read_csv(out / "verdict.csv")
+    assert list(v.columns) == list(COLUMNS) and len(v) == len(built["verdicts"]) > 30
+    assert set(v["verdict"]) <= {"reproduced", "not reproduced", "reversed", "not testable"}
+    assert (v.loc[v["claim_id"].str.contains("_de_"), "verdict"] == "not testable").all()
+    ip = v.set_index("claim_id").loc["t3_replan_ip_nfval"]
+    assert ip["paper_value"] == pytest.approx(-88.35, abs=0.01)
+    md = (out / "report.md").read_text(encoding="utf-8")
+    assert md.index("## Verdicts") < md.index("## Table 2")
+    assert "Verdicts" in (out / "index.html").read_text(encoding="utf-8")
+
+
+def test_side_by_side_report_has_both_studies_verdicts(store_path, tmp_path) -> None:
+    from report.compare import build_comparison
+    info = build_comparison({"A": store_path, "B": store_path}, {"A": tmp_path, "B": tmp_path},
+                            tmp_path / "both", objectives={"A": "paper"}, n_resamples=50)
+    v = pd.read_csv(tmp_path / "both" / "verdict.csv", keep_default_na=False)
+    assert list(v["study"].unique()) == ["A", "B"] and list(v.columns)[0] == "study"
+    assert (v.loc[v["study"] == "A", "note"] != "").all()
+    assert (v.loc[v["study"] == "B", "note"] == "").all()
+    a, b = (v[v["study"] == s].reset_index(drop=True) for s in ("A", "B"))
+    assert a["verdict"].tolist() == b["verdict"].tolist()  # the same store twice
+    assert "## Verdicts" in Path(info["markdown"]).read_text(encoding="utf-8")

@@ -19,6 +19,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from formulations.kernel import LOG_NAN_RULE
 from formulations.model import MODEL_VERSION
 from formulations.problem import ADDED_OPTIONS, ModelOptions
 from formulations.program import FD_STEP_RULE
@@ -88,6 +89,8 @@ def config_document(task: Task) -> dict[str, Any]:
            "model_version": MODEL_VERSION, "study": {"lhs_seed": task.get("lhs_seed")}}
     if problem.model.gradient == "fd":  # the step rule is code, not data: name it
         doc["fd_step"] = FD_STEP_RULE
+    if problem.model.objective == "paper" and problem.model.log_domain == "nan":
+        doc["log_nan"] = LOG_NAN_RULE  # changed with the rule: only these runs re-run
     return to_jsonable(doc)
 
 
@@ -159,8 +162,9 @@ def changes(store: ResultStore, tasks: Iterable[Task],
         out.changed.append(key)
         paths: list[str] = []
         if old_config != new.config_hash:
-            if old_config not in docs:
-                docs[old_config] = store.inputs(old_config)
+            if old_config not in docs:  # as written (the store decodes "nan" to a float)
+                old = store.inputs(old_config)
+                docs[old_config] = to_jsonable(old) if old is not None else None
             old_doc = docs[old_config]
             paths = differences(old_doc, new.config) if old_doc is not None else ["inputs"]
         else:  # same problem and preset: the start or the seed
