@@ -23,6 +23,7 @@ from pydrake.solvers import Binding, Constraint, Cost, MathematicalProgram
 
 from formulations.model import Evaluation
 from formulations.problem import GRADIENT_MODES
+from formulations.stop_test import FminconStop, StopTestMet
 
 FD_STEP = float(np.sqrt(np.finfo(float).eps))  # fmincon's FiniteDifferenceStepSize default
 #: The forward-difference step rule, named in the identity of every run that uses it.
@@ -208,6 +209,10 @@ class CountingEvaluator:
         self._cache: OrderedDict[bytes, Evaluation] = OrderedDict()
         self._cache_size = cache_size
         self.returned = "best"
+        #: An emulated stop test (set by a backend for its solve): at each design computed
+        #: with its gradient; :class:`StopTestMet` ends the solve, ``stopped`` keeps it.
+        self.stop_test: FminconStop | None = None
+        self.stopped: StopTestMet | None = None
         self.last_x: np.ndarray | None = None  # the last design evaluated
         self.last_iterate: np.ndarray | None = None  # the last one a gradient was asked at
 
@@ -228,6 +233,7 @@ class CountingEvaluator:
         self.trace = trace
         self.exceeded = None
         self.fault = None
+        self.stop_test = self.stopped = None
         self._cache.clear()
 
     def fallback(self, x0: np.ndarray) -> np.ndarray:
@@ -311,6 +317,8 @@ class CountingEvaluator:
 
     def at(self, design: np.ndarray, grad: bool = False) -> Evaluation:
         """Values (and gradients) at one design, from the cache when possible."""
+        if self.stopped is not None:  # the solver called again after the test was met
+            raise self.stopped
         x = np.asarray(design, float).reshape(1, -1)
         if grad:
             self.last_iterate = x[0].copy()
@@ -335,7 +343,16 @@ class CountingEvaluator:
         self._cache[key] = ev
         if len(self._cache) > self._cache_size:
             self._cache.popitem(last=False)
+        if grad and self.stop_test is not None:
+            self._check_stop(x[0], ev)
         return ev
+
+    def _check_stop(self, x: np.ndarray, ev: Evaluation) -> None:
+        reason = self.stop_test(x, ev.d_objective[0], ev.d_constraints[0], ev.constraints[0],
+                                self.model.lower, self.model.upper)
+        if reason is not None:
+            self.stopped = StopTestMet(x, reason)
+            raise self.stopped
 
     def _forward_differences(self, x: np.ndarray, hit: Evaluation | None) -> Evaluation:
         step = fd_steps(x[0], self.model.lower, self.model.upper)

@@ -17,6 +17,7 @@ import numpy as np
 from pydrake.solvers import IpoptSolver, NloptSolver, SnoptSolver, SolutionResult, SolverOptions
 
 from formulations.program import Budget, PlanningProgram
+from formulations.stop_test import FminconStop
 from runners.backends.base import Backend, Outcome, Param, register
 from runners.backends.result import Status
 
@@ -95,20 +96,35 @@ class DrakeBackend(Backend):
 
 
 def relative_optimality(pp: PlanningProgram, x0: np.ndarray,
-                        settings: dict[str, Any]) -> dict[str, float]:
+                        settings: dict[str, Any], floor: float = 0.0) -> dict[str, float]:
     """Ipopt's ``tol`` and ``dual_inf_tol`` scaled as fmincon's relative optimality test.
 
     fmincon's interior-point algorithm stops when the first-order optimality measure is
     below OptimalityTolerance times mu = ||grad f(x0)||_inf (MathWorks, "First-Order
-    Optimality Measure"); Ipopt's tolerances are absolute. The gradient at x0 is one
-    counted evaluation (the solver's own first request at x0 then hits the cache). A
-    zero gradient leaves the tolerances unscaled.
+    Optimality Measure"); Ipopt's tolerances are absolute. ``floor`` makes mu
+    max(floor, ||grad f(x0)||_inf) (``x0-floored``: 1, as Knitro floors its scale). The
+    gradient at x0 is one counted evaluation (the solver's own first request at x0 then
+    hits the cache). A zero gradient without a floor leaves the tolerances unscaled.
     """
     grad = pp.evaluator.at(np.asarray(x0, float), grad=True).d_objective
     mu = float(np.max(np.abs(grad))) if grad is not None and grad.size else 0.0
+    mu = max(mu, floor) if np.isfinite(mu) else mu
     if not np.isfinite(mu) or mu <= 0.0:
         return {}
     return {"tol": settings["tol"] * mu, "dual_inf_tol": settings["dual_inf_tol"] * mu}
+
+
+#: The readings of fmincon's optimality tolerance (``tolerance_scaling``; docs/choices.md).
+TOLERANCE_READINGS = ("absolute", "x0-gradient", "x0-floored", "iterate-floored")
+
+
+def emulated_stop(settings: dict[str, Any]) -> FminconStop | None:
+    """The stop test our evaluator applies for these Ipopt settings (None: Ipopt's own)."""
+    optimality = settings["dual_inf_tol"] if settings["tolerance_scaling"] == "iterate-floored" \
+        else None
+    if optimality is None and not settings["step_tolerance"] > 0:
+        return None
+    return FminconStop(optimality, settings["constr_viol_tol"], settings["step_tolerance"])
 
 
 @register
@@ -131,8 +147,13 @@ class Ipopt(DrakeBackend):
                                      "iterates (0 disables the acceptable test)", int),
         "tolerance_scaling": Param(
             "absolute", "'x0-gradient' multiplies tol and dual_inf_tol by the infinity norm "
-            "of the objective gradient at x0 (fmincon's relative optimality test)", str,
-            ("absolute", "x0-gradient")),
+            "of the objective gradient at x0 (fmincon's relative optimality test), "
+            "'x0-floored' by max(1, that norm); 'iterate-floored' adds our stop test, "
+            "first-order optimality <= dual_inf_tol * max(1, ||grad f(x_k)||_inf) (Knitro's)",
+            str, TOLERANCE_READINGS),
+        "step_tolerance": Param(0.0, "fmincon's StepTolerance, emulated: stop when "
+                                "||x_k - x_k-1|| < this * (1 + ||x_k-1||) (0: off)", low=0.0,
+                                added=True),
         # SPRAL, the only linear solver of Drake's Ipopt. Its default matching-based
         # scaling and ordering redo the symbolic analysis at every factorisation, which
         # dominates a solve with thousands of per-node constraints (benchmarks/aggregation.py).
@@ -145,18 +166,29 @@ class Ipopt(DrakeBackend):
                              ("auto", "matching", "metis"), added=True),
     }
     #: Our settings that are not Ipopt options.
-    _OURS = ("tolerance_scaling",)
+    _OURS = ("tolerance_scaling", "step_tolerance")
     #: Above this many constraint rows "auto" analyses the KKT pattern once (no scaling,
     #: METIS order) instead of at every factorisation; at or below it Ipopt's defaults.
     MANY_ROWS = 1000
 
     def run(self, pp, x0, settings, *, seed, budget):
-        if settings["tolerance_scaling"] == "x0-gradient":
-            settings = {**settings, **relative_optimality(pp, x0, settings)}
+        scaling = settings["tolerance_scaling"]
+        if scaling in ("x0-gradient", "x0-floored"):
+            floor = 1.0 if scaling == "x0-floored" else 0.0
+            settings = {**settings, **relative_optimality(pp, x0, settings, floor)}
         if pp.constraint.evaluator().num_outputs() > self.MANY_ROWS:
             auto = {"spral_scaling": "none", "spral_order": "metis"}
             settings = {**settings, **{k: v for k, v in auto.items() if settings[k] == "auto"}}
-        return super().run(pp, x0, settings, seed=seed, budget=budget)
+        ev = pp.evaluator
+        ev.stop_test = emulated_stop(settings)
+        try:
+            return super().run(pp, x0, settings, seed=seed, budget=budget)
+        except Exception:
+            if ev.stopped is None:
+                raise
+            return Outcome(ev.stopped.x, f"stop test: {ev.stopped.reason}", Status.SOLVED)
+        finally:
+            ev.stop_test = ev.stopped = None
 
     def native_options(self, settings, scratch):
         # The summary written to `scratch` is the only place Ipopt reports iterations.
