@@ -24,8 +24,10 @@ from formulations.quality import IMPROVEMENT_TOL, ReferenceOptima
 from report import figures as _fig
 from report.atomic import building, relocate
 from report.findings_report import write_findings
+from report.fingerprint import fingerprint_ranking
 from report.layout import (
     ablation_text_table,
+    fingerprint_text_table,
     format_number,
     ranking_text_table,
     report_blocks,
@@ -420,7 +422,7 @@ def _html_page(title: str, env_items: list[tuple[str, str]], env: Mapping[str, A
                blocks2: list, blocks3: list, abl_block: Any, figure_pngs: list[Path],
                notes: list[str], data_notes: list[str], n_runs: int, generated: str,
                quality_text: str = "", quality_block: Any = None, verdict_block: Any = None,
-               verdict_line: str = "") -> str:
+               verdict_line: str = "", fingerprint_block: Any = None) -> str:
     esc = html.escape
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
              f"<title>{esc(title)}</title><style>{_CSS}</style></head><body>"]
@@ -438,6 +440,10 @@ def _html_page(title: str, env_items: list[tuple[str, str]], env: Mapping[str, A
                      f"<p>{esc(verdict_line)}</p><div class='scroll'>" + to_html(verdict_block)
                      + "</div>" + (f"<p class='meta'>{esc(verdict_block.caption)}</p>"
                                    if verdict_block.caption else ""))
+    if fingerprint_block is not None:
+        parts.append("<h2>Combinations ranked by distance to the paper's IP</h2>"
+                     f"<p class='meta'>{esc(fingerprint_block.caption)}</p>"
+                     "<div class='scroll'>" + to_html(fingerprint_block) + "</div>")
     if quality_block is not None:
         parts.append("<h2>Configurations ranked by time to quality (Exp 1–3)</h2>"
                      f"<p class='meta'>{esc(quality_block.caption)}</p>"
@@ -555,6 +561,12 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
         verdict_block = verdict_text_table(verdicts)
         tables["verdict"] = write_table(verdicts, [verdict_block], out, "verdict",
                                         title="Verdicts: what this study reproduced")
+    fp = fingerprint_ranking(runs)
+    fp_block = None
+    if not fp.empty:
+        fp_block = fingerprint_text_table(fp)
+        tables["ranking"] = write_table(fp, [fp_block], out, "ranking",
+                                        title="Combinations ranked by distance to the paper's IP")
     q_runs = baseline_runs(runs)
     q_runs = q_runs[q_runs["experiment"].isin(["exp1", "exp2", "exp3"])]
     quality_block = None
@@ -590,6 +602,9 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
     if verdict_block is not None:
         md += ["## Verdicts: what this study reproduced", "",
                verdict_summary(verdict_counts(verdicts)), "", to_markdown(verdict_block)]
+    if fp_block is not None:
+        md += ["## Combinations ranked by distance to the paper's IP", "",
+               to_markdown(fp_block)]
     if quality_block is not None:
         md += ["## Configurations ranked by time to quality (Exp 1–3)", "",
                to_markdown(quality_block)]
@@ -622,7 +637,7 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
     html_path.write_text(_html_page(title, env_items, env, blocks2, blocks3, abl_block, pngs,
                                     notes, data_notes, len(runs), generated, quality_text,
                                     quality_block, verdict_block,
-                                    verdict_summary(verdict_counts(verdicts))),
+                                    verdict_summary(verdict_counts(verdicts)), fp_block),
                          encoding="utf-8")
     files = [p for paths in tables.values() for p in paths] + fig_paths + [md_path, html_path]
     files += found["files"] if found is not None else []

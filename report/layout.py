@@ -30,6 +30,7 @@ __all__ = [
     "ranking_text_table",
     "verdict_text_table",
     "verdict_summary",
+    "fingerprint_text_table",
 ]
 
 #: LaTeX labels of the metrics (math typeset); other labels are escaped text.
@@ -349,3 +350,18 @@ def verdict_summary(counts: dict[str, int]) -> str:
     total = sum(counts.values())
     return (", ".join(f"{n} {v}" for v, n in counts.items()) + f" of {total} claims of the "
             "paper's Tables 2 and 3 (rule: docs/results.md, \"Verdicts\").")
+
+
+def fingerprint_text_table(rank: pd.DataFrame, top: int | None = None) -> TextTable:
+    """A formatted block of :func:`report.fingerprint.fingerprint_ranking` output (the
+    first ``top`` rows): the distance and each term z."""
+    terms = [c for c in rank.columns if c.startswith("z_")]
+    header = ["Rank", "Combination", "Distance", "Terms"] + [t[2:] for t in terms]
+    rows = [[format_number(r["rank"], True), str(r["combination"]), format_number(r["distance"]),
+             format_number(r["n_terms"], True)] + [format_number(r[t]) for t in terms]
+            for _, r in (rank if top is None else rank.head(top)).iterrows()]
+    return TextTable(title="", header=header, rows=rows, short_header=list(header),
+                     caption="Distance to the paper's IP: sqrt(mean z^2) over the terms with "
+                             "runs; z = ln(ours / paper) for t_f, nFval and the replanning "
+                             "ratios, Cohen's h for the success rates (docs/results.md, "
+                             "\"Fingerprint\").")

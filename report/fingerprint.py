@@ -1,0 +1,110 @@
+"""How close does each combination of settings come to the paper's fmincon? (``ranking.csv``)
+
+A *combination* is one point of a screen (its ablation label: tolerance reading, step
+test, gradients, barrier update, what a budget stop returns, objective). Its distance to
+the paper is computed from the paper-ip runs at that point against the paper's IP
+figures, one term a figure, each term scale-free so that they can be pooled:
+
+* t_f mean and nFval mean of Exp 1, 2, 3 (Table 2) and the replanning ratios of IP's
+  mean nFval and t_calc, Exp 4 over Exp 3 (Table 3 against Table 2; 0.117 and 0.121 in
+  the paper): z = ln(ours / paper);
+* the success rate of Exp 1, 2, 3: Cohen's h, z = 2 asin(sqrt(ours)) - 2 asin(sqrt(paper))
+  (a variance-stabilised difference of proportions; 0.2 is called small, 0.8 large);
+* distance = sqrt(mean z^2) over the terms a combination has runs for (``n_terms``): a
+  screen of Exp 2-3 has 6 of the 11. The paper prints no objective values, so J is not a
+  term. t_f, nFval and success are over the runs the tables use (t_f and nFval over
+  successful runs), the ratios over all runs (as the verdicts' replanning claims).
+
+Reads the runs frame only.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from report.paper import paper_table2, paper_table3
+from report.runs import prepare_runs
+
+__all__ = ["TERMS", "paper_ip_figures", "fingerprint_ranking"]
+
+CONFIGURATION = "paper-ip"
+#: The terms, in order: (name, kind) with kind "log" or "rate".
+TERMS: tuple[tuple[str, str], ...] = tuple(
+    (f"exp{k}_{m}", kind) for k in (1, 2, 3)
+    for m, kind in (("t_f", "log"), ("nfval", "log"), ("success", "rate"))
+) + (("replan_nfval_ratio", "log"), ("replan_tcalc_ratio", "log"))
+
+
+def paper_ip_figures() -> dict[str, float]:
+    """The paper's IP figure of every term (rates as fractions)."""
+    t2, t3 = paper_table2(), paper_table3()
+    ip = t2[t2["configuration"] == "IP"].set_index("experiment")
+    out: dict[str, float] = {}
+    for k in (1, 2, 3):
+        out[f"exp{k}_t_f"] = float(ip.loc[k, "t_f_mean_s"])
+        out[f"exp{k}_nfval"] = float(ip.loc[k, "nfval_mean"])
+        out[f"exp{k}_success"] = float(ip.loc[k, "success_rate_pct"]) / 100.0
+    g = t3[(t3["configuration"] == "IP") & (t3["group"] != "Exp3")]
+    w = g["n_trajectories"].to_numpy(float)
+    for what, col in (("nfval", "nfval_mean"), ("tcalc", "t_calc_mean_s")):
+        out[f"replan_{what}_ratio"] = float((g[col].to_numpy(float) * w).sum() / w.sum()
+                                            / ip.loc[3, col])
+    return out
+
+
+def _ours(runs: pd.DataFrame) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for k in (1, 2, 3):
+        g = runs[runs["experiment"] == f"exp{k}"]
+        if len(g) < 2:
+            continue
+        ok = g[g["success"].to_numpy(bool)]
+        out[f"exp{k}_success"] = float(g["success"].mean())
+        if len(ok) >= 2:
+            out[f"exp{k}_t_f"] = float(ok["t_f"].mean())
+            out[f"exp{k}_nfval"] = float(ok["nfval"].mean())
+    e3, e4 = runs[runs["experiment"] == "exp3"], runs[runs["experiment"] == "exp4"]
+    if len(e3) >= 2 and len(e4) >= 2:
+        out["replan_nfval_ratio"] = float(e4["nfval"].mean() / e3["nfval"].mean())
+        out["replan_tcalc_ratio"] = float(e4["t_calc"].mean() / e3["t_calc"].mean())
+    return out
+
+
+def _term(kind: str, ours: float, paper: float) -> float:
+    if not (np.isfinite(ours) and np.isfinite(paper)):
+        return math.nan
+    if kind == "rate":
+        return 2 * math.asin(math.sqrt(ours)) - 2 * math.asin(math.sqrt(paper))
+    return math.log(ours / paper) if ours > 0 and paper > 0 else math.nan
+
+
+def _settings(label: str) -> dict[str, str]:
+    return dict(part.split("=", 1) for part in label.split("|") if "=" in part)
+
+
+def fingerprint_ranking(runs: pd.DataFrame) -> pd.DataFrame:
+    """One row per combination (the paper-ip runs' ablation label), ranked by distance:
+    ``rank, combination, distance, n_terms, n_runs``, the settings (one column each),
+    then per term ``z_<term>`` and ``ours_<term>``. Empty without paper-ip runs at
+    ablation points."""
+    df = prepare_runs(runs)
+    df = df[(df["configuration"] == CONFIGURATION) & (df["ablation"] != "")]
+    if df.empty:
+        return pd.DataFrame()
+    paper = paper_ip_figures()
+    rows = []
+    for label, g in df.groupby("ablation", sort=False):
+        ours = _ours(g)
+        z = {name: _term(kind, ours.get(name, math.nan), paper[name]) for name, kind in TERMS}
+        have = [v for v in z.values() if np.isfinite(v)]
+        row = dict(combination=label, n_runs=len(g), n_terms=len(have),
+                   distance=math.sqrt(float(np.mean(np.square(have)))) if have else math.nan,
+                   **_settings(label))
+        row.update({f"z_{k}": v for k, v in z.items()})
+        row.update({f"ours_{k}": ours.get(k, math.nan) for k, _ in TERMS})
+        rows.append(row)
+    out = pd.DataFrame(rows).sort_values(["distance", "combination"], na_position="last")
+    out.insert(0, "rank", np.arange(1, len(out) + 1))
+    return out.reset_index(drop=True)
