@@ -309,11 +309,15 @@ def findings(tables: dict[str, pd.DataFrame], inter: pd.DataFrame | None = None,
                     f"against {r['t_calc_base_median']:.3g} s).", name, r["row"]))
                 said = True
             if not said:
-                quiet.append((f"{r['level']} for {r['configuration']}{_ctx(r['context'])}", r["row"]))
+                quiet.append((f"{r['level']} for {r['configuration']}{_ctx(r['context'])}"
+                              f"{_bounds(r)}", r["row"]))
         if quiet:  # one sentence, citing the first of its rows
             out.append(Finding(
                 f"No detectable effect (every interval includes no change) of {factor} = "
-                + "; ".join(q[0] for q in quiet) + ".", name, quiet[0][1]))
+                + "; ".join(q[0] for q in quiet) + ". Each bracket gives the smallest effect "
+                "the runs rule out (the larger end of its 95 % interval); an effect inside "
+                "it could not have been seen, and a rate at 0 % or 100 % at the base can "
+                "only move one way.", name, quiet[0][1]))
     if ranges:
         out += _range_findings(tables, ranges)
     if inter is not None and not inter.empty:
@@ -326,6 +330,26 @@ def findings(tables: dict[str, pd.DataFrame], inter: pd.DataFrame | None = None,
                     f"{r.configuration}: {r.interaction_pp:+.1f} points (95 % CI {r.lo:+.1f} to "
                     f"{r.hi:+.1f}, {r.n} runs).", "interactions", r.row))
     return out
+
+
+def _bounds(r: dict) -> str:
+    """The equivalence bounds of a quiet effect: "(success within +-3.7 points, ...)"."""
+    parts = []
+    for m, (label, _phrase) in RATES.items():
+        lo, hi = r.get(f"{m}_diff_lo", math.nan), r.get(f"{m}_diff_hi", math.nan)
+        if math.isfinite(lo) and math.isfinite(hi):
+            base = r.get(f"{m}_base_pct", math.nan)
+            edge = " at a base of 0 %" if base == 0 else " at a base of 100 %" if base == 100 else ""
+            bound = max(abs(lo), abs(hi))
+            n = int(r.get(f"{m}_n", 0) or 0)
+            if lo == hi and n:  # every pair agreed: a bootstrap interval has no width, but
+                # the discordant share is only known to be below its Wilson bound
+                bound, edge = 100 * wilson_interval(0, n)[1], edge + f", no pair of {n} differs"
+            parts.append(f"{label} within ±{bound:.1f} points{edge}")
+    lo, hi = r.get("t_calc_ratio_lo", math.nan), r.get("t_calc_ratio_hi", math.nan)
+    if math.isfinite(lo) and math.isfinite(hi) and lo > 0:
+        parts.append(f"t_calc within ×{max(hi, 1 / lo):.2f}")
+    return f" ({', '.join(parts)})" if parts else ""
 
 
 def _range_findings(tables: dict[str, pd.DataFrame],

@@ -364,3 +364,18 @@ def test_a_log_nan_run_made_before_its_rule_is_named_precisely(tmp_path):
         ch = changes(store, [nan_task, floor_task])
     assert ch.changed == [task_key(nan_task)]  # the floor run keeps its identity
     assert dict(ch.what) == {"log_nan": 1}
+
+
+def test_a_no_effect_finding_states_the_smallest_effect_it_rules_out():
+    """A quiet level's sentence gives each measure's equivalence bound: the larger end of
+    its interval, or, where every pair agreed (a zero-width bootstrap interval), the Wilson
+    bound of the discordant share; and it flags a base at 0 %."""
+    nan = math.nan
+    row = dict(level="exact", configuration="paper-ip", context="", row=0, experiments="exp1",
+               success_diff_lo=-4.0, success_diff_hi=8.3, success_base_pct=50.0, success_n=60,
+               within_diff_lo=0.0, within_diff_hi=0.0, within_base_pct=0.0, within_n=60,
+               fine_diff_lo=nan, fine_diff_hi=nan, t_calc_ratio_lo=0.8, t_calc_ratio_hi=1.1)
+    text = findings({"gradient": pd.DataFrame([row])}, paper_ranges={})[0].text
+    assert "success within ±8.3 points" in text
+    assert "within 1 % within ±6.0 points at a base of 0 %, no pair of 60 differs" in text
+    assert "t_calc within ×1.25" in text and "fine grid" not in text
