@@ -67,7 +67,7 @@ def machines(history: list[Mapping[str, Any]]) -> set[str]:
 def store_machines(path: str | Path) -> set[str]:
     """:func:`machines` of the store at ``path``."""
     with ResultStore(path, readonly=True) as store:
-        return machines(store.environment_history())
+        return machines([e["info"] for e in store.environment_history()])
 
 
 def same_cpu(new: set[str], ref: set[str]) -> bool:

@@ -24,9 +24,10 @@ from formulations.quality import IMPROVEMENT_TOL, ReferenceOptima
 from report import figures as _fig
 from report.atomic import building, relocate
 from report.findings_report import write_findings
-from report.fingerprint import fingerprint_ranking
+from report.fingerprint import fingerprint_ranking, paper_ip_figures
 from report.layout import (
     ablation_text_table,
+    fingerprint_beside_paper,
     fingerprint_text_table,
     format_number,
     ranking_text_table,
@@ -422,7 +423,8 @@ def _html_page(title: str, env_items: list[tuple[str, str]], env: Mapping[str, A
                blocks2: list, blocks3: list, abl_block: Any, figure_pngs: list[Path],
                notes: list[str], data_notes: list[str], n_runs: int, generated: str,
                quality_text: str = "", quality_block: Any = None, verdict_block: Any = None,
-               verdict_line: str = "", fingerprint_block: Any = None) -> str:
+               verdict_line: str = "", fingerprint_block: Any = None,
+               fingerprint_beside: Any = None) -> str:
     esc = html.escape
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
              f"<title>{esc(title)}</title><style>{_CSS}</style></head><body>"]
@@ -444,6 +446,10 @@ def _html_page(title: str, env_items: list[tuple[str, str]], env: Mapping[str, A
         parts.append("<h2>Combinations ranked by distance to the paper's IP</h2>"
                      f"<p class='meta'>{esc(fingerprint_block.caption)}</p>"
                      "<div class='scroll'>" + to_html(fingerprint_block) + "</div>")
+        if fingerprint_beside is not None:
+            parts.append("<h3>The best three beside the paper (Tables 2 and 3, IP)</h3>"
+                         f"<p class='meta'>{esc(fingerprint_beside.caption)}</p>"
+                         "<div class='scroll'>" + to_html(fingerprint_beside) + "</div>")
     if quality_block is not None:
         parts.append("<h2>Configurations ranked by time to quality (Exp 1–3)</h2>"
                      f"<p class='meta'>{esc(quality_block.caption)}</p>"
@@ -562,9 +568,10 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
         tables["verdict"] = write_table(verdicts, [verdict_block], out, "verdict",
                                         title="Verdicts: what this study reproduced")
     fp = fingerprint_ranking(runs)
-    fp_block = None
+    fp_block = fp_beside = None
     if not fp.empty:
         fp_block = fingerprint_text_table(fp)
+        fp_beside = fingerprint_beside_paper(fp, paper_ip_figures())
         tables["ranking"] = write_table(fp, [fp_block], out, "ranking",
                                         title="Combinations ranked by distance to the paper's IP")
     q_runs = baseline_runs(runs)
@@ -604,7 +611,8 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
                verdict_summary(verdict_counts(verdicts)), "", to_markdown(verdict_block)]
     if fp_block is not None:
         md += ["## Combinations ranked by distance to the paper's IP", "",
-               to_markdown(fp_block)]
+               "### The best three beside the paper (Tables 2 and 3, IP)", "",
+               to_markdown(fp_beside), "### The ranking", "", to_markdown(fp_block)]
     if quality_block is not None:
         md += ["## Configurations ranked by time to quality (Exp 1–3)", "",
                to_markdown(quality_block)]
@@ -637,7 +645,8 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
     html_path.write_text(_html_page(title, env_items, env, blocks2, blocks3, abl_block, pngs,
                                     notes, data_notes, len(runs), generated, quality_text,
                                     quality_block, verdict_block,
-                                    verdict_summary(verdict_counts(verdicts)), fp_block),
+                                    verdict_summary(verdict_counts(verdicts)), fp_block,
+                                    fp_beside),
                          encoding="utf-8")
     files = [p for paths in tables.values() for p in paths] + fig_paths + [md_path, html_path]
     files += found["files"] if found is not None else []

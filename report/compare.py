@@ -1,8 +1,9 @@
-"""One report that sets two studies side by side (``idto-study reproduce``: Eq. 2 as
-printed and the fuel objective), with the paper's figures beside both.
+"""One report that sets studies side by side (``idto-study reproduce``: Eq. 2 as printed,
+the fuel objective, and the fuel objective under the fingerprint's reading of fmincon),
+with the paper's figures beside them.
 
-It reads the two results stores only (as every report does) and links the two full
-reports; each cell of its tables is a number of one of those stores or of the paper.
+It reads the results stores only (as every report does) and links the full reports;
+each cell of its tables is a number of one of those stores or of the paper.
 """
 from __future__ import annotations
 
@@ -194,12 +195,14 @@ def _write_comparison(runs: dict[str, pd.DataFrame], reports: dict[str, Path], t
                                                           seed=seed), title=k)
     refs = {k: reference_summary(r) for k, r in runs.items()}
     generated = _dt.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z")
-    title = "IDTO study: the paper reproduced with both objectives"
-    intro = (f"Tables 2 and 3 of {PAPER_CITATION}, reproduced twice: "
-             + " and ".join(f"'{k}' ({len(r)} runs)" for k, r in runs.items())
+    title = "IDTO study: the paper reproduced, claim by claim"
+    intro = (f"Tables 2 and 3 of {PAPER_CITATION}, reproduced {len(runs)} times: "
+             + ", ".join(f"'{k}' ({len(r)} runs)" for k, r in runs.items())
              + ". Each cell is ours for one study, then the paper's figure. Eq. 2 as "
              "printed integrates a logarithm that is negative and rewards long flights; "
-             "the fuel objective is its units-consistent reading.")
+             "the fuel objective is its units-consistent reading; 'fmincon' runs the "
+             "paper's configurations under the reading of fmincon's settings that the "
+             "fingerprint chose by evidence (docs/results.md).")
     ref_text = "; ".join(
         f"{k}: " + ", ".join(f"{experiment_label(e)} F* = {f:.7g} "
                              f"(t_f {format_number(tf)} s)" for e, (f, tf) in sorted(v.items()))

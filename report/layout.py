@@ -31,6 +31,7 @@ __all__ = [
     "verdict_text_table",
     "verdict_summary",
     "fingerprint_text_table",
+    "fingerprint_beside_paper",
 ]
 
 #: LaTeX labels of the metrics (math typeset); other labels are escaped text.
@@ -365,3 +366,20 @@ def fingerprint_text_table(rank: pd.DataFrame, top: int | None = None) -> TextTa
                              "runs; z = ln(ours / paper) for t_f, nFval and the replanning "
                              "ratios, Cohen's h for the success rates (docs/results.md, "
                              "\"Fingerprint\").")
+
+
+def fingerprint_beside_paper(rank: pd.DataFrame, paper: dict[str, float],
+                             top: int = 3) -> TextTable:
+    """The best ``top`` combinations' figures beside the paper's, one row a term (rates
+    in %), so Table 2's and Table 3's IP figures can be read side by side with ours."""
+    best = rank.head(top)
+    terms = [c[len("ours_"):] for c in rank.columns if c.startswith("ours_")]
+    header = ["Figure (IP)", "Paper"] + [f"#{int(r['rank'])}" for _, r in best.iterrows()]
+    rows = []
+    for t in terms:
+        k = 100.0 if t.endswith("success") else 1.0
+        rows.append([t, format_number(k * paper[t])]
+                    + [format_number(k * r[f"ours_{t}"]) for _, r in best.iterrows()])
+    caption = "; ".join(f"#{int(r['rank'])}: {r['combination']}" for _, r in best.iterrows())
+    return TextTable(title="", header=header, rows=rows, short_header=list(header),
+                     caption=caption)

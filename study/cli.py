@@ -248,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="record today's inputs on runs stored without any (an older store)")
     sp.set_defaults(func=cmd_run)
 
-    sp = sub.add_parser("reproduce", help="the main job: the paper studies (Eq. 2, fuel) and reports")
+    sp = sub.add_parser("reproduce", help="the main job: the paper studies, their reports and verdicts")
     sp.add_argument("--starts", type=int, help="use the first N of the studies' LHS starts")
     sp.add_argument("--results", help="results root (default: ./results)")
     sp.add_argument("--out", help="report root (default: ./report); the reports go to "
