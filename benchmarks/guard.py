@@ -6,6 +6,7 @@ under one) the script prints one line and exits 1, whatever the solver is doing.
 """
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import sys
@@ -27,3 +28,14 @@ def run(main: Callable[[], object]) -> None:
     with in_process_limit(limit, f"{name}: error: over its hard limit of {limit:g} s "
                                  "(IDTO_BENCH_LIMIT) and stopped"):
         main()
+
+
+def starts_args(doc: str, default: int, json_help: str) -> argparse.Namespace:
+    """``--starts N`` (>= 1) and ``--json PATH``, the arguments of the study benchmarks."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--starts", type=int, default=default)
+    ap.add_argument("--json", help=json_help)
+    args = ap.parse_args()
+    if args.starts < 1:
+        ap.error("--starts must be >= 1")
+    return args

@@ -10,10 +10,10 @@ Usage: python benchmarks/realtime.py [--starts 100] [--json benchmarks/realtime-
 """
 from __future__ import annotations
 
-import argparse
 import json
 
 import numpy as np
+from guard import starts_args  # benchmarks/guard.py (scripts run from benchmarks/)
 from scipy.stats import binomtest
 
 from formulations.model import warm_up
@@ -58,12 +58,7 @@ def _row(objective, group, config, runs):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--starts", type=int, default=100)
-    ap.add_argument("--json", help="write the rows and the target table here")
-    args = ap.parse_args()
-    if args.starts < 1:
-        ap.error("--starts must be >= 1")
+    args = starts_args(__doc__, 100, "write the rows and the target table here")
     optima = packaged_optima()
     rows = []
     for objective, study_name in (("fuel", "paper-fuel"), ("paper", "paper")):

@@ -12,12 +12,12 @@ Usage: python benchmarks/stop_test.py [--starts 20] [--json benchmarks/stop_test
 """
 from __future__ import annotations
 
-import argparse
 import json
 import platform
 from dataclasses import replace
 
 import numpy as np
+from guard import starts_args  # benchmarks/guard.py (scripts run from benchmarks/)
 
 from formulations.model import warm_up
 from formulations.quality import quality
@@ -36,12 +36,7 @@ def _cpu() -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--starts", type=int, default=20)
-    ap.add_argument("--json", help="write the figures here")
-    args = ap.parse_args()
-    if args.starts < 1:
-        ap.error("--starts must be >= 1")
+    args = starts_args(__doc__, 20, "write the figures here")
     study = load_study("paper-fuel")
     warm_up(study.problem("exp3"))
     base = study.presets["paper-ip"]
