@@ -374,23 +374,37 @@ def busy_machine():
         h.wait()
 
 
-@pytest.mark.skipif(not hasattr(signal, "sigtimedwait"), reason="needs sigtimedwait (Linux)")
-def test_a_ctrl_c_while_a_worker_process_starts_is_kept_not_lost():
-    """A worker is started with SIGINT ignored (so it never prints a traceback of its own);
-    a Ctrl-C landing in that window must still stop the study. A fresh-clone CI run lost
-    one there (the start takes seconds on a busy machine) and the study went on. The signal
-    is sent inside the window, in a process of its own (the flag it sets is never cleared)."""
-    code = ("import os, signal\n"
-            "from runners.engine.executors import INTERRUPTED, sigint_ignored_by_children\n"
-            "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
-            "with sigint_ignored_by_children():\n"
-            "    os.kill(os.getpid(), signal.SIGINT)\n"
-            "    ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN\n"
-            "print(ignored, INTERRUPTED.is_set())\n")
-    out = subprocess.run([sys.executable, "-c", code], env=ENV, capture_output=True, text=True,
-                         timeout=120)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == ["True", "True"], out.stdout
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads /proc (Linux)")
+def test_a_worker_starts_deaf_to_ctrl_c_and_the_parent_never_is(tmp_path, monkeypatch):
+    """A worker process ignores SIGINT from its first instruction (so it never prints a
+    traceback of its own), and the parent never sets SIGINT to ignored to get there: two
+    fresh-clone CI runs lost a Ctrl-C that landed while the parent ignored it (the start
+    takes seconds on a busy machine)."""
+    import multiprocessing as mp
+
+    from runners.engine.executors import deaf_python, started_through
+    calls = []
+    real = signal.signal
+    monkeypatch.setattr(signal, "signal", lambda s, h: (calls.append((s, h)), real(s, h))[1])
+    ctx = mp.get_context("spawn")
+    exe = deaf_python(str(tmp_path))
+    assert exe is not None
+    with started_through(ctx, exe):
+        p = ctx.Process(target=time.sleep, args=(60,), daemon=True)
+        p.start()
+    try:  # once the shell has exec'd Python (before that the process is the shell)
+        wait_for(lambda: "deaf" not in Path(f"/proc/{p.pid}/status").read_text().split("\n")[0],
+                 timeout=30, what="the worker's Python")
+        status = Path(f"/proc/{p.pid}/status").read_text()
+        ignored = int(next(ln.split()[1] for ln in status.splitlines()
+                           if ln.startswith("SigIgn:")), 16)
+        assert ignored & (1 << (signal.SIGINT - 1)), status
+        assert (signal.SIGINT, signal.SIG_IGN) not in calls
+        import multiprocessing.spawn as mp_spawn
+        assert os.fsdecode(mp_spawn.get_executable()) == sys.executable  # restored
+    finally:
+        p.kill()
+        p.join(10)
 
 
 @pytest.mark.parametrize("delay", [0.0, 8.0], ids=["while-starting", "inside-the-solve"])

@@ -14,7 +14,7 @@ import math
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from test_missions import small_study
 
@@ -96,6 +96,7 @@ _PARAMS = [(b, k) for b in backend_names() for k in get_backend(b).parameters]
 
 @SETTINGS
 @given(param=st.sampled_from(_PARAMS), value=VALUES)
+@example(param=("hybrid", "local"), value="")  # found by a CI run: the message named no setting
 def test_backend_settings(param, value):
     name, key = param
     be = get_backend(name)

@@ -87,7 +87,10 @@ class Hybrid(Backend):
     def settings(self, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
         """As :meth:`Backend.settings`, also validating the local backend and its settings."""
         out = super().settings(overrides)
-        local = get_backend(out["local"])
+        try:
+            local = get_backend(out["local"])
+        except ValueError as exc:  # name the setting (the registry's message does not)
+            raise ValueError(f"hybrid: setting local = {out['local']!r}: {exc}") from None
         if local.name == self.name:
             raise ValueError("hybrid: setting local cannot be the hybrid itself")
         out["local_settings"] = local.settings(out["local_settings"])

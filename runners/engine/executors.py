@@ -19,7 +19,9 @@ import glob
 import logging
 import math
 import multiprocessing as mp
+import multiprocessing.spawn as mp_spawn
 import os
+import shlex
 import shutil
 import signal
 import sys
@@ -279,34 +281,49 @@ def check_interrupt() -> None:
         raise KeyboardInterrupt
 
 
-@contextlib.contextmanager
-def sigint_ignored_by_children() -> Iterator[None]:
-    """Ignore SIGINT while a worker process is started: an ignored signal stays ignored
-    across exec, and Python then installs no KeyboardInterrupt handler, so the worker
-    never sees a Ctrl-C, not even while it imports (before this, a Ctrl-C there printed
-    the worker's KeyboardInterrupt traceback beside the parent's one line). A blocked
-    mask alone would not do: multiprocessing's spawn clears it in the child.
+#: The POSIX shell that starts a worker with SIGINT ignored (see :func:`deaf_python`).
+SHELL = "/bin/sh"
 
-    The parent blocks SIGINT meanwhile, so that a Ctrl-C landing in the start (which takes
-    seconds on a busy machine, not milliseconds) is kept pending rather than discarded
-    (Linux never discards a blocked signal as ignored): it is taken here, synchronously,
-    and noted in :data:`INTERRUPTED`, which the pool checks before its next step. A fresh-
-    clone CI run lost such a Ctrl-C and the study went on with its minute-long solves."""
-    if threading.current_thread() is not threading.main_thread():
+
+def deaf_python(folder: str) -> str | None:
+    """An executable, written into ``folder``, that starts this Python with SIGINT
+    ignored: a shell that traps INT to nothing, then execs ``sys.executable`` (an ignored
+    signal stays ignored across exec, and Python then installs no KeyboardInterrupt
+    handler). None without a POSIX shell.
+
+    Workers start through it, so they never see a Ctrl-C, not even while they import
+    (before, a Ctrl-C there printed the worker's traceback beside the parent's one line),
+    and the parent never ignores SIGINT itself. It used to, for the length of each
+    worker's start: on a busy machine that is seconds, and a Ctrl-C then was lost, twice
+    in fresh-clone CI runs. Blocking SIGINT in the parent's main thread instead does not
+    hold either: the kernel hands a process-directed signal to another thread (OpenBLAS's,
+    the claims heartbeat), where the disposition is the ignore.
+    """
+    if sys.platform == "win32" or not os.path.exists(SHELL):
+        return None
+    with contextlib.suppress(OSError, AttributeError):
+        if os.statvfs(folder).f_flag & os.ST_NOEXEC:  # nothing may run from there
+            return None
+    path = os.path.join(folder, "python-deaf-to-ctrl-c")
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(f"#!{SHELL}\ntrap '' INT\nexec {shlex.quote(sys.executable)} \"$@\"\n")
+    os.chmod(path, 0o700)
+    return path
+
+
+@contextlib.contextmanager
+def started_through(ctx: Any, executable: str | None) -> Iterator[None]:
+    """Processes of the spawn context ``ctx`` started in the block run ``executable``
+    (:func:`deaf_python`) instead of ``sys.executable``."""
+    if executable is None:
         yield
         return
-    keep = hasattr(signal, "sigtimedwait")  # Linux; elsewhere a Ctrl-C there is not seen
-    if keep:
-        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    old = mp_spawn.get_executable()
+    ctx.set_executable(executable)
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, old)
-        if keep:
-            if signal.sigtimedwait([signal.SIGINT], 0) is not None:
-                INTERRUPTED.set()
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        ctx.set_executable(os.fsdecode(old))
 
 
 # ------------------------------------------------------------------- worker pool
@@ -329,12 +346,12 @@ def _worker_main(conn, best, fn: RunFn, problem: Problem, plugins: tuple[str, ..
 
 class _Worker:
     def __init__(self, ctx, fn: RunFn, problem: Problem, plugins: tuple[str, ...],
-                 scratch_root: str) -> None:
+                 scratch_root: str, executable: str | None) -> None:
         self.conn, child = ctx.Pipe()
         self.best = ctx.Array("d", 11, lock=False)
         self.proc = ctx.Process(target=_worker_main, daemon=True, args=(
             child, self.best, fn, problem, plugins, scratch_root, os.getpid()))
-        with sigint_ignored_by_children():  # the worker starts deaf to Ctrl-C
+        with started_through(ctx, executable):  # the worker starts deaf to Ctrl-C
             self.proc.start()
         child.close()
         self.ready = False
@@ -365,13 +382,15 @@ class WorkerPool:
         self._problem, self._plugins, self._poll = warm_up_problem, tuple(plugins), poll
         sweep_scratch()
         self.scratch_root = tempfile.mkdtemp(prefix=f"{SCRATCH_PREFIX}{os.getpid()}-")
+        self._executable = deaf_python(self.scratch_root)
         self._fn: RunFn | None = None
         self._pool: list[_Worker] = []
         self._failed_starts = 0
 
     def _spawn(self) -> _Worker:
         assert self._fn is not None
-        return _Worker(self._ctx, self._fn, self._problem, self._plugins, self.scratch_root)
+        return _Worker(self._ctx, self._fn, self._problem, self._plugins, self.scratch_root,
+                       self._executable)
 
     def map_unordered(self, fn, tasks):
         if self._fn is not fn:
