@@ -102,16 +102,17 @@ def verdicts_side_by_side(tables: dict[str, pd.DataFrame]) -> TextTable:
                      + ["ours", "95 % CI", "verdict"] * len(tables))
 
 
-def agreement_with_references(stores: dict[str, Path],
+def agreement_with_references(stores: dict[str, Path], runs: dict[str, pd.DataFrame],
                               references: dict[str, Path]) -> pd.DataFrame:
-    """:func:`report.agreement.agreement` of each study's store with its reference store
-    (the labels both dicts have), one frame with a leading ``study`` column."""
+    """:func:`report.agreement.agreement` of each study's store (its ``runs``, already
+    loaded) with its reference store (the labels both dicts have), one frame with a
+    leading ``study`` column."""
     frames = []
     for k, ref in references.items():
         if k not in stores or Path(ref).resolve() == Path(stores[k]).resolve():
             continue
-        new_runs, ref_runs = load_runs(stores[k], None)[0], load_runs(ref, None)[0]
-        a = agreement(new_runs, store_machines(stores[k]), ref_runs, store_machines(ref))
+        a = agreement(runs[k], store_machines(stores[k]), load_runs(ref, None)[0],
+                      store_machines(ref))
         frames.append(a.assign(study=k))
     if not frames:
         return pd.DataFrame(columns=["study", *AGREEMENT_COLUMNS])
@@ -156,7 +157,7 @@ def build_comparison(stores: dict[str, Path], reports: dict[str, Path], out_dir:
     """
     out_dir = Path(out_dir)
     runs = {k: load_runs(p, None)[0] for k, p in stores.items()}
-    agree = agreement_with_references(stores, references or {})
+    agree = agreement_with_references(stores, runs, references or {})
     with building(out_dir, keep=list(stores.values())) as tmp:
         info = _write_comparison(runs, reports, tmp, out_dir, objectives=objectives or {},
                                  agree=agree, n_resamples=n_resamples, seed=seed)

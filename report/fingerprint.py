@@ -24,8 +24,9 @@ import math
 import numpy as np
 import pandas as pd
 
-from report.paper import paper_table2, paper_table3
+from report.paper import paper_table2
 from report.runs import prepare_runs
+from report.verdicts import paper_replanning
 
 __all__ = ["TERMS", "paper_ip_figures", "fingerprint_ranking"]
 
@@ -39,18 +40,16 @@ TERMS: tuple[tuple[str, str], ...] = tuple(
 
 def paper_ip_figures() -> dict[str, float]:
     """The paper's IP figure of every term (rates as fractions)."""
-    t2, t3 = paper_table2(), paper_table3()
+    t2 = paper_table2()
     ip = t2[t2["configuration"] == "IP"].set_index("experiment")
     out: dict[str, float] = {}
     for k in (1, 2, 3):
         out[f"exp{k}_t_f"] = float(ip.loc[k, "t_f_mean_s"])
         out[f"exp{k}_nfval"] = float(ip.loc[k, "nfval_mean"])
         out[f"exp{k}_success"] = float(ip.loc[k, "success_rate_pct"]) / 100.0
-    g = t3[(t3["configuration"] == "IP") & (t3["group"] != "Exp3")]
-    w = g["n_trajectories"].to_numpy(float)
-    for what, col in (("nfval", "nfval_mean"), ("tcalc", "t_calc_mean_s")):
-        out[f"replan_{what}_ratio"] = float((g[col].to_numpy(float) * w).sum() / w.sum()
-                                            / ip.loc[3, col])
+    change = paper_replanning()  # the verdicts' size-weighted Exp 4 / Exp 3 change, in %
+    out["replan_nfval_ratio"] = 1.0 + change[("paper-ip", "nfval")] / 100.0
+    out["replan_tcalc_ratio"] = 1.0 + change[("paper-ip", "t_calc")] / 100.0
     return out
 
 
