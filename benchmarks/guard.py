@@ -7,12 +7,14 @@ under one) the script prints one line and exits 1, whatever the solver is doing.
 from __future__ import annotations
 
 import argparse
+import datetime
 import math
 import os
 import sys
 from collections.abc import Callable
 
 from runners.engine.executors import in_process_limit
+from runners.studies.runs import machine as _machine
 
 DEFAULT_LIMIT = 7200.0
 
@@ -39,3 +41,9 @@ def starts_args(doc: str, default: int, json_help: str) -> argparse.Namespace:
     if args.starts < 1:
         ap.error("--starts must be >= 1")
     return args
+
+
+def machine() -> dict:
+    """The machine, versions and commit of a benchmark's result file, with the date."""
+    return dict(_machine(), date=datetime.datetime.now(datetime.UTC).isoformat(
+        timespec="seconds"))

@@ -2,9 +2,14 @@
 
 Figures: one value evaluation, one value+gradient evaluation, a batch of 70 designs (a DE
 generation), their ratio, and the Drake callback overhead per call (binding ``Eval``
-through the cached evaluator minus the bare model call).
+through the cached evaluator minus the bare model call). Then the cost of one counted
+evaluation inside a solve (the solve's t_calc over its nFval, medians over ``--solves``
+LHS starts of the paper-fuel study on Exp 3, fuel): paper-ip (Ipopt through Drake, exact
+gradients), realtime's SLSQP polish (replanning from a feasible design: the polish
+alone) and paper-ip with Eq. 2 (3000 evaluations a run), each over the bare
+value+gradient time measured in the same run.
 
-Usage: python benchmarks/model.py [--nodes 400] [--repeat 2000] [--json]
+Usage: python benchmarks/model.py [--nodes 400] [--repeat 2000] [--solves 10] [--json FILE]
 """
 from __future__ import annotations
 
@@ -17,7 +22,9 @@ from pydrake.autodiffutils import InitializeAutoDiff
 
 from formulations.model import TrajectoryModel
 from formulations.program import build_program
+from runners.backends.solve import solve_preset
 from study.problem_file import load_problem
+from study.study_file import load_study
 
 
 def _times(fn, repeat: int) -> np.ndarray:
@@ -30,7 +37,28 @@ def _times(fn, repeat: int) -> np.ndarray:
     return out
 
 
-def run_bench(n_nodes: int = 400, repeat: int = 2000, json_out: bool = False) -> dict:
+def per_evaluation(solves: int) -> dict[str, dict]:
+    """Median t_calc / nFval [us] of paper-ip, the realtime polish and paper-ip on Eq. 2."""
+    out = {}
+    for name, study_name, preset in (("paper-ip (Ipopt), fuel", "paper-fuel", "paper-ip"),
+                                     ("realtime polish (SLSQP), fuel", "paper-fuel", "realtime"),
+                                     ("paper-ip (Ipopt), Eq. 2", "paper", "paper-ip")):
+        study = load_study(study_name)
+        prob = study.problem("exp3")
+        starts = study.lhs_starts()[:solves]
+        if preset == "realtime":  # replanning: the polish from each start's realtime plan
+            starts = [solve_preset(prob, study.presets[preset], x0=x0, seed=i).x
+                      for i, x0 in enumerate(starts)]
+        per = []
+        for i, x0 in enumerate(starts):
+            r = solve_preset(prob, study.presets[preset], x0=np.asarray(x0), seed=i)
+            per.append(1e6 * r.t_calc / max(r.nfval, 1))
+        out[name] = dict(solves=len(per), median_us=float(np.median(per)),
+                         range_us=[float(min(per)), float(max(per))])
+    return out
+
+
+def run_bench(n_nodes: int = 400, repeat: int = 2000, solves: int = 10) -> dict:
     """Time the model at ``n_nodes`` on Exp 3 and print (or return) the figures in us."""
     prob = load_problem().problem(3).with_model(n_nodes=n_nodes)
     model = TrajectoryModel(prob)
@@ -60,15 +88,19 @@ def run_bench(n_nodes: int = 400, repeat: int = 2000, json_out: bool = False) ->
             (med["drake cost+constraint Eval (AutoDiff)"] - med["value+gradient"]) / 2,
         "batch of 70 per design [us]": med["batch of 70 (values)"] / 70,
     }
-    out = {"n_nodes": n_nodes, "median_us": med, "iqr_us": iqr, "derived": derived}
-    if json_out:
-        print(json.dumps(out, indent=2))
-    else:
-        print(f"IDTO model, Exp 3, N = {n_nodes}, {repeat} calls (medians, IQR), microseconds")
-        for k in med:
-            print(f"  {k:40s} {med[k]:10.1f}  (IQR {iqr[k]:.1f})")
-        for k, v in derived.items():
-            print(f"  {k:40s} {v:10.2f}")
+    solve = per_evaluation(solves) if solves else {}
+    for v in solve.values():
+        v["over_bare_value+gradient"] = v["median_us"] / med["value+gradient"]
+    out = {"n_nodes": n_nodes, "median_us": med, "iqr_us": iqr, "derived": derived,
+           "per_counted_evaluation": solve}
+    print(f"IDTO model, Exp 3, N = {n_nodes}, {repeat} calls (medians, IQR), microseconds")
+    for k in med:
+        print(f"  {k:40s} {med[k]:10.1f}  (IQR {iqr[k]:.1f})")
+    for k, v in derived.items():
+        print(f"  {k:40s} {v:10.2f}")
+    for k, v in solve.items():
+        print(f"  per evaluation in {k:30s} {v['median_us']:8.1f} us = "
+              f"{v['over_bare_value+gradient']:.2f} x the bare value+gradient")
     return out
 
 
@@ -76,11 +108,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--nodes", type=int, default=400, help="N (>= 8)")
     ap.add_argument("--repeat", type=int, default=2000, help="calls per figure (>= 20)")
-    ap.add_argument("--json", action="store_true", help="print the figures as JSON")
+    ap.add_argument("--solves", type=int, default=10, help="solves per in-solver figure (0: none)")
+    ap.add_argument("--json", help="write the figures here (with the machine)")
     args = ap.parse_args()
-    if args.nodes < 8 or args.repeat < 20:
-        ap.error("--nodes must be >= 8 and --repeat >= 20")
-    run_bench(n_nodes=args.nodes, repeat=args.repeat, json_out=args.json)
+    if args.nodes < 8 or args.repeat < 20 or args.solves < 0:
+        ap.error("--nodes must be >= 8, --repeat >= 20 and --solves >= 0")
+    out = run_bench(n_nodes=args.nodes, repeat=args.repeat, solves=args.solves)
+    if args.json:
+        from guard import machine  # benchmarks/guard.py
+        with open(args.json, "w") as fh:
+            json.dump(dict(machine=machine(), repeat=args.repeat, solves=args.solves, **out),
+                      fh, indent=1)
 
 
 if __name__ == "__main__":

@@ -1,41 +1,64 @@
 """The real-time planner against its targets, with paper-hybrid and paper-de in the same run.
 
-Exp 1-3 from the paper study's LHS starts, and Exp 4 (replanning Exp 3) from the
-successful Exp 2 paper-hybrid designs of this same run, for the fuel objective (the
-targets) and Eq. 2 as printed (no target). Times are medians and 95th percentiles of
-t_calc; the ratios (paper-hybrid or paper-de median t_calc over realtime's) survive a
-noisy machine. Also the median time of the planner's two stages.
+Part 1, the study's problems: Exp 1-3 from the paper study's LHS starts, and Exp 4
+(replanning Exp 3) from the successful Exp 2 paper-hybrid designs of this same run. For
+each start the configurations run one after another (interleaved), so the speed-up
+ratios (median t_calc of paper-hybrid or paper-de over realtime's) survive a machine
+whose speed drifts. Quality: within 1 % of the packaged best known optimum.
 
-Usage: python benchmarks/realtime.py [--starts 100] [--json benchmarks/realtime-result.json]
+Part 2, held-out layouts the planner was never tuned on: ``--layouts`` obstacle fields
+drawn from seed 20261218 (Exp 3's start and end; three spheres of radius 6-12 m placed
+along the straight line with offsets of up to 15 m), each solved from ``--layout-starts``
+LHS starts (seed 7) by realtime and, as the baseline, converged-ip. The best known of a
+layout is the least feasible fuel any of those runs found; realtime's share within 1 % of
+it is the figure (the baseline's own share beside it).
+
+The result file records the machine (CPU model, cores), the commit and the versions.
+
+Usage: python benchmarks/realtime.py [--starts 100] [--layouts 12] [--layout-starts 20]
+       [--objectives fuel[,paper]] [--json benchmarks/realtime-result.json]
 """
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import json
 
 import numpy as np
-from guard import starts_args  # benchmarks/guard.py (scripts run from benchmarks/)
-from scipy.stats import binomtest
+from guard import machine  # benchmarks/guard.py (scripts run from benchmarks/)
+from scipy.stats import binomtest, qmc
 
 from formulations.model import warm_up
+from formulations.problem import Problem, Sphere
 from formulations.quality import quality
 from runners.backends.solve import solve_preset
 from runners.studies.study import solver_seed
 from study.optima_file import packaged_optima
 from study.study_file import load_study
 
-TARGETS = {"exp1-3": dict(within_pct=99.0, median_ms=10.0, p95_ms=30.0),
-           "exp4": dict(within_pct=99.0, median_ms=3.0, p95_ms=10.0)}
+TARGETS = {"exp1-3": dict(within_pct=99.0, median_ms=5.0, p95_ms=10.0),
+           "exp4": dict(within_pct=99.0, median_ms=1.0, p95_ms=10.0)}
+SPEEDUP_TARGET = 30.0  # realtime vs paper-de, median t_calc, Exp 3, fuel
 CONFIGS = ("realtime", "paper-hybrid", "paper-de")
+LAYOUT_SEED, LAYOUT_LHS_SEED = 20261218, 7
 
 
-def _runs(problem, preset, starts, experiment, lhs_seed, ref):
-    out = []
+def _run(problem, preset, x0, seed, ref) -> dict:
+    r = solve_preset(problem, preset, x0=x0, seed=seed)
+    q = quality(r.objective, r.success, ref) if ref is not None else None
+    return dict(x=r.x, success=r.success, objective=r.objective, t_calc=r.t_calc,
+                nfval=r.nfval, gap=q["gap"] if q else None,
+                within=bool(q["quality"]["tau_1e-02"]) if q else None,
+                stages={s.name: s.time for s in r.stages})
+
+
+def _interleaved(problem, presets, configs, starts, experiment, lhs_seed, ref):
+    """{config: [run per start]}, the configurations alternating start by start."""
+    out: dict[str, list] = {c: [] for c in configs}
     for i, x0 in starts:
-        r = solve_preset(problem, preset, x0=x0, seed=solver_seed(lhs_seed, experiment, i))
-        q = quality(r.objective, r.success, ref)
-        out.append(dict(start=i, x=r.x, success=r.success, t_calc=r.t_calc, nfval=r.nfval,
-                        gap=q["gap"], within=bool(q["quality"]["tau_1e-02"]),
-                        stages={s.name: s.time for s in r.stages}))
+        for c in configs:
+            out[c].append(dict(start=i, **_run(problem, presets[c], x0,
+                                                solver_seed(lhs_seed, experiment, i), ref)))
     return out
 
 
@@ -53,68 +76,134 @@ def _row(objective, group, config, runs):
                 within_1pct_pct=100 * k / len(runs),
                 within_1pct_ci=[100 * ci.low, 100 * ci.high],
                 gap_median_pct=100 * float(np.median(ok)) if ok else None,
+                gap_max_pct=100 * float(np.max(ok)) if ok else None,
                 t_calc_median_ms=float(np.median(t)), t_calc_p95_ms=float(np.percentile(t, 95)),
                 nfval_median=float(np.median([r["nfval"] for r in runs])), stages_ms=stages)
 
 
-def main() -> None:
-    args = starts_args(__doc__, 100, "write the rows and the target table here")
+def study_part(objective: str, n_starts: int) -> list[dict]:
+    study = load_study("paper-fuel" if objective == "fuel" else "paper")
     optima = packaged_optima()
-    rows = []
-    for objective, study_name in (("fuel", "paper-fuel"), ("paper", "paper")):
-        study = load_study(study_name)
-        warm_up(study.problem("exp3"))
-        lhs = list(enumerate(study.lhs_starts()[: args.starts]))
-        groups: dict[str, dict[str, list]] = {c: {} for c in CONFIGS}
-        for exp in ("exp1", "exp2", "exp3"):
-            prob = study.problem(exp)
-            for c in CONFIGS:
-                groups[c][exp] = _runs(prob, study.presets[c], lhs, exp, study.lhs_seed,
-                                       optima.get(prob))
-        replans = [(r["start"], np.asarray(r["x"])) for r in groups["paper-hybrid"]["exp2"]
-                   if r["success"]]
-        prob3 = study.problem("exp3")
-        for c in ("realtime", "paper-hybrid"):
-            groups[c]["exp4"] = _runs(prob3, study.presets[c], replans, "exp4",
-                                      study.lhs_seed, optima.get(prob3))
+    warm_up(study.problem("exp3"))
+    lhs = list(enumerate(study.lhs_starts()[:n_starts]))
+    groups: dict[str, dict[str, list]] = {c: {} for c in CONFIGS}
+    for exp in ("exp1", "exp2", "exp3"):
+        prob = study.problem(exp)
+        runs = _interleaved(prob, study.presets, CONFIGS, lhs, exp, study.lhs_seed,
+                            optima.get(prob))
         for c in CONFIGS:
-            pooled = [r for e in ("exp1", "exp2", "exp3") for r in groups[c][e]]
-            rows.append(_row(objective, "exp1-3", c, pooled))
-            for e, runs in groups[c].items():
-                rows.append(_row(objective, e, c, runs))
+            groups[c][exp] = runs[c]
+    replans = [(r["start"], np.asarray(r["x"])) for r in groups["paper-hybrid"]["exp2"]
+               if r["success"]]
+    prob3 = study.problem("exp3")
+    runs = _interleaved(prob3, study.presets, ("realtime", "paper-hybrid"), replans, "exp4",
+                        study.lhs_seed, optima.get(prob3))
+    for c, v in runs.items():
+        groups[c]["exp4"] = v
+    rows = []
+    for c in CONFIGS:
+        rows.append(_row(objective, "exp1-3", c, [r for e in ("exp1", "exp2", "exp3")
+                                                 for r in groups[c][e]]))
+        rows.extend(_row(objective, e, c, runs) for e, runs in groups[c].items())
+    return rows
+
+
+def layouts(n: int, base: Problem) -> list[Problem]:
+    """``n`` obstacle fields on Exp 3's start and end, from :data:`LAYOUT_SEED`."""
+    rng = np.random.default_rng(LAYOUT_SEED)
+    a, b = np.array(base.scenario.start), np.array(base.scenario.end)
+    out = []
+    while len(out) < n:
+        spheres = []
+        for f in np.sort(rng.uniform(0.15, 0.85, 3)):
+            radius = float(rng.uniform(6.0, 12.0))
+            centre = a + f * (b - a) + rng.uniform(-15.0, 15.0, 3)
+            spheres.append(Sphere(tuple(map(float, centre)), radius))
+        margin = base.limits.sphere_margin + 5.0  # start and end well clear of every sphere
+        if all(min(np.linalg.norm(np.array(s.centre) - p) for p in (a, b)) > s.radius + margin
+               for s in spheres):
+            scen = dataclasses.replace(base.scenario, name=f"held-out-{len(out) + 1}",
+                                       spheres=tuple(spheres))
+            out.append(dataclasses.replace(base, scenario=scen))
+    return out
+
+
+def held_out_part(n_layouts: int, n_starts: int) -> dict:
+    study = load_study("paper-fuel")
+    base = study.problem("exp3")
+    b = study.problem_file.bounds
+    starts = list(enumerate(qmc.scale(qmc.LatinHypercube(d=7, seed=LAYOUT_LHS_SEED)
+                                      .random(n_starts), b.lower, b.upper)))
+    runs: dict[str, list] = {"realtime": [], "converged-ip": []}
+    per_layout = []
+    for k, prob in enumerate(layouts(n_layouts, base)):
+        got = _interleaved(prob, study.presets, tuple(runs), starts, f"held-out-{k}", 7, None)
+        best = min((r["objective"] for v in got.values() for r in v if r["success"]),
+                   default=np.inf)
+        for c, v in got.items():
+            for r in v:
+                r["gap"] = (r["objective"] - best) / abs(best) if r["success"] else None
+                r["within"] = bool(r["success"] and r["gap"] <= 1e-2)
+            runs[c].extend(v)
+        per_layout.append(dict(layout=k + 1, spheres=[dataclasses.asdict(s) for s in
+                                                      prob.scenario.spheres],
+                               best_known=best, **{f"{c}_within_pct": 100 * float(np.mean(
+                                   [r["within"] for r in v])) for c, v in got.items()}))
+    return dict(rows=[_row("fuel", "held-out", c, v) for c, v in runs.items()],
+                layouts=per_layout)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--starts", type=int, default=100)
+    ap.add_argument("--layouts", type=int, default=12)
+    ap.add_argument("--layout-starts", type=int, default=20)
+    ap.add_argument("--objectives", default="fuel", help="fuel, paper or fuel,paper")
+    ap.add_argument("--json", help="write the rows and the target table here")
+    args = ap.parse_args()
+    objectives = args.objectives.split(",")
+    if min(args.starts, args.layout_starts) < 1 or args.layouts < 0 or not set(
+            objectives) <= {"fuel", "paper"}:
+        ap.error("--starts and --layout-starts must be >= 1, --layouts >= 0, "
+                 "--objectives from fuel,paper")
+    rows = [r for o in objectives for r in study_part(o, args.starts)]
+    held = held_out_part(args.layouts, args.layout_starts) if args.layouts else None
+    pick = {(r["objective"], r["group"], r["configuration"]): r for r in rows}
     table = []
-    for objective in ("fuel", "paper"):
-        for group in ("exp1-3", "exp4"):
-            rt = next(r for r in rows if (r["objective"], r["group"], r["configuration"])
-                      == (objective, group, "realtime"))
-            ratios = {c: next(r for r in rows if (r["objective"], r["group"], r["configuration"])
-                              == (objective, group, c))["t_calc_median_ms"] / rt["t_calc_median_ms"]
-                      for c in CONFIGS[1:] if any(r["group"] == group and r["configuration"] == c
-                                                  and r["objective"] == objective for r in rows)}
+    for objective in objectives:
+        for group in ("exp1-3", "exp4", "exp3"):
+            rt = pick[(objective, group, "realtime")]
+            ratios = {c: pick[(objective, group, c)]["t_calc_median_ms"] / rt["t_calc_median_ms"]
+                      for c in CONFIGS[1:] if (objective, group, c) in pick}
             entry = dict(objective=objective, group=group, within_1pct_pct=rt["within_1pct_pct"],
                          within_1pct_ci=rt["within_1pct_ci"], median_ms=rt["t_calc_median_ms"],
                          p95_ms=rt["t_calc_p95_ms"], speedup_median=ratios)
-            if objective == "fuel":
+            if objective == "fuel" and group in TARGETS:
                 tgt = TARGETS[group]
                 entry["target"] = tgt
                 entry["met"] = dict(within=rt["within_1pct_pct"] >= tgt["within_pct"],
                                     median=rt["t_calc_median_ms"] <= tgt["median_ms"],
                                     p95=rt["t_calc_p95_ms"] <= tgt["p95_ms"])
+            if objective == "fuel" and group == "exp3":
+                entry["target"] = dict(speedup_vs_paper_de=SPEEDUP_TARGET, within_pct=99.0)
+                entry["met"] = dict(speedup=ratios["paper-de"] >= SPEEDUP_TARGET,
+                                    within=rt["within_1pct_pct"] >= 99.0)
             table.append(entry)
     for e in table:
         print(f"{e['objective']:5s} {e['group']:6s} realtime: within 1 % {e['within_1pct_pct']:5.1f} % "
               f"[{e['within_1pct_ci'][0]:.1f}, {e['within_1pct_ci'][1]:.1f}], t_calc median "
               f"{e['median_ms']:.2f} ms, p95 {e['p95_ms']:.2f} ms; paper / realtime median: "
-              + ", ".join(f"{c} {v:.0f}x" for c, v in e["speedup_median"].items())
+              + ", ".join(f"{c} {v:.1f}x" for c, v in e["speedup_median"].items())
               + (f"; targets met: {e['met']}" if "met" in e else ""))
-    for r in rows:
-        print(f"  {r['objective']:5s} {r['group']:6s} {r['configuration']:13s} within 1 % "
+    for r in rows + (held["rows"] if held else []):
+        print(f"  {r['objective']:5s} {r['group']:8s} {r['configuration']:13s} within 1 % "
               f"{r['within_1pct_pct']:5.1f} %  median {r['t_calc_median_ms']:8.2f} ms  p95 "
               f"{r['t_calc_p95_ms']:8.2f} ms  nFval {r['nfval_median']:6.0f}  stages "
               + ", ".join(f"{k} {v['median_ms']:.2f} ms" for k, v in r["stages_ms"].items()))
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump(dict(table=table, rows=rows, starts=args.starts), fh, indent=1)
+            json.dump(dict(machine=machine(), starts=args.starts, table=table, rows=rows,
+                           held_out=held, layout_starts=args.layout_starts), fh, indent=1)
 
 
 if __name__ == "__main__":

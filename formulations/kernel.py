@@ -35,7 +35,8 @@ V_FLOOR = 1e-12  # keeps x_w finite at a degenerate V = 0 (infeasible anyway)
 
 @njit(cache=True, error_model="numpy")
 def node_pass(x, fixed, h_acc, aircraft, limits, centres, radii, objective, log_floor,
-              log_mode, want_grad, c, dc, integrand, dintegrand, want_nodes, nodes):
+              log_mode, want_grad, c, dc, integrand, dintegrand, want_nodes, nodes,
+              reduce_max, c_max, dc_max):
     """Fill per-node constraints ``c`` (B, N, J) and objective ``integrand`` (B, N).
 
     Parameters
@@ -53,6 +54,11 @@ def node_pass(x, fixed, h_acc, aircraft, limits, centres, radii, objective, log_
         complex log), -inf at 0.
     dc, dintegrand : tangents (B, N, J, 7), (B, N, 7), written when ``want_grad``.
     nodes : (B, N, len(NODE_FIELDS)) written when ``want_nodes``.
+    reduce_max : instead of the (B, N, J) table, ``c`` (B, 1, J) and ``dc`` (B, 1, J, 7)
+        are one node's scratch and the pass keeps ``c_max`` (B, J), the max over the
+        nodes, and ``dc_max`` (B, J, 7), its tangent at the first node attaining it (a NaN
+        wins from its node on): numpy's ``max`` and ``argmax`` of the table, without
+        writing the table's tangents (the gradient's main cost at N = 400).
     """
     m, S, rho, g = aircraft[0], aircraft[1], aircraft[2], aircraft[3]
     cd1, cd2, cd3, v_stall, pscale = aircraft[4], aircraft[5], aircraft[6], aircraft[7], aircraft[8]
@@ -72,11 +78,14 @@ def node_pass(x, fixed, h_acc, aircraft, limits, centres, radii, objective, log_
     dft = np.empty(7)
     dlift = np.empty(7)
     dT = np.empty(7)
+    n_con = c.shape[2]
+    took = np.zeros(n_con, dtype=np.bool_)  # reduce_max: this node is the new max of c_j
     for b in range(n_des):
         tf = x[b, 6]
         itf = 1.0 / tf
         itf2 = itf * itf
         for n in range(n_nodes):
+            slot = 0 if reduce_max else n
             # --- kinematics
             for i in range(3):
                 a0, af = x[b, 2 * i], x[b, 2 * i + 1]
@@ -132,7 +141,7 @@ def node_pass(x, fixed, h_acc, aircraft, limits, centres, radii, objective, log_
             else:
                 integrand[b, n] = math.log(max(p_ln, log_floor))
             # --- constraints
-            cb = c[b, n]
+            cb = c[b, slot]
             cb[0] = limits[0] - r[2]
             cb[1] = r[2] - limits[1]
             cb[2] = limits[2] - T
@@ -157,6 +166,13 @@ def node_pass(x, fixed, h_acc, aircraft, limits, centres, radii, objective, log_
                     q[17 + i] = fp[i]
                 q[9], q[10], q[11], q[12] = V, T, L, M
                 q[13], q[14], q[15], q[16] = CL, CD, D, s
+            if reduce_max:
+                for j in range(n_con):
+                    cm = c_max[b, j]
+                    took[j] = (n == 0 or cb[j] > cm
+                               or (math.isnan(cb[j]) and not math.isnan(cm)))
+                    if took[j]:
+                        c_max[b, j] = cb[j]
             if not want_grad:
                 continue
             # --- tangents (same steps, forward mode)
@@ -187,7 +203,7 @@ def node_pass(x, fixed, h_acc, aircraft, limits, centres, radii, objective, log_
                     dintegrand[b, n, d] = dpower / power
                 else:
                     dintegrand[b, n, d] = 0.0
-                dcb = dc[b, n]
+                dcb = dc[b, slot]
                 dcb[0, d] = -dr[2, d]
                 dcb[1, d] = dr[2, d]
                 dcb[2, d] = -dT[d]
@@ -199,10 +215,17 @@ def node_pass(x, fixed, h_acc, aircraft, limits, centres, radii, objective, log_
                 dcb[8, d] = dxw[2, d]
                 dcb[9, d] = -dxw[2, d]
             for k in range(n_sph):
+                if reduce_max and not took[N_PERFORMANCE + k]:
+                    continue  # only the max's node needs the tangent
                 e0 = r[0] - centres[k, 0]
                 e1 = r[1] - centres[k, 1]
                 e2 = r[2] - centres[k, 2]
                 dist = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
                 for d in range(7):
-                    dc[b, n, N_PERFORMANCE + k, d] = -(e0 * dr[0, d] + e1 * dr[1, d]
-                                                       + e2 * dr[2, d]) / dist
+                    dc[b, slot, N_PERFORMANCE + k, d] = -(e0 * dr[0, d] + e1 * dr[1, d]
+                                                          + e2 * dr[2, d]) / dist
+            if reduce_max:
+                for j in range(n_con):
+                    if took[j]:
+                        for d in range(7):
+                            dc_max[b, j, d] = dc[b, 0, j, d]

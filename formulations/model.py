@@ -15,6 +15,7 @@ max-aggregated C_j (formulation: max_j C_j <= zeta_C inside the bounds).
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -129,17 +130,20 @@ class TrajectoryModel:
         self._dummy = np.zeros((1, 1, 1, 1))
         self._log_mode = {"floor": kernel.LOG_FLOOR, "nan": kernel.LOG_NAN,
                           "real": kernel.LOG_REAL}[problem.model.log_domain]
-        g = min(problem.model.segments, self.n_nodes)
-        # Node indices of each group of the ``segments`` aggregation (equal sizes +-1), as a
-        # (G, L) table; a shorter group repeats its last node, which changes neither its max
-        # nor the first node that attains it.
-        groups = np.array_split(np.arange(self.n_nodes), g)
-        width = max(len(a) for a in groups)
-        self._segment_nodes = np.array([np.pad(a, (0, width - len(a)), mode="edge") for a in groups])
         # Each lower/upper limit pair as (lower row, upper row, hi - lo): c_lower = -c_upper - width.
         self.limit_pairs = ((0, 1, lim.z_max - lim.z_min), (2, 3, lim.thrust_max - lim.thrust_min),
                             (4, 5, lim.speed_max - ac.v_stall), (6, 7, lim.load_max - lim.load_min),
                             (8, 9, 2.0 * lim.pitch_sin_max))
+
+    @functools.cached_property
+    def _segment_nodes(self) -> np.ndarray:
+        """Node indices of each group of the ``segments`` aggregation (equal sizes +-1), as
+        a (G, L) table; a shorter group repeats its last node, which changes neither its
+        max nor the first node that attains it. Built on first use (about 1 ms)."""
+        groups = np.array_split(np.arange(self.n_nodes), min(self.problem.model.segments,
+                                                             self.n_nodes))
+        width = max(len(a) for a in groups)
+        return np.array([np.pad(a, (0, width - len(a)), mode="edge") for a in groups])
 
     @property
     def program_constraint_names(self) -> tuple[str, ...]:
@@ -207,7 +211,12 @@ class TrajectoryModel:
             Also return exact derivatives with respect to the 7 design variables.
         """
         x = np.ascontiguousarray(np.atleast_2d(np.asarray(designs, float)))
-        c, dc, integ, dinteg, _ = self._node_pass(x, grad, nodes=False)
+        agg = self.problem.model.aggregation
+        if agg == "max":  # the kernel keeps the max and its tangent, not the node tables
+            c_max, dcons, integ, dinteg = self._max_pass(x, grad)
+        else:
+            c, dc, integ, dinteg, *_ = self._node_pass(x, grad, nodes=False)
+            c_max = c.max(axis=1)
         if self._added_objective is not None:
             if grad:
                 dinteg = self._added_objective.derivative(integ)[..., None] * dinteg
@@ -218,14 +227,9 @@ class TrajectoryModel:
         if grad:
             d_obj = tf[:, None] * np.einsum("bnd,n->bd", dinteg, self._trap)
             d_obj[:, 6] += mean  # the node spacing t_f / (N - 1) depends on t_f
-        c_max = c.max(axis=1)
-        agg = self.problem.model.aggregation
         b = x.shape[0]
         if agg == "max":
             cons = c_max
-            if grad:
-                arg = c.argmax(axis=1)  # (B, J): the active node of each constraint
-                dcons = np.take_along_axis(dc, arg[:, None, :, None], axis=1)[:, 0]
         elif agg == "ks":
             rho = self.problem.model.ks_rho
             e = np.exp(rho * (c - c_max[:, None, :]))
@@ -250,17 +254,26 @@ class TrajectoryModel:
             return Evaluation(obj, cons, c_max)
         return Evaluation(obj, cons, c_max, d_obj, dcons)
 
-    def _node_pass(self, x: np.ndarray, grad: bool, nodes: bool):
+    def _node_pass(self, x: np.ndarray, grad: bool, nodes: bool, reduce_max: bool = False):
         b, n, j = x.shape[0], self.n_nodes, self.n_constraints
-        c = np.empty((b, n, j))
+        rows = 1 if reduce_max else n  # reduce_max: one node's scratch
+        c = np.empty((b, rows, j))
         integ = np.empty((b, n))
-        dc = np.empty((b, n, j, N_DESIGN)) if grad else self._dummy
+        dc = np.empty((b, rows, j, N_DESIGN)) if grad else self._dummy
         dinteg = np.empty((b, n, N_DESIGN)) if grad else self._dummy[0]
         q = np.empty((b, n, len(kernel.NODE_FIELDS))) if nodes else self._dummy[0]
+        c_max = np.empty((b, j)) if reduce_max else self._dummy[0, 0]
+        dc_max = np.empty((b, j, N_DESIGN)) if reduce_max and grad else self._dummy[0]
         kernel.node_pass(x, self.curves.fixed, self.curves.h_acc, self._aircraft,
                          self._limits, self._centres, self._radii, self._objective_kind,
-                         LOG_FLOOR, self._log_mode, grad, c, dc, integ, dinteg, nodes, q)
-        return c, dc, integ, dinteg, q
+                         LOG_FLOOR, self._log_mode, grad, c, dc, integ, dinteg, nodes, q,
+                         reduce_max, c_max, dc_max)
+        return c, dc, integ, dinteg, q, c_max, dc_max
+
+    def _max_pass(self, x: np.ndarray, grad: bool):
+        """(c_max, its tangent or None, integrand, its tangent) from the fused max pass."""
+        _, _, integ, dinteg, _, c_max, dc_max = self._node_pass(x, grad, False, reduce_max=True)
+        return c_max, dc_max if grad else None, integ, dinteg
 
     # ---------------------------------------------------------------- judgement
     def penalty(self, c_max: np.ndarray) -> np.ndarray:
@@ -280,7 +293,7 @@ class TrajectoryModel:
     def trajectory(self, design: np.ndarray) -> Trajectory:
         """All node quantities (kinematics, dynamics, attitude, per-node c) of one design."""
         x = np.ascontiguousarray(np.atleast_2d(np.asarray(design, float)))
-        c, _, _, _, q = self._node_pass(x[:1], False, nodes=True)
+        c, _, _, _, q, *_ = self._node_pass(x[:1], False, nodes=True)
         q = q[0]
         nodes = {name: q[:, i] for i, name in enumerate(kernel.NODE_FIELDS)}
         v = q[:, 3:6]
@@ -288,6 +301,17 @@ class TrajectoryModel:
         att = wind_attitude(x_w, q[:, 17:20])
         t = np.linspace(0.0, x[0, 6], self.n_nodes)
         return Trajectory(t, q[:, 0:3], v, q[:, 6:9], nodes, att, c[0])
+
+
+@functools.lru_cache(maxsize=64)
+def model_for(problem: Problem) -> TrajectoryModel:
+    """The model of ``problem``, built once per process and shared.
+
+    Its tables (Bezier operators, node weights) depend on the problem alone, and a model
+    keeps no state between evaluations, so a solve need not rebuild them (about 0.5 ms,
+    a tenth of a real-time plan).
+    """
+    return TrajectoryModel(problem)
 
 
 def warm_up(problem: Problem) -> None:

@@ -206,7 +206,7 @@ class CountingEvaluator:
         #: Called as ``on_best(x, objective, feasible, nfval)`` when the best point changes
         #: (a watchdog outside the process reads it if the solve has to be killed).
         self.on_best: Callable[[np.ndarray, float, bool, int], None] | None = None
-        self._cache: OrderedDict[bytes, Evaluation] = OrderedDict()
+        self._cache: OrderedDict[bytes, list] = OrderedDict()  # [evaluation, gradient asked]
         self._cache_size = cache_size
         self.returned = "best"
         #: An emulated stop test (set by a backend for its solve): at each design computed
@@ -284,9 +284,12 @@ class CountingEvaluator:
         self.last_x = x[-1]
         feas = self.model.feasible(x, ev.c_max)
         viol = np.maximum(ev.c_max.max(axis=-1), 0.0)
-        improved, before = False, self.best.x
-        for i in range(x.shape[0]):
-            improved |= self.best.offer(x[i], ev.objective[i], viol[i], bool(feas[i]))
+        i = batch_candidate(ev.objective, viol, feas)
+        if i is None:
+            return
+        # A batch offered one design at a time ends where its best candidate is offered.
+        before = self.best.x
+        improved = self.best.offer(x[i], ev.objective[i], viol[i], bool(feas[i]))
         if improved and self.trace is not None:
             self.trace.add(self.counters.values, self.best.objective)
         if self.on_best is not None and self.best.x is not before:
@@ -302,30 +305,44 @@ class CountingEvaluator:
         self._record(x, ev)
         return ev
 
-    def screen(self, model: ModelLike, designs: np.ndarray) -> Evaluation:
-        """Values for a batch on another model of the same problem (e.g. a coarse grid):
-        counted and budgeted like :meth:`batch`, but never a best point or a trace entry
-        (the judge is the full model)."""
+    def screen(self, model: ModelLike, designs: np.ndarray, grad: bool = False) -> Evaluation:
+        """Values (and exact gradients) for a batch on another model of the same problem
+        (e.g. a coarse grid): counted and budgeted like :meth:`batch` (a value with its
+        gradient is one evaluation), but never a best point or a trace entry (the judge
+        is the full model)."""
         x = np.atleast_2d(np.asarray(designs, float))
         self._charge(x.shape[0])
+        self.counters.gradients += x.shape[0] if grad else 0
         try:
-            return model.evaluate(x)
+            return model.evaluate(x, grad=grad)
         except Exception as exc:
             if self.fault is None:
                 self.fault = exc
             raise
 
     def at(self, design: np.ndarray, grad: bool = False) -> Evaluation:
-        """Values (and gradients) at one design, from the cache when possible."""
+        """Values (and gradients) at one design, from the cache when possible.
+
+        Once a solve has asked for a gradient, a value at a new design is computed with
+        its exact gradient (the kernel's pass costs less than a value pass and a gradient
+        pass: gradient solvers ask for the gradient at almost every point they evaluate).
+        The gradient is counted when it is asked for, so counts and results are the same.
+        """
         if self.stopped is not None:  # the solver called again after the test was met
             raise self.stopped
         x = np.asarray(design, float).reshape(1, -1)
         if grad:
             self.last_iterate = x[0].copy()
         key = x.tobytes()
-        hit = self._cache.get(key)
+        entry = self._cache.get(key)
+        hit = entry[0] if entry is not None else None
         if hit is not None and (not grad or hit.d_objective is not None):
             self._cache.move_to_end(key)
+            if grad and not entry[1]:  # computed with the value: asked for only now
+                entry[1] = True
+                self.counters.gradients += 1
+                if self.stop_test is not None:
+                    self._check_stop(x[0], hit)
             return hit
         if grad and self.gradient == "fd":
             ev = self._forward_differences(x, hit)
@@ -337,10 +354,11 @@ class CountingEvaluator:
             self.counters.gradients += 1
         else:
             self._charge(1)
-            ev = self._model(x)
+            eager = self.gradient == "exact" and self.counters.gradients > 0
+            ev = self._model(x, grad=eager)
         if hit is None:
             self._record(x, ev)
-        self._cache[key] = ev
+        self._cache[key] = [ev, grad]
         if len(self._cache) > self._cache_size:
             self._cache.popitem(last=False)
         if grad and self.stop_test is not None:
@@ -367,6 +385,19 @@ class CountingEvaluator:
         d_con = ((ev.constraints[off:] - base.constraints[0]) / step[:, None]).T[None]
         self.counters.gradients += 1
         return Evaluation(base.objective, base.constraints, base.c_max, d_obj, d_con)
+
+
+def batch_candidate(objective: np.ndarray, violation: np.ndarray, feasible: np.ndarray) -> int | None:
+    """The design of a batch that :meth:`BestPoint.offer` keeps if offered in order: the
+    first finite feasible one of least objective, else (none feasible) the first of least
+    violation; None when no design is finite."""
+    finite = np.isfinite(objective) & np.isfinite(violation)
+    feas = finite & feasible
+    if feas.any():
+        return int(np.argmin(np.where(feas, objective, np.inf)))
+    if finite.any():
+        return int(np.argmin(np.where(finite, violation, np.inf)))
+    return None
 
 
 def fd_steps(x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:

@@ -411,3 +411,41 @@ def test_generation_overhead_under_one_millisecond():
     de30(ev, np.zeros(7), np.ones(7), seed=0, options=opts)  # warm-up
     res = de30(ev, np.zeros(7), np.ones(7), seed=0, options=opts)
     assert res.generations == 500 and res.elapsed / 500 < 1e-3
+
+
+def _numpy_trials(rng, pop, lower, upper, G, CR):
+    """The trial step written with numpy calls (the reference the compiled one replaced)."""
+    H, D = pop.shape
+    excl = np.arange(H)[:, None]
+    for k in range(3):
+        r = rng.integers(0, H - 1 - k, size=H)
+        for e in np.sort(excl, axis=1).T:
+            r += r >= e
+        excl = np.column_stack((excl, r))
+    r = excl[:, 1:]
+    start = rng.integers(0, D, size=H)
+    run = 1 + np.cumprod(rng.random((H, D - 1)) < CR, axis=1).sum(axis=1)
+    mask = (np.arange(D) - start[:, None]) % D < run[:, None]
+    trial = np.where(mask, pop[r[:, 0]] + G * (pop[r[:, 1]] - pop[r[:, 2]]), pop)
+    rows, cols = np.nonzero((trial < lower) | (trial > upper))
+    if rows.size:
+        trial[rows, cols] = lower[cols] + rng.random(rows.size) * (upper - lower)[cols]
+    return trial
+
+
+def test_the_compiled_trial_step_draws_what_numpy_draws():
+    """Same seed, same trials and the same generator state after, bit for bit: numba draws
+    from a numpy Generator in numpy's order (oracle: the step in numpy calls)."""
+    from runners.backends.differential_evolution import trials
+    for seed in range(60):
+        rng = np.random.default_rng(seed)
+        H, D = int(rng.integers(4, 80)), int(rng.integers(2, 9))
+        lo, hi = -rng.random(D), rng.random(D)
+        hi[0] = lo[0] if seed % 5 == 0 else hi[0]  # a fixed component
+        pop = lo + rng.random((H, D)) * (hi - lo)
+        a, b = np.random.default_rng(seed + 100), np.random.default_rng(seed + 100)
+        for _ in range(3):
+            G, CR = 0.5 + seed % 3 * 0.5, 0.3
+            np.testing.assert_array_equal(trials(a, pop, lo, hi, G, CR),
+                                          _numpy_trials(b, pop, lo, hi, G, CR))
+        assert a.random() == b.random()

@@ -386,3 +386,20 @@ def test_check_design_shapes():
     # bounds are inclusive
     m.check_design(FORMULATION["lower"])
     m.check_design(FORMULATION["upper"])
+
+
+@pytest.mark.parametrize("objective", OBJECTIVES)
+def test_the_fused_max_is_numpys_max_and_argmax_of_the_node_table(objective):
+    """The kernel keeps C_j = max_n c_jn and its tangent at the first node attaining it
+    (a NaN wins from its node on) without the table: oracle, numpy's max and argmax of
+    the full (B, N, J) table and its tangents."""
+    m = model(objective=objective)
+    X = np.ascontiguousarray(random_designs(8, 40))
+    X[3] = np.nan  # every node NaN
+    c, dc, *_ = m._node_pass(X, True, False)
+    got = m.evaluate(X, grad=True)
+    np.testing.assert_array_equal(got.c_max, c.max(axis=1))
+    arg = c.argmax(axis=1)
+    np.testing.assert_array_equal(
+        got.d_constraints, np.take_along_axis(dc, arg[:, None, :, None], axis=1)[:, 0])
+    np.testing.assert_array_equal(m.evaluate(X).c_max, got.c_max)  # the same without gradients

@@ -336,3 +336,52 @@ def test_best_point_ignores_non_finite_values():
 def test_unknown_gradient_mode_is_an_error():
     with pytest.raises(ValueError, match="exact.*fd"):
         build_program(ConstrainedRosenbrock(), gradient="central")
+
+
+def test_after_a_first_gradient_values_come_with_their_gradients():
+    """Gradient solvers ask for the gradient at almost every point they evaluate, so once a
+    solve has asked for one, a value is computed with its gradient: the gradient asked for
+    next is a cache hit, yet counted when asked (counts as before), and the values are the
+    model's own, bit for bit."""
+    spy = SpyModel(exp3_model(objective="fuel"))
+    ev = CountingEvaluator(spy)
+    x, y = SMOOTH_DESIGN, SMOOTH_DESIGN + 1e-3
+    ev.at(x)
+    ev.at(x, grad=True)  # no gradient asked before the value: a second model call
+    assert (spy.calls, ev.counters.values, ev.counters.gradients) == (2, 1, 1)
+    value = ev.at(y)
+    assert (spy.calls, ev.counters.values, ev.counters.gradients) == (3, 2, 1)
+    plain = spy._model.evaluate(y)
+    np.testing.assert_array_equal(value.objective, plain.objective)
+    np.testing.assert_array_equal(value.constraints, plain.constraints)
+    ev.at(y, grad=True)  # computed with the value: no model call, one gradient counted
+    ev.at(y, grad=True)
+    assert (spy.calls, ev.counters.values, ev.counters.gradients) == (3, 2, 2)
+    fd = CountingEvaluator(SpyModel(exp3_model(objective="fuel")), gradient="fd")
+    fd.at(x, grad=True)
+    fd.at(y)  # forward differences: a value stays a value
+    assert fd.at(y).d_objective is None
+
+
+def test_a_batch_keeps_what_offering_it_member_by_member_keeps():
+    """Oracle: :meth:`BestPoint.offer` called on each design of the batch in turn."""
+    from formulations.program import BestPoint, batch_candidate
+    rng = np.random.default_rng(4)
+    for _ in range(300):
+        n = int(rng.integers(1, 9))
+        obj = rng.choice([0.0, 1.0, 2.0, np.inf, np.nan], n)
+        viol = rng.choice([0.0, 0.5, 1.0, np.inf], n)
+        feas = rng.random(n) < 0.5
+        start = BestPoint()
+        if rng.random() < 0.7:
+            start.offer(np.array([9.0]), float(rng.choice([0.5, 1.5])),
+                        float(rng.choice([0.0, 0.7])), bool(rng.random() < 0.5))
+        one_by_one = BestPoint(start.x, start.objective, start.violation, start.feasible)
+        for i in range(n):
+            one_by_one.offer(np.array([float(i)]), obj[i], viol[i], bool(feas[i]))
+        i = batch_candidate(obj, viol, feas)
+        if i is not None:
+            start.offer(np.array([float(i)]), obj[i], viol[i], bool(feas[i]))
+        assert (start.x is None and one_by_one.x is None) or np.array_equal(start.x, one_by_one.x)
+        assert (start.objective, start.violation, start.feasible) == (
+            one_by_one.objective, one_by_one.violation, one_by_one.feasible)

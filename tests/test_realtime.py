@@ -39,7 +39,7 @@ def test_from_an_infeasible_start_it_runs_both_stages_and_is_judged(fuel):
     names = [s.name for s in r.stages]
     assert names == ["coarse-de", "slsqp"]
     de = r.stages[0]
-    assert de.nfval == 70 * (de.generations + 1)
+    assert de.nfval == r.settings["population"] * (de.generations + 1)
     assert r.nfval == 1 + sum(s.nfval for s in r.stages)  # + the start's own check
     # the judge is the full model: the recorded objective is the full model's at r.x
     full = exp3_model(objective="fuel")
@@ -66,5 +66,39 @@ def test_the_solve_budget_reaches_both_stages(fuel):
     r = solve(fuel, "realtime", x0=INFEASIBLE_START, seed=3, max_evaluations=200)
     assert r.nfval <= 200 and r.stages[0].native_status == "max_evaluations"
     # a budget that the polish cannot finish in: an evaluation_limit stop, best design kept
-    r = solve(fuel, "realtime", x0=INFEASIBLE_START, seed=3, max_evaluations=80)
-    assert r.nfval <= 80 and r.status == "evaluation_limit"
+    r = solve(fuel, "realtime", x0=INFEASIBLE_START, seed=3, max_evaluations=45)
+    assert r.nfval <= 45 and r.status == "evaluation_limit"
+    assert [s.name for s in r.stages] == ["coarse-de", "slsqp"]  # the records survive it
+
+
+def test_the_slsqp_driver_takes_scipys_iterates():
+    """Oracle: ``scipy.optimize.minimize(method="SLSQP")`` on random smooth problems with
+    inequality constraints and bounds gives the same x, iterations and status, bit for bit."""
+    from scipy.optimize import Bounds, minimize
+
+    from runners.backends.slsqp_core import slsqp
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        n, m = 7, int(rng.integers(1, 15))
+        A, b = rng.normal(size=(m, n)), rng.random(m) + 0.1
+        Q = rng.normal(size=(n, n))
+        Q = Q @ Q.T + np.eye(n)
+        c = rng.normal(size=n)
+
+        def fun(x, Q=Q, c=c):
+            return float(0.5 * x @ Q @ x + c @ x + np.sin(x).sum()), Q @ x + c + np.cos(x)
+
+        def con(x, A=A, b=b):
+            return b - A @ x - 0.1 * x @ x
+
+        def jac(x, A=A):
+            return -A - 0.2 * x[None, :]
+
+        lo, hi = -3 * rng.random(n), 3 * rng.random(n)
+        x0 = rng.uniform(lo - 1, hi + 1)  # outside the box too: both clip it
+        ref = minimize(fun, x0, jac=True, method="SLSQP", bounds=Bounds(lo, hi),
+                       constraints=[{"type": "ineq", "fun": con, "jac": jac}],
+                       options={"ftol": 1e-8, "maxiter": 40})
+        got = slsqp(fun, con, jac, x0, lo, hi, 1e-8, 40)
+        np.testing.assert_array_equal(got.x, ref.x)
+        assert (got.nit, got.status, got.message) == (ref.nit, ref.status, ref.message)

@@ -24,11 +24,13 @@ Modes
 """
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from formulations.program import Budget
 
@@ -164,48 +166,103 @@ def _evaluate(evaluate: EvaluateFn, X: np.ndarray) -> tuple[np.ndarray, np.ndarr
     if F.shape != (X.shape[0],) or Fp.shape != (X.shape[0],):
         raise ValueError(f"evaluate: must return two arrays of shape ({X.shape[0]},), got "
                          f"{F.shape} and {Fp.shape}")
-    F[np.isnan(F)] = np.inf
-    Fp[np.isnan(Fp)] = np.inf
-    np.maximum(Fp, 0.0, out=Fp)
+    _clean(F, Fp)
     return F, Fp
 
 
-def not_worse(f_new: np.ndarray, fp_new: np.ndarray, f_old: np.ndarray,
-               fp_old: np.ndarray, mode: str) -> np.ndarray:
-    """Element-wise ``new <= old`` under the mode's order (inputs already NaN-free)."""
-    if mode == "penalty":
-        return fp_new <= fp_old
+@njit(cache=True)
+def _clean(F: np.ndarray, Fp: np.ndarray) -> None:
+    for i in range(F.size):
+        if math.isnan(F[i]):
+            F[i] = math.inf
+        if math.isnan(Fp[i]):
+            Fp[i] = math.inf
+        elif Fp[i] < 0.0:
+            Fp[i] = 0.0
+
+
+@njit(cache=True)
+def _not_worse(f_new: float, fp_new: float, f_old: float, fp_old: float, mode: str) -> bool:
     feas_new, feas_old = fp_new == 0.0, fp_old == 0.0
-    return np.where(feas_new & feas_old, f_new <= f_old,
-                    np.where(feas_new | feas_old, feas_new, fp_new <= fp_old))
+    if mode == "penalty" or not (feas_new or feas_old):
+        return fp_new <= fp_old
+    if feas_new and feas_old:
+        return f_new <= f_old
+    return feas_new
 
 
+@njit(cache=True)
+def not_worse(f_new: np.ndarray, fp_new: np.ndarray, f_old: np.ndarray,
+              fp_old: np.ndarray, mode: str) -> np.ndarray:
+    """Element-wise ``new <= old`` under the mode's order (inputs already NaN-free)."""
+    out = np.empty(f_new.size, np.bool_)
+    for i in range(f_new.size):
+        out[i] = _not_worse(f_new[i], fp_new[i], f_old[i], fp_old[i], mode)
+    return out
+
+
+@njit(cache=True)
+def _select(pop: np.ndarray, F: np.ndarray, Fp: np.ndarray, trial: np.ndarray,
+            Ft: np.ndarray, Fpt: np.ndarray, mode: str) -> None:
+    """Greedy one-to-one selection, in place: a trial not worse than its target replaces it."""
+    for i in range(F.size):
+        if _not_worse(Ft[i], Fpt[i], F[i], Fp[i], mode):
+            pop[i] = trial[i]
+            F[i], Fp[i] = Ft[i], Fpt[i]
+
+
+@njit(cache=True)
 def best_worst(F: np.ndarray, Fp: np.ndarray, mode: str) -> tuple[int, int]:
     """Indices of the best and worst member under the mode's order.
 
     Sort keys are (Fp, F restricted to feasible members); in penalty mode F only breaks
-    ties in Fp (which matters when several members are feasible at once).
+    ties in Fp (which matters when several members are feasible at once). Ties go to the
+    first member for the best and to the last for the worst (a stable sort's ends).
     """
-    secondary = F if mode == "penalty" else np.where(Fp == 0.0, F, 0.0)
-    order = np.lexsort((secondary, Fp))
-    return int(order[0]), int(order[-1])
+    b = w = 0
+    for i in range(F.size):
+        s_i = F[i] if mode == "penalty" or Fp[i] == 0.0 else 0.0
+        s_b = F[b] if mode == "penalty" or Fp[b] == 0.0 else 0.0
+        s_w = F[w] if mode == "penalty" or Fp[w] == 0.0 else 0.0
+        if Fp[i] < Fp[b] or (Fp[i] == Fp[b] and s_i < s_b):
+            b = i
+        if Fp[i] > Fp[w] or (Fp[i] == Fp[w] and s_i >= s_w):
+            w = i
+    return b, w
 
 
+# The trial step is compiled (numba draws from a numpy Generator exactly as numpy does, in
+# the same order): in Python its small calls cost about 0.3 ms a generation, more than the
+# 8-node model evaluation of the real-time planner's 70 designs.
+@njit(cache=True)
 def partners(rng: np.random.Generator, H: int) -> np.ndarray:
     """(H, 3) indices r1, r2, r3: mutually distinct, != row index, uniform.
 
     Draw k-th index uniformly from the H-1-k values not yet excluded and map it past
-    the excluded ones (visited in ascending order) -- exact and loop-free over H.
+    the excluded ones (visited in ascending order): exact, one draw per index.
     """
-    excl = np.arange(H)[:, None]
+    draws = np.empty((3, H), np.int64)
     for k in range(3):
-        r = rng.integers(0, H - 1 - k, size=H)
-        for e in np.sort(excl, axis=1).T:
-            r += r >= e
-        excl = np.column_stack((excl, r))
-    return excl[:, 1:]
+        draws[k] = rng.integers(0, H - 1 - k, size=H)
+    out = np.empty((H, 3), np.int64)
+    excl = np.empty(4, np.int64)  # the excluded indices so far, ascending
+    for i in range(H):
+        excl[0] = i
+        for k in range(3):
+            r = draws[k, i]
+            for m in range(k + 1):
+                if r >= excl[m]:
+                    r += 1
+            out[i, k] = r
+            m = k + 1  # insert r, keeping excl[: k + 2] ascending
+            while m > 0 and excl[m - 1] > r:
+                excl[m] = excl[m - 1]
+                m -= 1
+            excl[m] = r
+    return out
 
 
+@njit(cache=True)
 def exp_crossover_mask(rng: np.random.Generator, H: int, D: int, CR: float) -> np.ndarray:
     """(H, D) mask of components taken from the mutant (exponential crossover).
 
@@ -213,22 +270,43 @@ def exp_crossover_mask(rng: np.random.Generator, H: int, D: int, CR: float) -> n
     number of leading uniform draws < CR (so 1 <= length <= D).
     """
     start = rng.integers(0, D, size=H)
-    run = 1 + np.cumprod(rng.random((H, D - 1)) < CR, axis=1).sum(axis=1)
-    offset = (np.arange(D) - start[:, None]) % D   # cyclic distance from the start
-    return offset < run[:, None]
+    u = rng.random((H, D - 1))
+    mask = np.empty((H, D), np.bool_)
+    for i in range(H):
+        run = 1
+        while run < D and u[i, run - 1] < CR:
+            run += 1
+        for j in range(D):
+            mask[i, j] = (j - start[i]) % D < run  # cyclic distance from the start
+    return mask
 
 
-def _trials(rng: np.random.Generator, pop: np.ndarray, lower: np.ndarray,
+@njit(cache=True)
+def trials(rng: np.random.Generator, pop: np.ndarray, lower: np.ndarray,
             upper: np.ndarray, G: float, CR: float) -> np.ndarray:
     """DE/rand/1/exp trial vectors with out-of-bound components re-drawn in bounds."""
     H, D = pop.shape
     r = partners(rng, H)
-    mutant = pop[r[:, 0]] + G * (pop[r[:, 1]] - pop[r[:, 2]])
-    trial = np.where(exp_crossover_mask(rng, H, D, CR), mutant, pop)
-    # Only mutant components can leave the box (targets are inside it).
-    rows, cols = np.nonzero((trial < lower) | (trial > upper))
-    if rows.size:
-        trial[rows, cols] = lower[cols] + rng.random(rows.size) * (upper - lower)[cols]
+    mask = exp_crossover_mask(rng, H, D, CR)
+    trial = pop.copy()
+    out = np.zeros((H, D), np.bool_)
+    n_out = 0
+    for i in range(H):
+        for j in range(D):
+            if mask[i, j]:
+                v = pop[r[i, 0], j] + G * (pop[r[i, 1], j] - pop[r[i, 2], j])
+                trial[i, j] = v
+                # Only mutant components can leave the box (targets are inside it).
+                out[i, j] = v < lower[j] or v > upper[j]
+                n_out += out[i, j]
+    if n_out:  # re-drawn in row-major order
+        u = rng.random(n_out)
+        k = 0
+        for i in range(H):
+            for j in range(D):
+                if out[i, j]:
+                    trial[i, j] = lower[j] + u[k] * (upper[j] - lower[j])
+                    k += 1
     return trial
 
 
@@ -332,12 +410,11 @@ def differential_evolution(evaluate: EvaluateFn, lower, upper, x0=None, *,
         elif budget.max_evaluations is not None and nfev + H > budget.max_evaluations:
             reason = "max_evaluations"
         else:
-            trial = _trials(rng, pop, lower, upper, o.weight, o.crossover)
+            trial = trials(rng, pop, lower, upper, o.weight, o.crossover)
             Ft, Fpt = _evaluate(evaluate, trial.copy())   # evaluate may edit X freely
             nfev += H
             gen += 1
-            take = not_worse(Ft, Fpt, F, Fp, mode)
-            pop[take], F[take], Fp[take] = trial[take], Ft[take], Fpt[take]
+            _select(pop, F, Fp, trial, Ft, Fpt, mode)
             reason = report_and_check()
 
     b, _ = best_worst(F, Fp, mode)

@@ -72,9 +72,11 @@ class SolveResult:
     ``success`` is the formulation's feasibility test applied by us to the returned design
     (inside [L, U] and max_j C_j <= zeta_C), never the solver's own flag. ``t_calc`` is the
     wall-clock time from scenario and initial guess to the returned design, program
-    construction included. ``nfval`` counts model evaluations (each finite-difference
-    perturbation counts; a value-and-gradient evaluation counts once); ``ngrad`` counts
-    gradient evaluations. ``trace`` is the anytime trace of the best feasible objective.
+    construction included; ``t_cpu`` is the CPU time of the solving thread over the same
+    span (it leaves out time spent waiting for a core, not the slow-down of sharing
+    caches and memory: benchmarks/workers.py). ``nfval`` counts model evaluations (each
+    finite-difference perturbation counts; a value-and-gradient evaluation counts once);
+    ``ngrad`` counts gradient evaluations. ``trace`` is the anytime trace of the best feasible objective.
     """
 
     backend: str
@@ -98,6 +100,7 @@ class SolveResult:
     #: Anytime trace: {"nfval": [...], "time": [...], "objective": [...]}, one entry per
     #: improvement of the best feasible objective (see formulations.program.Trace).
     trace: dict[str, list] | None = None
+    t_cpu: float = math.nan
 
     @property
     def t_f(self) -> float:

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from formulations.model import TrajectoryModel
+from formulations.model import model_for
 from formulations.problem import Problem
 from formulations.program import (
     Budget,
@@ -64,7 +64,7 @@ def _program(target: Problem | ModelLike | PlanningProgram) -> PlanningProgram:
     if isinstance(target, PlanningProgram):
         return target
     if isinstance(target, Problem):  # the gradient mode is a model option (one home)
-        return build_program(TrajectoryModel(target), target.model.gradient)
+        return build_program(model_for(target), target.model.gradient)
     return build_program(target)
 
 
@@ -117,7 +117,7 @@ def solve(target: Problem | ModelLike | PlanningProgram, backend: str, *,
         Only for caller errors (unknown backend or setting, malformed x0), before solving.
     """
     be = get_backend(backend)  # first call imports the plugins: not part of t_calc
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     cfg = be.settings(settings)
     ok, why = be.available()
     pp = _program(target)
@@ -138,8 +138,8 @@ def solve(target: Problem | ModelLike | PlanningProgram, backend: str, *,
                 out = be.run(pp, x0, cfg, seed=seed, budget=budget)
         except Exception as exc:  # any solver fault becomes a failed record
             out = _failure(ev, x0, exc)
-    t_calc = time.perf_counter() - t0
-    return _judge(_Solve(backend, preset, cfg, seed, x0, t_calc, ev, out))
+    t_calc, t_cpu = time.perf_counter() - t0, time.thread_time() - c0
+    return _judge(_Solve(backend, preset, cfg, seed, x0, t_calc, t_cpu, ev, out))
 
 
 def solve_preset(problem: Problem | ModelLike | PlanningProgram, preset: Preset, *,
@@ -176,6 +176,7 @@ class _Solve:
     seed: int | None
     x0: np.ndarray
     t_calc: float
+    t_cpu: float
     ev: CountingEvaluator
     out: Outcome
 
@@ -247,7 +248,8 @@ def _record(s: _Solve, x: np.ndarray, judged: tuple[Any, bool] | None, status: S
         constraints=constraints, t_calc=s.t_calc, nfval=ev.counters.values,
         ngrad=ev.counters.gradients, iterations=s.out.iterations,
         native_status=s.out.native_status, status=status, message=message, seed=s.seed,
-        stages=s.out.stages, trace=ev.trace.to_dict() if ev.trace is not None else None)
+        stages=s.out.stages, trace=ev.trace.to_dict() if ev.trace is not None else None,
+        t_cpu=s.t_cpu)
 
 
 def _exception_text(exc: BaseException) -> str:

@@ -161,10 +161,8 @@ def with_quality(record: dict[str, Any], problem: Problem,
 
 
 # -------------------------------------------------------------------------- runner
-def environment(study: Any, workers: int) -> dict[str, Any]:
-    """Versions, machine and code identity, recorded once per store (a study or a
-    mission study: its name, path and file hash)."""
-
+def machine() -> dict[str, Any]:
+    """Versions, CPU model, cores and the code's commit: what a timing depends on."""
     cpu = platform.processor() or ""
     try:
         with open("/proc/cpuinfo") as fh:
@@ -182,7 +180,13 @@ def environment(study: Any, workers: int) -> dict[str, Any]:
     return dict(python=sys.version.split()[0], drake=version("drake"), numpy=np.__version__,
                 scipy=scipy.__version__, numba=numba.__version__, cpu=cpu,
                 cores=os.cpu_count(), platform=platform.platform(), git_commit=commit,
-                git_dirty=dirty, study=study.name, study_file=str(study.path),
+                git_dirty=dirty)
+
+
+def environment(study: Any, workers: int) -> dict[str, Any]:
+    """:func:`machine`, with the study's identity (a study or a mission study: its name,
+    path and file hash), recorded once per store."""
+    return dict(machine(), study=study.name, study_file=str(study.path),
                 study_hash=study.file_hash, lhs_seed=getattr(study, "lhs_seed", None),
                 workers=workers)
 
