@@ -6,10 +6,13 @@ each start the configurations run one after another (interleaved), so the speed-
 ratios (median t_calc of paper-hybrid or paper-de over realtime's) survive a machine
 whose speed drifts. Quality: within 1 % of the packaged best known optimum.
 
-Part 2, held-out layouts the planner was never tuned on: ``--layouts`` obstacle fields
+Two planners: the ``realtime`` preset and ``realtime-scaled`` (:data:`SCALED`, the same
+planner with SLSQP on the unit-scaled design and a smaller budget).
+
+Part 2, held-out layouts the planners were never tuned on: ``--layouts`` obstacle fields
 drawn from seed 20261218 (Exp 3's start and end; three spheres of radius 6-12 m placed
 along the straight line with offsets of up to 15 m), each solved from ``--layout-starts``
-LHS starts (seed 7) by realtime and, as the baseline, converged-ip. The best known of a
+LHS starts (seed 7) by both planners and, as the baseline, converged-ip. The best known of a
 layout is the least feasible fuel any of those runs found; realtime's share within 1 % of
 it is the figure (the baseline's own share beside it).
 
@@ -39,8 +42,19 @@ from study.study_file import load_study
 TARGETS = {"exp1-3": dict(within_pct=99.0, median_ms=5.0, p95_ms=10.0),
            "exp4": dict(within_pct=99.0, median_ms=1.0, p95_ms=10.0)}
 SPEEDUP_TARGET = 30.0  # realtime vs paper-de, median t_calc, Exp 3, fuel
-CONFIGS = ("realtime", "paper-hybrid", "paper-de")
+CONFIGS = ("realtime", "realtime-scaled", "paper-hybrid", "paper-de")
+PLANNERS = ("realtime", "realtime-scaled")
+#: The faster variant: SLSQP on the unit-scaled design, a smaller DE, a looser polish
+#: (chosen on 30 LHS starts of seed 1 per experiment, fuel; never the study's starts).
+SCALED = dict(scaling="bounds", population=40, generations=30, ftol=1e-4, maxiter=30)
 LAYOUT_SEED, LAYOUT_LHS_SEED = 20261218, 7
+
+
+def presets(study) -> dict:
+    """The study's presets and ``realtime-scaled`` (the realtime preset with :data:`SCALED`)."""
+    rt = study.presets["realtime"]
+    return {**study.presets, "realtime-scaled": dataclasses.replace(
+        rt, name="realtime-scaled", settings={**rt.settings, **SCALED})}
 
 
 def _run(problem, preset, x0, seed, ref) -> dict:
@@ -89,14 +103,14 @@ def study_part(objective: str, n_starts: int) -> list[dict]:
     groups: dict[str, dict[str, list]] = {c: {} for c in CONFIGS}
     for exp in ("exp1", "exp2", "exp3"):
         prob = study.problem(exp)
-        runs = _interleaved(prob, study.presets, CONFIGS, lhs, exp, study.lhs_seed,
+        runs = _interleaved(prob, presets(study), CONFIGS, lhs, exp, study.lhs_seed,
                             optima.get(prob))
         for c in CONFIGS:
             groups[c][exp] = runs[c]
     replans = [(r["start"], np.asarray(r["x"])) for r in groups["paper-hybrid"]["exp2"]
                if r["success"]]
     prob3 = study.problem("exp3")
-    runs = _interleaved(prob3, study.presets, ("realtime", "paper-hybrid"), replans, "exp4",
+    runs = _interleaved(prob3, presets(study), (*PLANNERS, "paper-hybrid"), replans, "exp4",
                         study.lhs_seed, optima.get(prob3))
     for c, v in runs.items():
         groups[c]["exp4"] = v
@@ -134,10 +148,10 @@ def held_out_part(n_layouts: int, n_starts: int) -> dict:
     b = study.problem_file.bounds
     starts = list(enumerate(qmc.scale(qmc.LatinHypercube(d=7, seed=LAYOUT_LHS_SEED)
                                       .random(n_starts), b.lower, b.upper)))
-    runs: dict[str, list] = {"realtime": [], "converged-ip": []}
+    runs: dict[str, list] = {"realtime": [], "realtime-scaled": [], "converged-ip": []}
     per_layout = []
     for k, prob in enumerate(layouts(n_layouts, base)):
-        got = _interleaved(prob, study.presets, tuple(runs), starts, f"held-out-{k}", 7, None)
+        got = _interleaved(prob, presets(study), tuple(runs), starts, f"held-out-{k}", 7, None)
         best = min((r["objective"] for v in got.values() for r in v if r["success"]),
                    default=np.inf)
         for c, v in got.items():
@@ -151,6 +165,28 @@ def held_out_part(n_layouts: int, n_starts: int) -> dict:
                                    [r["within"] for r in v])) for c, v in got.items()}))
     return dict(rows=[_row("fuel", "held-out", c, v) for c, v in runs.items()],
                 layouts=per_layout)
+
+
+def _entry(pick: dict, objective: str, planner: str, group: str) -> dict:
+    """A planner's figures in one group against the targets, with its speed-ups."""
+    rt = pick[(objective, group, planner)]
+    ratios = {c: pick[(objective, group, c)]["t_calc_median_ms"] / rt["t_calc_median_ms"]
+              for c in ("paper-hybrid", "paper-de") if (objective, group, c) in pick}
+    entry = dict(objective=objective, group=group, planner=planner,
+                 success_pct=rt["success_pct"], within_1pct_pct=rt["within_1pct_pct"],
+                 within_1pct_ci=rt["within_1pct_ci"], median_ms=rt["t_calc_median_ms"],
+                 p95_ms=rt["t_calc_p95_ms"], speedup_median=ratios)
+    if objective == "fuel" and group in TARGETS:
+        tgt = TARGETS[group]
+        entry["target"] = tgt
+        entry["met"] = dict(within=rt["within_1pct_pct"] >= tgt["within_pct"],
+                            median=rt["t_calc_median_ms"] <= tgt["median_ms"],
+                            p95=rt["t_calc_p95_ms"] <= tgt["p95_ms"])
+    if objective == "fuel" and group == "exp3":
+        entry["target"] = dict(speedup_vs_paper_de=SPEEDUP_TARGET, within_pct=99.0)
+        entry["met"] = dict(speedup=ratios["paper-de"] >= SPEEDUP_TARGET,
+                            within=rt["within_1pct_pct"] >= 99.0)
+    return entry
 
 
 def main() -> None:
@@ -171,28 +207,14 @@ def main() -> None:
     pick = {(r["objective"], r["group"], r["configuration"]): r for r in rows}
     table = []
     for objective in objectives:
-        for group in ("exp1-3", "exp4", "exp3"):
-            rt = pick[(objective, group, "realtime")]
-            ratios = {c: pick[(objective, group, c)]["t_calc_median_ms"] / rt["t_calc_median_ms"]
-                      for c in CONFIGS[1:] if (objective, group, c) in pick}
-            entry = dict(objective=objective, group=group, within_1pct_pct=rt["within_1pct_pct"],
-                         within_1pct_ci=rt["within_1pct_ci"], median_ms=rt["t_calc_median_ms"],
-                         p95_ms=rt["t_calc_p95_ms"], speedup_median=ratios)
-            if objective == "fuel" and group in TARGETS:
-                tgt = TARGETS[group]
-                entry["target"] = tgt
-                entry["met"] = dict(within=rt["within_1pct_pct"] >= tgt["within_pct"],
-                                    median=rt["t_calc_median_ms"] <= tgt["median_ms"],
-                                    p95=rt["t_calc_p95_ms"] <= tgt["p95_ms"])
-            if objective == "fuel" and group == "exp3":
-                entry["target"] = dict(speedup_vs_paper_de=SPEEDUP_TARGET, within_pct=99.0)
-                entry["met"] = dict(speedup=ratios["paper-de"] >= SPEEDUP_TARGET,
-                                    within=rt["within_1pct_pct"] >= 99.0)
-            table.append(entry)
+        for planner in PLANNERS:
+            for group in ("exp1-3", "exp4", "exp3"):
+                table.append(_entry(pick, objective, planner, group))
     for e in table:
-        print(f"{e['objective']:5s} {e['group']:6s} realtime: within 1 % {e['within_1pct_pct']:5.1f} % "
-              f"[{e['within_1pct_ci'][0]:.1f}, {e['within_1pct_ci'][1]:.1f}], t_calc median "
-              f"{e['median_ms']:.2f} ms, p95 {e['p95_ms']:.2f} ms; paper / realtime median: "
+        print(f"{e['objective']:5s} {e['group']:6s} {e['planner']}: within 1 % "
+              f"{e['within_1pct_pct']:5.1f} % [{e['within_1pct_ci'][0]:.1f}, "
+              f"{e['within_1pct_ci'][1]:.1f}], t_calc median {e['median_ms']:.2f} ms, p95 "
+              f"{e['p95_ms']:.2f} ms; paper / planner median: "
               + ", ".join(f"{c} {v:.1f}x" for c, v in e["speedup_median"].items())
               + (f"; targets met: {e['met']}" if "met" in e else ""))
     for r in rows + (held["rows"] if held else []):

@@ -66,8 +66,8 @@ def test_the_solve_budget_reaches_both_stages(fuel):
     r = solve(fuel, "realtime", x0=INFEASIBLE_START, seed=3, max_evaluations=200)
     assert r.nfval <= 200 and r.stages[0].native_status == "max_evaluations"
     # a budget that the polish cannot finish in: an evaluation_limit stop, best design kept
-    r = solve(fuel, "realtime", x0=INFEASIBLE_START, seed=3, max_evaluations=45)
-    assert r.nfval <= 45 and r.status == "evaluation_limit"
+    r = solve(fuel, "realtime", x0=INFEASIBLE_START, seed=3, max_evaluations=80)
+    assert r.nfval <= 80 and r.status == "evaluation_limit"
     assert [s.name for s in r.stages] == ["coarse-de", "slsqp"]  # the records survive it
 
 
@@ -102,3 +102,17 @@ def test_the_slsqp_driver_takes_scipys_iterates():
         got = slsqp(fun, con, jac, x0, lo, hi, 1e-8, 40)
         np.testing.assert_array_equal(got.x, ref.x)
         assert (got.nit, got.status, got.message) == (ref.nit, ref.status, ref.message)
+
+
+def test_bounds_scaling_keeps_a_fixed_component_fixed(fuel):
+    """A replanning problem fixes the start accelerations (L = U): the unit-box scaling
+    gives such a component width 1, so it stays at its value (a width of 0 made SLSQP's
+    constraints NaN: 'Inequality constraints incompatible')."""
+    import dataclasses
+
+    from formulations.problem import Bounds
+    lo, hi = list(fuel.bounds.lower), list(fuel.bounds.upper)
+    lo[0] = hi[0] = float(FEASIBLE_START[0])
+    fixed = dataclasses.replace(fuel, bounds=Bounds(tuple(lo), tuple(hi)))
+    r = solve(fixed, "realtime", x0=FEASIBLE_START, seed=3, settings={"scaling": "bounds"})
+    assert r.success and r.x[0] == FEASIBLE_START[0] and r.status == "solved"

@@ -16,12 +16,13 @@ cheap:
 3. **Polish.** SLSQP (scipy's compiled core, :mod:`runners.backends.slsqp_core`) from the
    DE's best on the full model, through the program's counting evaluator (values and
    exact gradients, cached, so a value and a gradient at one x are one evaluation), the
-   objective scaled by its start value and the design by its bounds. The evaluator is
+   objective scaled by its start value (and, with ``scaling = "bounds"``, the design by
+   its bounds). The evaluator is
    called directly rather than through Drake's AutoDiff bindings, whose wrapping costs
    about 0.3 ms per gradient call, twice the model's own 0.14 ms.
 
-**Budget and failure.** The packaged preset (``study/presets.toml``: 40 members, 30
-generations, ftol 1e-4, at most 30 SLSQP iterations) bounds the work to about 1,250
+**Budget and failure.** The packaged preset (``study/presets.toml``: 70 members, 40
+generations, ftol 1e-6, at most 60 SLSQP iterations) bounds the work to about 2,900
 coarse and a few dozen full evaluations; the solve's own budget (``max_time``,
 ``max_evaluations``) reaches both stages (the DE does not start a generation that would
 pass it; the polish is stopped at its next evaluation). Whatever stops a stage, the
@@ -44,7 +45,7 @@ import numpy as np
 from formulations.model import TrajectoryModel, model_for
 from formulations.problem import MAX_NODES
 from formulations.program import Budget, BudgetExceeded, PlanningProgram
-from runners.backends.base import MAX_POPULATION, Backend, Outcome, Param, register
+from runners.backends.base import Backend, Outcome, Param, register
 from runners.backends.de_hybrid import DE_PARAMS
 from runners.backends.differential_evolution import DEOptions, differential_evolution
 from runners.backends.result import StageRecord, Status
@@ -59,30 +60,38 @@ def coarse_model(pp: PlanningProgram, nodes: int) -> TrajectoryModel | None:
     return model_for(problem.with_model(n_nodes=nodes))
 
 
-def polish(pp: PlanningProgram, x: np.ndarray, ftol: float, maxiter: int) -> SlsqpResult:
+def polish(pp: PlanningProgram, x: np.ndarray, ftol: float, maxiter: int,
+           scaling: str = "none") -> SlsqpResult:
     """SLSQP on the full model through the program's evaluator, from ``x``.
 
-    SLSQP works on the design scaled to the unit box, u = (x - L) / (U - L): its
-    quasi-Newton model starts from the identity, which suits unit-scaled variables, not
-    accelerations in [-10, 10] beside t_f in [1, 60] (on Exp 3 from the DE's best the
-    polish took 29 iterations unscaled and 12 scaled, to the same optimum).
+    ``scaling = "bounds"`` runs SLSQP on the design scaled to the unit box, u = (x - L) /
+    (U - L) (a fixed component, L = U, keeps width 1): its quasi-Newton model starts from
+    the identity, which suits unit-scaled variables better than accelerations in [-10, 10]
+    beside t_f in [1, 60] (on Exp 3, fuel, from the DE's best: 29 iterations unscaled, 12
+    scaled, the same optimum). With Eq. 2 it is worse: the scaled first steps run t_f to
+    its 60 s bound and end infeasible (docs/results.md), so it is not the preset's.
     """
     ev = pp.evaluator
     lo = pp.lower
-    width = np.where(pp.upper > lo, pp.upper - lo, 1.0)  # a fixed component: u = 0 in [0, 0]
+    width = (np.where(pp.upper > lo, pp.upper - lo, 1.0) if scaling == "bounds"
+             else np.ones_like(lo))
     # with its gradient: SLSQP's first request (value and gradient at x) is then a cache hit
     scale = abs(float(ev.at(x, grad=True).objective[0])) or 1.0
 
     def design(u: np.ndarray) -> np.ndarray:
-        return np.clip(lo + u * width, pp.lower, pp.upper)
+        return np.clip(lo + u * width, pp.lower, pp.upper) if scaling == "bounds" else u
 
     def fun(u: np.ndarray) -> tuple[float, np.ndarray]:
         e = ev.at(design(u), grad=True)
         return float(e.objective[0]) / scale, e.d_objective[0] * width / scale
 
+    if scaling == "bounds":
+        u0, u_lo, u_hi = (x - lo) / width, np.zeros_like(lo), (pp.upper - lo) / width
+    else:
+        u0, u_lo, u_hi = x, pp.lower, pp.upper
     res = slsqp(fun, lambda u: -ev.at(design(u)).constraints[0],
                 lambda u: -ev.at(design(u), grad=True).d_constraints[0] * width,
-                (x - lo) / width, np.zeros_like(lo), (pp.upper - lo) / width, ftol, maxiter)
+                u0, u_lo, u_hi, ftol, maxiter)
     res.x = design(res.x)
     return res
 
@@ -92,17 +101,17 @@ class RealTime(Backend):
     """Coarse DE for the basin (skipped from a feasible start), then an SLSQP polish."""
 
     name = "realtime"
-    version = "2"  # 2: the polish works on the unit-scaled design
     solver_library = "scipy"
     description = "real-time planner: coarse-grid DE for the basin, then SLSQP on the full model"
     stochastic = True
     parameters = {
         "coarse_nodes": Param(8, "nodes of the global stage's model", int, low=8, high=MAX_NODES),
         **DE_PARAMS,
-        "population": Param(40, "population size H", int, low=4, high=MAX_POPULATION),
-        "generations": Param(30, "DE generation limit", int, low=1),
-        "ftol": Param(1e-4, "SLSQP ftol on the scaled objective"),
-        "maxiter": Param(30, "SLSQP iteration limit", int, low=1),
+        "generations": Param(40, "DE generation limit", int, low=1),
+        "ftol": Param(1e-6, "SLSQP ftol on the scaled objective"),
+        "maxiter": Param(60, "SLSQP iteration limit", int, low=1),
+        "scaling": Param("none", "SLSQP's variables: the design (none) or scaled to the "
+                         "unit box (bounds)", str, choices=("none", "bounds"), added=True),
     }
 
     def run(self, pp: PlanningProgram, x0: np.ndarray, settings: dict[str, Any], *,
@@ -133,7 +142,7 @@ class RealTime(Backend):
             start = de.x
         n1, t1 = ev.counters.values, time.perf_counter()
         try:
-            res = polish(pp, start, settings["ftol"], settings["maxiter"])
+            res = polish(pp, start, settings["ftol"], settings["maxiter"], settings["scaling"])
         except BudgetExceeded as stop:  # the stage records survive a budget stop
             stages.append(StageRecord("slsqp", time.perf_counter() - t1,
                                       ev.counters.values - n1, native_status=str(stop)))
