@@ -5,9 +5,9 @@ generation), their ratio, and the Drake callback overhead per call (binding ``Ev
 through the cached evaluator minus the bare model call). Then the cost of one counted
 evaluation inside a solve (the solve's t_calc over its nFval, medians over ``--solves``
 LHS starts of the paper-fuel study on Exp 3, fuel): paper-ip (Ipopt through Drake, exact
-gradients), realtime's SLSQP polish (replanning from a feasible design: the polish
-alone) and paper-ip with Eq. 2 (3000 evaluations a run), each over the bare
-value+gradient time measured in the same run.
+gradients), realtime's SLSQP polish (its stage time over the stage's evaluations) and
+paper-ip with Eq. 2 (3000 evaluations a run, so no fixed cost to speak of), each over
+the bare value+gradient time measured in the same run.
 
 Usage: python benchmarks/model.py [--nodes 400] [--repeat 2000] [--solves 10] [--json FILE]
 """
@@ -38,21 +38,20 @@ def _times(fn, repeat: int) -> np.ndarray:
 
 
 def per_evaluation(solves: int) -> dict[str, dict]:
-    """Median t_calc / nFval [us] of paper-ip, the realtime polish and paper-ip on Eq. 2."""
+    """Median time per counted evaluation [us]: paper-ip's t_calc / nFval (fuel, and Eq. 2,
+    where a run spends its 3000 evaluations) and the realtime polish stage's time / nFval."""
     out = {}
     for name, study_name, preset in (("paper-ip (Ipopt), fuel", "paper-fuel", "paper-ip"),
                                      ("realtime polish (SLSQP), fuel", "paper-fuel", "realtime"),
                                      ("paper-ip (Ipopt), Eq. 2", "paper", "paper-ip")):
         study = load_study(study_name)
         prob = study.problem("exp3")
-        starts = study.lhs_starts()[:solves]
-        if preset == "realtime":  # replanning: the polish from each start's realtime plan
-            starts = [solve_preset(prob, study.presets[preset], x0=x0, seed=i).x
-                      for i, x0 in enumerate(starts)]
         per = []
-        for i, x0 in enumerate(starts):
-            r = solve_preset(prob, study.presets[preset], x0=np.asarray(x0), seed=i)
-            per.append(1e6 * r.t_calc / max(r.nfval, 1))
+        for i, x0 in enumerate(study.lhs_starts()[:solves]):
+            r = solve_preset(prob, study.presets[preset], x0=x0, seed=i)
+            stage = next((s for s in r.stages if s.name == "slsqp"), None)
+            t, n = (stage.time, stage.nfval) if stage is not None else (r.t_calc, r.nfval)
+            per.append(1e6 * t / max(n, 1))
         out[name] = dict(solves=len(per), median_us=float(np.median(per)),
                          range_us=[float(min(per)), float(max(per))])
     return out
