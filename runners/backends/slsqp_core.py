@@ -8,7 +8,8 @@ takes a dozen iterations. :func:`slsqp` drives the same compiled routine
 buffers as scipy's ``_minimize_slsqp`` for inequality constraints and finite bounds, so
 it returns what ``minimize`` returns (tests/test_realtime.py checks it against
 ``minimize`` bit for bit). Where the private core is missing or its interface differs
-(another scipy), :func:`slsqp` calls ``minimize`` instead: slower, the same iterates.
+(a scipy before 1.17, whose interface was not checked), :func:`slsqp` calls ``minimize``
+instead: slower, the same iterates.
 """
 from __future__ import annotations
 
@@ -16,12 +17,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import scipy
 from scipy.optimize import Bounds, minimize
 
-try:  # scipy >= 1.16: the C port with a dict state (scipy/optimize/_slsqp_py.py)
+try:  # the C port with a dict state (scipy/optimize/_slsqp_py.py), as of scipy 1.17
     from scipy.optimize._slsqplib import slsqp as _core
 except ImportError:  # pragma: no cover - another scipy
     _core = None
+if tuple(int(p) for p in scipy.__version__.split(".")[:2]) < (1, 17):
+    _core = None  # pragma: no cover - an interface this driver was not checked against
 
 #: scipy's exit modes (``_minimize_slsqp``), for messages.
 EXIT_MODES = {-1: "Gradient evaluation required (g & a)",
