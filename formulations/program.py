@@ -305,16 +305,14 @@ class CountingEvaluator:
         self._record(x, ev)
         return ev
 
-    def screen(self, model: ModelLike, designs: np.ndarray, grad: bool = False) -> Evaluation:
-        """Values (and exact gradients) for a batch on another model of the same problem
-        (e.g. a coarse grid): counted and budgeted like :meth:`batch` (a value with its
-        gradient is one evaluation), but never a best point or a trace entry (the judge
-        is the full model)."""
+    def screen(self, model: ModelLike, designs: np.ndarray) -> Evaluation:
+        """Values for a batch on another model of the same problem (e.g. a coarse grid):
+        counted and budgeted like :meth:`batch`, but never a best point or a trace entry
+        (the judge is the full model)."""
         x = np.atleast_2d(np.asarray(designs, float))
         self._charge(x.shape[0])
-        self.counters.gradients += x.shape[0] if grad else 0
         try:
-            return model.evaluate(x, grad=grad)
+            return model.evaluate(x)
         except Exception as exc:
             if self.fault is None:
                 self.fault = exc
