@@ -8,45 +8,55 @@ figures say "no data".
 """
 from __future__ import annotations
 
-import base64
-import datetime as _dt
-import html
 import math
+import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from formulations.problem import ProblemFile
 from formulations.quality import IMPROVEMENT_TOL, ReferenceOptima
 from report import figures as _fig
 from report.atomic import building, relocate
-from report.findings_report import write_findings
-from report.fingerprint import fingerprint_ranking, paper_ip_figures
+from report.captions import CAPTIONS, caption
+from report.findings_report import headline_findings, write_findings
+from report.fingerprint import fingerprint_findings, fingerprint_ranking, paper_ip_figures
 from report.layout import (
+    TextTable,
     ablation_text_table,
     fingerprint_beside_paper,
     fingerprint_text_table,
     format_number,
     ranking_text_table,
-    report_blocks,
     verdict_summary,
     verdict_text_table,
 )
+from report.page import Figure, Page, Section, sibling_links
 from report.paper import PAPER_CITATION
+from report.provenance import report_provenance
 from report.quality import has_quality, quality_ranking, refresh_quality
 from report.quality_figures import make_quality_figures
-from report.runs import PAPER_CONFIGURATIONS, baseline_runs, experiment_label, prepare_runs
-from report.tables import REFERENCE_GROUP, ablation_table, table2, table3
+from report.runs import PAPER_CONFIGURATIONS, baseline_runs, experiment_label, missing, prepare_runs
+from report.site import write_site
+from report.statements import beside_paper, change_claim, order_claim, sig3, verdict_claim
+from report.tables import (
+    MIN_INTERVAL_RUNS,
+    REFERENCE_GROUP,
+    RUN_RATE_METRICS,
+    ablation_table,
+    table2,
+    table3,
+)
+from report.themes import themed_tables
 from report.verdicts import verdict_counts, verdict_table
-from report.writers import to_html, to_markdown, write_table
+from report.writers import write_table
 from runners.engine.codec import flatten
 from runners.engine.store import ResultStore
 
-__all__ = ["build_report", "load_runs", "differences", "environment_summary",
-           "CAUSES_PARAGRAPH", "FIGURE_CAPTIONS"]
+__all__ = ["build_report", "load_runs", "differences", "paper_summary",
+           "environment_summary", "CAUSES_PARAGRAPH", "CELLS_NOTE"]
 
 #: The fixed explanation of why our figures differ from the paper's.
 CAUSES_PARAGRAPH = (
@@ -54,8 +64,9 @@ CAUSES_PARAGRAPH = (
     "fmincon (interior point); ours is Ipopt (through Drake), with fmincon's tolerances "
     "mapped onto Ipopt's as closely as they go (the first-order optimality tolerance "
     "relative to the objective gradient at the start, as fmincon's; the constraint "
-    "tolerance absolute, as our judge; fmincon's step tolerance has no Ipopt "
-    "equivalent), so iterations, stopping points and success rates differ. (2) Gradients: "
+    "tolerance absolute, as our judge; fmincon's relative step tolerance emulated only "
+    "in the fingerprint's reading, study paper-fuel-fmincon), so iterations, stopping "
+    "points and success rates differ. (2) Gradients: "
     "the paper let fmincon use forward finite differences, each perturbation counting as "
     "an objective evaluation; we use exact analytic gradients, where one value-and-gradient "
     "evaluation counts once, so an nFval of ours buys about 8 of the paper's (one value "
@@ -79,38 +90,6 @@ CELLS_NOTE = ("Cells: ours, its 95 % interval (Wilson for rates, BCa bootstrap f
               "successful runs; CV uses ddof = 1. Gap = (F - F*) / |F*| against the "
               "reference optimum F*; \"within 1 %\" = feasible and gap <= 1 %, over all "
               "runs. “–”: no data.")
-
-#: Captions of the figures, by file stem.
-FIGURE_CAPTIONS: dict[str, str] = {
-    "fig1_trajectories": "Fig. 1 analogue: ten randomly chosen (seeded) successful "
-                         "trajectories per experiment; spheres drawn to scale, equal axis "
-                         "scaling, altitude up; circle = start, square = end.",
-    "fig_tcalc_nfval": "Planning time t_calc and model evaluations nFval per configuration "
-                       "(log scale; boxes over successful runs, points = all runs, hollow "
-                       "grey = failed).",
-    "fig_ecdf_tcalc_tf": "Runtime ECDF of t_calc / t_f, COCO-style: every run counts and a "
-                         "failed run never arrives, so a curve tops out at the success "
-                         "rate; its height at t_calc = t_f (dashed line, or the arrow "
-                         "when it lies off the data) is the share of all runs that are "
-                         "successful and suitable.",
-    "fig_success_rate": "Feasibility success (circles) and within-1 % rate (squares) per "
-                        "configuration with 95 % Wilson intervals; black diamonds are the "
-                        "paper's success rates (Table 2).",
-    "fig_data_profiles": "Data profiles (Moré-Wild): share of all runs whose best feasible "
-                         "objective is within tau of F* (dotted 10 %, solid 1 %, dashed "
-                         "0.1 %) within a budget of simplex gradients (nFval / 8, top) or "
-                         "of seconds (bottom), read from the runs' anytime traces.",
-    "fig_performance_profile": "Performance profiles (Dolan-Moré) of time to within 1 % of "
-                               "F*: the share of starts a configuration solves within "
-                               "alpha times the fastest configuration's time on that "
-                               "start.",
-    "fig_convergence": "Convergence: median best feasible gap to F* against elapsed time, "
-                       "with the interquartile band, from the anytime traces.",
-    "fig_time_histories": "Thrust, speed, load factor and pitch term of one successful "
-                          "trajectory per experiment (median objective), against their "
-                          "limits.",
-}
-
 
 # --------------------------------------------------------------------------- loading
 def load_runs(store_path: str | Path, study_name: str | None = None,
@@ -141,6 +120,7 @@ def load_runs(store_path: str | Path, study_name: str | None = None,
     with ResultStore(path, readonly=True, skip_damaged=skip_damaged) as store:
         runs = store.to_dataframe()
         env = store.environment()
+        history = [e["info"] for e in store.environment_history()]
         damaged = list(store.damaged)
     runs = prepare_runs(runs)
     if study_name is not None and runs["study"].notna().any():
@@ -148,6 +128,7 @@ def load_runs(store_path: str | Path, study_name: str | None = None,
     runs, n = refresh_quality(runs, optima)
     runs.attrs["quality_refreshed"] = n
     runs.attrs["damaged"] = damaged
+    runs.attrs["environments"] = history or [env]
     return runs, env
 
 
@@ -184,66 +165,6 @@ def environment_summary(env: Mapping[str, Any]) -> list[tuple[str, str]]:
 
 
 # --------------------------------------------------------------------------- differences
-def _fmt_pct(x: float) -> str:
-    return f"{format_number(x)} %"
-
-
-def _times(ratio: float, more: str, less: str) -> str:
-    if not np.isfinite(ratio) or ratio <= 0:
-        return ""
-    if ratio >= 1.0:
-        return f"{format_number(ratio)}× {more}"
-    return f"{format_number(1.0 / ratio)}× {less}"
-
-
-def _row(sub: pd.DataFrame, metric: str) -> pd.Series | None:
-    r = sub[sub["metric"] == metric]
-    return r.iloc[0] if len(r) else None
-
-
-def _success_note(r: pd.Series | None) -> str | None:
-    if r is None or not np.isfinite(r["paper"]) or not np.isfinite(r["ours"]):
-        return None
-    ours, paper, lo, hi = r["ours"], r["paper"], r["lo"], r["hi"]
-    ci = f"[{format_number(lo)}, {format_number(hi)}] %"
-    diff = ours - paper
-    if np.isfinite(lo) and np.isfinite(hi) and lo <= paper <= hi:
-        return (f"success rate {_fmt_pct(ours)} vs the paper's {_fmt_pct(paper)}: the paper's "
-                f"value lies inside our 95 % Wilson interval {ci}, so the difference is not "
-                f"significant")
-    side = "higher" if diff > 0 else "lower"
-    return (f"success rate {_fmt_pct(ours)} vs the paper's {_fmt_pct(paper)}: "
-            f"{format_number(abs(diff))} points {side}, and our 95 % Wilson interval {ci} "
-            f"excludes the paper's value")
-
-
-def _ratio_note(r: pd.Series | None, what: str, unit: str, more: str, less: str) -> str | None:
-    if r is None or not np.isfinite(r["paper"]):
-        return None
-    if not np.isfinite(r["ours"]):
-        return f"{what}: no successful run of ours (paper {format_number(r['paper'])}{unit})"
-    text = _times(r["ratio"], more, less)
-    return (f"{what} {format_number(r['ours'])}{unit} vs {format_number(r['paper'])}{unit}"
-            + (f" ({text})" if text else ""))
-
-
-def _diff_note(r: pd.Series | None, what: str, unit: str, points: bool) -> str | None:
-    if r is None or not np.isfinite(r["paper"]) or not np.isfinite(r["ours"]):
-        return None
-    d = r["ours"] - r["paper"]
-    if d == 0:
-        change = "equal"
-    elif points:
-        change = f"{'+' if d >= 0 else '−'}{format_number(abs(d))} points"
-    elif r["paper"] != 0:
-        rel = 100.0 * d / r["paper"]
-        change = f"{'+' if rel >= 0 else '−'}{format_number(abs(rel))} %"
-    else:
-        change = ""
-    return (f"{what} {format_number(r['ours'])}{unit} vs {format_number(r['paper'])}{unit}"
-            + (f" ({change})" if change else ""))
-
-
 def reference_summary(runs: pd.DataFrame) -> dict[str, tuple[float, float]]:
     """(F*, t_f of F*) per experiment, as the runner stored them with each run."""
     out: dict[str, tuple[float, float]] = {}
@@ -269,33 +190,26 @@ def _quality_text(refs: dict[str, tuple[float, float]]) -> str:
             f"with the runs: {items}.")
 
 
-def _quality_note(sub: pd.DataFrame, ref: tuple[float, float] | None) -> str | None:
-    """Gap and within-1 % of one cell, and whether its t_f is nearer F*'s than the paper's."""
-    g, w, tf = _row(sub, "gap_median_pct"), _row(sub, "within_1pct_pct"), _row(sub, "t_f_mean_s")
-    if g is None or w is None or not np.isfinite(w["ours"]):
+def _estimate(sub: pd.DataFrame, metric: str) -> tuple[tuple[float, float, float], float] | None:
+    r = sub[sub["metric"] == metric]
+    if not len(r):
         return None
-    text = (f"quality: gap median {format_number(g['ours'])} %, within 1 % of F* on "
-            f"{format_number(w['ours'])} % of runs")
-    if ref is not None and tf is not None and np.isfinite(ref[1]) and np.isfinite(tf["ours"]) \
-            and np.isfinite(tf["paper"]):
-        ours_d, paper_d = abs(tf["ours"] - ref[1]), abs(tf["paper"] - ref[1])
-        verdict = ("by t_f our designs are nearer the optimum than the paper's, so our "
-                   "planning time is not bought with worse designs than the paper's"
-                   if ours_d <= paper_d else
-                   "by t_f the paper's designs are nearer the optimum than ours, so part of "
-                   "our speed may be bought with worse designs")
-        text += (f"; t_f μ {format_number(tf['ours'])} s (paper {format_number(tf['paper'])} s) "
-                 f"against {format_number(ref[1])} s at F*: {verdict}")
-    return text
+    r = r.iloc[0]
+    n = r["n_runs"] if metric in RUN_RATE_METRICS else r["n_success"]
+    lo, hi = (r["lo"], r["hi"]) if n >= MIN_INTERVAL_RUNS else (math.nan, math.nan)
+    return (float(r["ours"]), float(lo), float(hi)), float(r["paper"])
 
 
-def differences(t2: pd.DataFrame, t3: pd.DataFrame,
-                refs: dict[str, tuple[float, float]] | None = None) -> list[str]:
-    """Plain-word notes comparing our tables with the paper's, one per column of the paper.
+#: (metric, words, unit) of each figure a "beside the paper" sentence compares.
+_BESIDE = (("success_rate_pct", "success", " %"), ("t_calc_mean_s", "t_calc μ", " s"),
+           ("nfval_mean", "nFval μ", ""), ("t_f_mean_s", "t_f μ", " s"),
+           ("suitability_pct", "suitability", " %"))
 
-    For every experiment (or Exp 4 group) x configuration with a paper value: whether our
-    success rate's Wilson interval excludes the paper's, the speed-up of t_calc mu and the
-    ratio of nFval mu, the change of t_f mu and of the suitability.
+
+def differences(t2: pd.DataFrame, t3: pd.DataFrame) -> list[str]:
+    """One sentence per experiment (or Exp 4 group) x paper configuration: each of its
+    figures beside the paper's, inside our 95 % interval or above or below it
+    (:func:`report.statements.beside_paper`).
 
     Returns
     -------
@@ -303,7 +217,6 @@ def differences(t2: pd.DataFrame, t3: pd.DataFrame,
         Markdown-free sentences (may be empty).
     """
     notes: list[str] = []
-    refs = refs or {}
     for key, long, title in (("experiment", t2, experiment_label),
                              ("group", t3, lambda g: "Exp 3 Hybrid reference"
                               if g == REFERENCE_GROUP else f"Exp 4 {g}")):
@@ -312,37 +225,53 @@ def differences(t2: pd.DataFrame, t3: pd.DataFrame,
         for (o, c), sub in long.groupby([key, "configuration"], sort=False):
             if not sub["paper"].notna().any():
                 continue
-            n_runs, n_ok = int(sub["n_runs"].iloc[0]), int(sub["n_success"].iloc[0])
             parts = []
-            if key == "group":
-                nt = _row(sub, "n_trajectories")
-                if nt is not None and np.isfinite(nt["paper"]):
-                    k = int(nt["ours"]) if np.isfinite(nt["ours"]) else 0
-                    parts.append(f"{k} trajector{'y' if k == 1 else 'ies'} vs the "
-                                 f"paper's {format_number(nt['paper'], True)}")
-            for p in (_success_note(_row(sub, "success_rate_pct")),
-                      _ratio_note(_row(sub, "t_calc_mean_s"), "t_calc μ", " s",
-                                  "faster than the paper", "slower than the paper"),
-                      _ratio_note(_row(sub, "nfval_mean"), "nFval μ", "",
-                                  "fewer evaluations", "more evaluations"),
-                      _diff_note(_row(sub, "t_f_mean_s"), "t_f μ", " s", False),
-                      _diff_note(_row(sub, "suitability_pct"), "suitability", " %", True)):
-                if p:
-                    parts.append(p)
-            if key == "group" and o != REFERENCE_GROUP:
-                rd = _row(sub, "t_calc_rel_diff_pct")
-                if rd is not None and np.isfinite(rd["ours"]) and np.isfinite(rd["paper"]):
-                    parts.append(f"t_calc μ relative to Exp 3 Hybrid {format_number(rd['ours'])} "
-                                 f"% vs the paper's {format_number(rd['paper'])} %")
-            q = _quality_note(sub, refs.get("exp3" if key == "group" else o))
-            if q:
-                parts.append(q)
-            if n_ok == 0:
-                parts.append("no successful run, so every per-success figure is missing")
-            pname = PAPER_CONFIGURATIONS.get(c, c)
-            notes.append(f"{title(o)}, {c} (paper: {pname}; {n_ok}/{n_runs} successful): "
-                         + "; ".join(parts) + ".")
+            for metric, words, unit in _BESIDE:
+                e = _estimate(sub, metric)
+                if e is not None and not missing(e[1]):
+                    parts.append(beside_paper(words, e[0], e[1], unit).rstrip("."))
+            n_runs, n_ok = int(sub["n_runs"].iloc[0]), int(sub["n_success"].iloc[0])
+            notes.append(f"{title(o)}, {c} (paper: {PAPER_CONFIGURATIONS.get(c, c)}; "
+                         f"{n_ok}/{n_runs} successful): " + "; ".join(parts) + ".")
     return notes
+
+
+def paper_summary(verdicts: pd.DataFrame, t2: pd.DataFrame, rank: pd.DataFrame | None
+                  ) -> list[str]:
+    """The verdict that opens a paper-like page: at most seven sentences, each made by
+    :mod:`report.statements` from a table on the page."""
+    out = []
+    if not verdicts.empty:
+        out.append(verdict_claim(verdict_counts(verdicts))[:-1]
+                   + " (section \"Verdicts, claim by claim\").")
+        v = verdicts.set_index("claim_id")
+        for cid, words in (("t3_replan_ip_nfval", "Replanning (Exp 4 against Exp 3), IP's "
+                                                  "mean nFval"),
+                           ("t3_replan_hybrid_nfval", "Replanning, the hybrid's mean nFval")):
+            if cid in v.index:
+                r = v.loc[cid]
+                text = change_claim(words, (r["our_value"], r["our_ci_low"], r["our_ci_high"]))
+                out.append(f"{text[:-1]}; the paper: {sig3(r['paper_value'])} %, "
+                           f"{r['verdict']}.")
+    if not t2.empty:
+        e3 = t2[(t2["experiment"] == "exp3") & (t2["metric"] == "t_calc_mean_s")]
+        e3 = e3[e3["n_success"] >= MIN_INTERVAL_RUNS]
+        if len(e3) > 1:
+            out.append("Exp 3: " + order_claim(
+                {r["configuration"]: (r["ours"], r["lo"], r["hi"]) for _, r in e3.iterrows()},
+                "mean t_calc", " s", lower_is_better=True, best_word="fastest")[:-1]
+                + " (table \"Table 2 (Exp 1–3): speed\").")
+        ip = t2[(t2["experiment"] == "exp3") & (t2["configuration"] == "paper-ip")]
+        e = _estimate(ip, "success_rate_pct")
+        if e is not None and not missing(e[1]):
+            out.append("Exp 3, " + beside_paper("IP's success", e[0], e[1], " %"))
+    if rank is not None and len(rank) > 1:
+        out.append("Exp 1–3: " + order_claim(
+            {r["configuration"]: (r["within_pct"], r["within_lo_pct"], r["within_hi_pct"])
+             for _, r in rank.iterrows()}, "the share of runs within 1 % of F*", " %",
+            lower_is_better=False, best_word="most reliable")[:-1]
+            + " (section \"Ranked by time to quality\").")
+    return out[:7]
 
 
 def _data_notes(runs: pd.DataFrame, t2: pd.DataFrame, t3: pd.DataFrame) -> list[str]:
@@ -400,94 +329,6 @@ def _data_notes(runs: pd.DataFrame, t2: pd.DataFrame, t3: pd.DataFrame) -> list[
     return notes
 
 
-# --------------------------------------------------------------------------- HTML
-_CSS = """
-body{font-family:-apple-system,"Segoe UI",Helvetica,Arial,sans-serif;margin:24px auto;
-max-width:1600px;padding:0 20px;color:#222;line-height:1.4}
-h1{font-size:1.6em;margin-bottom:.2em} h2{border-bottom:1px solid #ccc;padding-bottom:.2em;
-margin-top:1.6em} h3{margin-bottom:.3em}
-table.results,table.env{border-collapse:collapse;margin:.4em 0 1.2em 0;font-size:13px}
-table.results th,table.results td,table.env td,table.env th{border:1px solid #d0d0d0;
-padding:3px 7px} table.results th{background:#f0f3f7} table.results th.group{background:#dfe7f1}
-table.results td{text-align:right;font-variant-numeric:tabular-nums;white-space:nowrap}
-table.results td.metric{text-align:left;font-weight:600;white-space:nowrap}
-table.results td.paper{color:#555;background:#fafafa} table.results td.ci{color:#666;
-font-size:12px} table.results tbody tr:nth-child(even) td{background-color:#f9fbfd}
-.env{font-size:13px} .meta{color:#555;font-size:13px} figure{margin:1em 0 2em 0}
-figure img{max-width:100%;border:1px solid #e3e3e3} figcaption{font-size:13px;color:#444}
-ul.notes li{margin-bottom:.35em} .scroll{overflow-x:auto}
-"""
-
-
-def _html_page(title: str, env_items: list[tuple[str, str]], env: Mapping[str, Any],
-               blocks2: list, blocks3: list, abl_block: Any, figure_pngs: list[Path],
-               notes: list[str], data_notes: list[str], n_runs: int, generated: str,
-               quality_text: str = "", quality_block: Any = None, verdict_block: Any = None,
-               verdict_line: str = "", fingerprint_block: Any = None,
-               fingerprint_beside: Any = None) -> str:
-    esc = html.escape
-    parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
-             f"<title>{esc(title)}</title><style>{_CSS}</style></head><body>"]
-    parts.append(f"<h1>{esc(title)}</h1>")
-    parts.append(f"<p class='meta'>Reproduction of Tables 2 and 3 of {esc(PAPER_CITATION)}<br>"
-                 f"{n_runs} runs; generated {esc(generated)}.</p>")
-    parts.append("<table class='env'><tr>" + "".join(f"<th>{esc(k)}</th>" for k, _ in env_items)
-                 + "</tr><tr>" + "".join(f"<td>{esc(v)}</td>" for _, v in env_items)
-                 + "</tr></table>")
-    parts.append(f"<p class='meta'>{esc(CELLS_NOTE)}</p>")
-    if quality_text:
-        parts.append(f"<p class='meta'>{esc(quality_text)}</p>")
-    if verdict_block is not None:
-        parts.append("<h2>Verdicts: what this study reproduced</h2>"
-                     f"<p>{esc(verdict_line)}</p><div class='scroll'>" + to_html(verdict_block)
-                     + "</div>" + (f"<p class='meta'>{esc(verdict_block.caption)}</p>"
-                                   if verdict_block.caption else ""))
-    if fingerprint_block is not None:
-        parts.append("<h2>Combinations ranked by distance to the paper's IP</h2>"
-                     f"<p class='meta'>{esc(fingerprint_block.caption)}</p>"
-                     "<div class='scroll'>" + to_html(fingerprint_block) + "</div>")
-        if fingerprint_beside is not None:
-            parts.append("<h3>The best three beside the paper (Tables 2 and 3, IP)</h3>"
-                         f"<p class='meta'>{esc(fingerprint_beside.caption)}</p>"
-                         "<div class='scroll'>" + to_html(fingerprint_beside) + "</div>")
-    if quality_block is not None:
-        parts.append("<h2>Configurations ranked by time to quality (Exp 1–3)</h2>"
-                     f"<p class='meta'>{esc(quality_block.caption)}</p>"
-                     "<div class='scroll'>" + to_html(quality_block) + "</div>")
-    parts.append("<h2>Table 2 — Exp 1–3</h2>")
-    parts.append("<div class='scroll'>" + (to_html(blocks2) if blocks2 else "<p>No runs.</p>")
-                 + "</div>")
-    parts.append("<h2>Table 3 — Exp 4 (replanning)</h2>")
-    parts.append("<div class='scroll'>" + (to_html(blocks3) if blocks3 else "<p>No runs.</p>")
-                 + "</div>")
-    if abl_block is not None:
-        parts.append("<h2>Ablation runs</h2><div class='scroll'>" + to_html(abl_block)
-                     + "</div>")
-    parts.append("<h2>Figures</h2>")
-    for png in figure_pngs:
-        data = base64.b64encode(png.read_bytes()).decode("ascii")
-        cap = _fig.caption(png.stem, FIGURE_CAPTIONS)
-        parts.append(f"<figure><img alt='{esc(png.stem)}' src='data:image/png;base64,{data}'>"
-                     f"<figcaption>{esc(cap)} ({esc(png.name)}, "
-                     f"{esc(png.with_suffix('.pdf').name)})</figcaption></figure>")
-    parts.append("<h2>Differences from the paper</h2>")
-    if notes:
-        parts.append("<ul class='notes'>" + "".join(f"<li>{esc(n)}</li>" for n in notes)
-                     + "</ul>")
-    else:
-        parts.append("<p>No configuration with a paper counterpart has runs.</p>")
-    if data_notes:
-        parts.append("<h3>About the data</h3><ul class='notes'>"
-                     + "".join(f"<li>{esc(n)}</li>" for n in data_notes) + "</ul>")
-    parts.append(f"<p>{esc(CAUSES_PARAGRAPH)}</p>")
-    if env:
-        parts.append("<h2>Environment</h2><table class='env'>"
-                     + "".join(f"<tr><th>{esc(str(k))}</th><td>{esc(str(v))}</td></tr>"
-                               for k, v in flatten(dict(env)).items()) + "</table>")
-    parts.append("</body></html>")
-    return "\n".join(parts)
-
-
 # --------------------------------------------------------------------------- build
 def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str | None = None,
                  problem_file: ProblemFile | None = None,
@@ -533,28 +374,49 @@ def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str
     half-written folder and a previous report as it was.
     """
     out = Path(out_dir)
+    started = time.perf_counter()
     runs, env = load_runs(store_path, study_name, optima, skip_damaged=skip_damaged)
     damaged = runs.attrs["damaged"]
     with building(out, keep=[store_path]) as tmp:
         info = _write_report(runs, env, store_path, tmp, study_name=study_name,
                              problem_file=problem_file, seed=seed, n_resamples=n_resamples,
-                             make_figures=make_figures)
-    return dict(relocate(info, tmp, out), damaged=damaged)
+                             make_figures=make_figures, started=started)
+    info = dict(relocate(info, tmp, out), damaged=damaged)
+    write_site(out.parent)
+    return info
+
+
+def _kind(runs: pd.DataFrame, fp: pd.DataFrame, found: dict[str, Any] | None) -> str:
+    """The page template a store's runs call for (:data:`report.page.KINDS`)."""
+    # A screen of paper-ip alone measures how close its settings come to the paper's IP.
+    if not fp.empty and (runs["configuration"] == "paper-ip").all() \
+            and (runs["ablation"] != "").all():
+        return "fingerprint"
+    if found is not None and baseline_runs(runs).empty:
+        return "ablation"
+    return "paper"
+
+
+def _figures(paths: list[Path]) -> list[Figure]:
+    # a built-in's or a factor's caption, else an added figure's own
+    return [Figure(p, caption(p.stem) or _fig.caption(p.stem, CAPTIONS))
+            for p in paths if p.suffix == ".png"]
 
 
 def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Path, out: Path, *,
                   study_name: str | None, problem_file: ProblemFile | None, seed: int,
-                  n_resamples: int, make_figures: bool) -> dict[str, Any]:
+                  n_resamples: int, make_figures: bool, started: float) -> dict[str, Any]:
     """The body of :func:`build_report`: every file written into ``out``."""
     objective = problem_file.model.objective if problem_file is not None else None
     t2 = table2(runs, n_resamples=n_resamples, seed=seed)
     t3 = table3(runs, n_resamples=n_resamples, seed=seed)
-    blocks2, blocks3 = report_blocks(t2), report_blocks(t3)
-    tables = {
-        "table2": write_table(t2, blocks2, out, "table2", title="Table 2 — Exp 1–3"),
-        "table3": write_table(t3, blocks3, out, "table3",
-                              title="Table 3 — Exp 4 (replanning)"),
-    }
+    blocks2, blocks3 = themed_tables(t2, table="2"), themed_tables(t3, table="3")
+    tables = {}
+    if blocks2:
+        tables["table2"] = write_table(t2, blocks2, out, "table2", title="Table 2 — Exp 1–3")
+    if blocks3:
+        tables["table3"] = write_table(t3, blocks3, out, "table3",
+                                       title="Table 3 — Exp 4 (replanning)")
     abl = ablation_table(runs, n_resamples=n_resamples, seed=seed)
     abl_block = None
     if not abl.empty:
@@ -568,15 +430,17 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
         tables["verdict"] = write_table(verdicts, [verdict_block], out, "verdict",
                                         title="Verdicts: what this study reproduced")
     fp = fingerprint_ranking(runs)
-    fp_block = fp_beside = None
+    fp_blocks: list[TextTable] = []
+    fp_beside = None
     if not fp.empty:
-        fp_block = fingerprint_text_table(fp)
+        fp_blocks = fingerprint_text_table(fp)
         fp_beside = fingerprint_beside_paper(fp, paper_ip_figures())
-        tables["ranking"] = write_table(fp, [fp_block], out, "ranking",
+        fp_beside.title = "The best three beside the paper (Tables 2 and 3, IP)"
+        tables["ranking"] = write_table(fp, fp_blocks, out, "ranking",
                                         title="Combinations ranked by distance to the paper's IP")
     q_runs = baseline_runs(runs)
     q_runs = q_runs[q_runs["experiment"].isin(["exp1", "exp2", "exp3"])]
-    quality_block = None
+    quality_block, rank = None, None
     if has_quality(q_runs):
         rank = quality_ranking(q_runs, n_resamples=n_resamples, seed=seed)
         quality_block = ranking_text_table(rank)
@@ -586,71 +450,57 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
     found = write_findings(runs, out, title=study_name or Path(store_path).stem, seed=seed,
                            make_figures=make_figures)
     refs = reference_summary(runs)
-    quality_text = _quality_text(refs)
     fig_paths: list[Path] = []
     if make_figures:
         fig_paths = _fig.make_figures(runs, out, seed=seed, problem_file=problem_file)
         fig_paths += make_quality_figures(runs, out)
-    pngs = [p for p in fig_paths if p.suffix == ".png"]
-
-    notes = differences(t2, t3, refs)
+    notes = differences(t2, t3)
     data_notes = _data_notes(runs, t2, t3)
-    env_items = environment_summary(env)
-    title = f"IDTO study report{f': {study_name}' if study_name else ''}"
-    generated = _dt.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z")
-
-    md = [f"# {title}", "",
-          f"Reproduction of Tables 2 and 3 of {PAPER_CITATION}", "",
-          f"{len(runs)} runs from `{Path(store_path).name}`; generated {generated}.", "",
-          "| " + " | ".join(k for k, _ in env_items) + " |",
-          "|" + "---|" * len(env_items),
-          "| " + " | ".join(v.replace("|", "\\|") for _, v in env_items) + " |", "",
-          CELLS_NOTE, "", quality_text, ""]
-    if verdict_block is not None:
-        md += ["## Verdicts: what this study reproduced", "",
-               verdict_summary(verdict_counts(verdicts)), "", to_markdown(verdict_block)]
-    if fp_block is not None:
-        md += ["## Combinations ranked by distance to the paper's IP", "",
-               "### The best three beside the paper (Tables 2 and 3, IP)", "",
-               to_markdown(fp_beside), "### The ranking", "", to_markdown(fp_block)]
-    if quality_block is not None:
-        md += ["## Configurations ranked by time to quality (Exp 1–3)", "",
-               to_markdown(quality_block)]
-    md += ["## Table 2 — Exp 1–3", "",
-          to_markdown(blocks2) if blocks2 else "_No runs._\n",
-          "## Table 3 — Exp 4 (replanning)", "",
-          to_markdown(blocks3) if blocks3 else "_No runs._\n"]
-    if abl_block is not None:
-        md += ["## Ablation runs", "", to_markdown(abl_block, heading_level=3)]
-    if found is not None:
-        md += ["## Findings of the ablation screen", "",
-               f"One table and one figure per factor, with {len(found['findings'])} generated "
-               "findings: [findings.md](findings.md).", ""]
-    if pngs:
-        md += ["## Figures", ""]
-        for p in pngs:
-            md += [f"![{p.stem}]({p.name})", "",
-                   f"*{_fig.caption(p.stem, FIGURE_CAPTIONS)}* "
-                   f"([PDF]({p.with_suffix('.pdf').name}))", ""]
-    md += ["## Differences from the paper", ""]
-    md += [f"- {n}" for n in notes] or ["No configuration with a paper counterpart has runs."]
-    md.append("")
-    if data_notes:
-        md += ["### About the data", ""] + [f"- {n}" for n in data_notes] + [""]
-    md += [CAUSES_PARAGRAPH, ""]
-    md_path = out / "report.md"
-    md_path.write_text("\n".join(md), encoding="utf-8")
-
-    html_path = out / "index.html"
-    html_path.write_text(_html_page(title, env_items, env, blocks2, blocks3, abl_block, pngs,
-                                    notes, data_notes, len(runs), generated, quality_text,
-                                    quality_block, verdict_block,
-                                    verdict_summary(verdict_counts(verdicts)), fp_block,
-                                    fp_beside),
-                         encoding="utf-8")
+    kind = _kind(runs, fp, found)
+    name = study_name or Path(store_path).stem
+    page = Page(kind=kind, title=f"IDTO study report: {name}",
+                intro=(f"{len(runs)} runs of {name}: " + (
+                    "a one-factor-at-a-time screen of the paper's configurations"
+                    if kind != "paper" else f"Tables 2 and 3 of {PAPER_CITATION}")
+                    + f". {_quality_text(refs)}").strip(),
+                summary=_summary(kind, verdicts, t2, rank, fp, found))
+    page.sections += [
+        Section("Verdicts, claim by claim", tables=[verdict_block] if verdict_block else [],
+                paragraphs=[verdict_summary(verdict_counts(verdicts))] if verdict_block else []),
+        Section("The fingerprint", tables=([fp_beside] if fp_beside else []) + fp_blocks),
+        Section("Ranked by time to quality (Exp 1–3)",
+                tables=[quality_block] if quality_block else []),
+        Section("Table 2 (Exp 1–3)", tables=blocks2),
+        Section("Table 3 (Exp 4, replanning)", tables=blocks3),
+        Section("Ablation screen", tables=(found or {}).get("text_tables", [])
+                + ([abl_block] if abl_block else []),
+                paragraphs=[f"Every finding with its table and row: findings.md "
+                            f"({len(found['findings'])} findings)."] if found else []),
+        Section("Figures", role="figure", figures=_figures(fig_paths + (
+            [p for p in found["files"] if p.suffix == ".png"] if found else []))),
+        Section("Beside the paper, figure by figure", role="notes", bullets=notes),
+        Section("Why our figures differ from the paper's", role="notes",
+                paragraphs=[CAUSES_PARAGRAPH] if notes else []),
+        Section("About the data", role="notes", bullets=data_notes)]
+    if kind == "ablation":  # the screen's own tables before the fingerprint's
+        page.sections.insert(1, page.sections.pop(5))
+    written = sorted(p.name for p in out.iterdir())
+    page.links = sibling_links(out, written)
+    page.provenance = report_provenance(runs.attrs.get("environments") or [env], runs, started)
+    md_path, html_path = page.write(out)
     files = [p for paths in tables.values() for p in paths] + fig_paths + [md_path, html_path]
     files += found["files"] if found is not None else []
     return {"out_dir": out, "tables": tables, "figures": fig_paths, "markdown": md_path,
             "html": html_path, "files": files, "n_runs": int(len(runs)),
             "differences": notes, "data_notes": data_notes, "table2": t2, "table3": t3,
-            "verdicts": verdicts}
+            "verdicts": verdicts, "kind": kind, "summary": page.summary}
+
+
+def _summary(kind: str, verdicts: pd.DataFrame, t2: pd.DataFrame, rank: pd.DataFrame | None,
+             fp: pd.DataFrame, found: dict[str, Any] | None) -> list[str]:
+    """The sentences that open the page: the verdict or the findings."""
+    if kind == "fingerprint":
+        return fingerprint_findings(fp)
+    if kind == "ablation" and found is not None:
+        return headline_findings(found["findings"])
+    return paper_summary(verdicts, t2, rank)

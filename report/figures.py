@@ -3,8 +3,11 @@
 Every function takes the runs DataFrame (see :func:`report.runs.prepare_runs`)
 and an output directory, writes ``<name>.png`` and ``<name>.pdf`` and returns the
 list of written paths. Missing experiments or configurations are left out; a
-figure without any data to show still gets written, with a "no data" note, so
-the report's file list is stable.
+figure without any data in any panel is not written (the function returns []); a
+panel without data in a figure that has some says "no data". Colours and markers come
+from :mod:`report.palette` (one per configuration in every figure); a panel with more
+than :data:`report.palette.MAX_CURVES` configurations greys the ones
+:func:`report.palette.highlight` leaves out.
 
 Figures are drawn on :class:`matplotlib.figure.Figure` objects directly (no
 ``pyplot`` state, no change of the global backend), which renders with Agg.
@@ -23,6 +26,7 @@ from matplotlib.lines import Line2D
 from formulations.model import TrajectoryModel
 from formulations.problem import ProblemFile
 from formulations.registry import Registry
+from report import palette
 from report.metrics import wilson_interval
 from report.paper import paper_table2
 from report.quality import HEADLINE_TAU, tau_column
@@ -39,6 +43,8 @@ __all__ = [
     "DPI",
     "FIGURE_NAMES",
     "configuration_colours",
+    "grey_handle",
+    "legend_outside",
     "fig_trajectories",
     "fig_distributions",
     "fig_ecdf",
@@ -57,19 +63,25 @@ DPI = 150
 FIGURE_NAMES = ("fig1_trajectories", "fig_tcalc_nfval", "fig_ecdf_tcalc_tf",
                 "fig_success_rate", "fig_time_histories")
 
-_PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b",
-            "#e377c2", "#17becf", "#bcbd22", "#7f7f7f")
-
-
 # --------------------------------------------------------------------------- helpers
-#: Shown instead of a path figure when the caller gave no problem file.
-NO_PROBLEM = "no problem file given: paths need the study's problem"
-
-
 def configuration_colours(configurations: Sequence[str]) -> dict[str, str]:
-    """A stable colour per configuration (the paper's three first)."""
-    return {c: _PALETTE[i % len(_PALETTE)]
-            for i, c in enumerate(order_configurations(configurations))}
+    """Each configuration's colour, as drawn: :func:`report.palette.colour`, or
+    :data:`report.palette.GREY` for those :func:`report.palette.highlight` greys."""
+    coloured, greyed = palette.highlight(order_configurations(configurations))
+    return {**{c: palette.colour(c) for c in coloured}, **{c: palette.GREY for c in greyed}}
+
+
+def grey_handle() -> Line2D:
+    """The one legend entry of the greyed configurations."""
+    return Line2D([], [], color=palette.GREY, linewidth=1.0, label=palette.GREY_LABEL)
+
+
+def legend_outside(fig: Figure, handles: Sequence[Any], **kw: Any) -> None:
+    """A figure legend right of the panels (constrained layout makes room for it)."""
+    by_label = {h.get_label(): h for h in handles}  # one entry per label
+    if by_label:
+        fig.legend(list(by_label.values()), list(by_label), loc="outside right upper",
+                   fontsize=kw.pop("fontsize", 8), frameon=False, **kw)
 
 
 def experiment_order(df: pd.DataFrame, include: Sequence[str] | None = None) -> list[str]:
@@ -186,23 +198,25 @@ def fig_trajectories(runs: pd.DataFrame, out_dir: str | Path, *, n: int = 10, se
     (the paper used the Hybrid's), or of every configuration when that one has no
     success in an experiment (or ``configuration`` is None). Each design is turned
     into a trajectory with ``TrajectoryModel(problem).trajectory(x)`` in the run's
-    scenario.
+    scenario; it is drawn in its configuration's colour (greyed beyond
+    :data:`report.palette.MAX_CURVES` configurations).
 
     Returns
     -------
     list of pathlib.Path
-        The PNG and PDF written.
+        The PNG and PDF written; [] without a problem file or any trajectory to draw.
     """
     df = prepared_runs(runs)
     exps = experiment_order(df, experiments)
     ncols = min(max(len(exps), 1), 2)
     nrows = max(1, int(np.ceil(len(exps) / 2)))
-    fig = Figure(figsize=(max(7.5, 6.4 * ncols), 5.6 * nrows), layout="constrained")
+    fig = Figure(figsize=(max(7.5, 6.4 * ncols) + 2.0, 5.6 * nrows), layout="constrained")
     if not exps or problem_file is None:
-        no_data(fig.add_subplot(), "no runs" if not exps else NO_PROBLEM)
-        return save(fig, out_dir, name)
+        return []  # nothing to draw: no picture of an empty panel
     models = _Models(problem_file)
     rng = np.random.default_rng(seed)
+    colours = configuration_colours(df["configuration"].dropna())
+    total = 0
     for i, exp in enumerate(exps):
         ax = fig.add_subplot(nrows, ncols, i + 1, projection="3d")
         sub = df[df["experiment"] == exp]
@@ -224,17 +238,16 @@ def fig_trajectories(runs: pd.DataFrame, out_dir: str | Path, *, n: int = 10, se
         if len(pool) > n:
             pick = pool.iloc[np.sort(rng.choice(len(pool), size=n, replace=False))]
         drawn = 0
-        for j, (_, run) in enumerate(pick.iterrows()):
+        for _, run in pick.iterrows():
             tr = models.trajectory(run["scenario"] or scen, run["x"])
             if tr is None:
                 continue
             r = tr.r
             e, nn, up = r[:, 1], r[:, 0], -r[:, 2]
-            colour = _PALETTE[j % len(_PALETTE)]
-            label = f"Ξ{j + 1}"
-            if configuration is None or pool_name == "all configurations":
-                label += f" ({run['configuration']})"
-            ax.plot(e, nn, up, color=colour, linewidth=1.3, label=label)
+            c = str(run["configuration"])
+            grey = colours.get(c, palette.GREY) == palette.GREY
+            ax.plot(e, nn, up, color=colours.get(c, palette.GREY), linewidth=0.8 if grey else 1.3,
+                    alpha=0.85, label=palette.GREY_LABEL if grey else c)
             points.extend(np.column_stack([e, nn, up]).tolist())
             drawn += 1
         if scenario is not None:
@@ -254,8 +267,11 @@ def fig_trajectories(runs: pd.DataFrame, out_dir: str | Path, *, n: int = 10, se
         ax.set_zlabel("Altitude −z [m]")
         ax.set_title(f"{experiment_label(exp)} (scenario {scen}): {drawn} of {len(pool)} "
                      f"successful\n({pool_name})", fontsize=10)
-        ax.legend(loc="upper left", fontsize=7, ncol=2, frameon=False)
         ax.view_init(elev=22, azim=-60)
+        total += drawn
+    if not total:
+        return []
+    legend_outside(fig, [h for ax in fig.axes for h in ax.get_legend_handles_labels()[0]])
     fig.suptitle("Randomly chosen successful trajectories (spheres to scale, equal axes)")
     return save(fig, out_dir, name)
 
@@ -264,23 +280,25 @@ def fig_trajectories(runs: pd.DataFrame, out_dir: str | Path, *, n: int = 10, se
 def fig_distributions(runs: pd.DataFrame, out_dir: str | Path, *, seed: int = 0,
                       name: str = "fig_tcalc_nfval") -> list[Path]:
     """t_calc and nFval per configuration and experiment: box plots of the successful
-    runs with every run as a jittered point (failed runs hollow grey), log scale.
+    runs with every run as a jittered point (failed runs hollow grey), log scale. Beyond
+    :data:`report.palette.MAX_CURVES` configurations the greyed ones are drawn in grey
+    (their tick labels still name them).
 
     Returns
     -------
     list of pathlib.Path
+        [] when no panel has a run to show.
     """
     df, exps, colours, ncols = _per_experiment_panels(runs)
     fig = Figure(figsize=(max(7.5, 3.6 * ncols + 1.0), 7.2), layout="constrained")
     axes = fig.subplots(2, ncols, squeeze=False)
     rng = np.random.default_rng(seed)
-    if not exps:
-        for ax in axes.ravel():
-            no_data(ax, "no runs")
+    total = False
     for j, exp in enumerate(exps):
         sub = df[df["experiment"] == exp]
         configs = order_configurations(sub["configuration"])
-        for i, (col, label) in enumerate((("t_calc", "t_calc [s]"), ("nfval", "nFval"))):
+        for i, (col, label) in enumerate((("t_calc", "t_calc [s]"),
+                                          ("nfval", "nFval [evaluations]"))):
             ax = axes[i, j]
             any_data = False
             box_data, positions = [], []
@@ -313,6 +331,7 @@ def fig_distributions(runs: pd.DataFrame, out_dir: str | Path, *, seed: int = 0,
                 ax.set_yscale("log")
             else:
                 no_data(ax)
+            total |= any_data
             ax.set_xticks(range(len(configs)))
             ax.set_xticklabels(configs, rotation=30, ha="right", fontsize=8)
             ax.set_xlim(-0.6, max(len(configs), 1) - 0.4)
@@ -321,6 +340,8 @@ def fig_distributions(runs: pd.DataFrame, out_dir: str | Path, *, seed: int = 0,
                 ax.set_ylabel(label + " (log scale)")
             if i == 0:
                 ax.set_title(experiment_label(exp))
+    if not total:
+        return []
     handles = [Line2D([], [], marker="o", linestyle="", color="0.2", label="successful run"),
                Line2D([], [], marker="o", linestyle="", markerfacecolor="none",
                       markeredgecolor="0.55", label="failed run")]
@@ -337,17 +358,19 @@ def fig_ecdf(runs: pd.DataFrame, out_dir: str | Path, *,
     COCO-style: every run counts and a failed run never arrives, so a curve tops out at
     the success rate and its height at t_calc = t_f is the share of all runs that are
     successful *and* suitable. The x axis fits the data; where t_calc = t_f lies outside
-    it, an arrow points towards it.
+    it, an arrow points towards it. Beyond :data:`report.palette.MAX_CURVES`
+    configurations the greyed ones are thin grey lines with one legend entry; each
+    panel's legend (with its suitability shares) sits below it.
 
     Returns
     -------
     list of pathlib.Path
+        [] when no experiment has a successful run.
     """
     df, exps, colours, ncols = _per_experiment_panels(runs)
-    fig = Figure(figsize=(max(7.0, 3.9 * ncols + 0.8), 4.2), layout="constrained")
+    fig = Figure(figsize=(max(7.0, 3.9 * ncols + 0.8), 5.6), layout="constrained")
     axes = fig.subplots(1, ncols, squeeze=False, sharey=True)[0]
-    if not exps:
-        no_data(axes[0], "no runs")
+    total = False
     for ax, exp in zip(axes, exps):
         sub = df[df["experiment"] == exp]
         drawn, lo, hi = False, np.inf, 0.0
@@ -361,8 +384,11 @@ def fig_ecdf(runs: pd.DataFrame, out_dir: str | Path, *,
                 continue
             y = np.arange(1, ratio.size + 1) / n
             suit = 100.0 * np.count_nonzero(ratio < 1.0) / n
+            grey = colours[c] == palette.GREY
             ax.step(np.r_[ratio[0], ratio], np.r_[0.0, y], where="post", color=colours[c],
-                    linewidth=1.6, label=f"{c} ({suit:.0f} % of {n} runs suitable)")
+                    linewidth=0.8 if grey else 1.6, zorder=1 if grey else 2,
+                    label=palette.GREY_LABEL if grey
+                    else f"{c} ({suit:.0f} % of {n} runs suitable)")
             lo, hi, drawn = min(lo, ratio[0]), max(hi, ratio[-1]), True
         if drawn:
             ax.set_xscale("log")
@@ -374,14 +400,19 @@ def fig_ecdf(runs: pd.DataFrame, out_dir: str | Path, *,
                 ax.annotate(f"t_calc = t_f at 1 ({'→' if hi < 1.0 else '←'})",
                             xy=(x_edge, 0.5), xycoords="data", fontsize=7,
                             ha="right" if hi < 1.0 else "left", color="0.25")
-            ax.legend(fontsize=6.5, loc="lower right", framealpha=0.85)
+            handles = {h.get_label(): h for h in ax.get_legend_handles_labels()[0]}
+            ax.legend(list(handles.values()), list(handles), fontsize=6.5, frameon=False,
+                      loc="upper center", bbox_to_anchor=(0.5, -0.2))  # below the data
         else:
             no_data(ax, "no successful run")
+        total |= drawn
         ax.set_ylim(0.0, 1.02)
         ax.grid(True, which="both", alpha=0.3)
         ax.set_title(experiment_label(exp))
-        ax.set_xlabel("t_calc / t_f (log)", fontsize=8)
-    axes[0].set_ylabel("share of all runs done and successful")
+        ax.set_xlabel("t_calc / t_f [-] (log scale)", fontsize=8)
+    if not total:
+        return []
+    axes[0].set_ylabel("share of all runs done and successful [-]")
     fig.suptitle("Runtime ECDF of planning time over flight time (every run counts)")
     return save(fig, out_dir, name)
 
@@ -391,11 +422,14 @@ def fig_success(runs: pd.DataFrame, out_dir: str | Path, *, confidence: float = 
                 name: str = "fig_success_rate") -> list[Path]:
     """Dot plot per experiment: feasibility success (circles) and, where the runs have a
     reference optimum, the within-1 % rate (squares), each with its Wilson interval; the
-    paper's success rate (Table 2) as black diamonds where it exists.
+    paper's success rate (Table 2) as black diamonds where it exists. Beyond
+    :data:`report.palette.MAX_CURVES` configurations the greyed ones are grey (their
+    row labels still name them).
 
     Returns
     -------
     list of pathlib.Path
+        [] without runs.
     """
     df, exps, colours, ncols = _per_experiment_panels(runs)
     configs = order_configurations(df["configuration"].dropna())
@@ -404,7 +438,7 @@ def fig_success(runs: pd.DataFrame, out_dir: str | Path, *, confidence: float = 
                  layout="constrained")
     axes = fig.subplots(1, ncols, squeeze=False, sharey=True)[0]
     if not exps:
-        no_data(axes[0], "no runs")
+        return []
     col = tau_column(HEADLINE_TAU)
     for ax, exp in zip(axes, exps):
         sub = df[df["experiment"] == exp]
@@ -464,17 +498,18 @@ def fig_time_histories(runs: pd.DataFrame, out_dir: str | Path, *,
     trajectory per experiment (the run of median objective in the pool of
     :func:`fig_trajectories`), with the limits as horizontal lines: T in [0, 400] N,
     V in [V_stall, 70] m/s, M in [-1, 2.5], |s| <= 0.8601 (values from the problem file).
+    A curve has its configuration's colour; the experiments differ by line style.
 
     Returns
     -------
     list of pathlib.Path
+        [] without a problem file or a successful run to draw.
     """
     df = prepared_runs(runs)
     exps = experiment_order(df)
     fig = Figure(figsize=(11.0, 7.2), layout="constrained")
     if problem_file is None:
-        no_data(fig.add_subplot(), NO_PROBLEM)
-        return save(fig, out_dir, "fig_time_histories")
+        return []
     models = _Models(problem_file)
     axes = fig.subplots(2, 2, sharex=False).ravel()
     try:
@@ -487,7 +522,7 @@ def fig_time_histories(runs: pd.DataFrame, out_dir: str | Path, *,
         bounds = {"T": (0.0, 400.0), "V": (11.547, 70.0), "M": (-1.0, 2.5),
                   "s": (-0.8601, 0.8601)}
     panels = (("T", "Thrust T [N]"), ("V", "Speed V [m/s]"), ("M", "Load factor M [g]"),
-              ("s", "Pitch term s = 2(q1 q3 − q2 q4)"))
+              ("s", "Pitch term s = 2(q1 q3 − q2 q4) [-]"))
     drawn = 0
     for k, exp in enumerate(exps):
         run = _representative(df[df["experiment"] == exp], configuration)
@@ -496,11 +531,14 @@ def fig_time_histories(runs: pd.DataFrame, out_dir: str | Path, *,
         tr = models.trajectory(run["scenario"] or exp, run["x"])
         if tr is None:
             continue
-        colour = _PALETTE[k % len(_PALETTE)]
-        label = (f"{experiment_label(exp)}: {run['configuration']}, "
+        # one colour per configuration everywhere: the experiments differ by line style
+        c = str(run["configuration"])
+        ls = ("-", "-.", ":", (0, (6, 2)))[k % 4]  # not the dashed "--" of the limits
+        label = (f"{c}, {experiment_label(exp)}: "
                  f"t_f = {float(np.asarray(run['x'], float)[6]):.3g} s")
         for ax, (key, _) in zip(axes, panels):
-            ax.plot(tr.t, tr.nodes[key], color=colour, linewidth=1.5, label=label)
+            ax.plot(tr.t, tr.nodes[key], color=palette.colour(c), linestyle=ls, linewidth=1.5,
+                    label=label)
         drawn += 1
     for ax, (key, ylabel) in zip(axes, panels):
         lo, hi = bounds[key]
@@ -512,12 +550,11 @@ def fig_time_histories(runs: pd.DataFrame, out_dir: str | Path, *,
         ax.grid(True, alpha=0.3)
         span = hi - lo
         ax.set_ylim(lo - 0.08 * span, hi + 0.08 * span)
-        if not drawn:
-            no_data(ax, "no successful run")
-    if drawn:
-        handles, labels = axes[0].get_legend_handles_labels()
-        fig.legend(handles, labels, loc="outside lower center", ncol=min(drawn, 4),
-                   fontsize=8, frameon=False)
+    if not drawn:
+        return []
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=min(drawn, 4),
+               fontsize=8, frameon=False)
     fig.suptitle("Time histories of one successful trajectory per experiment "
                  "(dashed: limits, shaded: allowed band)")
     return save(fig, out_dir, name)

@@ -11,11 +11,11 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from report import palette
 from report.findings import RATES, effects, factors_of, findings, interactions, screen_runs
+from report.layout import TextTable
 
-__all__ = ["write_findings"]
-
-_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b")
+__all__ = ["write_findings", "factor_text_tables", "headline_findings"]
 
 
 def _pct(v: float, lo: float | None = None, hi: float | None = None, signed: bool = False) -> str:
@@ -71,44 +71,105 @@ def _interactions_md(t: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _with_base(v: float, base: float, fmt: str = ".3g") -> str:
+    return f"{_num(v, fmt)} ({_num(base, fmt)})"
+
+
+def factor_text_tables(t: pd.DataFrame, factor: str) -> list[TextTable]:
+    """A factor's effects table as two page tables of at most eight columns: reliability
+    (paired differences in points) and speed and quality (ratios and medians, base in
+    brackets); the rows keep the numbers the findings cite."""
+    def who(r: dict[str, Any]) -> str:
+        return r["configuration"] + (f" ({r['context']})" if r["context"] else "")
+
+    recs = [r._asdict() for r in t.itertuples(index=False)]
+    rel = [[str(r["row"]), who(r), str(r["level"]), str(r["n_pairs"]),
+            _with_base(r["success_pct"], r["success_base_pct"]),
+            _pct(r["success_diff_pp"], r["success_diff_lo"], r["success_diff_hi"], True),
+            _pct(r["within_diff_pp"], r["within_diff_lo"], r["within_diff_hi"], True),
+            _pct(r["fine_diff_pp"], r["fine_diff_lo"], r["fine_diff_hi"], True)] for r in recs]
+    speed = [[str(r["row"]), who(r), str(r["level"]),
+              f"{_num(r['t_calc_ratio'])} [{_num(r['t_calc_ratio_lo'])}, "
+              f"{_num(r['t_calc_ratio_hi'])}]",
+              _with_base(r["t_calc_median"], r["t_calc_base_median"]),
+              _with_base(r["gap_median"], r["gap_base_median"]),
+              _with_base(r["ttt_median"], r["ttt_base_median"])] for r in recs]
+    h_rel = ["Row", "Configuration", "Level", "Pairs", "Success [%] (base)",
+             "Δ success [points] [95 % CI]", "Δ within 1 % [points]", "Δ fine-grid feasible "
+             "[points]"]
+    h_speed = ["Row", "Configuration", "Level", "t_calc / base t_calc [95 % CI]",
+               "Median t_calc [s] (base)", "Median gap (base)", "Median time to 1 % [s] (base)"]
+    return [TextTable(f"factor {factor}: reliability", h_rel, rel, short_header=h_rel,
+                      caption="Each level against the base point's run of the same start: "
+                              "differences level minus base with 95 % intervals (Wilson, "
+                              "BCa bootstrap of the paired differences)."),
+            TextTable(f"factor {factor}: speed and quality", h_speed, speed,
+                      short_header=h_speed,
+                      caption="t_calc ratio: geometric mean of the paired ratios with its "
+                              "95 % interval; medians at the level, the base's in brackets.")]
+
+
+def headline_findings(found: list[Any], limit: int = 7) -> list[str]:
+    """The findings that open an ablation page: the first of each factor's table, then
+    the next ones in order, at most ``limit``; each keeps the table and row it cites."""
+    first, rest, seen = [], [], set()
+    for f in found:
+        (rest if f.table in seen else first).append(f)
+        seen.add(f.table)
+    return [f"{f.text} [{f.table}, row {f.row}]" for f in (first + rest)[:limit]]
+
+
 def factor_figure(t: pd.DataFrame, factor: str, out_dir: Path) -> list[Path]:
     """Success (Wilson interval) at the base and each level, and the paired t_calc
-    ratio, per configuration and context."""
-    fig = Figure(figsize=(10, 3.6), layout="constrained")  # no pyplot: no global state
-    ax1, ax2 = fig.subplots(1, 2)
+    ratio, per configuration and context (on the x axis). Colour and marker mark the
+    level (:func:`report.palette.level_colour`), not the configuration; [] when no cell
+    has a number."""
     groups = list(t.groupby(["configuration", "context"], sort=True))
-    levels = ["base"] + [lv for lv in dict.fromkeys(t["level"])]
-    width = 0.8 / max(len(groups), 1)
-    for i, ((conf, ctx), g) in enumerate(groups):
-        colour = _COLOURS[i % len(_COLOURS)]
-        xs, ys, los, his = [], [], [], []
-        base = g.iloc[0]
-        xs.append(0)
-        ys.append(base["success_base_pct"])
-        los.append(np.nan)
-        his.append(np.nan)
-        for r in g.itertuples(index=False):
-            xs.append(levels.index(r.level))
-            ys.append(r.success_pct)
-            los.append(r.success_pct - r.success_lo)
-            his.append(r.success_hi - r.success_pct)
-        x = np.asarray(xs, float) - 0.4 + width * (i + 0.5)
-        label = f"{conf}{' ' + ctx if ctx else ''}"
-        ax1.errorbar(x, ys, yerr=[np.nan_to_num(los), np.nan_to_num(his)], fmt="o",
-                     color=colour, label=label, capsize=3)
-        ratio = g["t_calc_ratio"].to_numpy(float)
-        err = [ratio - g["t_calc_ratio_lo"].to_numpy(float), g["t_calc_ratio_hi"].to_numpy(float) - ratio]
-        xr = np.array([levels.index(lv) for lv in g["level"]], float) - 0.4 + width * (i + 0.5)
-        ax2.errorbar(xr, ratio, yerr=np.nan_to_num(err), fmt="s", color=colour, capsize=3)
+    levels = ["base"] + list(dict.fromkeys(t["level"]))
+    cells = np.r_[t["success_base_pct"].to_numpy(float), t["success_pct"].to_numpy(float),
+                  t["t_calc_ratio"].to_numpy(float)]
+    if not groups or not np.isfinite(cells).any():
+        return []  # no picture of empty panels
+    fig = Figure(figsize=(max(10.0, 1.1 * len(groups) + 6.0), 4.0),
+                 layout="constrained")  # no pyplot: no global state
+    ax1, ax2 = fig.subplots(1, 2)
+    width = 0.8 / len(levels)
+    for li, lv in enumerate(levels):
+        c, m = palette.level_colour(li), palette.level_marker(li)
+        dx = -0.4 + width * (li + 0.5)
+        xs, ys, los, his, xr, ratio, rlo, rhi = [], [], [], [], [], [], [], []
+        for gi, (_, g) in enumerate(groups):
+            if li == 0:  # the base point: its rate, once per group
+                xs.append(gi + dx)
+                ys.append(g.iloc[0]["success_base_pct"])
+                los.append(np.nan)
+                his.append(np.nan)
+                continue
+            for r in g[g["level"] == lv].itertuples(index=False):
+                xs.append(gi + dx)
+                ys.append(r.success_pct)
+                los.append(r.success_pct - r.success_lo)
+                his.append(r.success_hi - r.success_pct)
+                xr.append(gi + dx)
+                ratio.append(r.t_calc_ratio)
+                rlo.append(r.t_calc_ratio - r.t_calc_ratio_lo)
+                rhi.append(r.t_calc_ratio_hi - r.t_calc_ratio)
+        label = "base point" if li == 0 else f"{factor} = {lv}"
+        ax1.errorbar(xs, ys, yerr=[np.nan_to_num(los), np.nan_to_num(his)], fmt=m,
+                     color=c, label=label, capsize=3, linestyle="none")
+        if xr:
+            ax2.errorbar(xr, ratio, yerr=[np.nan_to_num(rlo), np.nan_to_num(rhi)], fmt=m,
+                         color=c, capsize=3, linestyle="none")
+    names = [f"{conf}{' ' + ctx if ctx else ''}" for (conf, ctx), _ in groups]
     for ax in (ax1, ax2):
-        ax.set_xticks(range(len(levels)), levels, rotation=20)
+        ax.set_xticks(range(len(groups)), names, rotation=20, ha="right", fontsize=8)
         ax.grid(alpha=0.3)
-    ax1.set_ylabel("success % (Wilson 95 % CI)")
+    ax1.set_ylabel("success [%] (Wilson 95 % CI)")
     ax1.set_ylim(-3, 103)
-    ax1.legend(fontsize=7)
     ax2.axhline(1.0, color="0.5", lw=1)
     ax2.set_yscale("log")
-    ax2.set_ylabel("t_calc / base t_calc (paired, 95 % CI)")
+    ax2.set_ylabel("t_calc / base t_calc [-] (paired, 95 % CI)")
+    fig.legend(loc="outside right upper", fontsize=8, frameon=False, title="level")
     fig.suptitle(f"factor {factor}")
     stem = "factor_" + "".join(ch if ch.isalnum() else "_" for ch in factor)
     paths = [out_dir / f"{stem}.png", out_dir / f"{stem}.pdf"]
@@ -150,7 +211,8 @@ def write_findings(runs: pd.DataFrame, out_dir: str | Path, *, title: str, seed:
         if make_figures:
             paths = factor_figure(t, factor, out)
             files += paths
-            md += [f"![factor {factor}]({paths[0].name})", ""]
+            if paths:  # [] when the table has no number to draw
+                md += [f"![factor {factor}]({paths[0].name})", ""]
     if not inter.empty:
         csv = out / "interactions.csv"
         inter.to_csv(csv, index=False)
@@ -159,5 +221,6 @@ def write_findings(runs: pd.DataFrame, out_dir: str | Path, *, title: str, seed:
     path = out / "findings.md"
     path.write_text("\n".join(md), encoding="utf-8")
     files.append(path)
+    text_tables = [b for factor, t in tables.items() for b in factor_text_tables(t, factor)]
     return {"markdown": path, "files": files, "tables": tables, "interactions": inter,
-            "findings": found}
+            "findings": found, "text_tables": text_tables}

@@ -1,31 +1,26 @@
-"""Text layout of the tables: the long tables (and the ablation and quality-ranking
-tables) as :class:`TextTable` blocks of formatted cells, for :mod:`report.writers`.
-
-Two layouts of Tables 2 and 3: :func:`paper_layout`, one compact block "as in the
-paper" (metrics as rows, experiments or groups as column groups, cells "ours
-(paper)"), and :func:`text_tables`, one detailed block per experiment or group with
-the intervals; :func:`report_blocks` gives both, as the report shows them.
+"""Text layout of the tables: :class:`TextTable` (formatted cells, for
+:mod:`report.writers`) and the blocks of the ablation, quality-ranking, verdict and
+fingerprint tables. Tables 2 and 3 are laid out by :mod:`report.themes`.
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import pandas as pd
 
-from report.runs import experiment_label, missing, paper_name
-from report.tables import MIN_INTERVAL_RUNS, REFERENCE_GROUP, RUN_RATE_METRICS
+from report.runs import experiment_label, missing
+from report.statements import interval, sig3, tied_ranks
+from report.tables import MIN_INTERVAL_RUNS, REFERENCE_GROUP
 
 __all__ = [
-    "LATEX_LABELS",
     "TextTable",
     "format_number",
     "latex_escape",
-    "text_tables",
-    "paper_layout",
-    "report_blocks",
     "group_title",
+    "short_labels",
     "ablation_text_table",
     "ranking_text_table",
     "verdict_text_table",
@@ -34,30 +29,7 @@ __all__ = [
     "fingerprint_beside_paper",
 ]
 
-#: LaTeX labels of the metrics (math typeset); other labels are escaped text.
-LATEX_LABELS: dict[str, str] = {
-    "success_rate_pct": r"Success rate [\%]",
-    "t_calc_mean_s": r"$t_{\mathrm{calc},\mu}$ [s]",
-    "t_calc_cv": r"$t_{\mathrm{calc},\mathrm{CV}}$",
-    "nfval_mean": r"$n\mathrm{Fval}_{\mu}$",
-    "nfval_cv": r"$n\mathrm{Fval}_{\mathrm{CV}}$",
-    "t_f_mean_s": r"$t_{f,\mu}$ [s]",
-    "suitability_pct": r"Suitability [\%]",
-    "n_trajectories": r"Number of trajectories",
-    "t_calc_rel_diff_pct": r"Rel.\ diff.\ of $t_{\mathrm{calc},\mu}$ to Exp 3 Hybrid [\%]",
-    "nfval_rel_diff_pct": r"Rel.\ diff.\ of $n\mathrm{Fval}_{\mu}$ to Exp 3 Hybrid [\%]",
-    "t_calc_speedup": r"Speed-up, paper / ours ($t_{\mathrm{calc},\mu}$)",
-    "nfval_ratio": r"Ratio, paper / ours ($n\mathrm{Fval}_{\mu}$)",
-    "gap_median_pct": r"Gap to $F^*$, median [\%]",
-    "within_1pct_pct": r"Within 1 \% of $F^*$ [\%]",
-}
-
-_NAN = math.nan
 _DASH = "–"
-
-
-def _outer_key(long: pd.DataFrame) -> str:
-    return "experiment" if "experiment" in long.columns else "group"
 
 
 @dataclass
@@ -136,210 +108,78 @@ def format_number(x: Any, integer: bool = False) -> str:
     return "0" if text in ("-0", "") else text
 
 
-def _interval(lo: float, hi: float, integer: bool = False) -> str:
-    if missing(lo) and missing(hi):
-        return _DASH
-    return f"[{format_number(lo, integer)}, {format_number(hi, integer)}]"
-
-
-def text_tables(long: pd.DataFrame, *, outer_labels: dict[str, str] | None = None,
-                ratio_rows: bool = True) -> list[TextTable]:
-    """Formatted blocks of a long table: one per experiment (Table 2) or group (Table 3).
-
-    Each block has the metrics as rows and, per configuration, the columns "ours",
-    "95 % CI" and (for the paper's configurations) "paper"; with ``ratio_rows`` two
-    rows give paper / ours for t_calc mu (speed-up) and nFval mu.
-
-    Parameters
-    ----------
-    long : pandas.DataFrame
-        :func:`report.tables.table2` or :func:`report.tables.table3` output.
-    outer_labels : dict, optional
-        Titles of the blocks by experiment/group key.
-    ratio_rows : bool
-        Append the two ratio rows.
-
-    Returns
-    -------
-    list of TextTable
-    """
-    outer = _outer_key(long)
-    blocks: list[TextTable] = []
-    if long.empty:
-        return blocks
-    for o in list(dict.fromkeys(long[outer])):
-        sub = long[long[outer] == o]
-        configs = list(dict.fromkeys(sub["configuration"]))
-        header = ["Metric"]
-        groups: list[tuple[str, int]] = []
-        has_paper: dict[str, bool] = {}
-        for c in configs:
-            cs = sub[sub["configuration"] == c]
-            has_paper[c] = bool(cs["paper"].notna().any()) or paper_name(c) is not None
-            pname = paper_name(c)
-            title = f"{c} ({pname})" if pname else c
-            span = 3 if has_paper[c] else 2
-            groups.append((title, span))
-            header += [f"{c} ours", f"{c} 95 % CI"] + ([f"{c} paper"] if has_paper[c] else [])
-        metrics = list(dict.fromkeys(sub["metric"]))
-        rows, latex_first = [], []
-        for m in metrics:
-            ms = sub[sub["metric"] == m]
-            integer = m == "n_trajectories"
-            row = [str(ms["label"].iloc[0])]
-            for c in configs:
-                r = ms[ms["configuration"] == c]
-                if not len(r):
-                    row += [_DASH, _DASH] + ([_DASH] if has_paper[c] else [])
-                    continue
-                r = r.iloc[0]
-                n = r["n_runs"] if m in RUN_RATE_METRICS else r["n_success"]
-                ci = (_interval(r["lo"], r["hi"], integer) if n >= MIN_INTERVAL_RUNS
-                      or missing(r["lo"]) else f"(n = {int(n)})")
-                row += [format_number(r["ours"], integer), ci]
-                if has_paper[c]:
-                    row.append(format_number(r["paper"], integer))
-            rows.append(row)
-            latex_first.append(LATEX_LABELS.get(m, latex_escape(row[0])))
-        if ratio_rows:
-            for m, label, key in (("t_calc_mean_s", "Speed-up, paper / ours (t_calc μ)",
-                                   "t_calc_speedup"),
-                                  ("nfval_mean", "Ratio, paper / ours (nFval μ)",
-                                   "nfval_ratio")):
-                ms = sub[sub["metric"] == m]
-                if not len(ms) or not ms["ratio"].notna().any():
-                    continue
-                row = [label]
-                for c in configs:
-                    r = ms[ms["configuration"] == c]
-                    val = r["ratio"].iloc[0] if len(r) else _NAN
-                    row += [format_number(val), _DASH] + ([_DASH] if has_paper[c] else [])
-                rows.append(row)
-                latex_first.append(LATEX_LABELS[key])
-        title = (outer_labels or {}).get(o, experiment_label(o) if outer == "experiment"
-                                         else group_title(o))
-        blocks.append(TextTable(title=title, header=header, rows=rows, groups=groups,
-                                latex_first=latex_first))
-    return blocks
-
-
-def paper_layout(long: pd.DataFrame, *, title: str = "") -> TextTable | None:
-    """One compact table laid out as in the paper: metrics as rows, experiments (or
-    Exp 4 groups) as column groups with one column per configuration; each cell reads
-    "ours (paper)" where the paper has a figure, else "ours".
-
-    Returns
-    -------
-    TextTable or None
-        None for an empty ``long``.
-    """
-    if long.empty:
-        return None
-    outer = _outer_key(long)
-    keys = list(dict.fromkeys(zip(long[outer], long["configuration"])))
-    groups: list[tuple[str, int]] = []
-    labels = []
-    for o, _c in keys:
-        label = (experiment_label(o) if outer == "experiment" else
-                 ("Exp 3" if o == REFERENCE_GROUP else str(o)))
-        labels.append(label)
-        if groups and groups[-1][0] == label:
-            groups[-1] = (label, groups[-1][1] + 1)
-        else:
-            groups.append((label, 1))
-    header = ["Metric"] + [f"{lab} {paper_name(c) or c}" for lab, (_o, c) in zip(labels, keys)]
-    short = ["Metric"] + [paper_name(c) or c for _o, c in keys]
-    rows, latex_first = [], []
-    for m in list(dict.fromkeys(long["metric"])):
-        ms = long[long["metric"] == m]
-        integer = m == "n_trajectories"
-        row = [str(ms["label"].iloc[0])]
-        for o, c in keys:
-            r = ms[(ms[outer] == o) & (ms["configuration"] == c)]
-            if not len(r):
-                row.append(_DASH)
-                continue
-            ours, paper = r["ours"].iloc[0], r["paper"].iloc[0]
-            cell = format_number(ours, integer)
-            if not missing(paper):
-                cell += f" ({format_number(paper, integer)})"
-            row.append(cell)
-        rows.append(row)
-        latex_first.append(LATEX_LABELS.get(m, latex_escape(row[0])))
-    return TextTable(title=title, header=header, rows=rows, groups=groups,
-                     caption="Cells: ours (paper).", latex_first=latex_first,
-                     short_header=short)
-
-
-def report_blocks(long: pd.DataFrame) -> list[TextTable]:
-    """The text blocks of a table for the report: the compact :func:`paper_layout`
-    overview first, then the detailed blocks of :func:`text_tables`."""
-    if long.empty:
-        return []
-    outer = _outer_key(long)
-    keys = list(dict.fromkeys(long[outer]))
-    overviews = []
-    # One overview per experiment (or Exp 4 group): all of them side by side would be
-    # 15+ columns wide.
-    for o in keys:
-        label = (experiment_label(o) if outer == "experiment" else group_title(o))
-        t = paper_layout(long[long[outer] == o], title=f"Overview, {label}, laid out as in "
-                                                        "the paper")
-        if t is not None:
-            overviews.append(t)
-    return overviews + text_tables(long)
-
-
 def group_title(group: str) -> str:
     """Title of a Table 3 block: "Exp 4, group Crash", or the Exp 3 reference's."""
     return "Exp 3 Hybrid (reference)" if group == REFERENCE_GROUP else f"Exp 4, group {group}"
 
 
+def short_labels(labels: list[str]) -> dict[str, str]:
+    """Ablation labels ("k=v|k=v|...") shortened to the items that differ from the most
+    common value of each key across ``labels``; a label of only common values is "base"."""
+    parsed = {lab: dict(item.split("=", 1) for item in str(lab).split("|") if "=" in item)
+              for lab in labels}
+    modal: dict[str, str] = {}
+    for key in {k for d in parsed.values() for k in d}:
+        values = [d[key] for d in parsed.values() if key in d]
+        modal[key] = max(sorted(set(values)), key=values.count)
+    out = {}
+    for lab, d in parsed.items():
+        diff = [f"{k.removeprefix('settings.')}={v}" for k, v in d.items() if modal.get(k) != v]
+        out[lab] = ", ".join(diff) or ("base" if d else str(lab))
+    return out
+
+
 def ablation_text_table(ablation: pd.DataFrame) -> TextTable:
-    """A formatted block of :func:`report.tables.ablation_table` output."""
-    header = ["Experiment", "Configuration", "Ablation", "Runs", "Success [%]",
-              "t_calc μ [s]", "t_calc CV", "nFval μ", "nFval CV", "t_f μ [s]",
-              "Suitability [%]"]
-    rows = []
-    for _, r in ablation.iterrows():
-        rows.append([experiment_label(r["experiment"]), str(r["configuration"]),
-                     str(r["ablation"]), format_number(r["n_runs"], True),
-                     format_number(r["success_rate_pct"]), format_number(r["t_calc_mean_s"]),
-                     format_number(r["t_calc_cv"]), format_number(r["nfval_mean"]),
-                     format_number(r["nfval_cv"]), format_number(r["t_f_mean_s"]),
-                     format_number(r["suitability_pct"])])
-    return TextTable(title="", header=header, rows=rows)
+    """A formatted block of :func:`report.tables.ablation_table` output (the CVs and the
+    suitability stay in the CSV), labels shortened by :func:`short_labels`."""
+    header = ["Experiment", "Configuration", "Ablation (against the common setting)", "Runs",
+              "Success [%]", "t_calc μ [s]", "nFval μ", "t_f μ [s]"]
+    short = short_labels([str(v) for v in ablation["ablation"]])
+    rows = [[experiment_label(r["experiment"]), str(r["configuration"]),
+             short[str(r["ablation"])], format_number(r["n_runs"], True),
+             sig3(r["success_rate_pct"]), sig3(r["t_calc_mean_s"]), sig3(r["nfval_mean"]),
+             sig3(r["t_f_mean_s"])] for _, r in ablation.iterrows()]
+    return TextTable(title="", header=header, rows=rows, short_header=list(header),
+                     caption="One row per experiment, configuration and ablation point; the "
+                             "ablation column names only what differs from the setting most "
+                             "points share. CVs and suitability: ablation.csv.")
+
+
+def _rank_cells(ranks: Sequence[int]) -> list[str]:
+    """"1", "2=", "2=", "4": a shared rank is marked with "="."""
+    counts = {r: list(ranks).count(r) for r in ranks}
+    return [f"{r}=" if counts[r] > 1 else str(r) for r in ranks]
+
+
+def _with_ci(v: Any, lo: Any, hi: Any, n: int) -> str:
+    ci = interval(lo, hi) if n >= MIN_INTERVAL_RUNS else ""
+    return f"{sig3(v)} {ci}" if ci else sig3(v)
 
 
 def ranking_text_table(rank: pd.DataFrame, title: str = "") -> TextTable:
     """A formatted block of :func:`report.quality.quality_ranking` output."""
-    header = ["Rank", "Configuration", "Runs", "Feasible [%]", "Within 1 % [%]", "95 % CI",
-              "Gap median [%]", "95 % CI", "t_calc median [s]", "Time to 1 %, median [s]",
-              "Time to 1 %, p75 [s]"]
-    rows = []
-    for _, r in rank.iterrows():
-        small = r["n_runs"] < MIN_INTERVAL_RUNS
-        rows.append([format_number(r["rank"], True), str(r["configuration"]),
-                     format_number(r["n_runs"], True), format_number(r["feasible_pct"]),
-                     format_number(r["within_pct"]),
-                     f"(n = {int(r['n_runs'])})" if small
-                     else _interval(r["within_lo_pct"], r["within_hi_pct"]),
-                     format_number(r["gap_median_pct"]),
-                     f"(n < {MIN_INTERVAL_RUNS})" if small
-                     else _interval(r["gap_lo_pct"], r["gap_hi_pct"]),
-                     format_number(r["t_calc_median_s"]), format_number(r["ttt_median_s"]),
-                     format_number(r["ttt_p75_s"])])
-    return TextTable(title=title, header=header, rows=rows,
+    header = ["Rank", "Configuration", "Runs", "Time to 1 %, median [s]", "Within 1 % [%]",
+              "Gap median [%]", "Feasible [%]", "t_calc median [s]"]
+    ranks = _rank_cells([int(r) for r in rank["rank"]])
+    rows = [[ranks[i], str(r["configuration"]), format_number(r["n_runs"], True),
+             _with_ci(r["ttt_median_s"], r.get("ttt_lo_s"), r.get("ttt_hi_s"), r["n_runs"]),
+             _with_ci(r["within_pct"], r["within_lo_pct"], r["within_hi_pct"], r["n_runs"]),
+             _with_ci(r["gap_median_pct"], r["gap_lo_pct"], r["gap_hi_pct"], r["n_runs"]),
+             sig3(r["feasible_pct"]), sig3(r["t_calc_median_s"])]
+            for i, (_, r) in enumerate(rank.iterrows())]
+    return TextTable(title=title, header=header, rows=rows, short_header=list(header),
                      caption="Ranked by the median time to within 1 % of F* over all runs "
-                             "(∞: fewer than half of the runs get there), then by the "
-                             "within-1 % rate. Gap median over the feasible runs.")
+                             "(∞: fewer than half of the runs get there; its interval is the "
+                             "order-statistic one), then by the within-1 % rate; \"=\" marks "
+                             "configurations whose median intervals overlap, which share a "
+                             "rank. Gap median over the feasible runs. Terms: glossary.")
 
 
 def verdict_text_table(verdicts: pd.DataFrame, title: str = "") -> TextTable:
     """A formatted block of :func:`report.verdicts.verdict_table` output: one row a claim."""
-    header = ["Claim", "Paper", "Ours", "95 % CI", "Unit", "Verdict"]
+    header = ["Claim", "Paper", "Ours [95 % CI]", "Unit", "Verdict"]
     rows = [[f"{r['claim']} ({r['claim_id']})", format_number(r["paper_value"]),
-             format_number(r["our_value"]), _interval(r["our_ci_low"], r["our_ci_high"]),
+             (f"{sig3(r['our_value'])} {interval(r['our_ci_low'], r['our_ci_high'])}").strip(),
              str(r["unit"]), str(r["verdict"])] for _, r in verdicts.iterrows()]
     notes = sorted({str(n) for n in verdicts.get("note", []) if not missing(n)})
     return TextTable(title=title, header=header, rows=rows, short_header=list(header),
@@ -353,19 +193,40 @@ def verdict_summary(counts: dict[str, int]) -> str:
             "paper's Tables 2 and 3 (rule: docs/results.md, \"Verdicts\").")
 
 
-def fingerprint_text_table(rank: pd.DataFrame, top: int | None = None) -> TextTable:
-    """A formatted block of :func:`report.fingerprint.fingerprint_ranking` output (the
-    first ``top`` rows): the distance and each term z."""
-    terms = [c for c in rank.columns if c.startswith("z_")]
-    header = ["Rank", "Combination", "Distance", "Terms"] + [t[2:] for t in terms]
-    rows = [[format_number(r["rank"], True), str(r["combination"]), format_number(r["distance"]),
-             format_number(r["n_terms"], True)] + [format_number(r[t]) for t in terms]
-            for _, r in (rank if top is None else rank.head(top)).iterrows()]
-    return TextTable(title="", header=header, rows=rows, short_header=list(header),
-                     caption="Distance to the paper's IP: sqrt(mean z^2) over the terms with "
-                             "runs; z = ln(ours / paper) for t_f, nFval and the replanning "
-                             "ratios, Cohen's h for the success rates (docs/results.md, "
-                             "\"Fingerprint\").")
+def fingerprint_text_table(rank: pd.DataFrame, top: int | None = None) -> list[TextTable]:
+    """Formatted blocks of :func:`report.fingerprint.fingerprint_ranking` output (the first
+    ``top`` rows): the ranking by the settings that vary, then the terms z (at most seven
+    columns a table; a term without runs is left out)."""
+    rank = rank if top is None else rank.head(top)
+    settings = [c for c in ("gradient", "objective", "returned", "settings.mu_strategy",
+                            "settings.step_tolerance", "settings.tolerance_scaling")
+                if c in rank.columns and rank[c].nunique() > 1]
+    fixed = [f"{c.removeprefix('settings.')} = {rank[c].iloc[0]}" for c in
+             ("gradient", "objective", "returned", "settings.mu_strategy",
+              "settings.step_tolerance", "settings.tolerance_scaling")
+             if c in rank.columns and rank[c].nunique() == 1 and len(rank)]
+    tied = tied_ranks({str(i): (d, d, d) for i, d in enumerate(rank["distance"])},
+                      lower_is_better=True)
+    ranks = _rank_cells([tied[str(i)] for i in range(len(rank))])
+    header = ["Rank", "Distance", "Terms"] + [c.removeprefix("settings.") for c in settings]
+    rows = [[ranks[i], sig3(r["distance"]), format_number(r["n_terms"], True)]
+            + [str(r[c]) for c in settings] for i, (_, r) in enumerate(rank.iterrows())]
+    blocks = [TextTable(title="The ranking", header=header, rows=rows, short_header=list(header),
+                        caption="Distance to the paper's IP: sqrt(mean z^2) over the terms with "
+                                "runs; equal distances share a rank (\"=\"). "
+                                + (f"Common to every row: {', '.join(fixed)}. " if fixed else "")
+                                + "Terms: glossary, \"distance\".")]
+    terms = [c for c in rank.columns if c.startswith("z_") and rank[c].notna().any()]
+    for k in range(0, len(terms), 7):
+        part = terms[k:k + 7]
+        blocks.append(TextTable(
+            title=f"Its terms z ({k // 7 + 1})", header=["Rank"] + [t[2:] for t in part],
+            rows=[[ranks[i]] + [sig3(r[t]) for t in part]
+                  for i, (_, r) in enumerate(rank.iterrows())],
+            short_header=["Rank"] + [t[2:] for t in part],
+            caption="z = ln(ours / paper) for t_f, nFval and the replanning ratios, Cohen's h "
+                    "for the success rates: 0 is the paper's figure."))
+    return blocks
 
 
 def fingerprint_beside_paper(rank: pd.DataFrame, paper: dict[str, float],
@@ -373,13 +234,14 @@ def fingerprint_beside_paper(rank: pd.DataFrame, paper: dict[str, float],
     """The best ``top`` combinations' figures beside the paper's, one row a term (rates
     in %), so Table 2's and Table 3's IP figures can be read side by side with ours."""
     best = rank.head(top)
-    terms = [c[len("ours_"):] for c in rank.columns if c.startswith("ours_")]
+    terms = [c[len("ours_"):] for c in rank.columns if c.startswith("ours_")
+             and rank.head(top)[c].notna().any()]
     header = ["Figure (IP)", "Paper"] + [f"#{int(r['rank'])}" for _, r in best.iterrows()]
     rows = []
     for t in terms:
         k = 100.0 if t.endswith("success") else 1.0
         rows.append([t, format_number(k * paper[t])]
-                    + [format_number(k * r[f"ours_{t}"]) for _, r in best.iterrows()])
+                    + [sig3(k * r[f"ours_{t}"]) for _, r in best.iterrows()])
     caption = "; ".join(f"#{int(r['rank'])}: {r['combination']}" for _, r in best.iterrows())
     return TextTable(title="", header=header, rows=rows, short_header=list(header),
                      caption=caption)

@@ -17,6 +17,7 @@ interrupted run) gives a report without the sections it has no data for, each na
 """
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -30,11 +31,23 @@ import pandas as pd  # noqa: E402
 from scipy.stats import binomtest  # noqa: E402
 
 from formulations.problem import Problem  # noqa: E402
+from report import palette  # noqa: E402
 from report.atomic import NothingToReport, building, relocate  # noqa: E402
-from report.figures import configuration_colours, equal_3d, save, sphere_wire  # noqa: E402
+from report.captions import caption  # noqa: E402
+from report.figures import (  # noqa: E402
+    configuration_colours,
+    equal_3d,
+    legend_outside,
+    save,
+    sphere_wire,
+)
 from report.layout import TextTable  # noqa: E402
 from report.metrics import wilson_interval  # noqa: E402
+from report.page import Figure, Page, Section, sibling_links  # noqa: E402
+from report.provenance import report_provenance  # noqa: E402
 from report.replay import write_replay  # noqa: E402
+from report.site import write_site  # noqa: E402
+from report.statements import sig3  # noqa: E402
 from report.writers import to_markdown  # noqa: E402
 from runners.engine.store import ResultStore  # noqa: E402
 
@@ -142,12 +155,14 @@ def _spheres(doc: dict[str, Any]) -> tuple[list[dict], list[dict]]:
 def fig_hidden_paths(recs: Sequence[dict[str, Any]], docs: dict[str, dict[str, Any]],
                      configurations: Sequence[str], out: Path) -> list[Path]:
     """3D: the flown path of each configuration on the hidden-sphere mission, against the
-    plans it flew (each from its takeover to the next)."""
+    plans it flew (each from its takeover to the next), one panel per configuration in
+    its :mod:`report.palette` colour; [] when no flight logged a path."""
     flights = hidden_flights(recs, "path")
+    if not flights:
+        return []
     cols = min(3, max(1, len(flights)))
     rows = int(np.ceil(len(flights) / cols)) or 1
-    fig = plt.figure(figsize=(5.2 * cols, 4.6 * rows))
-    colours = configuration_colours(list(configurations))
+    fig = plt.figure(figsize=(5.2 * cols + 1.8, 4.6 * rows), layout="constrained")
     for i, c in enumerate([c for c in configurations if c in flights]):
         r = flights[c]
         ax = fig.add_subplot(rows, cols, i + 1, projection="3d")
@@ -155,7 +170,7 @@ def fig_hidden_paths(recs: Sequence[dict[str, Any]], docs: dict[str, dict[str, A
         for s in known:
             sphere_wire(ax, s["centre"], s["radius"])
         for s in hidden:
-            sphere_wire(ax, s["centre"], s["radius"], colour="tab:red")
+            sphere_wire(ax, s["centre"], s["radius"], colour=palette.HIDDEN_SPHERE)
         plans = r.get("plans", [])
         for k, p in enumerate(plans):
             t_next = plans[k + 1]["takeover"] if k + 1 < len(plans) else np.inf
@@ -164,7 +179,8 @@ def fig_hidden_paths(recs: Sequence[dict[str, Any]], docs: dict[str, dict[str, A
             ax.plot(pr[sel, 1], pr[sel, 0], -pr[sel, 2], color="0.55", lw=0.8, ls="--",
                     label="planned (in force)" if k == 0 else None)
         path = np.array(r["path"]["r"])
-        ax.plot(path[:, 1], path[:, 0], -path[:, 2], color=colours[c], lw=1.8, label="flown")
+        ax.plot(path[:, 1], path[:, 0], -path[:, 2], color=palette.colour(c), lw=1.8,
+                label=f"{c} (flown)")
         ax.set_title(f"{c}: {'success' if r.get('success') else 'failed'}, "
                      f"{r.get('on_time', 0)}/{r.get('n_replans', 0)} on time", fontsize=9)
         ax.set_xlabel("East [m]")
@@ -173,10 +189,8 @@ def fig_hidden_paths(recs: Sequence[dict[str, Any]], docs: dict[str, dict[str, A
         pts = np.vstack([path[:, [1, 0, 2]] * [1, 1, -1]] + [
             np.array([[s["centre"][1], s["centre"][0], -s["centre"][2]]]) for s in known + hidden])
         equal_3d(ax, pts)
-        if i == 0:
-            ax.legend(fontsize=7, loc="upper left")
+    legend_outside(fig, [h for ax in fig.axes for h in ax.get_legend_handles_labels()[0]])
     fig.suptitle(f"{HIDDEN}: flown (solid), plans in force (dashed), hidden sphere red")
-    fig.tight_layout()
     files = save(fig, out, "mission_paths")
     plt.close(fig)
     return files
@@ -184,29 +198,34 @@ def fig_hidden_paths(recs: Sequence[dict[str, Any]], docs: dict[str, dict[str, A
 
 def fig_hidden_histories(recs: Sequence[dict[str, Any]], configurations: Sequence[str],
                          problem: Problem, out: Path) -> list[Path]:
-    """T, V (airspeed), M and the pitch term flown on the hidden-sphere mission, with limits."""
+    """T, V (airspeed), M and the pitch term flown on the hidden-sphere mission, with
+    limits; configurations beyond :data:`report.palette.MAX_CURVES` are greyed. [] when
+    no flight logged its history."""
     lim, ac = problem.limits, problem.aircraft
     panels = [("T", "Thrust T [N]", (lim.thrust_min, lim.thrust_max)),
               ("V", "Airspeed V [m/s]", (ac.v_stall, lim.speed_max)),
-              ("M", "Load factor M", (lim.load_min, lim.load_max)),
-              ("s", "Pitch term s = sin(pitch)", (-lim.pitch_sin_max, lim.pitch_sin_max))]
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
-    colours = configuration_colours(list(configurations))
+              ("M", "Load factor M [g]", (lim.load_min, lim.load_max)),
+              ("s", "Pitch term s = sin(pitch) [-]", (-lim.pitch_sin_max, lim.pitch_sin_max))]
     flights = hidden_flights(recs, "history")
+    if not flights:
+        return []
+    fig, axes = plt.subplots(2, 2, figsize=(12.5, 7), sharex=True, layout="constrained")
+    colours = configuration_colours([c for c in configurations if c in flights])
     for ax, (name, label, (lo, hi)) in zip(axes.ravel(), panels):
         for c in configurations:
             if c in flights:
                 h = flights[c]["history"]
-                ax.plot(h["t"], h[name], color=colours[c], lw=1.0, label=c)
+                grey = colours[c] == palette.GREY
+                ax.plot(h["t"], h[name], color=colours[c], lw=0.7 if grey else 1.0,
+                        zorder=1 if grey else 2, label=palette.GREY_LABEL if grey else c)
         for v in (lo, hi):
             ax.axhline(v, color="k", ls=":", lw=0.9)
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     for ax in axes[1]:
         ax.set_xlabel("Mission time [s]")
-    axes[0, 0].legend(fontsize=7)
+    legend_outside(fig, axes[0, 0].get_legend_handles_labels()[0])
     fig.suptitle(f"{HIDDEN}: flown time histories against their limits (dotted)")
-    fig.tight_layout()
     files = save(fig, out, "mission_histories")
     plt.close(fig)
     return files
@@ -218,6 +237,24 @@ def _md(df: pd.DataFrame) -> str:
     cells = [["–" if v is None or (isinstance(v, float) and np.isnan(v)) else str(v) for v in row]
              for row in df.itertuples(index=False)]
     return to_markdown(TextTable("", list(df.columns), cells))
+
+
+def _text(df: pd.DataFrame, title: str, caption_text: str) -> TextTable:
+    """A page table of ``df``: floats with 3 significant figures (the CSV keeps them all)."""
+    cells = [[sig3(v) if isinstance(v, float) else "–" if v is None else str(v) for v in row]
+             for row in df.itertuples(index=False)]
+    return TextTable(title, list(df.columns), cells, short_header=list(df.columns),
+                     caption=caption_text)
+
+
+def _split(df: pd.DataFrame, columns: list[str], title: str) -> list[TextTable]:
+    """``df[columns]`` as tables of at most seven columns after "Configuration"."""
+    if df.empty:
+        return []
+    rest = columns[1:]
+    parts = [rest[i:i + 6] for i in range(0, len(rest), 6)]
+    return [_text(df[[columns[0], *part]], f"{title} ({k + 1} of {len(parts)})"
+                  if len(parts) > 1 else title, "") for k, part in enumerate(parts)]
 
 
 OUTCOME = ["Configuration", "Flights", "Mission success [%] [95 % CI]", "Goal reached [%]",
@@ -380,20 +417,24 @@ def build_mission_report(path: Path, out: Path, *, study_name: str, problem: Pro
         written.
     """
     path, out = Path(path), Path(out)
+    started = time.perf_counter()
     recs, docs, env, damaged = _records(path, skip_damaged)
     if not recs:
         raise NothingToReport(f"{path} holds no flights: nothing to report; run "
                               f"'idto-study run {study_name}' first")
     with building(out, keep=[path]) as tmp:
         info = _write_mission_report(recs, docs, env, path, tmp, study_name=study_name,
-                                     problem=problem, configurations=configurations)
-    return dict(relocate(info, tmp, out), damaged=damaged)
+                                     problem=problem, configurations=configurations,
+                                     started=started)
+    info = dict(relocate(info, tmp, out), damaged=damaged)
+    write_site(out.parent)
+    return info
 
 
 def _write_mission_report(recs: list[dict[str, Any]], docs: dict[str, dict[str, Any]],
                           env: dict[str, Any], path: Path, out: Path, *, study_name: str,
-                          problem: Problem, configurations: Sequence[str] | None
-                          ) -> dict[str, Any]:
+                          problem: Problem, configurations: Sequence[str] | None,
+                          started: float) -> dict[str, Any]:
     """The body of :func:`build_mission_report` (``recs`` not empty), written into ``out``."""
     present = list(dict.fromkeys(r["configuration"] for r in recs))
     wanted = list(configurations or [])
@@ -456,11 +497,11 @@ def _write_mission_report(recs: list[dict[str, Any]], docs: dict[str, dict[str, 
         t.to_csv(f, index=False)
         files.append(f)
 
-    figures: list[str] = []
+    figures: list[Figure] = []
     if not t_hidden.empty:
         if hidden_flights(recs, "path"):
             files += fig_hidden_paths(recs, docs, configs, out)
-            figures.append("![flown paths](mission_paths.png)")
+            figures.append(Figure(out / "mission_paths.png", caption("mission_paths")))
         else:
             missing.append(f"No {HIDDEN} flight logged its path: the figure of flown paths "
                            "is left out.")
@@ -469,7 +510,7 @@ def _write_mission_report(recs: list[dict[str, Any]], docs: dict[str, dict[str, 
         flights = hidden_flights(recs, "history")
         if flights:
             files += fig_hidden_histories(recs, configs, problem, out)
-            figures.append("![time histories](mission_histories.png)")
+            figures.append(Figure(out / "mission_histories.png", caption("mission_histories")))
             doc = docs.get(hidden_recs[0]["key"], {})
             replay = write_replay({c: flights[c] for c in configs if c in flights}, problem,
                                   out / "replay.html", spheres=_spheres(doc))
@@ -481,47 +522,43 @@ def _write_mission_report(recs: list[dict[str, Any]], docs: dict[str, dict[str, 
     doc0 = docs.get(recs[0]["key"], {})
     fl = doc0.get("flight", {})
     n_missions = len({r.get("mission") for r in recs})
-    lines = [f"# Closed-loop missions: {study_name}", "",
-             f"{len(recs)} flights ({len(configs)} configuration"
+    intro = (f"{len(recs)} flights ({len(configs)} configuration"
              f"{'' if len(configs) == 1 else 's'}, {n_missions} mission"
-             f"{'' if n_missions == 1 else 's'}) read from `{path.name}`; "
-             f"replanning period {fl.get('period', '?')} s, sensing range "
-             f"{fl.get('sensing_range', '?')} m, goal radius {fl.get('goal_radius', '?')} m, "
-             f"judged every {fl.get('sample_dt', '?')} s. "
-             f"Environment: {env.get('cpu', '?')}, {env.get('cores', '?')} cores, "
-             f"{env.get('workers', '?')} workers, commit {str(env.get('git_commit', ''))[:7]}.", "",
+             f"{'' if n_missions == 1 else 's'}) read from {path.name}; replanning period "
+             f"{fl.get('period', '?')} s, sensing range {fl.get('sensing_range', '?')} m, goal "
+             f"radius {fl.get('goal_radius', '?')} m, judged every {fl.get('sample_dt', '?')} s. "
              "Mission success = goal reached within the radius, no sphere entered (true radii), "
              "every performance limit held within 1e-3 at every sample. Intervals: Wilson 95 %; "
              "the on-time interval pools the replans of all flights (replans of one flight are "
-             "not independent, so it is narrower than it should be).", ""]
-    if missing:
-        lines += ["## Missing from this store", ""] + [f"- {m}" for m in missing] + [""]
-    lines += ["## All missions", "", _md(table[OUTCOME]), "",
-              "## Replanning and cost", "", _md(table[LOOP]), ""]
-    if not pairs.empty:
-        lines += ["## Paired", "", f"Each configuration against {BASE} (the paper's choice) on "
-                  "the same missions; the exact McNemar test uses only the missions where "
-                  "exactly one of the two succeeded.", "", _md(pairs), ""]
-    if not reveal.empty:
-        lines += ["## Replans before and after the reveal", "", _md(reveal), ""]
-    if not t_random.empty:
-        lines += ["## Randomised missions", "", _md(t_random[OUTCOME]), "",
-                  _md(t_random[LOOP]), ""]
-    if not t_hidden.empty:
-        lines += [f"## {HIDDEN} (Exp 3, third sphere hidden until within sensing range)", "",
-                  _md(t_hidden[OUTCOME]), "", _md(t_hidden[LOOP]), ""]
-        for f in figures:
-            lines += [f, ""]
-        if replay is not None:
-            lines += [f"Interactive 3D replay (Meshcat, self-contained): "
-                      f"[{replay.name}]({replay.name})", ""]
-    if agree[0]:
-        lines += ["## Agreement", "", _md(pd.DataFrame([{
+             "not independent, so it is narrower than it should be).")
+    page = Page("mission", f"Closed-loop missions: {study_name}", intro, findings(
+        table, t_hidden, pairs, fl.get("period"), agree if agree[0] else None)[:7])
+    page.sections += [
+        Section("All missions", tables=_split(table, OUTCOME, "All missions")),
+        Section("Replanning and cost", tables=_split(table, LOOP, "Replanning and cost")),
+        Section("Paired", tables=[] if pairs.empty else [_text(
+            pairs, "", f"Each configuration against {BASE} (the paper's choice) on the same "
+                       "missions; the exact McNemar test uses only the missions where exactly "
+                       "one of the two succeeded.")]),
+        Section("Replans before and after the reveal",
+                tables=[] if reveal.empty else [_text(reveal, "", "")]),
+        Section("Randomised missions", tables=[] if t_random.empty else
+                _split(t_random, OUTCOME, "Randomised missions")
+                + _split(t_random, LOOP, "Randomised missions")),
+        Section(f"{HIDDEN} (Exp 3, third sphere hidden until within sensing range)",
+                tables=[] if t_hidden.empty else _split(t_hidden, OUTCOME, HIDDEN)
+                + _split(t_hidden, LOOP, HIDDEN),
+                paragraphs=[f"Interactive 3D replay (Meshcat, self-contained): {replay.name}."]
+                if replay is not None else []),
+        Section("Agreement", tables=[_text(pd.DataFrame([{
             "Missions flown by every configuration": agree[0],
-            "Flown successfully by every configuration": agree[1], "By none": agree[2]}])), ""]
-    lines += ["## Findings", ""] + [f"- {s}" for s in findings(
-        table, t_hidden, pairs, fl.get("period"), agree if agree[0] else None)] + [""]
-    md = out / "report.md"
-    md.write_text("\n".join(lines), encoding="utf-8")
-    files.append(md)
-    return dict(n_flights=len(recs), files=files, markdown=md, missing=missing, out_dir=out)
+            "Flown successfully by every configuration": agree[1], "By none": agree[2]}]),
+            "", "")] if agree[0] else []),
+        Section("Figures", role="figure", figures=figures),
+        Section("Missing from this store", role="notes", bullets=missing)]
+    page.links = sibling_links(out, [p.name for p in out.iterdir()])
+    page.provenance = report_provenance([env], None, started)
+    md, html_page = page.write(out)
+    files += [md, html_page]
+    return dict(n_flights=len(recs), files=files, markdown=md, html=html_page,
+                missing=missing, out_dir=out)

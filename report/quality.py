@@ -22,9 +22,11 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
 from formulations.quality import quality
 from report.metrics import bootstrap_mean_ci, wilson_interval
+from report.statements import tied_ranks
 
 __all__ = ["N_DESIGN", "TAUS", "HEADLINE_TAU", "tau_column", "has_quality", "to_target",
            "refresh_quality",
@@ -188,7 +190,8 @@ def quality_ranking(runs: pd.DataFrame, *, tau: float = HEADLINE_TAU, confidence
     Columns: runs, feasible rate, within-tau rate with Wilson interval, gap median over
     feasible runs with BCa interval, median t_calc of feasible runs, median time-to-tau
     over *all* runs (inf when fewer than half reach it) and its 75th percentile; ranked
-    by median time-to-tau, then by within-tau rate.
+    by median time-to-tau, then by within-tau rate. ``rank`` is shared where the medians'
+    95 % intervals (``ttt_lo_s``, ``ttt_hi_s``) overlap (:func:`report.statements.tied_ranks`).
     """
     df = runs if f"ttt_{tau:.0e}" in runs.columns else add_targets(runs, (tau,))
     rows = []
@@ -202,6 +205,12 @@ def quality_ranking(runs: pd.DataFrame, *, tau: float = HEADLINE_TAU, confidence
         gaps = gaps[np.isfinite(gaps)]
         glo, ghi = bootstrap_mean_ci(gaps, confidence, n_resamples, seed, statistic=np.median)
         ttt = g[f"ttt_{tau:.0e}"].to_numpy(float)
+        # Distribution-free interval of the median (order statistics): it holds infinite
+        # times (runs that never get there), which a bootstrap interval cannot.
+        ttt_lo = ttt_hi = math.nan
+        if n >= 2:
+            ci = stats.quantile_test(ttt, q=0.0, p=0.5).confidence_interval(confidence)
+            ttt_lo, ttt_hi = float(ci.low), float(ci.high)
         rows.append(dict(
             configuration=cfg, n_runs=n, feasible_pct=100.0 * ok.mean() if n else math.nan,
             within_pct=100.0 * q.mean() if n else math.nan, within_lo_pct=100.0 * lo,
@@ -211,11 +220,15 @@ def quality_ranking(runs: pd.DataFrame, *, tau: float = HEADLINE_TAU, confidence
             t_calc_median_s=float(np.median(g["t_calc"].to_numpy(float)[ok])) if ok.any()
             else math.nan,
             ttt_median_s=float(np.quantile(ttt, 0.5, method="inverted_cdf")) if n else math.nan,
+            ttt_lo_s=ttt_lo, ttt_hi_s=ttt_hi,
             ttt_p75_s=float(np.quantile(ttt, 0.75, method="inverted_cdf")) if n else math.nan))
     out = pd.DataFrame(rows)
     if out.empty:
         return out
     out = out.sort_values(["ttt_median_s", "within_pct"], ascending=[True, False],
                           kind="stable").reset_index(drop=True)
-    out.insert(0, "rank", np.arange(1, len(out) + 1))
+    ranks = tied_ranks({c: (m, lo, hi) for c, m, lo, hi in zip(
+        out["configuration"], out["ttt_median_s"], out["ttt_lo_s"], out["ttt_hi_s"])},
+        lower_is_better=True)
+    out.insert(0, "rank", out["configuration"].map(ranks).astype(int))
     return out

@@ -1,11 +1,11 @@
 """The interactive 3D replay of flights: a Drake Meshcat recording saved as one HTML file.
 
-Each configuration's aircraft (a coloured box in its flown wind-axes attitude) flies its
-logged path in mission time; the spheres (the hidden one red), the flown paths and the
-planned segments are drawn with it. Everything is placed under a frame that turns NED
-(z down) into Meshcat's z-up world. ``Meshcat.StaticHtml`` inlines the viewer's
-JavaScript and the recording, so the file opens offline in any browser (the tests load
-it in headless Chromium).
+Each configuration's aircraft (a box in its :mod:`report.palette` colour, in its flown
+wind-axes attitude) flies its logged path in mission time; the spheres (the hidden one
+red), the flown paths and the planned segments are drawn with it. Everything is placed
+under a frame that turns NED (z down) into Meshcat's z-up world. ``Meshcat.StaticHtml``
+inlines the viewer's JavaScript and the recording, so the file opens offline in any
+browser (the tests load it in headless Chromium).
 """
 from __future__ import annotations
 
@@ -14,17 +14,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.colors import to_rgb
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.geometry import Box, Meshcat, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 
 from formulations.problem import Problem
+from report import palette
 
-_COLOURS = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16),
-            (0.58, 0.4, 0.74), (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5)]
 FPS = 25
 #: Size [Meshcat units] the start-to-goal distance is drawn at.
 SCENE_SIZE = 4.0
+_HIDDEN = to_rgb(palette.HIDDEN_SPHERE)
 
 
 def write_replay(flights: dict[str, dict[str, Any]], problem: Problem, path: Path, *,
@@ -45,14 +46,14 @@ def write_replay(flights: dict[str, dict[str, Any]], problem: Problem, path: Pat
         meshcat.SetObject(f"/world/spheres/known{k}", Sphere(s["radius"]), Rgba(0.5, 0.5, 0.5, 0.35))
         meshcat.SetTransform(f"/world/spheres/known{k}", RigidTransform(s["centre"]))
     for k, s in enumerate(hidden):
-        meshcat.SetObject(f"/world/spheres/hidden{k}", Sphere(s["radius"]), Rgba(0.85, 0.1, 0.1, 0.35))
+        meshcat.SetObject(f"/world/spheres/hidden{k}", Sphere(s["radius"]), Rgba(*_HIDDEN, 0.35))
         meshcat.SetTransform(f"/world/spheres/hidden{k}", RigidTransform(s["centre"]))
     for p, name in ((problem.scenario.start, "start"), (problem.scenario.end, "goal")):
         meshcat.SetObject(f"/world/{name}", Sphere(2.0), Rgba(0.1, 0.6, 0.1, 0.8))
         meshcat.SetTransform(f"/world/{name}", RigidTransform(p))
     meshcat.StartRecording(frames_per_second=FPS, set_visualizations_while_recording=False)
-    for i, (c, rec) in enumerate(flights.items()):
-        rgb = _COLOURS[i % len(_COLOURS)]
+    for c, rec in flights.items():
+        rgb = palette.rgb(c)  # the configuration's colour in every figure
         h = rec["history"]
         r = np.asarray(h["r"], float)
         meshcat.SetLine(f"/world/flights/{c}/flown", r.T, 2.0, Rgba(*rgb, 1.0))

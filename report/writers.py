@@ -14,6 +14,10 @@ from report.layout import TextTable, latex_escape
 __all__ = ["to_markdown", "to_latex", "to_html", "write_table"]
 
 
+#: First characters of a numeric cell ("–" is a missing number).
+_NUMERIC_START = frozenset("0123456789+-−–∞.")
+
+
 def _md_cell(text: str) -> str:
     return str(text).replace("|", "\\|").replace("\n", " ")
 
@@ -103,6 +107,8 @@ def to_html(tables: TextTable | Sequence[TextTable], *, heading_level: int = 3) 
             cells = [f'<td class="metric">{esc(row[0])}</td>']
             for h, c in zip(t.header[1:], row[1:]):
                 cls = "paper" if h.endswith(" paper") else ("ci" if h.endswith("CI") else "")
+                if not cls and str(c)[:1] not in _NUMERIC_START:
+                    cls = "txt"  # words read left-aligned, numbers right-aligned
                 cells.append(f'<td class="{cls}">{esc(c)}</td>' if cls else f"<td>{esc(c)}</td>")
             out.append("<tr>" + "".join(cells) + "</tr>")
         out.append("</tbody></table>")
@@ -112,8 +118,7 @@ def to_html(tables: TextTable | Sequence[TextTable], *, heading_level: int = 3) 
 def write_table(long: pd.DataFrame, blocks: Sequence[TextTable], out_dir: str | Path,
                 stem: str, *, title: str = "") -> list[Path]:
     """Write ``<stem>.csv`` (long table, full precision), ``<stem>.md`` and ``<stem>.tex``
-    (the text ``blocks``, e.g. :func:`report.layout.paper_layout` then
-    :func:`report.layout.text_tables`).
+    (the text ``blocks``, e.g. :func:`report.themes.themed_tables`).
 
     Returns
     -------

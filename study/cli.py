@@ -123,7 +123,7 @@ def _print_report(info: dict[str, Any]) -> None:
     _say_damaged(info["store"], info["damaged"])
     if "n_flights" in info:
         print(f"report of {info['n_flights']} flights written to {info['out']}: "
-              f"{len(info['files'])} files; read {info['markdown']}")
+              f"{len(info['files'])} files; open {info['html']} or read {info['markdown']}")
     else:
         print(f"report of {info['n_runs']} runs written to {info['out']}: {len(info['files'])} "
               f"files; open {info['html']} or read {info['markdown']}")

@@ -10,9 +10,10 @@ import pytest
 from matplotlib.image import imread
 
 from report.build import build_report, environment_summary, load_runs
-from report.layout import TextTable, format_number, text_tables
+from report.layout import TextTable, format_number
 from report.paper import paper_table2, paper_table3
 from report.runs import baseline_runs, prepare_runs
+from report.statements import sig3
 from report.tables import (
     QUALITY_METRICS,
     TABLE2_METRICS,
@@ -21,6 +22,7 @@ from report.tables import (
     table2,
     table3,
 )
+from report.themes import themed_tables
 from report.writers import to_latex, to_markdown
 from runners.backends.solve import solve
 from runners.engine.keys import run_key
@@ -319,7 +321,7 @@ def test_table_without_reference_or_successes() -> None:
     assert _value(t3, "group", "Crash", "paper-ip", "n_trajectories") == 0
     assert math.isnan(_value(t3, "group", "Same", "paper-ip", "t_calc_rel_diff_pct"))
     assert math.isnan(_value(t3, "group", "Same", "paper-ip", "t_calc_mean_s"))
-    md = to_markdown(text_tables(t3))
+    md = to_markdown(themed_tables(t3, table="3"))
     assert "–" in md
     assert table2(pd.DataFrame()).empty and table3(pd.DataFrame()).empty
 
@@ -338,18 +340,21 @@ def test_format_number() -> None:
 
 
 def test_markdown_and_latex_writers(runs) -> None:
-    blocks = text_tables(table2(runs))
-    assert [b.title for b in blocks] == ["Exp 1", "Exp 3"]
+    blocks = themed_tables(table2(runs), table="2")
+    assert [b.title.split(": ", 1)[1] for b in blocks] == [
+        "speed", "reliability and quality", "beside the paper: reliability",
+        "beside the paper: speed"]
+    assert all(len(b.header) <= 8 for b in blocks)  # themed tables stay narrow
     md = to_markdown(blocks)
     lines = [ln for ln in md.splitlines() if ln.startswith("|")]
     assert lines and all(ln.endswith("|") for ln in lines)
     ncols = {ln.count("|") - ln.count("\\|") for ln in lines[:3]}
     assert len(ncols) == 1  # header, rule and rows agree
-    assert "Success rate [%]" in md and "paper-hybrid ours" in md
+    assert "Success [%]" in md and "| Exp 1 | paper-hybrid |" in md
     tex = to_latex(blocks)
-    for rule in (r"\toprule", r"\midrule", r"\bottomrule", r"\cmidrule"):
+    for rule in (r"\toprule", r"\midrule", r"\bottomrule"):
         assert rule in tex
-    assert r"Success rate [\%]" in tex and r"paper-hybrid" in tex
+    assert r"Success [\%]" in tex and r"paper-hybrid" in tex
     body = [ln for ln in tex.splitlines() if ln.endswith(r"\\")]
     for ln in body:  # no unescaped % or _ outside math
         text = ln.replace(r"\%", "").replace(r"\_", "")
@@ -400,7 +405,11 @@ def test_csv_cells_are_numbers(built) -> None:
 
 def test_figures_are_non_trivial(built) -> None:
     figs = [Path(p) for p in built["figures"]]
-    assert len(figs) == 16  # 8 figures, PNG and PDF
+    # 3 figures, PNG and PDF: a figure without data in any panel is not written, and the
+    # fixture has no problem file (no paths, no time histories) and no reference optimum
+    # (no quality figures); tests/test_palette.py draws all of them
+    assert {p.stem for p in figs} == {"fig_tcalc_nfval", "fig_ecdf_tcalc_tf", "fig_success_rate"}
+    assert len(figs) == 6
     assert {p.suffix for p in figs} == {".png", ".pdf"}
     for p in figs:
         assert p.stat().st_size > 5_000, p
@@ -416,20 +425,25 @@ def test_figures_are_non_trivial(built) -> None:
 
 def test_html_and_markdown_contents(built) -> None:
     html = Path(built["html"]).read_text(encoding="utf-8")
-    assert html.count("<table class=\"results\">") >= 2 + 4  # Exp 1, Exp 3; 3 groups + ref
-    assert html.count("data:image/png;base64,") == 8
-    for text in ("Table 2", "Table 3", "Differences from the paper", "Fixture CPU @ 2 GHz",
-                 "0123abcd", "1.51.0", "Success rate [%]", "fmincon", "Ipopt"):
+    assert html.count("<table class=\"results\">") >= 4 + 4  # Table 2 and 3 themes
+    assert html.count("data:image/png;base64,") == len(
+        [p for p in built["figures"] if Path(p).suffix == ".png"])
+    for text in ("Table 2", "Table 3", "Beside the paper, figure by figure", "Provenance",
+                 "Fixture CPU @ 2 GHz", "0123abcd", "Success [%]", "fmincon", "Ipopt",
+                 "../index.html", "../glossary.html"):
         assert text in html, text
     assert "src='fig" not in html and 'src="fig' not in html  # self-contained
+    assert "No runs" not in html
     md = Path(built["markdown"]).read_text(encoding="utf-8")
-    assert "## Table 2" in md and "## Table 3" in md and "## Differences from the paper" in md
-    assert "](fig1_trajectories.png)" in md
-    assert "| Success rate [%] |" in md
+    assert md.index("## Verdict") < md.index("## Table 2") < md.index("## Figures") \
+        < md.index("## Provenance")
+    assert "](fig_success_rate.png)" in md and "| Success [%] |" in md
     notes = built["differences"]
     assert any(n.startswith("Exp 1, paper-hybrid") for n in notes)
-    assert any("Wilson interval" in n for n in notes)
-    assert any("faster than the paper" in n or "slower than the paper" in n for n in notes)
+    assert all("interval" in n for n in notes)  # each figure set against our interval
+    assert built["kind"] == "paper" and 1 <= len(built["summary"]) <= 7
+    out = Path(built["out_dir"]).parent
+    assert (out / "index.html").is_file() and (out / "glossary.html").is_file()
 
 
 def test_build_report_degenerate_stores(tmp_path) -> None:
@@ -446,8 +460,8 @@ def test_build_report_degenerate_stores(tmp_path) -> None:
     for p in res["files"]:
         assert Path(p).is_file()
     md = (tmp_path / "out" / "table2.md").read_text(encoding="utf-8")
-    assert "–" in md and "### Exp 3" in md and "### Exp 1" not in md
-    assert (tmp_path / "out" / "table3.csv").is_file()
+    assert "–" in md and "| Exp 3 |" in md and "| Exp 1 |" not in md
+    assert not (tmp_path / "out" / "table3.csv").exists()  # no Exp 4: no empty table
     # an empty store
     empty = tmp_path / "empty.sqlite"
     ResultStore(empty).close()
@@ -474,10 +488,9 @@ def test_quality_rows_match_hand_computation(runs) -> None:
 
 
 def test_intervals_of_fewer_than_ten_runs_are_not_printed(runs) -> None:
-    blocks = text_tables(table2(runs, n_resamples=50))
-    cells = [c for b in blocks for row in b.rows for c in row]
-    assert any(c.startswith("(n = ") for c in cells)
-    assert not any(c.startswith("[") for c in cells)  # every group here has < 10 runs
+    blocks = themed_tables(table2(runs, n_resamples=50), table="2")
+    cells = [c for b in blocks for row in b.rows for c in row[2:]]
+    assert cells and not any("[" in c for c in cells)  # every group here has < 10 runs
 
 
 def test_side_by_side_report(store_path, tmp_path) -> None:
@@ -488,8 +501,9 @@ def test_side_by_side_report(store_path, tmp_path) -> None:
     assert "Table 2 side by side" in md and "Table 3 side by side" in md
     t2 = info["table2"]["A"]
     mu = _value(t2, "experiment", "exp1", "paper-ip", "t_calc_mean_s")
-    row = next(line for line in md.splitlines() if line.startswith("| t_calc μ [s]"))
-    assert row.count(format_number(mu)) >= 2  # the same store twice: both columns agree
+    rows = [line for line in md.splitlines() if line.startswith("| paper-ip (IP) |")]
+    a, b = (next(r for r in rows if r.startswith(f"| paper-ip (IP) | {k} |")) for k in "AB")
+    assert sig3(mu) in a and a.replace("| A |", "| B |") == b  # the same store twice
     assert (tmp_path / "both" / "index.html").exists()
 
 

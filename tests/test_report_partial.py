@@ -190,7 +190,7 @@ def test_a_failing_mission_report_leaves_the_previous_one(tmp_path, problem, mon
     keys = flights(["paper-hybrid", "paper-ip"], [HIDDEN, "random-001"])
     info = mission_report(tmp_path, problem, keys)
     out = tmp_path / "rep"
-    before = _snapshot(out)
+    before, around = _snapshot(out), sorted(p.name for p in tmp_path.iterdir())
 
     def broken(*args, **kwargs):
         raise RuntimeError("figure failed")
@@ -199,12 +199,12 @@ def test_a_failing_mission_report_leaves_the_previous_one(tmp_path, problem, mon
         build_mission_report(tmp_path / "runs.sqlite", out, study_name="mission",
                              problem=problem)
     assert _snapshot(out) == before  # untouched, byte for byte
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep", "runs.sqlite"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == around  # no temporary folder left
     # and with no previous report, no folder at all
     with pytest.raises(RuntimeError, match="figure failed"):
         build_mission_report(tmp_path / "runs.sqlite", tmp_path / "new", study_name="mission",
                              problem=problem)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep", "runs.sqlite"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == around
     assert info["markdown"] == out / "report.md"
 
 
@@ -246,15 +246,18 @@ def test_a_failing_paper_report_leaves_the_previous_one(tmp_path, paper_store, m
     for csv in out.glob("*.csv"):
         assert csv.stat().st_size > 50, csv
     before = _snapshot(out)
+    # beside it: the site's index and glossary, written once the report was in place
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "glossary.html", "glossary.md", "index.html", "index.md", "report"]
 
     def broken(*args, **kwargs):
         raise RuntimeError("page failed")
-    monkeypatch.setattr("report.build._html_page", broken)
+    monkeypatch.setattr("report.page.Page.html", broken)
     with pytest.raises(RuntimeError, match="page failed"):
         build_report(paper_store, out, study_name="paper-fuel", n_resamples=50,
                      make_figures=False)
     assert _snapshot(out) == before
-    assert [p.name for p in tmp_path.iterdir()] == ["report"]
+    assert len(list(tmp_path.iterdir())) == 5  # no temporary folder left
 
 
 def test_the_comparison_is_built_whole_with_relative_links(tmp_path, paper_store, monkeypatch):
@@ -268,11 +271,12 @@ def test_the_comparison_is_built_whole_with_relative_links(tmp_path, paper_store
     assert "href='../a/index.html'" in info["html"].read_text(encoding="utf-8")
     assert str(tmp_path) not in md
     before = _snapshot(tmp_path / "both")
-    monkeypatch.setattr("report.compare.to_html", lambda *a, **k: 1 / 0)
+    monkeypatch.setattr("report.page.Page.html", lambda *a, **k: 1 / 0)
     with pytest.raises(ZeroDivisionError):
         build_comparison({"A": paper_store}, reports, tmp_path / "both", n_resamples=50)
     assert _snapshot(tmp_path / "both") == before
-    assert [p.name for p in tmp_path.iterdir()] == ["both"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["both", "glossary.html", "glossary.md",
+                                                         "index.html", "index.md"]
 
 
 # --------------------------------------------------------------------------- the helper

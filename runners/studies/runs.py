@@ -161,6 +161,26 @@ def with_quality(record: dict[str, Any], problem: Problem,
 
 
 # -------------------------------------------------------------------------- runner
+#: Generated outputs: tracked, rewritten by runs and reports, so not "the code" of a stamp.
+GENERATED_PATHS = ("results", "report/reference")
+
+
+def git_state(where: Path = Path(__file__).parent) -> tuple[str, bool]:
+    """(commit, dirty) of the checkout holding ``where``; dirty means a tracked source
+    file differs from the commit (the generated outputs, :data:`GENERATED_PATHS`, do not
+    count). ``("", False)`` outside a git checkout."""
+    excludes = [f":(exclude,top){p}" for p in GENERATED_PATHS]
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                                cwd=where, timeout=5).stdout.strip()
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no",
+                                     "--", ":/", *excludes], capture_output=True, text=True,
+                                    cwd=where, timeout=5).stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        return "", False
+    return commit, dirty if commit else False
+
+
 def machine() -> dict[str, Any]:
     """Versions, CPU model, cores and the code's commit: what a timing depends on."""
     cpu = platform.processor() or ""
@@ -169,14 +189,7 @@ def machine() -> dict[str, Any]:
             cpu = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), cpu)
     except OSError:
         pass
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).parent, timeout=5).stdout.strip()
-        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                                    capture_output=True, text=True, cwd=Path(__file__).parent,
-                                    timeout=5).stdout.strip())
-    except (OSError, subprocess.SubprocessError):
-        commit, dirty = "", False
+    commit, dirty = git_state()
     return dict(python=sys.version.split()[0], drake=version("drake"), numpy=np.__version__,
                 scipy=scipy.__version__, numba=numba.__version__, cpu=cpu,
                 cores=os.cpu_count(), platform=platform.platform(), git_commit=commit,

@@ -1,0 +1,113 @@
+"""The pages every report links: the index of all reports and the glossary, written in
+the folder that holds the report folders (``report/reference/`` for the committed ones).
+
+Each metric is defined once, here; the pages link the glossary instead of restating it.
+Both pages are rewritten after each report is built, so the index lists what is there.
+A folder's existing ``index.html`` is replaced only when this project wrote it.
+"""
+from __future__ import annotations
+
+import html
+import re
+from pathlib import Path
+
+__all__ = ["GLOSSARY", "write_site"]
+
+#: Term -> definition (docs/formulation.md is the definitive source of each).
+GLOSSARY: dict[str, str] = {
+    "success": "A run succeeds when its returned design is feasible: every constraint "
+               "within 1e-3 at the problem's nodes and the design within its bounds. "
+               "Success rate = successful runs / all runs, with a Wilson 95 % interval.",
+    "t_calc": "Wall-clock time of one planning call, from scenario and initial guess to a "
+              "returned design, everything included (program construction too), in s. "
+              "Its mean μ and CV are over successful runs.",
+    "nFval": "Evaluations of the trajectory model. With exact gradients a value-and-"
+             "gradient evaluation counts once; with finite differences each perturbed "
+             "evaluation counts. Mean μ and CV over successful runs.",
+    "CV": "Coefficient of variation σ / μ (σ with ddof = 1) over successful runs: "
+          "nFval CV 0 means every run used the same number of evaluations.",
+    "t_f": "The planned flight's duration, in s (a design variable); its mean over "
+           "successful runs.",
+    "suitability": "The percentage of successful runs whose planning time is shorter than "
+                   "the flight it plans (t_calc < t_f): a plan that could be used in flight. "
+                   "It depends on the machine (ours against the paper's 2015 laptop).",
+    "F*": "The reference optimum of a problem: the lowest objective of any design known to "
+          "be feasible, found by a documented multistart and certified locally; best known, "
+          "not proven global (study/optima.json).",
+    "gap": "(F - F*) / |F*| of a run's returned design, in %; 0 % is the reference "
+           "optimum, and a negative gap beat it.",
+    "within 1 %": "Feasible and gap ≤ 1 %, as a share of all runs (Wilson 95 % interval): "
+                  "the headline measure of quality.",
+    "time to 1 %": "The first time a run's anytime trace (best feasible objective so far) "
+                   "is within 1 % of F*; ∞ for a run that never gets there.",
+    "interval": "Every [low, high] is a 95 % interval: Wilson for rates, BCa bootstrap for "
+                "means and medians, the distribution-free order-statistic interval for a "
+                "median time to 1 %. Not printed for fewer than 10 runs.",
+    "rank": "Configurations are ranked by a figure; two whose 95 % intervals overlap share "
+            "the better rank (a tie), so a rank is a claim the data can back.",
+    "verdict": "reproduced: the paper's figure lies in our interval (a value), or our "
+               "interval lies wholly on the paper's side (an order or a direction); "
+               "reversed: wholly on the other side; not reproduced: neither; not testable: "
+               "too few runs (docs/results.md, \"Verdicts\").",
+    "distance": "Fingerprint distance to the paper's IP: sqrt(mean z²) over the terms with "
+                "runs; z = ln(ours / paper) for t_f, nFval and the replanning ratios, "
+                "Cohen's h for success rates.",
+}
+
+_CSS = ("body{font-family:-apple-system,'Segoe UI',Helvetica,Arial,sans-serif;max-width:"
+        "1000px;margin:20px auto;padding:0 16px;line-height:1.45;color:#222}"
+        "dt{font-weight:600;margin-top:.8em} table{border-collapse:collapse}"
+        "td,th{border:1px solid #d0d0d0;padding:4px 8px;text-align:left}")
+
+
+def _ours(path: Path) -> bool:
+    return not path.exists() or "content='idto-study'" in path.read_text(encoding="utf-8",
+                                                                          errors="replace")
+
+
+def _meta(page: Path, name: str) -> str:
+    text = page.read_text(encoding="utf-8", errors="replace")
+    m = (re.search(r"<title>(.*?)</title>", text, re.S) if name == "title" else
+         re.search(r"<meta name='description' content='(.*?)'>", text, re.S))
+    return html.unescape(m.group(1)).strip() if m else ""
+
+
+def write_site(root: str | Path) -> list[Path]:
+    """Write ``index.{html,md}`` (one row per report folder under ``root``) and
+    ``glossary.{html,md}`` into ``root``; returns the files written (none when ``root``
+    already has an index this project did not write)."""
+    root = Path(root)
+    if not _ours(root / "index.html"):
+        return []
+    esc = html.escape
+    pages = sorted(p for p in root.glob("*/index.html"))
+    rows = [(p.parent.name, _meta(p, "title"), _meta(p, "description")) for p in pages]
+    head = ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+            "<meta name='generator' content='idto-study'>")
+    index = [head, f"<title>IDTO study reports</title><style>{_CSS}</style></head><body>",
+             "<h1>IDTO study reports</h1><p>Each report opens with its verdict or findings. "
+             "Terms: <a href='glossary.html'>glossary</a>.</p><table><tr><th>Report</th>"
+             "<th>What it opens with</th></tr>"]
+    index += [f"<tr><td><a href='{esc(name)}/index.html'>{esc(name)}</a></td>"
+              f"<td>{esc(desc or title)}</td></tr>" for name, title, desc in rows]
+    index.append("</table></body></html>")
+    md = ["# IDTO study reports", "", "Each report opens with its verdict or findings. Terms: "
+          "[glossary](glossary.md).", "", "| Report | What it opens with |", "|:---|:---|"]
+    md += [f"| [{name}]({name}/report.md) | {(desc or title).replace('|', '/')} |"
+           for name, title, desc in rows]
+    gloss = [head, f"<title>Glossary</title><style>{_CSS}</style></head><body>",
+             "<h1>Glossary</h1><p><a href='index.html'>All reports</a></p><dl>"]
+    gloss += [f"<dt id='{esc(_anchor(t))}'>{esc(t)}</dt><dd>{esc(d)}</dd>"
+              for t, d in GLOSSARY.items()]
+    gloss.append("</dl></body></html>")
+    gloss_md = ["# Glossary", "", "[All reports](index.md)", ""]
+    gloss_md += [f"- **{t}**: {d}" for t, d in GLOSSARY.items()]
+    files = {"index.html": "\n".join(index), "index.md": "\n".join(md) + "\n",
+             "glossary.html": "\n".join(gloss), "glossary.md": "\n".join(gloss_md) + "\n"}
+    for name, text in files.items():
+        (root / name).write_text(text, encoding="utf-8")
+    return [root / n for n in files]
+
+
+def _anchor(term: str) -> str:
+    return "".join(ch if ch.isalnum() else "-" for ch in term.lower()).strip("-")

@@ -1,0 +1,139 @@
+"""The sentences a report generates, each decided by the numbers it summarises.
+
+A report says in words only what one of these functions can decide from its inputs; each
+kind of claim has a unit test with a case where the claim would be false
+(tests/test_statements.py). A claim about an order is made only when the 95 % intervals
+separate; otherwise the sentence says the figures tie. Numbers are printed with
+:func:`sig3`, as in the tables, so every figure of a sentence can be found on its page.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+__all__ = ["sig3", "interval", "Estimate", "tied_ranks", "order_claim", "beside_paper",
+           "change_claim", "rate_claim", "verdict_claim"]
+
+_DASH = "–"
+
+
+def sig3(x: float | None, integer: bool = False) -> str:
+    """``x`` with 3 significant figures ("–" for a missing value, "∞" for infinity)."""
+    if x is None:
+        return _DASH
+    v = float(x)
+    if math.isnan(v):
+        return _DASH
+    if math.isinf(v):
+        return "∞" if v > 0 else "−∞"
+    if integer:
+        return f"{v:.0f}"
+    if v == 0:
+        return "0"
+    a = abs(v)
+    if a < 1e-3:
+        return f"{v:.2e}"
+    digits = math.floor(math.log10(a)) + 1
+    if digits >= 3:
+        return f"{round(v, 3 - digits):.0f}"
+    return f"{v:.{3 - digits}f}"
+
+
+def interval(lo: float | None, hi: float | None) -> str:
+    """"[lo, hi]" in :func:`sig3`, or "" when the interval is missing."""
+    if lo is None or hi is None or math.isnan(float(lo)) or math.isnan(float(hi)):
+        return ""
+    return f"[{sig3(lo)}, {sig3(hi)}]"
+
+
+#: (value, low, high) of one estimate with its interval.
+Estimate = tuple[float, float, float]
+
+
+def _cell(e: Estimate, unit: str) -> str:
+    ci = interval(e[1], e[2])
+    return f"{sig3(e[0])}{unit}" + (f" {ci}" if ci else "")
+
+
+def _overlap(a: Estimate, b: Estimate) -> bool:
+    """Whether two intervals overlap (a missing interval overlaps everything)."""
+    if any(math.isnan(float(v)) for v in (a[1], a[2], b[1], b[2])):
+        return True
+    return a[1] <= b[2] and b[1] <= a[2]
+
+
+def tied_ranks(values: Mapping[str, Estimate], *, lower_is_better: bool) -> dict[str, int]:
+    """Competition ranks by value where overlapping intervals share a rank.
+
+    The names are sorted by value; each opens a new rank unless its interval overlaps that
+    of the name that opened the current rank, in which case it shares that rank."""
+    keyed = sorted(values, key=lambda k: (math.inf if math.isnan(values[k][0]) else
+                                          (values[k][0] if lower_is_better else -values[k][0])))
+    ranks: dict[str, int] = {}
+    leader: str | None = None
+    for i, name in enumerate(keyed, start=1):
+        if leader is not None and _overlap(values[name], values[leader]):
+            ranks[name] = ranks[leader]
+        else:
+            leader, ranks[name] = name, i
+    return ranks
+
+
+def order_claim(values: Mapping[str, Estimate], what: str, unit: str, *,
+                lower_is_better: bool, best_word: str) -> str:
+    """Who is best by ``what``: one name when its interval separates from every other's,
+    else the names that tie for first place."""
+    if not values:
+        return ""
+    ranks = tied_ranks(values, lower_is_better=lower_is_better)
+    first = [k for k, r in ranks.items() if r == 1]
+    cells = "; ".join(f"{k} {_cell(values[k], unit)}" for k in first)
+    if len(first) == 1:
+        rest = [k for k in values if k not in first]
+        tail = f", its 95 % interval clear of the other {len(rest)}'s" if rest else ""
+        return f"{first[0]} is the {best_word} by {what} ({cells}){tail}."
+    return (f"{len(first)} configurations tie for the {best_word} by {what}, their 95 % "
+            f"intervals overlapping: {cells}.")
+
+
+def beside_paper(what: str, ours: Estimate, paper: float, unit: str = "") -> str:
+    """Our estimate set beside the paper's figure: inside our interval, or above/below it."""
+    text = f"{what}: ours {_cell(ours, unit)}, the paper's {sig3(paper)}{unit}"
+    lo, hi = ours[1], ours[2]
+    if math.isnan(float(paper)) or math.isnan(float(ours[0])):
+        return text + "."
+    if math.isnan(float(lo)) or math.isnan(float(hi)):
+        return text + " (too few runs for an interval)."
+    if lo <= paper <= hi:
+        return text + ", inside our interval."
+    return text + (", below our interval." if paper < lo else ", above our interval.")
+
+
+def change_claim(what: str, change: Estimate, unit: str = " %") -> str:
+    """A relative change with its interval: fell, rose, or not distinguishable from 0."""
+    v, lo, hi = change
+    if math.isnan(float(v)):
+        return f"{what}: no data."
+    ci = interval(lo, hi)
+    if ci and lo <= 0 <= hi:
+        return f"{what} changed by {sig3(v)}{unit} {ci}: not distinguishable from no change."
+    word = "fell" if v < 0 else "rose"
+    return f"{what} {word} by {sig3(abs(v))}{unit}" + (f" {ci}" if ci else "") + "."
+
+
+def rate_claim(what: str, k: int, n: int, lo: float, hi: float) -> str:
+    """"what on k of n runs (p % [lo, hi])"; lo, hi as fractions (Wilson)."""
+    if n <= 0:
+        return f"{what}: no runs."
+    return f"{what} on {k} of {n} runs ({sig3(100.0 * k / n)} % {interval(100 * lo, 100 * hi)})."
+
+
+def verdict_claim(counts: Mapping[str, int], order: Sequence[str] = (
+        "reproduced", "not reproduced", "reversed", "not testable")) -> str:
+    """The verdict counts as one sentence, the largest share named first."""
+    total = sum(counts.values())
+    if not total:
+        return ""
+    parts = [f"{counts[v]} {v}" for v in sorted(order, key=lambda v: -counts.get(v, 0))
+             if counts.get(v)]
+    return f"Of the paper's {total} claims tested here: " + ", ".join(parts) + "."

@@ -1,0 +1,70 @@
+"""Each kind of generated sentence against the numbers it summarises, with the case where
+the claim would be false (report.statements)."""
+from __future__ import annotations
+
+import math
+
+from report.statements import (
+    beside_paper,
+    change_claim,
+    order_claim,
+    rate_claim,
+    sig3,
+    tied_ranks,
+    verdict_claim,
+)
+
+NAN = math.nan
+
+
+def test_three_significant_figures() -> None:
+    assert [sig3(v) for v in (3534.2, 32.549, 0.16109, 2.17391, 100.0, 0.0, 7.2e-4)] == [
+        "3530", "32.5", "0.161", "2.17", "100", "0", "7.20e-04"]
+    assert sig3(NAN) == "–" and sig3(math.inf) == "∞" and sig3(12.0, integer=True) == "12"
+
+
+def test_ranks_tie_where_intervals_overlap() -> None:
+    v = {"a": (1.0, 0.9, 1.1), "b": (1.05, 1.0, 1.2), "c": (3.0, 2.5, 3.5)}
+    assert tied_ranks(v, lower_is_better=True) == {"a": 1, "b": 1, "c": 3}
+    apart = {"a": (1.0, 0.9, 0.95), "b": (1.05, 1.0, 1.2)}
+    assert tied_ranks(apart, lower_is_better=True) == {"a": 1, "b": 2}
+    assert tied_ranks(v, lower_is_better=False) == {"c": 1, "b": 2, "a": 2}
+
+
+def test_order_claim_names_one_winner_only_when_intervals_separate() -> None:
+    clear = {"realtime": (0.02, 0.018, 0.022), "paper-de": (0.3, 0.28, 0.32)}
+    text = order_claim(clear, "median t_calc", " s", lower_is_better=True, best_word="fastest")
+    assert text.startswith("realtime is the fastest") and "0.0200 s [0.0180, 0.0220]" in text
+    # False case: the same medians with overlapping intervals must not name a winner.
+    close = {"realtime": (0.02, 0.01, 0.4), "paper-de": (0.3, 0.28, 0.32)}
+    text = order_claim(close, "median t_calc", " s", lower_is_better=True, best_word="fastest")
+    assert text.startswith("2 configurations tie") and "is the fastest" not in text
+
+
+def test_beside_paper_inside_or_outside_our_interval() -> None:
+    assert beside_paper("success", (70.0, 60.0, 78.0), 68.0, " %").endswith("inside our interval.")
+    assert beside_paper("success", (90.0, 85.0, 94.0), 68.0, " %").endswith("below our interval.")
+    assert beside_paper("t_f", (8.5, 8.0, 9.0), 22.4, " s").endswith("above our interval.")
+    assert "too few runs" in beside_paper("t_f", (8.5, NAN, NAN), 22.4, " s")
+
+
+def test_change_claim_direction_and_no_change() -> None:
+    assert change_claim("IP nFval", (-70.0, -79.0, -57.0)) == "IP nFval fell by 70.0 % [-79.0, -57.0]."
+    assert change_claim("IP nFval", (447.0, 273.0, 627.0)).startswith("IP nFval rose by 447 %")
+    # False case for a direction: an interval holding 0 says neither fell nor rose.
+    text = change_claim("hybrid nFval", (-3.4, -12.0, 6.0))
+    assert "not distinguishable" in text and "fell" not in text and "rose" not in text
+
+
+def test_rate_claim_counts_and_interval() -> None:
+    assert rate_claim("within 1 %", 76, 100, 0.667, 0.834) == \
+        "within 1 % on 76 of 100 runs (76.0 % [66.7, 83.4])."
+    assert rate_claim("within 1 %", 0, 0, NAN, NAN) == "within 1 %: no runs."
+
+
+def test_verdict_claim_orders_by_count_and_omits_zero() -> None:
+    text = verdict_claim({"reproduced": 6, "not reproduced": 27, "reversed": 7,
+                          "not testable": 0})
+    assert text == ("Of the paper's 40 claims tested here: 27 not reproduced, 7 reversed, "
+                    "6 reproduced.")
+    assert verdict_claim({}) == ""
