@@ -92,13 +92,13 @@ def factor_text_tables(t: pd.DataFrame, factor: str) -> list[TextTable]:
               f"{_num(r['t_calc_ratio'])} [{_num(r['t_calc_ratio_lo'])}, "
               f"{_num(r['t_calc_ratio_hi'])}]",
               _with_base(r["t_calc_median"], r["t_calc_base_median"]),
-              _with_base(r["gap_median"], r["gap_base_median"]),
+              _with_base(100 * r["gap_median"], 100 * r["gap_base_median"]),
               _with_base(r["ttt_median"], r["ttt_base_median"])] for r in recs]
     h_rel = ["Row", "Configuration", "Level", "Pairs", "Success [%] (base)",
              "Δ success [points] [95 % CI]", "Δ within 1 % [points]", "Δ fine-grid feasible "
              "[points]"]
     h_speed = ["Row", "Configuration", "Level", "t_calc / base t_calc [95 % CI]",
-               "Median t_calc [s] (base)", "Median gap (base)", "Median time to 1 % [s] (base)"]
+               "Median t_calc [s] (base)", "Median gap [%] (base)", "Median time to 1 % [s] (base)"]
     return [TextTable(f"factor {factor}: reliability", h_rel, rel, short_header=h_rel,
                       caption="Each level against the base point's run of the same start: "
                               "differences level minus base with 95 % intervals (Wilson, "
