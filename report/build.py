@@ -248,7 +248,7 @@ def paper_summary(verdicts: pd.DataFrame, t2: pd.DataFrame, rank: pd.DataFrame |
         for cid, words in (("t3_replan_ip_nfval", "Replanning (Exp 4 against Exp 3), IP's "
                                                   "mean nFval"),
                            ("t3_replan_hybrid_nfval", "Replanning, the hybrid's mean nFval")):
-            if cid in v.index:
+            if cid in v.index and v.loc[cid, "verdict"] != "not testable":
                 r = v.loc[cid]
                 text = change_claim(words, (r["our_value"], r["our_ci_low"], r["our_ci_high"]))
                 out.append(f"{text[:-1]}; the paper: {sig3(r['paper_value'])} %, "

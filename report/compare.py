@@ -243,7 +243,8 @@ def _summary(verdicts: dict[str, pd.DataFrame], agree: pd.DataFrame) -> list[str
         out.append(f"{k}: {text[:1].lower()}{text[1:]}")
     for k, v in verdicts.items():
         r = v.set_index("claim_id")
-        if "t3_replan_ip_nfval" in r.index:
+        if "t3_replan_ip_nfval" in r.index and r.loc["t3_replan_ip_nfval",
+                                                      "verdict"] != "not testable":
             r = r.loc["t3_replan_ip_nfval"]
             text = change_claim(f"{k}: replanning, IP's mean nFval",
                                 (r["our_value"], r["our_ci_low"], r["our_ci_high"]))

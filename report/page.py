@@ -35,13 +35,14 @@ max-width:1320px;padding:0 16px;color:#222;line-height:1.45}
 h1{font-size:1.55em;margin-bottom:.2em} h2{border-bottom:1px solid #ccc;padding-bottom:.2em;
 margin-top:1.6em} h3{margin-bottom:.3em}
 nav.links{font-size:13px;background:#f4f6f9;padding:6px 10px;border-radius:4px}
-nav.links a{margin-right:.6em} .summary li{margin-bottom:.35em}
+nav.links a{margin-right:.6em} .summary li{margin-bottom:.35em;overflow-wrap:anywhere}
 table.results,table.env{border-collapse:collapse;margin:.4em 0 .4em 0;font-size:13px}
 table.results th,table.results td,table.env td,table.env th{border:1px solid #d0d0d0;
 padding:3px 6px} table.results th{background:#f0f3f7;font-weight:600;vertical-align:bottom}
 table.results th.group{background:#dfe7f1}
 table.results td{text-align:right;font-variant-numeric:tabular-nums;white-space:nowrap}
-table.results td.metric,table.results td.txt{text-align:left;white-space:normal}
+table.results td.metric,table.results td.txt{text-align:left;white-space:normal;
+overflow-wrap:anywhere}
 table.results td.paper{color:#555;background:#fafafa}
 table.results tbody tr:nth-child(even) td{background-color:#f9fbfd}
 p.caption{font-size:13px;color:#444;margin:.2em 0 1.4em 0;max-width:1100px}

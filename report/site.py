@@ -57,7 +57,7 @@ GLOSSARY: dict[str, str] = {
 _CSS = ("body{font-family:-apple-system,'Segoe UI',Helvetica,Arial,sans-serif;max-width:"
         "1000px;margin:20px auto;padding:0 16px;line-height:1.45;color:#222}"
         "dt{font-weight:600;margin-top:.8em} table{border-collapse:collapse}"
-        "td,th{border:1px solid #d0d0d0;padding:4px 8px;text-align:left}")
+        "td,th{border:1px solid #d0d0d0;padding:4px 8px;text-align:left;overflow-wrap:anywhere}")
 
 
 def _ours(path: Path) -> bool:
