@@ -118,10 +118,10 @@ def short_labels(labels: list[str]) -> dict[str, str]:
     common value of each key across ``labels``; a label of only common values is "base"."""
     parsed = {lab: dict(item.split("=", 1) for item in str(lab).split("|") if "=" in item)
               for lab in labels}
-    modal: dict[str, str] = {}
+    modal: dict[str, str | None] = {}
     for key in {k for d in parsed.values() for k in d}:
-        values = [d[key] for d in parsed.values() if key in d]
-        modal[key] = max(sorted(set(values)), key=values.count)
+        values = [d.get(key) for d in parsed.values()]  # None: the key left at its default
+        modal[key] = max(sorted(set(values), key=str), key=values.count)
     out = {}
     for lab, d in parsed.items():
         diff = [f"{k.removeprefix('settings.')}={v}" for k, v in d.items() if modal.get(k) != v]

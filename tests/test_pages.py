@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from report.layout import TextTable
+from report.layout import TextTable, short_labels
 from report.page import Page, Section
 from report.site import GLOSSARY, write_site
 from runners.studies.runs import git_state
@@ -90,3 +90,12 @@ def test_committed_page_opens_with_its_verdict_and_has_no_empty_section(page: Pa
     for body in re.split(r"<h2[^>]*>.*?</h2>", html)[1:]:
         assert re.sub(r"\s", "", body), "an empty section"
     assert "source tree clean" in html, "the committed reports are made from a clean tree"
+
+
+def test_ablation_labels_keep_what_differs_from_the_common_setting() -> None:
+    labels = ["gradient=fd|objective=fuel", "objective=fuel", "max_evaluations=1000|objective=fuel"]
+    assert short_labels(labels) == {"gradient=fd|objective=fuel": "gradient=fd",
+                                    "objective=fuel": "base",
+                                    "max_evaluations=1000|objective=fuel": "max_evaluations=1000"}
+    # a key set alike on most points is the common setting; its odd one out is named
+    assert short_labels(["a=1|b=2", "a=1|b=3", "a=1|b=2"])["a=1|b=3"] == "b=3"
