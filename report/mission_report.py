@@ -47,7 +47,7 @@ from report.page import Figure, Page, Section, sibling_links  # noqa: E402
 from report.provenance import report_provenance  # noqa: E402
 from report.replay import write_replay  # noqa: E402
 from report.site import write_site  # noqa: E402
-from report.statements import sig3  # noqa: E402
+from report.statements import difference_claim, holm, sig3  # noqa: E402
 from report.writers import to_markdown  # noqa: E402
 from runners.engine.store import ResultStore  # noqa: E402
 
@@ -284,8 +284,12 @@ def paired(records: Sequence[dict[str, Any]], configurations: Sequence[str],
         diff = 100.0 * (only_c - only_b) / len(both)
         rows.append({"Configuration": c, "Against": base, "Missions": len(both),
                      "Only it succeeded": only_c, f"Only {base} succeeded": only_b,
-                     "Success difference [points]": round(diff, 1), "McNemar p": round(p, 4)})
-    return pd.DataFrame(rows)
+                     "Success difference [points]": round(diff, 1), "McNemar p": p})
+    out = pd.DataFrame(rows)
+    if len(out):  # every configuration is tested against the same base: one family
+        out["Holm p"] = [round(v, 4) for v in holm(list(out["McNemar p"]))]
+        out["McNemar p"] = out["McNemar p"].round(4)
+    return out
 
 
 def reveal_table(records: Sequence[dict[str, Any]], configurations: Sequence[str]) -> pd.DataFrame:
@@ -358,12 +362,11 @@ def findings(table: pd.DataFrame, hidden: pd.DataFrame, pairs: pd.DataFrame,
                    f"{best[col]} % of {best['Flights']} flights; lowest "
                    f"{worst['Configuration']}, {worst[col]} %.")
     for _, row in pairs.iterrows():
-        verdict = "differs from" if row["McNemar p"] < 0.05 else "is not distinguishable from"
-        out.append(f"{row['Configuration']} {verdict} {row['Against']} on the same "
-                   f"{row['Missions']} missions (table 'Paired'): {row['Only it succeeded']} "
-                   f"missions only {row['Configuration']} flew successfully, "
-                   f"{row[f'Only {row.Against} succeeded']} only {row['Against']}, McNemar p = "
-                   f"{row['McNemar p']}.")
+        out.append(f"{difference_claim(row['Configuration'], row['Against'], row['Holm p'])} on "
+                   f"the same {row['Missions']} missions (table 'Paired'): "
+                   f"{row['Only it succeeded']} missions only {row['Configuration']} flew "
+                   f"successfully, {row[f'Only {row.Against} succeeded']} only "
+                   f"{row['Against']}, McNemar p = {row['McNemar p']}.")
     within = f"within the {period} s period" if period is not None else "within the period"
     for _, row in table.iterrows():
         if row["Replans"]:
@@ -539,7 +542,7 @@ def _write_mission_report(recs: list[dict[str, Any]], docs: dict[str, dict[str, 
         Section("Paired", tables=[] if pairs.empty else [_text(
             pairs, "", f"Each configuration against {BASE} (the paper's choice) on the same "
                        "missions; the exact McNemar test uses only the missions where exactly "
-                       "one of the two succeeded.")]),
+                       "one of the two succeeded; Holm p adjusts the family of these tests.")]),
         Section("Replans before and after the reveal",
                 tables=[] if reveal.empty else [_text(reveal, "", "")]),
         Section("Randomised missions", tables=[] if t_random.empty else

@@ -12,7 +12,7 @@ import math
 from collections.abc import Mapping, Sequence
 
 __all__ = ["sig3", "interval", "Estimate", "tied_ranks", "order_claim", "beside_paper",
-           "change_claim", "rate_claim", "verdict_claim"]
+           "change_claim", "rate_claim", "verdict_claim", "holm", "difference_claim"]
 
 _DASH = "–"
 
@@ -137,3 +137,21 @@ def verdict_claim(counts: Mapping[str, int], order: Sequence[str] = (
     parts = [f"{counts[v]} {v}" for v in sorted(order, key=lambda v: -counts.get(v, 0))
              if counts.get(v)]
     return f"Of the paper's {total} claims tested here: " + ", ".join(parts) + "."
+
+
+def holm(pvalues: Sequence[float]) -> list[float]:
+    """Holm's step-down adjustment of a family of p-values (family-wise error rate)."""
+    order = sorted(range(len(pvalues)), key=lambda i: pvalues[i])
+    adjusted = [1.0] * len(pvalues)
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (len(pvalues) - rank) * pvalues[i]))
+        adjusted[i] = running
+    return adjusted
+
+
+def difference_claim(a: str, b: str, p_adjusted: float, alpha: float = 0.05) -> str:
+    """Whether ``a`` differs from ``b`` by a test whose p-value is already adjusted for
+    the family it belongs to."""
+    verdict = "differs from" if p_adjusted < alpha else "is not distinguishable from"
+    return f"{a} {verdict} {b} (Holm-adjusted p = {sig3(p_adjusted)})"

@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from report.statements import (
     beside_paper,
     change_claim,
+    difference_claim,
+    holm,
     order_claim,
     rate_claim,
     sig3,
@@ -68,3 +72,18 @@ def test_verdict_claim_orders_by_count_and_omits_zero() -> None:
     assert text == ("Of the paper's 40 claims tested here: 27 not reproduced, 7 reversed, "
                     "6 reproduced.")
     assert verdict_claim({}) == ""
+
+
+def test_holm_adjustment_by_hand() -> None:
+    # sorted 0.01, 0.03, 0.04 times 3, 2, 1 -> 0.03, 0.06, 0.04 -> step-down max 0.06
+    assert holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    assert holm([0.5, 0.9]) == [1.0, 1.0] and holm([]) == []
+
+
+def test_difference_claim_only_below_the_adjusted_level() -> None:
+    assert difference_claim("realtime", "paper-hybrid", 0.0195).startswith(
+        "realtime differs from paper-hybrid")
+    # False case: an unadjusted p of 0.0347 in a family of five is Holm 0.139: no difference.
+    text = difference_claim("realtime", "paper-hybrid", holm([0.0347, 0.0039, 0.096, 0.18,
+                                                               0.36])[0])
+    assert "is not distinguishable from" in text and "differs" not in text
