@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -52,11 +51,9 @@ from report.tables import (
 from report.themes import themed_tables
 from report.verdicts import verdict_counts, verdict_table
 from report.writers import write_table
-from runners.engine.codec import flatten
 from runners.engine.store import ResultStore
 
-__all__ = ["build_report", "load_runs", "differences", "paper_summary",
-           "environment_summary", "CAUSES_PARAGRAPH", "CELLS_NOTE"]
+__all__ = ["build_report", "load_runs", "differences", "paper_summary", "CAUSES_PARAGRAPH"]
 
 #: The fixed explanation of why our figures differ from the paper's.
 CAUSES_PARAGRAPH = (
@@ -82,14 +79,6 @@ CAUSES_PARAGRAPH = (
     "on the machine named in the header, so absolute times are not comparable one to one "
     "and the speed-up ratios mix all four effects."
 )
-
-#: How to read a table cell.
-CELLS_NOTE = ("Cells: ours, its 95 % interval (Wilson for rates, BCa bootstrap for means and "
-              "medians; not printed for fewer than 10 runs, where it would only restate the "
-              "extremes) and the paper's figure. Statistics other than the rates are over "
-              "successful runs; CV uses ddof = 1. Gap = (F - F*) / |F*| against the "
-              "reference optimum F*; \"within 1 %\" = feasible and gap <= 1 %, over all "
-              "runs. “–”: no data.")
 
 # --------------------------------------------------------------------------- loading
 def load_runs(store_path: str | Path, study_name: str | None = None,
@@ -130,38 +119,6 @@ def load_runs(store_path: str | Path, study_name: str | None = None,
     runs.attrs["damaged"] = damaged
     runs.attrs["environments"] = history or [env]
     return runs, env
-
-
-# --------------------------------------------------------------------------- environment
-_ENV_FIELDS: tuple[tuple[str, tuple[str, ...], tuple[str, ...]], ...] = (
-    # label, key substrings to look for (first match wins), substrings to avoid
-    ("Python", ("python_version", "python"), ("executable", "path", "implementation")),
-    ("Drake", ("drake_version", "drake"), ("path",)),
-    ("NumPy", ("numpy_version", "numpy"), ("path", "config")),
-    ("CPU", ("cpu_model", "cpu_name", "processor", "cpu", "machine"),
-     ("count", "cores", "freq", "n_cpu", "ncpu", "threads", "affinity")),
-    ("Cores", ("cpu_count", "n_cores", "cores", "ncpu", "n_cpu", "logical"), ()),
-    ("Git commit", ("git_commit", "commit", "git", "revision"), ("dirty", "branch", "date")),
-)
-
-
-def environment_summary(env: Mapping[str, Any]) -> list[tuple[str, str]]:
-    """The header items (Python, Drake, NumPy, CPU, cores, git commit) of an environment
-    dict whatever its key names ("unknown" where absent)."""
-    flat = {str(k).lower(): v for k, v in flatten(dict(env or {})).items()}
-    out = []
-    for label, wanted, avoid in _ENV_FIELDS:
-        value = None
-        for w in wanted:
-            for k, v in flat.items():
-                leaf = k.rsplit(".", 1)[-1]
-                if w in leaf and not any(a in leaf for a in avoid) and v not in (None, ""):
-                    value = v
-                    break
-            if value is not None:
-                break
-        out.append((label, "unknown" if value is None else str(value)))
-    return out
 
 
 # --------------------------------------------------------------------------- differences
@@ -228,11 +185,13 @@ def differences(t2: pd.DataFrame, t3: pd.DataFrame) -> list[str]:
             parts = []
             for metric, words, unit in _BESIDE:
                 e = _estimate(sub, metric)
-                if e is not None and not missing(e[1]):
+                if e is not None and not missing(e[1]) and not missing(e[0][0]):
                     parts.append(beside_paper(words, e[0], e[1], unit).rstrip("."))
             n_runs, n_ok = int(sub["n_runs"].iloc[0]), int(sub["n_success"].iloc[0])
             notes.append(f"{title(o)}, {c} (paper: {PAPER_CONFIGURATIONS.get(c, c)}; "
-                         f"{n_ok}/{n_runs} successful): " + "; ".join(parts) + ".")
+                         f"{n_ok}/{n_runs} successful): "
+                         + ("; ".join(parts) if parts else "no figure of ours to compare")
+                         + ".")
     return notes
 
 
@@ -270,7 +229,7 @@ def paper_summary(verdicts: pd.DataFrame, t2: pd.DataFrame, rank: pd.DataFrame |
             {r["configuration"]: (r["within_pct"], r["within_lo_pct"], r["within_hi_pct"])
              for _, r in rank.iterrows()}, "the share of runs within 1 % of F*", " %",
             lower_is_better=False, best_word="most reliable")[:-1]
-            + " (section \"Ranked by time to quality\").")
+            + " (section \"Ranked by time to quality (Exp 1–3)\").")
     return out[:7]
 
 
@@ -386,6 +345,14 @@ def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str
     return info
 
 
+#: What a page of each kind is about (its intro's first words).
+PAPER_INTRO = f"Tables 2 and 3 of {PAPER_CITATION}"
+_INTROS = {"ablation": "a screen of the paper's configurations, one factor at a time from a "
+                       "base point",
+           "fingerprint": "a screen of paper-ip's settings (readings of fmincon's), each "
+                          "combination measured against the paper's IP figures"}
+
+
 def _kind(runs: pd.DataFrame, fp: pd.DataFrame, found: dict[str, Any] | None) -> str:
     """The page template a store's runs call for (:data:`report.page.KINDS`)."""
     # A screen of paper-ip alone measures how close its settings come to the paper's IP.
@@ -459,10 +426,8 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
     kind = _kind(runs, fp, found)
     name = study_name or Path(store_path).stem
     page = Page(kind=kind, title=f"IDTO study report: {name}",
-                intro=(f"{len(runs)} runs of {name}: " + (
-                    "a one-factor-at-a-time screen of the paper's configurations"
-                    if kind != "paper" else f"Tables 2 and 3 of {PAPER_CITATION}")
-                    + f". {_quality_text(refs)}").strip(),
+                intro=(f"{len(runs)} runs of {name}: {_INTROS.get(kind, PAPER_INTRO)}. "
+                       f"{_quality_text(refs)}").strip(),
                 summary=_summary(kind, verdicts, t2, rank, fp, found))
     page.sections += [
         Section("Verdicts, claim by claim", tables=[verdict_block] if verdict_block else [],

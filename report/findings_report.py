@@ -77,26 +77,28 @@ def _with_base(v: float, base: float, fmt: str = ".3g") -> str:
 
 def factor_text_tables(t: pd.DataFrame, factor: str) -> list[TextTable]:
     """A factor's effects table as two page tables of at most eight columns: reliability
-    (paired differences in points) and speed and quality (ratios and medians, base in
-    brackets); the rows keep the numbers the findings cite."""
+    (each rate at the level, the base's in brackets, and the paired difference in points)
+    and speed and quality (ratios and medians, the base's in brackets), in the findings'
+    own formats, so that every number a finding cites is on the page."""
     def who(r: dict[str, Any]) -> str:
         return r["configuration"] + (f" ({r['context']})" if r["context"] else "")
 
     recs = [r._asdict() for r in t.itertuples(index=False)]
-    rel = [[str(r["row"]), who(r), str(r["level"]), str(r["n_pairs"]),
-            _with_base(r["success_pct"], r["success_base_pct"]),
-            _pct(r["success_diff_pp"], r["success_diff_lo"], r["success_diff_hi"], True),
-            _pct(r["within_diff_pp"], r["within_diff_lo"], r["within_diff_hi"], True),
-            _pct(r["fine_diff_pp"], r["fine_diff_lo"], r["fine_diff_hi"], True)] for r in recs]
+
+    def rate(r: dict[str, Any], k: str) -> str:  # "level (base); Δ d [lo, hi]", as cited
+        return (f"{_pct(r[f'{k}_pct'])} ({_pct(r[f'{k}_base_pct'])}); Δ "
+                f"{_pct(r[f'{k}_diff_pp'], r[f'{k}_diff_lo'], r[f'{k}_diff_hi'], True)}")
+
+    rel = [[str(r["row"]), who(r), str(r["level"]), str(r["n_pairs"]), rate(r, "success"),
+            rate(r, "within"), rate(r, "fine")] for r in recs]
     speed = [[str(r["row"]), who(r), str(r["level"]),
-              f"{_num(r['t_calc_ratio'])} [{_num(r['t_calc_ratio_lo'])}, "
-              f"{_num(r['t_calc_ratio_hi'])}]",
+              f"{_num(r['t_calc_ratio'], '.2f')} [{_num(r['t_calc_ratio_lo'], '.2f')}, "
+              f"{_num(r['t_calc_ratio_hi'], '.2f')}]",
               _with_base(r["t_calc_median"], r["t_calc_base_median"]),
               _with_base(100 * r["gap_median"], 100 * r["gap_base_median"]),
               _with_base(r["ttt_median"], r["ttt_base_median"])] for r in recs]
-    h_rel = ["Row", "Configuration", "Level", "Pairs", "Success [%] (base)",
-             "Δ success [points] [95 % CI]", "Δ within 1 % [points]", "Δ fine-grid feasible "
-             "[points]"]
+    h_rel = ["Row", "Configuration", "Level", "Pairs", "Success [%] (base); Δ [points]",
+             "Within 1 % [%] (base); Δ [points]", "Fine-grid feasible [%] (base); Δ [points]"]
     h_speed = ["Row", "Configuration", "Level", "t_calc / base t_calc [95 % CI]",
                "Median t_calc [s] (base)", "Median gap [%] (base)", "Median time to 1 % [s] (base)"]
     return [TextTable(f"factor {factor}: reliability", h_rel, rel, short_header=h_rel,

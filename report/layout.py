@@ -4,7 +4,6 @@ fingerprint tables. Tables 2 and 3 are laid out by :mod:`report.themes`.
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -12,7 +11,7 @@ from typing import Any
 import pandas as pd
 
 from report.runs import experiment_label, missing
-from report.statements import interval, sig3, tied_ranks
+from report.statements import as_printed, interval, sig3, tied_ranks
 from report.tables import MIN_INTERVAL_RUNS, REFERENCE_GROUP
 
 __all__ = [
@@ -79,33 +78,8 @@ def latex_escape(text: Any) -> str:
     return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in str(text))
 
 
-def format_number(x: Any, integer: bool = False) -> str:
-    """Format a table number: NaN/None -> "–", integers without decimals, otherwise
-    1-4 decimals chosen for 4 significant digits (trailing zeros dropped); very small
-    magnitudes use scientific notation."""
-    if x is None:
-        return _DASH
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        return str(x)
-    if math.isnan(v):
-        return _DASH
-    if math.isinf(v):
-        return "∞" if v > 0 else "−∞"
-    if integer or (v.is_integer() and abs(v) < 1e15):
-        return f"{v:.0f}"
-    a = abs(v)
-    if a >= 1000:
-        return f"{v:.0f}"
-    if a < 1e-4:
-        return f"{v:.2e}"
-    digits = int(math.floor(math.log10(a))) + 1
-    decimals = min(4, max(1, 4 - digits))
-    text = f"{v:.{decimals}f}"
-    if "." in text:
-        text = text.rstrip("0").rstrip(".")
-    return "0" if text in ("-0", "") else text
+#: The paper's figures and counts, as printed (one definition: :mod:`report.statements`).
+format_number = as_printed
 
 
 def group_title(group: str) -> str:
@@ -124,7 +98,8 @@ def short_labels(labels: list[str]) -> dict[str, str]:
         modal[key] = max(sorted(set(values), key=str), key=values.count)
     out = {}
     for lab, d in parsed.items():
-        diff = [f"{k.removeprefix('settings.')}={v}" for k, v in d.items() if modal.get(k) != v]
+        diff = [f"{k.removeprefix('settings.')}={d.get(k, 'default')}" for k in sorted(modal)
+                if d.get(k) != modal[k]]
         out[lab] = ", ".join(diff) or ("base" if d else str(lab))
     return out
 

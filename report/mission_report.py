@@ -17,6 +17,7 @@ interrupted run) gives a report without the sections it has no data for, each na
 """
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -47,8 +48,7 @@ from report.page import Figure, Page, Section, sibling_links  # noqa: E402
 from report.provenance import report_provenance  # noqa: E402
 from report.replay import write_replay  # noqa: E402
 from report.site import write_site  # noqa: E402
-from report.statements import difference_claim, holm, sig3  # noqa: E402
-from report.writers import to_markdown  # noqa: E402
+from report.statements import difference_claim, holm, order_claim, sig3  # noqa: E402
 from runners.engine.store import ResultStore  # noqa: E402
 
 HIDDEN = "exp3-hidden"
@@ -231,18 +231,10 @@ def fig_hidden_histories(recs: Sequence[dict[str, Any]], configurations: Sequenc
     return files
 
 
-def _md(df: pd.DataFrame) -> str:
-    if df.empty:
-        return "(no flights)"
-    cells = [["–" if v is None or (isinstance(v, float) and np.isnan(v)) else str(v) for v in row]
-             for row in df.itertuples(index=False)]
-    return to_markdown(TextTable("", list(df.columns), cells))
-
-
 def _text(df: pd.DataFrame, title: str, caption_text: str) -> TextTable:
-    """A page table of ``df``: floats with 3 significant figures (the CSV keeps them all)."""
-    cells = [[sig3(v) if isinstance(v, float) else "–" if v is None else str(v) for v in row]
-             for row in df.itertuples(index=False)]
+    """A page table of ``df`` (its numbers as :func:`mission_table` rounded them)."""
+    cells = [["–" if v is None or (isinstance(v, float) and np.isnan(v)) else str(v)
+              for v in row] for row in df.itertuples(index=False)]
     return TextTable(title, list(df.columns), cells, short_header=list(df.columns),
                      caption=caption_text)
 
@@ -323,6 +315,12 @@ def _rate(cell: str) -> float:
     return float(cell.split(" ")[0])
 
 
+def _estimate(cell: str) -> tuple[float, float, float]:
+    """"43.6 [34.3, 53.3]" -> (43.6, 34.3, 53.3)."""
+    v, lo, hi = (float(x) for x in re.findall(r"-?\d+(?:\.\d+)?", cell)[:3])
+    return v, lo, hi
+
+
 def consensus(records: Sequence[dict[str, Any]],
               configurations: Sequence[str] | None = None) -> tuple[int, int, int]:
     """(missions flown by every configuration, missions every configuration flew
@@ -357,16 +355,15 @@ def findings(table: pd.DataFrame, hidden: pd.DataFrame, pairs: pd.DataFrame,
         out.append(f"Mission success (table 'All missions'): {row['Configuration']}, "
                    f"{row[col]} % of {row['Flights']} flights (the only configuration).")
     elif rate.notna().any():
-        best, worst = table.loc[rate.idxmax()], table.loc[rate.idxmin()]
-        out.append(f"Mission success (table 'All missions'): highest {best['Configuration']}, "
-                   f"{best[col]} % of {best['Flights']} flights; lowest "
-                   f"{worst['Configuration']}, {worst[col]} %.")
+        est = {row["Configuration"]: _estimate(row[col]) for _, row in table.iterrows()}
+        out.append("Mission success (table 'All missions'): " + order_claim(
+            est, "mission success", " %", lower_is_better=False, best_word="most successful"))
     for _, row in pairs.iterrows():
         out.append(f"{difference_claim(row['Configuration'], row['Against'], row['Holm p'])} on "
                    f"the same {row['Missions']} missions (table 'Paired'): "
                    f"{row['Only it succeeded']} missions only {row['Configuration']} flew "
                    f"successfully, {row[f'Only {row.Against} succeeded']} only "
-                   f"{row['Against']}, McNemar p = {row['McNemar p']}.")
+                   f"{row['Against']}, McNemar p = {sig3(row['McNemar p'])}.")
     within = f"within the {period} s period" if period is not None else "within the period"
     for _, row in table.iterrows():
         if row["Replans"]:

@@ -139,6 +139,7 @@ class Page:
         first = self.summary[0] if self.summary else self.intro
         out = ["<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
                "<meta name='generator' content='idto-study'>",
+               f"<meta name='idto-kind' content='{self.kind}'>",
                f"<meta name='description' content='{esc(first)}'>",
                f"<title>{esc(self.title)}</title><style>{CSS}</style></head><body>",
                f"<h1>{esc(self.title)}</h1><p class='meta'>{esc(self.intro)}</p>",

@@ -208,7 +208,9 @@ def quality_ranking(runs: pd.DataFrame, *, tau: float = HEADLINE_TAU, confidence
         # Distribution-free interval of the median (order statistics): it holds infinite
         # times (runs that never get there), which a bootstrap interval cannot.
         ttt_lo = ttt_hi = math.nan
-        if n >= 2:
+        if n and np.isinf(ttt).all():  # none got there: a point at infinity, no tie
+            ttt_lo = ttt_hi = math.inf
+        elif n >= 2:
             ci = stats.quantile_test(ttt, q=0.0, p=0.5).confidence_interval(confidence)
             ttt_lo, ttt_hi = float(ci.low), float(ci.high)
         rows.append(dict(

@@ -3,7 +3,8 @@ the folder that holds the report folders (``report/reference/`` for the committe
 
 Each metric is defined once, here; the pages link the glossary instead of restating it.
 Both pages are rewritten after each report is built, so the index lists what is there.
-A folder's existing ``index.html`` is replaced only when this project wrote it.
+A folder's existing index or glossary is replaced only when this project wrote it, and the
+index lists report pages only (those that name their kind).
 """
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import html
 import re
 from pathlib import Path
 
-__all__ = ["GLOSSARY", "write_site"]
+__all__ = ["GLOSSARY", "MARK_MD", "write_site"]
 
 #: Term -> definition (docs/formulation.md is the definitive source of each).
 GLOSSARY: dict[str, str] = {
@@ -60,9 +61,17 @@ _CSS = ("body{font-family:-apple-system,'Segoe UI',Helvetica,Arial,sans-serif;ma
         "td,th{border:1px solid #d0d0d0;padding:4px 8px;text-align:left;overflow-wrap:anywhere}")
 
 
+#: The first line of the site's Markdown pages: what marks them as written here.
+MARK_MD = "<!-- written by idto-study: report.site -->"
+
+
 def _ours(path: Path) -> bool:
-    return not path.exists() or "content='idto-study'" in path.read_text(encoding="utf-8",
-                                                                          errors="replace")
+    """Absent, or written by this project (an HTML page's generator meta, a Markdown
+    page's first line)."""
+    if not path.exists():
+        return True
+    text = path.read_text(encoding="utf-8", errors="replace")
+    return text.startswith(MARK_MD) if path.suffix == ".md" else "content='idto-study'" in text
 
 
 def _meta(page: Path, name: str) -> str:
@@ -77,10 +86,14 @@ def write_site(root: str | Path) -> list[Path]:
     ``glossary.{html,md}`` into ``root``; returns the files written (none when ``root``
     already has an index this project did not write)."""
     root = Path(root)
-    if not _ours(root / "index.html"):
+    names = ("index.html", "index.md", "glossary.html", "glossary.md")
+    if not all(_ours(root / n) for n in names):
         return []
     esc = html.escape
-    pages = sorted(p for p in root.glob("*/index.html"))
+    # report pages only (they carry their kind), not another site's index
+    pages = sorted(p for p in root.glob("*/index.html")
+                   if "<meta name='idto-kind'" in p.read_text(encoding="utf-8",
+                                                              errors="replace"))
     rows = [(p.parent.name, _meta(p, "title"), _meta(p, "description")) for p in pages]
     head = ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
             "<meta name='generator' content='idto-study'>")
@@ -91,7 +104,7 @@ def write_site(root: str | Path) -> list[Path]:
     index += [f"<tr><td><a href='{esc(name)}/index.html'>{esc(name)}</a></td>"
               f"<td>{esc(desc or title)}</td></tr>" for name, title, desc in rows]
     index.append("</table></body></html>")
-    md = ["# IDTO study reports", "", "Each report opens with its verdict or findings. Terms: "
+    md = [MARK_MD, "# IDTO study reports", "", "Each report opens with its verdict or findings. Terms: "
           "[glossary](glossary.md).", "", "| Report | What it opens with |", "|:---|:---|"]
     md += [f"| [{name}]({name}/report.md) | {(desc or title).replace('|', '/')} |"
            for name, title, desc in rows]
@@ -100,7 +113,7 @@ def write_site(root: str | Path) -> list[Path]:
     gloss += [f"<dt id='{esc(_anchor(t))}'>{esc(t)}</dt><dd>{esc(d)}</dd>"
               for t, d in GLOSSARY.items()]
     gloss.append("</dl></body></html>")
-    gloss_md = ["# Glossary", "", "[All reports](index.md)", ""]
+    gloss_md = [MARK_MD, "# Glossary", "", "[All reports](index.md)", ""]
     gloss_md += [f"- **{t}**: {d}" for t, d in GLOSSARY.items()]
     files = {"index.html": "\n".join(index), "index.md": "\n".join(md) + "\n",
              "glossary.html": "\n".join(gloss), "glossary.md": "\n".join(gloss_md) + "\n"}

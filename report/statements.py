@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 
-__all__ = ["sig3", "interval", "Estimate", "tied_ranks", "order_claim", "beside_paper",
+__all__ = ["sig3", "as_printed", "interval", "Estimate", "tied_ranks", "order_claim", "beside_paper",
            "change_claim", "rate_claim", "verdict_claim", "holm", "difference_claim"]
 
 _DASH = "–"
@@ -34,9 +34,13 @@ def sig3(x: float | None, integer: bool = False) -> str:
     if a < 1e-3:
         return f"{v:.2e}"
     digits = math.floor(math.log10(a)) + 1
+    rounded = round(v, 3 - digits)
+    if rounded != 0 and math.floor(math.log10(abs(rounded))) + 1 > digits:  # 0.9996 -> 1.00
+        digits += 1
+        rounded = round(v, 3 - digits)
     if digits >= 3:
-        return f"{round(v, 3 - digits):.0f}"
-    return f"{v:.{3 - digits}f}"
+        return f"{rounded:.0f}"
+    return f"{rounded:.{3 - digits}f}"
 
 
 def interval(lo: float | None, hi: float | None) -> str:
@@ -44,6 +48,34 @@ def interval(lo: float | None, hi: float | None) -> str:
     if lo is None or hi is None or math.isnan(float(lo)) or math.isnan(float(hi)):
         return ""
     return f"[{sig3(lo)}, {sig3(hi)}]"
+
+
+def as_printed(x: object, integer: bool = False) -> str:
+    """A figure as the paper printed it (up to 4 significant digits, trailing zeros
+    dropped; NaN/None -> "–"); very small magnitudes in scientific notation."""
+    if x is None:
+        return _DASH
+    try:
+        v = float(x)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return str(x)
+    if math.isnan(v):
+        return _DASH
+    if math.isinf(v):
+        return "∞" if v > 0 else "−∞"
+    if integer or (v.is_integer() and abs(v) < 1e15):
+        return f"{v:.0f}"
+    a = abs(v)
+    if a >= 1000:
+        return f"{v:.0f}"
+    if a < 1e-4:
+        return f"{v:.2e}"
+    digits = int(math.floor(math.log10(a))) + 1
+    decimals = min(4, max(1, 4 - digits))
+    text = f"{v:.{decimals}f}"
+    if "." in text:
+        text = text.rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
 
 
 #: (value, low, high) of one estimate with its interval.
@@ -63,19 +95,26 @@ def _overlap(a: Estimate, b: Estimate) -> bool:
 
 
 def tied_ranks(values: Mapping[str, Estimate], *, lower_is_better: bool) -> dict[str, int]:
-    """Competition ranks by value where overlapping intervals share a rank.
+    """Competition ranks by value, where overlapping 95 % intervals share a rank.
 
-    The names are sorted by value; each opens a new rank unless its interval overlaps that
-    of the name that opened the current rank, in which case it shares that rank."""
-    keyed = sorted(values, key=lambda k: (math.inf if math.isnan(values[k][0]) else
-                                          (values[k][0] if lower_is_better else -values[k][0])))
+    The names are sorted by value. Each joins the best-ranked group holding a member whose
+    interval overlaps its own, else it opens a new rank at its position. A name without a
+    value (NaN) is ranked after all others and ties no one."""
+    known = [k for k in values if not math.isnan(float(values[k][0]))]
+    keyed = sorted(known, key=lambda k: values[k][0] if lower_is_better else -values[k][0])
     ranks: dict[str, int] = {}
-    leader: str | None = None
+    groups: list[list[str]] = []
     for i, name in enumerate(keyed, start=1):
-        if leader is not None and _overlap(values[name], values[leader]):
-            ranks[name] = ranks[leader]
+        group = next((g for g in groups if any(_overlap(values[name], values[m]) for m in g)),
+                     None)
+        if group is None:
+            groups.append([name])
+            ranks[name] = i
         else:
-            leader, ranks[name] = name, i
+            group.append(name)
+            ranks[name] = ranks[group[0]]
+    for name in values:
+        ranks.setdefault(name, len(keyed) + 1)
     return ranks
 
 
@@ -83,7 +122,8 @@ def order_claim(values: Mapping[str, Estimate], what: str, unit: str, *,
                 lower_is_better: bool, best_word: str) -> str:
     """Who is best by ``what``: one name when its interval separates from every other's,
     else the names that tie for first place."""
-    if not values:
+    values = {k: v for k, v in values.items() if not math.isnan(float(v[0]))}
+    if len(values) < 2:  # an order needs two figures
         return ""
     ranks = tied_ranks(values, lower_is_better=lower_is_better)
     first = [k for k, r in ranks.items() if r == 1]
@@ -98,7 +138,7 @@ def order_claim(values: Mapping[str, Estimate], what: str, unit: str, *,
 
 def beside_paper(what: str, ours: Estimate, paper: float, unit: str = "") -> str:
     """Our estimate set beside the paper's figure: inside our interval, or above/below it."""
-    text = f"{what}: ours {_cell(ours, unit)}, the paper's {sig3(paper)}{unit}"
+    text = f"{what}: ours {_cell(ours, unit)}, the paper's {as_printed(paper)}{unit}"
     lo, hi = ours[1], ours[2]
     if math.isnan(float(paper)) or math.isnan(float(ours[0])):
         return text + "."
@@ -118,7 +158,7 @@ def change_claim(what: str, change: Estimate, unit: str = " %") -> str:
     if ci and lo <= 0 <= hi:
         return f"{what} changed by {sig3(v)}{unit} {ci}: not distinguishable from no change."
     word = "fell" if v < 0 else "rose"
-    return f"{what} {word} by {sig3(abs(v))}{unit}" + (f" {ci}" if ci else "") + "."
+    return f"{what} {word}: {sig3(v)}{unit}" + (f" {ci}" if ci else "") + "."
 
 
 def rate_claim(what: str, k: int, n: int, lo: float, hi: float) -> str:
@@ -130,13 +170,17 @@ def rate_claim(what: str, k: int, n: int, lo: float, hi: float) -> str:
 
 def verdict_claim(counts: Mapping[str, int], order: Sequence[str] = (
         "reproduced", "not reproduced", "reversed", "not testable")) -> str:
-    """The verdict counts as one sentence, the largest share named first."""
-    total = sum(counts.values())
+    """The verdict counts as one sentence: how many claims could be tested, and their
+    verdicts, the largest share first."""
+    total = sum(counts.get(v, 0) for v in order)
     if not total:
         return ""
-    parts = [f"{counts[v]} {v}" for v in sorted(order, key=lambda v: -counts.get(v, 0))
+    tested = [v for v in order if v != "not testable"]
+    n_tested = sum(counts.get(v, 0) for v in tested)
+    parts = [f"{counts[v]} {v}" for v in sorted(tested, key=lambda v: -counts.get(v, 0))
              if counts.get(v)]
-    return f"Of the paper's {total} claims tested here: " + ", ".join(parts) + "."
+    return (f"Of the paper's {total} claims, {n_tested} could be tested here: "
+            + (", ".join(parts) if parts else "none") + ".")
 
 
 def holm(pvalues: Sequence[float]) -> list[float]:

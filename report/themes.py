@@ -50,7 +50,8 @@ THEMES_3: tuple[tuple[str, tuple[str, ...], bool], ...] = (
 )
 #: How to read a cell (the caption of every themed table).
 CELLS = (f"Cells: ours with its 95 % interval [low, high] (not printed for fewer than "
-         f"{MIN_INTERVAL_RUNS} runs); rates over all runs, the rest over successful runs; "
+         f"{MIN_INTERVAL_RUNS} runs); success and within 1 % over all runs, the rest "
+         "(suitability too) over successful runs; "
          "the paper's figure as printed. Terms: glossary.")
 
 

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from matplotlib.image import imread
 
-from report.build import build_report, environment_summary, load_runs
+from report.build import build_report, load_runs
 from report.layout import TextTable, format_number
 from report.paper import paper_table2, paper_table3
 from report.runs import baseline_runs, prepare_runs
@@ -363,13 +363,6 @@ def test_markdown_and_latex_writers(runs) -> None:
     t = TextTable("x", ["a_b", "c%"], [["1|2", "–"]])
     assert r"a\_b" in to_latex(t) and r"c\%" in to_latex(t)
     assert r"1\|2" in to_markdown(t)
-
-
-def test_environment_summary() -> None:
-    items = dict(environment_summary(ENV))
-    assert items == {"Python": "3.11.2", "Drake": "1.51.0", "NumPy": "2.4.6",
-                     "CPU": "Fixture CPU @ 2 GHz", "Cores": "2", "Git commit": "0123abcd"}
-    assert set(dict(environment_summary({})).values()) == {"unknown"}
 
 
 # --------------------------------------------------------------------------- build

@@ -24,6 +24,7 @@ NAN = math.nan
 def test_three_significant_figures() -> None:
     assert [sig3(v) for v in (3534.2, 32.549, 0.16109, 2.17391, 100.0, 0.0, 7.2e-4)] == [
         "3530", "32.5", "0.161", "2.17", "100", "0", "7.20e-04"]
+    assert [sig3(v) for v in (0.9996, 99.96, -0.9996)] == ["1.00", "100", "-1.00"]
     assert sig3(NAN) == "–" and sig3(math.inf) == "∞" and sig3(12.0, integer=True) == "12"
 
 
@@ -33,6 +34,12 @@ def test_ranks_tie_where_intervals_overlap() -> None:
     apart = {"a": (1.0, 0.9, 0.95), "b": (1.05, 1.0, 1.2)}
     assert tied_ranks(apart, lower_is_better=True) == {"a": 1, "b": 2}
     assert tied_ranks(v, lower_is_better=False) == {"c": 1, "b": 2, "a": 2}
+    # a wide interval far down the order still overlaps the leader: it shares rank 1
+    wide = {"a": (1.0, 0.9, 1.1), "b": (2.0, 1.9, 2.1), "c": (3.0, 0.5, 5.5)}
+    assert tied_ranks(wide, lower_is_better=True) == {"a": 1, "b": 2, "c": 1}
+    # no value: ranked last, tying no one
+    assert tied_ranks({"a": (1.0, 0.9, 1.1), "b": (NAN, NAN, NAN)},
+                      lower_is_better=True) == {"a": 1, "b": 2}
 
 
 def test_order_claim_names_one_winner_only_when_intervals_separate() -> None:
@@ -43,6 +50,11 @@ def test_order_claim_names_one_winner_only_when_intervals_separate() -> None:
     close = {"realtime": (0.02, 0.01, 0.4), "paper-de": (0.3, 0.28, 0.32)}
     text = order_claim(close, "median t_calc", " s", lower_is_better=True, best_word="fastest")
     assert text.startswith("2 configurations tie") and "is the fastest" not in text
+    wide = {"a": (1.0, 0.9, 1.1), "b": (2.0, 1.9, 2.1), "c": (3.0, 0.5, 5.5)}
+    text = order_claim(wide, "t", " s", lower_is_better=True, best_word="fastest")
+    assert text.startswith("2 configurations tie") and "c 3.00 s" in text
+    assert order_claim({"a": (1.0, 0.9, 1.1), "b": (NAN, NAN, NAN)}, "t", " s",
+                       lower_is_better=True, best_word="fastest") == ""  # one figure: no order
 
 
 def test_beside_paper_inside_or_outside_our_interval() -> None:
@@ -53,8 +65,8 @@ def test_beside_paper_inside_or_outside_our_interval() -> None:
 
 
 def test_change_claim_direction_and_no_change() -> None:
-    assert change_claim("IP nFval", (-70.0, -79.0, -57.0)) == "IP nFval fell by 70.0 % [-79.0, -57.0]."
-    assert change_claim("IP nFval", (447.0, 273.0, 627.0)).startswith("IP nFval rose by 447 %")
+    assert change_claim("IP nFval", (-70.0, -79.0, -57.0)) == "IP nFval fell: -70.0 % [-79.0, -57.0]."
+    assert change_claim("IP nFval", (447.0, 273.0, 627.0)) == "IP nFval rose: 447 % [273, 627]."
     # False case for a direction: an interval holding 0 says neither fell nor rose.
     text = change_claim("hybrid nFval", (-3.4, -12.0, 6.0))
     assert "not distinguishable" in text and "fell" not in text and "rose" not in text
@@ -69,8 +81,11 @@ def test_rate_claim_counts_and_interval() -> None:
 def test_verdict_claim_orders_by_count_and_omits_zero() -> None:
     text = verdict_claim({"reproduced": 6, "not reproduced": 27, "reversed": 7,
                           "not testable": 0})
-    assert text == ("Of the paper's 40 claims tested here: 27 not reproduced, 7 reversed, "
-                    "6 reproduced.")
+    assert text == ("Of the paper's 40 claims, 40 could be tested here: 27 not reproduced, "
+                    "7 reversed, 6 reproduced.")
+    # untestable claims are not counted as tested
+    assert verdict_claim({"reproduced": 6, "not reproduced": 9, "not testable": 25}) == (
+        "Of the paper's 40 claims, 15 could be tested here: 9 not reproduced, 6 reproduced.")
     assert verdict_claim({}) == ""
 
 
