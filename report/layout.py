@@ -145,9 +145,10 @@ def ranking_text_table(rank: pd.DataFrame, title: str = "") -> TextTable:
     return TextTable(title=title, header=header, rows=rows, short_header=list(header),
                      caption="Ranked by the median time to within 1 % of F* over all runs "
                              "(∞: fewer than half of the runs get there; its interval is the "
-                             "order-statistic one), then by the within-1 % rate; \"=\" marks "
-                             "configurations whose median intervals overlap, which share a "
-                             "rank. Gap median over the feasible runs. Terms: glossary.")
+                             "order-statistic one): a rank is one more than the number of "
+                             "configurations whose interval lies wholly below, so \"=\" marks "
+                             "configurations no interval separates. Gap median over the "
+                             "feasible runs. Terms: glossary.")
 
 
 def verdict_text_table(verdicts: pd.DataFrame, title: str = "") -> TextTable:

@@ -190,8 +190,9 @@ def quality_ranking(runs: pd.DataFrame, *, tau: float = HEADLINE_TAU, confidence
     Columns: runs, feasible rate, within-tau rate with Wilson interval, gap median over
     feasible runs with BCa interval, median t_calc of feasible runs, median time-to-tau
     over *all* runs (inf when fewer than half reach it) and its 75th percentile; ranked
-    by median time-to-tau, then by within-tau rate. ``rank`` is shared where the medians'
-    95 % intervals (``ttt_lo_s``, ``ttt_hi_s``) overlap (:func:`report.statements.tied_ranks`).
+    by median time-to-tau, then by within-tau rate. ``rank`` counts the configurations whose
+    median's 95 % interval (``ttt_lo_s``, ``ttt_hi_s``) lies wholly below one's own
+    (:func:`report.statements.tied_ranks`); the rows are in rank order.
     """
     df = runs if f"ttt_{tau:.0e}" in runs.columns else add_targets(runs, (tau,))
     rows = []
@@ -233,4 +234,5 @@ def quality_ranking(runs: pd.DataFrame, *, tau: float = HEADLINE_TAU, confidence
         out["configuration"], out["ttt_median_s"], out["ttt_lo_s"], out["ttt_hi_s"])},
         lower_is_better=True)
     out.insert(0, "rank", out["configuration"].map(ranks).astype(int))
-    return out
+    return out.sort_values(["rank", "ttt_median_s", "within_pct"], ascending=[True, True, False],
+                           kind="stable").reset_index(drop=True)

@@ -44,8 +44,9 @@ GLOSSARY: dict[str, str] = {
     "interval": "Every [low, high] is a 95 % interval: Wilson for rates, BCa bootstrap for "
                 "means and medians, the distribution-free order-statistic interval for a "
                 "median time to 1 %. Not printed for fewer than 10 runs.",
-    "rank": "Configurations are ranked by a figure; two whose 95 % intervals overlap share "
-            "the better rank (a tie), so a rank is a claim the data can back.",
+    "rank": "One more than the number of configurations whose 95 % interval lies wholly "
+            "on the better side of this one's: configurations that no interval separates "
+            "share a rank (marked \"=\"), so a rank is a claim the data can back.",
     "verdict": "reproduced: the paper's figure lies in our interval (a value), or our "
                "interval lies wholly on the paper's side (an order or a direction); "
                "reversed: wholly on the other side; not reproduced: neither; not testable: "

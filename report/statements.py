@@ -87,34 +87,26 @@ def _cell(e: Estimate, unit: str) -> str:
     return f"{sig3(e[0])}{unit}" + (f" {ci}" if ci else "")
 
 
-def _overlap(a: Estimate, b: Estimate) -> bool:
-    """Whether two intervals overlap (a missing interval overlaps everything)."""
+def _beats(a: Estimate, b: Estimate, lower_is_better: bool) -> bool:
+    """Whether ``a``'s 95 % interval lies wholly on the better side of ``b``'s (a missing
+    interval beats nothing and is beaten by nothing)."""
     if any(math.isnan(float(v)) for v in (a[1], a[2], b[1], b[2])):
-        return True
-    return a[1] <= b[2] and b[1] <= a[2]
+        return False
+    return a[2] < b[1] if lower_is_better else a[1] > b[2]
 
 
 def tied_ranks(values: Mapping[str, Estimate], *, lower_is_better: bool) -> dict[str, int]:
-    """Competition ranks by value, where overlapping 95 % intervals share a rank.
+    """Ranks that claim only what the intervals show: a name's rank is one more than the
+    number of names whose 95 % interval lies wholly on the better side of its own.
 
-    The names are sorted by value. Each joins the best-ranked group holding a member whose
-    interval overlaps its own, else it opens a new rank at its position. A name without a
-    value (NaN) is ranked after all others and ties no one."""
-    known = [k for k in values if not math.isnan(float(values[k][0]))]
-    keyed = sorted(known, key=lambda k: values[k][0] if lower_is_better else -values[k][0])
-    ranks: dict[str, int] = {}
-    groups: list[list[str]] = []
-    for i, name in enumerate(keyed, start=1):
-        group = next((g for g in groups if any(_overlap(values[name], values[m]) for m in g)),
-                     None)
-        if group is None:
-            groups.append([name])
-            ranks[name] = i
-        else:
-            group.append(name)
-            ranks[name] = ranks[group[0]]
+    Names that no one beats share rank 1, and any two of them overlap (else one would
+    beat the other). There is no chaining: a tie needs an overlap, not a path of them. A
+    name without a value (NaN) is ranked after all others."""
+    known = {k: v for k, v in values.items() if not math.isnan(float(v[0]))}
+    ranks = {k: 1 + sum(_beats(known[o], v, lower_is_better) for o in known if o != k)
+             for k, v in known.items()}
     for name in values:
-        ranks.setdefault(name, len(keyed) + 1)
+        ranks.setdefault(name, len(known) + 1)
     return ranks
 
 
