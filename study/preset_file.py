@@ -10,7 +10,7 @@ from runners.backends.preset import PRESET_FIELDS, Preset
 from study.problem_file import read_toml
 
 DEFAULT_PRESET_FILE = Path(__file__).with_name("presets.toml")
-_KEYS = {"backend", "settings", "max_evaluations", "max_time", "returned"}
+_KEYS = {"backend", "settings", "max_evaluations", "max_time", "returned", "gradient"}
 
 
 def parse_presets(tables: dict[str, Any], where: str) -> dict[str, Preset]:
@@ -23,9 +23,6 @@ def parse_presets(tables: dict[str, Any], where: str) -> dict[str, Preset]:
         if not isinstance(t, dict):
             raise ConfigError(f"{f}: must be a table")
         unknown = sorted(set(t) - _KEYS)
-        if "gradient" in unknown:  # one home: the model options
-            raise ConfigError(f"{f}.gradient: the gradient mode is a model option -- fix: set "
-                              "gradient in the study's [model] table (or the problem file)")
         if unknown:
             raise ConfigError(f"{f}: unknown key(s) {unknown}; valid: {sorted(_KEYS)}")
         if not isinstance(t.get("backend"), str):
@@ -36,7 +33,7 @@ def parse_presets(tables: dict[str, Any], where: str) -> dict[str, Preset]:
         v = parse_table(given, {k: PRESET_FIELDS[k] for k in given}, where, f"presets.{name}")
         out[name] = Preset(name, t["backend"], dict(t.get("settings", {})),
                            v.get("max_evaluations"), v.get("max_time"),
-                           v.get("returned", "best"))
+                           v.get("returned", "best"), v.get("gradient"))
     return out
 
 

@@ -9,9 +9,10 @@ from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
 from formulations.fields import Field, choice, integer, number
+from formulations.problem import GRADIENT_MODES, Problem
 from formulations.program import RETURNED
 
-__all__ = ["MAX_EVALUATIONS", "MAX_TIME", "PRESET_FIELDS", "RETURNED", "Preset"]
+__all__ = ["MAX_EVALUATIONS", "MAX_TIME", "PRESET_FIELDS", "RETURNED", "Preset", "fold_gradient"]
 
 #: The longest per-solve wall-clock budget a preset may set [s] (one day).
 MAX_TIME = 86400.0
@@ -28,6 +29,7 @@ PRESET_FIELDS: dict[str, Field] = {
                       f"must be a number of seconds in (0, {MAX_TIME:g}]",
                       "give a finite positive budget, e.g. 300.0"),
     "returned": Field(choice(RETURNED)),
+    "gradient": Field(choice(GRADIENT_MODES)),
 }
 
 
@@ -36,7 +38,10 @@ class Preset:
     """A backend with settings, per-solve budgets and what a budget stop returns.
 
     ``returned = "best"`` (default) returns the best design seen when a budget stops the
-    solve; ``"final"`` the last iterate, as fmincon does at exitflag 0.
+    solve; ``"final"`` the last iterate, as fmincon does at exitflag 0. ``gradient``
+    (None: the problem's model option) fixes the gradient mode of this configuration
+    alone, as fmincon's forward differences belong to the paper's configurations and not
+    to the other planners of a study; :func:`fold_gradient` applies it.
     """
 
     name: str
@@ -45,9 +50,10 @@ class Preset:
     max_evaluations: int | None = None
     max_time: float | None = None
     returned: str = "best"
+    gradient: str | None = None
 
     #: Fields added after run identities were introduced (left out of one at their default).
-    ADDED: ClassVar[tuple[str, ...]] = ("returned",)
+    ADDED: ClassVar[tuple[str, ...]] = ("returned", "gradient")
 
     def with_settings(self, **overrides: Any) -> Preset:
         """A copy with some settings replaced (``local_settings.tol`` style keys nest)."""
@@ -59,3 +65,19 @@ class Preset:
             else:
                 s[key] = value
         return replace(self, settings=s)
+
+
+def fold_gradient(problem: Problem, preset: Preset, *, fixed: bool = False) -> tuple[Problem, Preset]:
+    """The problem and preset of a solve, with the preset's gradient mode moved into the
+    problem's model options, the one place a solve reads it.
+
+    A preset's ``gradient`` overrides the study's ``[model]`` value; ``fixed`` (an
+    ablation point that sets ``gradient`` itself) keeps the problem's, so a screen factor
+    still moves the gradient mode of every configuration. The returned preset has no
+    gradient of its own, so a run's identity records the mode once, in the problem.
+    """
+    if preset.gradient is None:
+        return problem, preset
+    if not fixed and problem.model.gradient != preset.gradient:
+        problem = problem.with_model(gradient=preset.gradient)
+    return problem, replace(preset, gradient=None)

@@ -32,7 +32,7 @@ from formulations.program import (
     build_program,
 )
 from runners.backends.base import Outcome, get_backend
-from runners.backends.preset import Preset
+from runners.backends.preset import Preset, fold_gradient
 from runners.backends.result import SolveResult, Status
 
 
@@ -148,8 +148,15 @@ def solve_preset(problem: Problem | ModelLike | PlanningProgram, preset: Preset,
     """:func:`solve` with a preset's backend, settings and budgets.
 
     The one place a preset becomes a solve call (the runner, the CLI and the
-    benchmarks use it); ``max_time`` overrides the preset's.
+    benchmarks use it); ``max_time`` overrides the preset's. A preset's ``gradient`` needs
+    a :class:`~formulations.problem.Problem` (a bare model or a built program has its
+    gradient mode already).
     """
+    if preset.gradient is not None:
+        if not isinstance(problem, Problem):
+            raise ValueError(f"preset {preset.name!r} sets gradient = {preset.gradient!r}: "
+                             "solve it on a Problem, whose model options take the mode")
+        problem, preset = fold_gradient(problem, preset)
     return solve(problem, preset.backend, x0=x0, seed=seed, settings=preset.settings,
                  preset=preset.name or None, max_evaluations=preset.max_evaluations,
                  max_time=max_time if max_time is not None else preset.max_time,

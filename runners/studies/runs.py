@@ -48,7 +48,7 @@ from runners.engine.loop import (
 from runners.engine.loop import make_executor as _make_executor
 from runners.engine.store import ResultStore
 from runners.studies.identity import Identity, changes, identity
-from runners.studies.study import Study, Task, expand, task_key
+from runners.studies.study import Study, Task, expand, task_key, withdrawn
 
 __all__ = ["EXECUTORS", "InputsChanged", "RunSummary", "StudyStatus", "make_executor", "run_study",
            "run_task", "study_status"]
@@ -212,8 +212,9 @@ def slice_keys(study: Study, store: ResultStore, **sl: Any) -> list[str]:
 
 
 def check_inputs(study: Study, store: ResultStore, plan: dict[str, list[Task]], *,
-                 rerun_changed: bool, stamp: bool) -> tuple[dict[str, Identity], set[str]]:
-    """Identities of the plan's tasks and the stored keys to re-run.
+                 rerun_changed: bool, stamp: bool, **sl: Any) -> tuple[dict[str, Identity], set[str]]:
+    """Identities of the plan's tasks and the stored keys to re-run; with ``rerun_changed``
+    the replanning runs whose start is gone (:func:`withdrawn`) are deleted.
 
     Raises
     ------
@@ -223,6 +224,12 @@ def check_inputs(study: Study, store: ResultStore, plan: dict[str, list[Task]], 
     tasks = [t for ts in plan.values() for t in ts]
     ids = {task_key(t): identity(t) for t in tasks}
     ch = changes(store, tasks, ids)
+    gone = withdrawn(study, store, plan, **sl)
+    if gone and not rerun_changed:
+        raise InputsChanged(
+            f"{store.path}: {len(gone)} stored replanning run(s) start from a design that is "
+            "no longer a successful source run -- fix: --rerun-changed removes them")
+    store.delete(gone)
     if ch.unrecorded and stamp:
         store.stamp({k: (ids[k].input_hash, ids[k].config_hash, ids[k].config)
                      for k in ch.unrecorded})
@@ -269,7 +276,8 @@ def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None
     if fresh:
         store.delete(slice_keys(study, store, **sl))
     plan = expand(study, store, **sl)
-    ids, rerun = check_inputs(study, store, plan, rerun_changed=rerun_changed, stamp=stamp)
+    ids, rerun = check_inputs(study, store, plan, rerun_changed=rerun_changed, stamp=stamp,
+                              configurations=configurations, starts=starts)
     have = store.keys()
     n_todo = sum(task_key(t) not in have or task_key(t) in rerun
                  for ts in plan.values() for t in ts)
@@ -290,7 +298,8 @@ def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None
             if exp.starts_from is not None:  # its starts are runs just made
                 sub = expand(study, store, **{**sl, "experiments": [exp.name]})
                 more_ids, more = check_inputs(study, store, sub, rerun_changed=rerun_changed,
-                                              stamp=stamp)
+                                              stamp=stamp, configurations=configurations,
+                                              starts=starts)
                 identities.update(_triples(more_ids))
                 rerun |= more
                 tasks = sub[exp.name]
@@ -365,6 +374,11 @@ def study_status(study: Study, store: ResultStore | None, path: Path,
             out.lines.append(f"  {exp:5s} waits for its source runs")
     if ch:
         out.lines.append(f"inputs changed: {ch.summary()} ('run --rerun-changed' re-runs them)")
+    gone = withdrawn(study, store, tasks, configurations=sl.get("configurations"),
+                     starts=sl.get("starts"))
+    if gone:
+        out.lines.append(f"{len(gone)} stored replanning run(s) start from a design that is no "
+                         "longer a successful source run ('run --rerun-changed' removes them)")
     out.claimed(store)
     env = store.environment()
     if env:

@@ -21,7 +21,7 @@ from scipy.stats import qmc
 from formulations.fields import Field, fail, integer, text
 from formulations.problem import MAX_NODES, ConfigError, ModelOptions, Problem, ProblemFile
 from runners.backends.base import get_backend
-from runners.backends.preset import Preset
+from runners.backends.preset import Preset, fold_gradient
 from runners.engine.codec import dumps, to_jsonable
 from runners.engine.executors import Task
 from runners.engine.keys import ablation_hash, run_key
@@ -249,8 +249,9 @@ def expand(study: Study, store: ResultStore | None = None, *,
                 # point that then repeats one already run (the base, when a level's keys
                 # do not apply to it) is not run again.
                 point = study.effective(conf, full_point)
-                problem = study.problem(exp.scenario, point)
-                preset = study.preset(conf, point)
+                problem, preset = fold_gradient(study.problem(exp.scenario, point),
+                                                study.preset(conf, point),
+                                                fixed="gradient" in point)
                 resolved = dumps(to_jsonable([asdict(problem), asdict(preset)]), canonical=True)
                 if (conf, resolved) in seen:
                     continue
@@ -273,6 +274,31 @@ def expand(study: Study, store: ResultStore | None = None, *,
                                  ablation_context=context)
                     tasks.append(t)
         out[exp.name] = tasks
+    return out
+
+
+def withdrawn(study: Study, store: ResultStore, plan: dict[str, list[Task]], *,
+              configurations: list[str] | None = None, starts: int | None = None) -> set[str]:
+    """Stored runs of a replanning experiment (``starts_from``) of ``plan`` that the plan no
+    longer has: their start was a source design that is no longer a successful stored
+    run (the source re-ran with other inputs), so their inputs are gone."""
+    have = store.keys()
+    n_starts = study.starts if starts is None else starts
+    out: set[str] = set()
+    for exp in study.experiments:
+        if exp.starts_from is None or exp.name not in plan:
+            continue
+        planned = {task_key(t) for t in plan[exp.name]}
+        for full_point, *_ in study.design_points():
+            for conf in exp.configurations:
+                if configurations and conf not in configurations:
+                    continue
+                point = study.effective(conf, full_point)
+                for idx in range(n_starts):
+                    k = run_key(study=study.name, experiment=exp.name, configuration=conf,
+                                ablation=ablation_hash(point), start=idx)
+                    if k in have and k not in planned:
+                        out.add(k)
     return out
 
 
