@@ -1,5 +1,5 @@
-"""One report that sets studies side by side (``idto-study reproduce``: Eq. 2 as printed,
-the fuel objective, and the fuel objective under the fingerprint's reading of fmincon),
+"""One report that sets studies side by side (``idto-study reproduce``: Eq. 2 as printed
+and the fuel objective, the paper presets under the fingerprint's reading of fmincon),
 with the paper's figures beside them.
 
 It reads the results stores only (as every report does) and links the full reports;
@@ -203,9 +203,9 @@ def _write_comparison(runs: dict[str, pd.DataFrame], reports: dict[str, Path], t
     intro = (f"Tables 2 and 3 of {PAPER_CITATION}, reproduced {len(runs)} times: "
              + ", ".join(f"'{k}' ({len(r)} runs)" for k, r in runs.items())
              + ". Eq. 2 as printed integrates a logarithm that is negative and rewards long "
-             "flights; the fuel objective is its units-consistent reading; 'fmincon' runs the "
+             "flights; the fuel objective is its units-consistent reading. Both run the "
              "paper's configurations under the reading of fmincon's settings that the "
-             "fingerprint chose by evidence (docs/results.md).")
+             "fingerprint chose by evidence (docs/results.md, 'Fingerprint').")
     ref_text = "; ".join(
         f"{k}: " + ", ".join(f"{experiment_label(e)} F* = {f:.7g} "
                              f"(t_f {format_number(tf)} s)" for e, (f, tf) in sorted(v.items()))

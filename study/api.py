@@ -421,9 +421,9 @@ def export(name: str, fmt: str = "csv", *, results: str | Path | None = None,
         return dict(n=n, out=out, store=path, damaged=list(store.damaged), study=st.name)
 
 
-#: The studies of :func:`reproduce`: label -> study (Eq. 2 as printed, the fuel objective,
-#: and the fuel objective under the fingerprint's reading of fmincon).
-REPRODUCE_STUDIES = {"Eq. 2": "paper", "fuel": "paper-fuel", "fuel, fmincon": "paper-fuel-fmincon"}
+#: The studies of :func:`reproduce`: label -> study (Eq. 2 as printed, and the fuel
+#: objective; both with the paper presets under the fingerprint's reading of fmincon).
+REPRODUCE_STUDIES = {"Eq. 2": "paper", "fuel": "paper-fuel"}
 #: The committed reference runs (present in a clone of the repository, which is what
 #: ``pip install -e .`` installs from): what :func:`reproduce` checks its runs against.
 REFERENCE_RESULTS = Path(__file__).resolve().parents[1] / "results" / "reference"

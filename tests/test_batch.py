@@ -25,7 +25,7 @@ from formulations.problem import ConfigError
 from formulations.quality import EXP4_GROUPS, exp4_group
 from runners.engine.executors import InlineExecutor, WorkerPool
 from runners.engine.store import ResultStore
-from runners.studies.runs import make_executor, run_study, run_task
+from runners.studies.runs import InputsChanged, make_executor, run_study, run_task, study_status
 from runners.studies.study import expand, solver_seed, task_key
 from study.preset_file import DEFAULT_PRESET_FILE
 from study.problem_file import DEFAULT_PROBLEM_FILE, load_problem
@@ -369,6 +369,39 @@ def test_exp4_takes_exactly_the_successful_source_designs(tmp_path):
         assert r["group"] == exp4_group(float(m3.evaluate(x0).c_max.max()), x0, r["x"],
                                         tol=study.problem_file.model.feasibility_tol)
     assert all(r["group"] is None for r in store.records() if r["experiment"] != "exp4")
+    store.close()
+
+
+def test_a_replan_whose_source_design_is_gone_is_never_reported(tmp_path):
+    """An Exp 4 run whose source run is no longer a success (the source re-ran with other
+    inputs) has lost its start: a run refuses to go on beside it, status names it, and
+    --rerun-changed removes it, so the report cannot count it."""
+    study = load_study(write_study(tmp_path, name="gone", starts=3, extra=EXP4,
+                                   fuel_problem=True, ablation=False))
+    store = ResultStore(tmp_path / "results" / "runs.sqlite")
+    run_study(study, store, progress=False, executor="inline")
+    src = sorted((r for r in store.records() if r["experiment"] == "exp1"
+                  and r["configuration"] == "fast-hybrid" and r["success"]),
+                 key=lambda r: r["start_index"])
+    assert src, "the fast hybrid should solve Exp 1"
+    lost = dict(src[0])
+    lost["success"] = False
+    key = lost.pop("key")
+    meta = {k: lost.pop(k) for k in ("study", "experiment", "configuration", "start_index",
+                                    "ablation_hash", "scenario", "ablation_label",
+                                    "input_hash", "config_hash")}
+    store.put(key, lost, meta=meta, replace=True)
+    orphan = task_key(dict(study="gone", experiment="exp4", configuration="fast-ip",
+                           ablation={}, start_index=src[0]["start_index"]))
+    assert orphan in store.keys()
+    with pytest.raises(InputsChanged, match="no longer a successful source run"):
+        run_study(study, store, progress=False, executor="inline")
+    status = "\n".join(study_status(study, store, store.path, {}).lines)
+    assert "1 stored replanning run(s)" in status
+    run_study(study, store, progress=False, executor="inline", rerun_changed=True)
+    assert orphan not in store.keys()
+    exp4 = sorted(r["start_index"] for r in store.records() if r["experiment"] == "exp4")
+    assert exp4 == [r["start_index"] for r in src[1:]]
     store.close()
 
 

@@ -121,7 +121,7 @@ def test_report_quality_rows_agree_with_reevaluated_designs(study):
 @pytest.mark.slow
 @pytest.mark.parametrize("study", REFERENCE_STUDIES + (
     "ablation-fidelity", "ablation-fidelity-100", "ablation-modelling", "ablation-solving",
-    "fingerprint", "fingerprint-100", "paper-fuel-fmincon"))
+    "fingerprint", "fingerprint-100"))
 def test_every_stored_objective_is_its_designs(study):
     """Each committed run's objective, re-evaluated from its stored design on the problem
     its study gives that run (ablation points included: log_domain, objective, N, ...),

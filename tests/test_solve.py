@@ -24,7 +24,8 @@ from runners.backends import base as backend_mod
 from runners.backends.base import Backend, Outcome, backend_names, get_backend, register
 from runners.backends.result import STATUSES, SolveResult
 from runners.backends.solve import solve
-from study.preset_file import load_presets
+from study.preset_file import DEFAULT_PRESET_FILE, load_presets
+from study.problem_file import DEFAULT_PROBLEM_FILE
 
 ALL_BACKENDS = ("de", "hybrid", "ipopt", "nlopt-auglag", "nlopt-ccsaq", "nlopt-cobyla",
                 "nlopt-isres", "nlopt-mma", "nlopt-slsqp", "realtime", "scipy-slsqp",
@@ -337,6 +338,64 @@ def test_paper_presets_match_the_paper_numbers():
     assert (hy["population"], hy["weight"], hy["crossover"]) == (70, 1.5, 0.3)
     assert hy["local_max_evaluations"] == 1000
     assert presets["paper-de"].settings["max_generations"] == 100
+
+
+def test_a_preset_gradient_mode_is_the_problem_model_option(fuel_problem, tmp_path):
+    """The paper presets carry fmincon's forward differences as a preset field: solving
+    them is solving the same preset without the field on the problem whose model option
+    says "fd" (the oracle: the model-level mode, which every other path uses), and a
+    study's task records the mode once, in its problem, where an ablation point's own
+    ``gradient`` wins."""
+    import dataclasses
+
+    from runners.backends.preset import fold_gradient
+    from runners.backends.solve import solve_preset
+    from runners.studies.identity import identity
+    from runners.studies.study import expand
+    from study.study_file import load_study
+
+    presets = load_presets()
+    ip = presets["paper-ip"]
+    assert ip.gradient == "fd" and presets["paper-hybrid"].gradient == "fd"
+    assert presets["realtime"].gradient is None
+    x0 = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 15.0]
+    a = solve_preset(fuel_problem, dataclasses.replace(ip, max_evaluations=120), x0=x0)
+    b = solve_preset(fuel_problem.with_model(gradient="fd"),
+                     dataclasses.replace(ip, max_evaluations=120, gradient=None), x0=x0)
+    c = solve_preset(fuel_problem, dataclasses.replace(ip, max_evaluations=120, gradient=None),
+                     x0=x0)
+    assert (a.x, a.nfval, a.ngrad, a.status) == (b.x, b.nfval, b.ngrad, b.status)
+    assert a.x != c.x  # exact gradients take other steps: the field is not ignored
+    problem, preset = fold_gradient(fuel_problem, ip, fixed=True)
+    assert problem.model.gradient == "exact" and preset.gradient is None
+    with pytest.raises(ValueError, match="solve it on a Problem"):
+        solve_preset(ConstrainedRosenbrock(), ip)
+
+    study = load_study("paper-fuel")
+    tasks = [t for t in expand(study, starts=1)["exp1"]]
+    by = {t["configuration"]: t for t in tasks}
+    assert by["paper-ip"]["problem"].model.gradient == "fd"
+    assert by["paper-ip"]["preset"].gradient is None
+    assert by["realtime"]["problem"].model.gradient == "exact"
+    doc = identity(by["paper-ip"]).config
+    assert doc["problem"]["model"]["gradient"] == "fd" and "gradient" not in doc["presets"]["paper-ip"]
+    screen = tmp_path / "screen.toml"
+    screen.write_text(f'''[study]
+name = "screen"
+problem = "{DEFAULT_PROBLEM_FILE}"
+presets = "{DEFAULT_PRESET_FILE}"
+starts = 1
+lhs_seed = 1
+[[experiments]]
+name = "exp1"
+configurations = ["paper-ip"]
+[screen]
+base = {{ objective = "fuel" }}
+[screen.factors]
+gradient = ["exact"]
+''')
+    modes = sorted(t["problem"].model.gradient for t in expand(load_study(screen))["exp1"])
+    assert modes == ["exact", "fd"]
 
 
 @pytest.mark.parametrize("success, status, verdict", [
