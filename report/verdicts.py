@@ -198,6 +198,8 @@ def _replan_rows(df: pd.DataFrame, n_resamples: int, seed: int) -> list[_Row]:
         e3 = df[(df["experiment"] == "exp3") & (df["configuration"] == c)]
         for what, col, code in (("nfval", "nfval", "nfval"), ("t_calc", "t_calc", "tcalc")):
             r, lo, hi = bootstrap_ratio_ci(e4[col], e3[col], n_resamples=n_resamples, seed=seed)
+            if not np.isfinite(r) and len(e4) and len(e3) and e3[col].mean() > 0:
+                r = float(e4[col].mean() / e3[col].mean())  # the change, without an interval
             rows.append(_Row(f"t3_replan_{_CODES[c]}_{code}",
                              f"Replanning (Exp 4, all trajectories) changes {_NAMES[c]}'s mean "
                              f"{'nFval' if what == 'nfval' else 't_calc'} against Exp 3 (all "

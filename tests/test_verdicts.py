@@ -110,3 +110,18 @@ def test_a_configuration_without_runs_makes_its_claims_not_testable():
     assert v.loc["t2_exp1_de_success", "verdict"] == "not testable"
     assert v.loc["t2_exp1_ip_tf", "verdict"] != "not testable"
     assert verdict_table(df[df["configuration"] == "other"]).empty
+
+
+def test_a_single_replan_states_its_change_but_is_not_tested():
+    """One Exp 4 trajectory (Eq. 2 under the fingerprint's reading: one successful Exp 2
+    hybrid design) gives the change of its mean, with no interval and no verdict."""
+    rng = np.random.default_rng(2)
+    df = _runs(rng, 0.1)
+    e4 = df[df["experiment"] == "exp4"]
+    one = pd.concat([df[df["experiment"] != "exp4"],
+                     e4[e4["configuration"] == "paper-ip"].iloc[:1]])
+    row = verdict_table(one, n_resamples=200).set_index("claim_id").loc["t3_replan_ip_nfval"]
+    e3 = df[(df["experiment"] == "exp3") & (df["configuration"] == "paper-ip")]
+    expected = 100 * (one[(one["experiment"] == "exp4")]["nfval"].iloc[0] / e3["nfval"].mean() - 1)
+    assert row["our_value"] == pytest.approx(expected)
+    assert np.isnan(row["our_ci_low"]) and row["verdict"] == "not testable"
