@@ -99,3 +99,14 @@ def test_ablation_labels_keep_what_differs_from_the_common_setting() -> None:
                                     "max_evaluations=1000|objective=fuel": "max_evaluations=1000"}
     # a key set alike on most points is the common setting; its odd one out is named
     assert short_labels(["a=1|b=2", "a=1|b=3", "a=1|b=2"])["a=1|b=3"] == "b=3"
+
+
+def test_the_committed_site_index_is_ours_and_lists_every_committed_report() -> None:
+    """The committed index carries the marker (without it write_site never refreshes it,
+    which once left a retired study listed) and lists exactly the report folders."""
+    from report.site import MARK_MD
+    index = (REFERENCE / "index.md").read_text(encoding="utf-8")
+    assert index.startswith(MARK_MD)
+    listed = set(re.findall(r"\| \[([\w-]+)\]\(\1/report\.md\)", index))
+    folders = {p.parent.name for p in REFERENCE.glob("*/index.html")}
+    assert listed == folders and "paper" in listed
