@@ -168,6 +168,25 @@ class Problem:
     boundary: BoundaryState
     scenario: Scenario
 
+    @classmethod
+    def from_document(cls, doc: dict[str, Any], where: str = "<document>") -> Problem:
+        """The problem of a stored run's configuration document (its ``problem`` part:
+        :func:`dataclasses.asdict` of a Problem, added model options at their default
+        left out), validated as a file's model options are."""
+        try:
+            s = doc["scenario"]
+            scenario = Scenario(s["name"], tuple(s["start"]), tuple(s["end"]),
+                                tuple(Sphere(tuple(o["centre"]), o["radius"]) for o in s["spheres"]),
+                                tuple(s["start_velocity"]) if s.get("start_velocity") else None)
+            b = doc["bounds"]
+            out = cls(Aircraft(**doc["aircraft"]), Limits(**doc["limits"]),
+                      Bounds(tuple(b["lower"]), tuple(b["upper"])), ModelOptions(**doc["model"]),
+                      BoundaryState(**doc["boundary"]), scenario)
+        except (KeyError, TypeError) as exc:
+            raise ConfigError(f"{where}: problem: not a stored problem document ({exc}) -- fix: "
+                              "give a run stored by this version of idto-study") from None
+        return replace(out, model=check_model(out.model, where))
+
     def with_model(self, **changes: Any) -> Problem:
         """A copy with some :class:`ModelOptions` fields changed (validated)."""
         unknown = set(changes) - set(ModelOptions.__dataclass_fields__)

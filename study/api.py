@@ -23,10 +23,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from formulations.audit import audit
 from formulations.fields import Field, check_value, integer, number
 from formulations.model import DesignError, TrajectoryModel, warm_up
 from formulations.objectives import objective_names
-from formulations.problem import DESIGN_NAMES, ConfigError, Problem
+from formulations.problem import DESIGN_NAMES, MAX_NODES, ConfigError, Problem
 from formulations.quality import quality
 from report.build import build_report
 from report.compare import build_comparison
@@ -207,6 +208,63 @@ def evaluate(prob: Problem, x: np.ndarray) -> dict[str, Any]:
                 objective_name=prob.model.objective,
                 roll_start_deg=math.degrees(att.roll[0]), roll_end_deg=math.degrees(att.roll[-1]),
                 roll_table1_deg=prob.boundary.phi_deg)  # Table 1's roll: not imposed
+
+
+def stored_design(name: str, key: str, results: str | Path | None = None) -> tuple[Problem, np.ndarray]:
+    """The problem and returned design of a stored run, from the run's own record: the
+    problem is rebuilt from the inputs the store kept with it, not from today's files."""
+    _, path = _stored(name, results)
+    with open_store(path, readonly=True) as store:
+        if key not in store:
+            raise UsageError(f"--key {key!r}: no such run in {path} -- fix: copy a key from "
+                             f"'idto-study export {name}' (its key column)")
+        rec = store.get(key, with_meta=True)
+        doc = store.inputs(rec.get("config_hash") or "")
+    if not doc or "problem" not in doc:
+        raise UsageError(f"--key {key!r}: {path} keeps no inputs for this run (an older "
+                         "store) -- fix: re-run it, or give the design with -e and --design")
+    try:
+        return Problem.from_document(doc["problem"], f"{path} [{key}]"), np.asarray(rec["x"], float)
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def trajectory(prob: Problem, x: np.ndarray, samples: int) -> dict[str, Any]:
+    """The audit table of one design at ``samples`` points (:func:`formulations.audit.audit`)."""
+    check_flag("--samples", samples, Field(integer, lambda v: 8 <= v <= MAX_NODES,
+                                           f"must be an integer in 8..{MAX_NODES}",
+                                           "give a sample count, e.g. 2000"))
+    try:
+        return audit(prob, x, samples)
+    except DesignError as exc:
+        raise UsageError(f"--design: {exc}") from None
+
+
+def trajectory_text(info: dict[str, Any], fmt: str = "summary") -> str:
+    """An audit table as ``csv`` (a header, one row per sample), ``json`` (the summary and
+    the columns) or a ``summary`` (the least margin of each constraint)."""
+    cols = info["columns"]
+    if fmt == "csv":
+        frame = pd.DataFrame(cols)
+        return frame.to_csv(index=False, float_format="%.10g")
+    head = {k: v for k, v in info.items() if k != "columns"}
+    if fmt == "json":
+        return json.dumps(to_jsonable({**head, "columns": cols})) + "\n"
+    lines = [f"{info['samples']} samples: F = {info['objective']:.7g}; max violation "
+             f"{info['max_violation']:.4g}: {'feasible' if info['feasible'] else 'INFEASIBLE'} "
+             f"(strict, zeta_C), {'feasible' if info['feasible_engineering'] else 'INFEASIBLE'} "
+             "(engineering, 1e-2)"]
+    lines += [f"  least margin {name:<10s} {m:12.5g}" for name, m in info["least_margin"].items()]
+    return "\n".join(lines) + "\n"
+
+
+def write_text_file(path: str | Path, text: str) -> None:
+    """Write an output file the user named (its folder must exist)."""
+    try:
+        Path(path).write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise UsageError(f"--out {path}: {exc.strerror} -- fix: give a writable file in an "
+                         "existing folder") from None
 
 
 def settings_from_text(items: list[str] | None) -> dict[str, Any]:
@@ -509,6 +567,7 @@ def preset_table(study: str | None = None, verbose: bool = False) -> list[str]:
         limits = ", ".join(f"{k} {v}" for k, v in (("max_evaluations", p.max_evaluations),
                                                       ("max_time", p.max_time)) if v is not None)
         limits += "" if p.returned == "best" else f", returned {p.returned}"
+        limits += f", gradient {p.gradient}" if p.gradient else ""
         lines.append(f"{name:22s} backend {p.backend:14s} {limits}")
         if verbose:
             lines += [f"    {k:24s} = {v!r}{'' if k in p.settings else '  (default)'}"
