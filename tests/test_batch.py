@@ -329,6 +329,17 @@ def test_exp4_group_of_constructed_starts(tmp_path):
     assert rec["success"] and np.linalg.norm(np.subtract(rec["x"], moved)) > tol
 
 
+def mark_failed(store: ResultStore, record: dict) -> None:
+    """Store ``record`` again as a failure, its inputs kept (a source run that no longer
+    gives a successful design)."""
+    rec = dict(record, success=False)
+    key = rec.pop("key")
+    meta = {k: rec.pop(k) for k in ("study", "experiment", "configuration", "start_index",
+                                   "ablation_hash", "scenario", "ablation_label",
+                                   "input_hash", "config_hash")}
+    store.put(key, rec, meta=meta, replace=True)
+
+
 def test_exp4_takes_exactly_the_successful_source_designs(tmp_path):
     study = load_study(write_study(tmp_path, name="exp4", starts=3, extra=EXP4,
                                    fuel_problem=True, ablation=False))
@@ -341,13 +352,7 @@ def test_exp4_takes_exactly_the_successful_source_designs(tmp_path):
     assert len(src) == 3
     # make one source run a failure, so "successful only" is tested
     failed_idx = min(src)
-    failed = dict(src[failed_idx])
-    failed["success"] = False
-    key = failed.pop("key")
-    meta = {k: failed.pop(k) for k in ("study", "experiment", "configuration", "start_index",
-                                      "ablation_hash", "scenario", "ablation_label",
-                                      "input_hash", "config_hash")}
-    store.put(key, failed, meta=meta, replace=True)
+    mark_failed(store, src[failed_idx])
     good = {i: r for i, r in src.items() if i != failed_idx and r["success"]}
     assert good, "the fast hybrid should solve Exp 1"
 
@@ -384,13 +389,7 @@ def test_a_replan_whose_source_design_is_gone_is_never_reported(tmp_path):
                   and r["configuration"] == "fast-hybrid" and r["success"]),
                  key=lambda r: r["start_index"])
     assert src, "the fast hybrid should solve Exp 1"
-    lost = dict(src[0])
-    lost["success"] = False
-    key = lost.pop("key")
-    meta = {k: lost.pop(k) for k in ("study", "experiment", "configuration", "start_index",
-                                    "ablation_hash", "scenario", "ablation_label",
-                                    "input_hash", "config_hash")}
-    store.put(key, lost, meta=meta, replace=True)
+    mark_failed(store, src[0])
     orphan = task_key(dict(study="gone", experiment="exp4", configuration="fast-ip",
                            ablation={}, start_index=src[0]["start_index"]))
     assert orphan in store.keys()
