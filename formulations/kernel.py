@@ -229,3 +229,29 @@ def node_pass(x, fixed, h_acc, aircraft, limits, centres, radii, objective, log_
                     if took[j]:
                         for d in range(7):
                             dc_max[b, j, d] = dc[b, 0, j, d]
+
+
+@njit(cache=True)
+def pad_between(c, dc, want_grad, pc, pdc):
+    """Node constraints padded by their sample spacing (model.pad_between_nodes's rule).
+
+    ``c`` (B, N, J), ``dc`` (B, N, J, D) its tangent (any width D); writes ``pc`` and, when
+    ``want_grad``, ``pdc``: c_n - min(0, d_m) / 8 with d_m = c_{m+1} - 2 c_m + c_{m-1} and
+    m = n clipped to 1..N-2 (an end node takes its neighbour's difference). N >= 3.
+    """
+    n_des, n_nodes, n_con = c.shape
+    width = dc.shape[3]
+    for b in range(n_des):
+        for n in range(n_nodes):
+            m = min(max(n, 1), n_nodes - 2)
+            for j in range(n_con):
+                d = c[b, m + 1, j] - 2.0 * c[b, m, j] + c[b, m - 1, j]
+                concave = d < 0.0
+                pc[b, n, j] = c[b, n, j] - d / 8.0 if concave else c[b, n, j]
+                if want_grad:
+                    for k in range(width):
+                        g = dc[b, n, j, k]
+                        if concave:
+                            g -= (dc[b, m + 1, j, k] - 2.0 * dc[b, m, j, k]
+                                  + dc[b, m - 1, j, k]) / 8.0
+                        pdc[b, n, j, k] = g

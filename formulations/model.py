@@ -212,10 +212,19 @@ class TrajectoryModel:
         """
         x = np.ascontiguousarray(np.atleast_2d(np.asarray(designs, float)))
         agg = self.problem.model.aggregation
-        if agg == "max":  # the kernel keeps the max and its tangent, not the node tables
+        padded = self.problem.model.padding == "spacing"
+        if agg == "max" and not padded:  # the kernel keeps the max and its tangent only
             c_max, dcons, integ, dinteg = self._max_pass(x, grad)
         else:
             c, dc, integ, dinteg, *_ = self._node_pass(x, grad, nodes=False)
+            if padded and agg == "max":  # the padded tangent at the max node only
+                pc, _ = pad_between_nodes(c, None)
+                first = pc.argmax(axis=1)  # (B, J): the first node attaining the max
+                if grad:
+                    dcons = _padded_tangent(c, dc, first)
+                c = pc
+            elif padded:
+                c, dc = pad_between_nodes(c, dc if grad else None)
             c_max = c.max(axis=1)
         if self._added_objective is not None:
             if grad:
@@ -270,6 +279,21 @@ class TrajectoryModel:
                          reduce_max, c_max, dc_max)
         return c, dc, integ, dinteg, q, c_max, dc_max
 
+    def node_pass(self, x: np.ndarray, fixed: np.ndarray, h_acc: np.ndarray, grad: bool,
+                  c: np.ndarray, dc: np.ndarray, integ: np.ndarray, dinteg: np.ndarray,
+                  q: np.ndarray) -> None:
+        """The kernel's per-node pass on other kinematic tables (``fixed``, ``h_acc``),
+        this problem's aircraft, limits, spheres and objective: how
+        :mod:`formulations.path` judges a path that is not this model's Bezier curve.
+        A registered objective's g(p) is applied to ``integ`` (and its tangent)."""
+        kernel.node_pass(x, fixed, h_acc, self._aircraft, self._limits, self._centres,
+                         self._radii, self._objective_kind, LOG_FLOOR, self._log_mode, grad,
+                         c, dc, integ, dinteg, True, q, False, self._dummy[0, 0], self._dummy[0])
+        if self._added_objective is not None:
+            if grad:
+                dinteg[...] = self._added_objective.derivative(integ)[..., None] * dinteg
+            integ[...] = self._added_objective.integrand(integ)
+
     def _max_pass(self, x: np.ndarray, grad: bool):
         """(c_max, its tangent or None, integrand, its tangent) from the fused max pass."""
         _, _, integ, dinteg, _, c_max, dc_max = self._node_pass(x, grad, False, reduce_max=True)
@@ -301,6 +325,45 @@ class TrajectoryModel:
         att = wind_attitude(x_w, q[:, 17:20])
         t = np.linspace(0.0, x[0, 6], self.n_nodes)
         return Trajectory(t, q[:, 0:3], v, q[:, 6:9], nodes, att, c[0])
+
+
+def pad_between_nodes(c: np.ndarray, dc: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """Node constraints (B, N, J) padded by what a curve can do between its nodes.
+
+    Between two nodes a smooth c(t) exceeds the larger node value by at most |c''| h^2 / 8
+    (its departure from the chord at mid-interval). The centred second difference
+    d_n = c_{n+1} - 2 c_n + c_{n-1} estimates c'' h^2, so each node gets
+    max(0, -d_n) / 8: only where c is concave can it peak between nodes (an end node
+    takes its neighbour's). For a sphere passed at speed V this is the sagitta
+    (V h)^2 / (8 d) of the chord between two nodes; for thrust riding its lower limit, the
+    dip between nodes. Returns the padded table and its tangent (``dc`` (B, N, J, D), any
+    width D: the peers pass their own variables). Compiled (:func:`kernel.pad_between`):
+    numpy's temporaries cost 5 ms a gradient at N = 400, the loop 0.1 ms.
+    """
+    c = np.ascontiguousarray(c)
+    out = np.empty_like(c)
+    if dc is None:
+        kernel.pad_between(c, np.zeros((1, 1, 1, 1)), False, out, np.zeros((1, 1, 1, 1)))
+        return out, None
+    dc = np.ascontiguousarray(dc)
+    dout = np.empty_like(dc)
+    kernel.pad_between(c, dc, True, out, dout)
+    return out, dout
+
+
+def _padded_tangent(c: np.ndarray, dc: np.ndarray, node: np.ndarray) -> np.ndarray:
+    """The tangent (B, J, 7) of the padded c at ``node`` (B, J), as pad_between_nodes
+    gives it there, without padding the whole tangent table."""
+    n_nodes = c.shape[1]
+    m = np.clip(node, 1, n_nodes - 2)
+
+    def at(idx: np.ndarray, table: np.ndarray) -> np.ndarray:
+        return np.take_along_axis(table, idx[:, None, :, None] if table.ndim == 4
+                                  else idx[:, None, :], axis=1)[:, 0]
+
+    d = at(m + 1, c) - 2.0 * at(m, c) + at(m - 1, c)
+    dd = at(m + 1, dc) - 2.0 * at(m, dc) + at(m - 1, dc)
+    return at(node, dc) - np.where((d < 0.0)[..., None], dd, 0.0) / 8.0
 
 
 @functools.lru_cache(maxsize=64)

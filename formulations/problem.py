@@ -30,6 +30,10 @@ GRADIENT_MODES = ("exact", "fd")
 #: is non-real below 0 and -Inf at 0, taken as an evaluation failure (NaN / -inf
 #: objective); "real": the real part of MATLAB's complex log, ln|T V ...| (-Inf at 0).
 LOG_DOMAINS = ("floor", "nan", "real")
+#: Sampled constraints as at the nodes ("none", the paper) or padded by their own sample
+#: spacing ("spacing": formulations.model.pad_between_nodes), so that a design feasible
+#: at the nodes stays feasible between them.
+PADDINGS = ("none", "spacing")
 #: Upper limit of N: a DE batch of 70 designs at N nodes holds about 70 x 40 x N doubles
 #: per array (N = 20000: about 0.5 GB), so this is the most a 24 GiB machine runs safely.
 MAX_NODES = 20_000
@@ -80,12 +84,13 @@ class ModelOptions:
     #: Node groups of the ``segments`` aggregation (C_jg = max over the nodes of group g).
     segments: int = 40
     log_domain: str = "floor"
+    padding: str = "none"
 
 
 #: Options added after run identities were introduced. At their defaults they compute
 #: what the model computed before they existed, so a run's identity leaves them out
 #: there (stored runs keep their identity); any other value enters it.
-ADDED_OPTIONS = ("segments", "log_domain")
+ADDED_OPTIONS = ("segments", "log_domain", "padding")
 
 
 MODEL: dict[str, Field] = {
@@ -103,6 +108,7 @@ MODEL: dict[str, Field] = {
     "segments": Field(integer, lambda v: 1 <= v <= MAX_NODES, f"must be an integer in 1..{MAX_NODES}",
                       "use a few dozen groups (at most n_nodes)"),
     "log_domain": Field(choice(LOG_DOMAINS)),
+    "padding": Field(choice(PADDINGS)),
 }
 
 def check_model(model: ModelOptions, where: str) -> ModelOptions:

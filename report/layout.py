@@ -134,13 +134,16 @@ def _with_ci(v: Any, lo: Any, hi: Any, n: int) -> str:
 def ranking_text_table(rank: pd.DataFrame, title: str = "") -> TextTable:
     """A formatted block of :func:`report.quality.quality_ranking` output."""
     header = ["Rank", "Configuration", "Runs", "Time to 1 %, median [s]", "Within 1 % [%]",
-              "Gap median [%]", "Feasible [%]", "t_calc median [s]"]
+              "Gap median [%]", "Feasible [%]", "Dense-feasible 1e-3 / 1e-2 [%]",
+              "t_calc median [s]"]
     ranks = _rank_cells([int(r) for r in rank["rank"]])
     rows = [[ranks[i], str(r["configuration"]), format_number(r["n_runs"], True),
              _with_ci(r["ttt_median_s"], r.get("ttt_lo_s"), r.get("ttt_hi_s"), r["n_runs"]),
              _with_ci(r["within_pct"], r["within_lo_pct"], r["within_hi_pct"], r["n_runs"]),
              _with_ci(r["gap_median_pct"], r["gap_lo_pct"], r["gap_hi_pct"], r["n_runs"]),
-             sig3(r["feasible_pct"]), sig3(r["t_calc_median_s"])]
+             sig3(r["feasible_pct"]),
+             f"{sig3(r.get('dense_feasible_pct'))} / {sig3(r.get('dense_engineering_pct'))}",
+             sig3(r["t_calc_median_s"])]
             for i, (_, r) in enumerate(rank.iterrows())]
     return TextTable(title=title, header=header, rows=rows, short_header=list(header),
                      caption="Ranked by the median time to within 1 % of F* over all runs "
@@ -148,7 +151,9 @@ def ranking_text_table(rank: pd.DataFrame, title: str = "") -> TextTable:
                              "order-statistic one): a rank is one more than the number of "
                              "configurations whose interval lies wholly below, so \"=\" marks "
                              "configurations no interval separates. Gap median over the "
-                             "feasible runs. Terms: glossary.")
+                             "feasible runs. Feasible: at the 400 nodes, as the solver was "
+                             "judged; dense-feasible: on 2000 points of the path, at 1e-3 "
+                             "(strict) and 1e-2 (engineering). Terms: glossary.")
 
 
 def verdict_text_table(verdicts: pd.DataFrame, title: str = "") -> TextTable:

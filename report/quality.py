@@ -183,11 +183,21 @@ def performance_profile(runs: pd.DataFrame, tau: float, configurations: Sequence
     return out
 
 
+def _dense_pct(g: pd.DataFrame, column: str) -> float:
+    """Percent of the runs whose recorded dense judge passes (NaN if any run lacks one)."""
+    if column not in g or g[column].isna().any() or not len(g):
+        return math.nan
+    return 100.0 * float(g[column].astype(bool).mean())
+
+
 def quality_ranking(runs: pd.DataFrame, *, tau: float = HEADLINE_TAU, confidence: float = 0.95,
                     n_resamples: int = 2000, seed: int = 0) -> pd.DataFrame:
     """Configurations ranked by time-to-quality over the given runs (one row each).
 
-    Columns: runs, feasible rate, within-tau rate with Wilson interval, gap median over
+    Columns: runs, feasible rate (the formulation's judge, at the nodes), dense-feasible
+    rates (the record's ``dense`` judge on 2000 points of the path, at zeta_C and at the
+    engineering 1e-2; NaN where the runs were not judged so), within-tau rate with Wilson
+    interval, gap median over
     feasible runs with BCa interval, median t_calc of feasible runs, median time-to-tau
     over *all* runs (inf when fewer than half reach it) and its 75th percentile; ranked
     by median time-to-tau, then by within-tau rate. ``rank`` counts the configurations whose
@@ -216,6 +226,8 @@ def quality_ranking(runs: pd.DataFrame, *, tau: float = HEADLINE_TAU, confidence
             ttt_lo, ttt_hi = float(ci.low), float(ci.high)
         rows.append(dict(
             configuration=cfg, n_runs=n, feasible_pct=100.0 * ok.mean() if n else math.nan,
+            dense_feasible_pct=_dense_pct(g, "dense.feasible"),
+            dense_engineering_pct=_dense_pct(g, "dense.feasible_engineering"),
             within_pct=100.0 * q.mean() if n else math.nan, within_lo_pct=100.0 * lo,
             within_hi_pct=100.0 * hi,
             gap_median_pct=100.0 * float(np.median(gaps)) if gaps.size else math.nan,

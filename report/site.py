@@ -33,8 +33,17 @@ GLOSSARY: dict[str, str] = {
                    "the flight it plans (t_calc < t_f): a plan that could be used in flight. "
                    "It depends on the machine (ours against the paper's 2015 laptop).",
     "F*": "The reference optimum of a problem: the lowest objective of any design known to "
-          "be feasible, found by a documented multistart and certified locally; best known, "
-          "not proven global (study/optima.json).",
+          "be feasible at its nodes and between them (on 2000 points), found by a documented "
+          "multistart on the padded problem and certified locally; best known, not proven "
+          "global (study/optima.json). A run feasible at the nodes only can lie below it.",
+    "dense-feasible": "A design whose path is feasible on 2000 equally spaced points, not "
+                      "only at the problem's nodes (between two nodes a path can cut into a "
+                      "sphere or dip below a thrust limit): strict at 1e-3, engineering at "
+                      "1e-2. Every run records it (its dense judge).",
+    "padding": "Each sampled constraint raised by what a curve can do between two nodes, "
+               "max(0, -(c_n+1 - 2 c_n + c_n-1)) / 8, so that a design feasible at the "
+               "nodes holds between them (padding = \"spacing\"; the planners and the "
+               "reference optima use it, the paper presets do not).",
     "gap": "(F - F*) / |F*| of a run's returned design, in %; 0 % is the reference "
            "optimum, and a negative gap beat it.",
     "within 1 %": "Feasible and gap ≤ 1 %, as a share of all runs (Wilson 95 % interval): "

@@ -33,6 +33,7 @@ from report.build import build_report
 from report.compare import build_comparison
 from report.export import export_runs
 from report.mission_report import build_mission_report, flight_summary
+from report.peers_report import build_peers_report, peers_overview
 from report.replay import write_replay
 from report.runs import overview
 from runners.backends.base import backend_names, get_backend
@@ -51,10 +52,12 @@ from runners.engine.store import ResultStore, StoreError
 from runners.flight.closed_loop import fly
 from runners.flight.missions import MissionStudy, make_missions, mission_status, run_missions
 from runners.studies import optimum_search
+from runners.studies.peers import PeersStudy, peers_status, run_peers
 from runners.studies.runs import StudyStatus, run_study, study_status
 from runners.studies.study import Study, expand
 from study.mission_file import is_mission_study, load_mission_study
 from study.optima_file import DEFAULT_OPTIMA_FILE, packaged_optima
+from study.peers_file import is_peers_study, load_peers_study
 from study.preset_file import get_preset, load_presets
 from study.problem_file import load_problem
 from study.study_file import load_study, resolve_study_path
@@ -179,9 +182,15 @@ def mission_study(name: str) -> MissionStudy | None:
     return load_mission_study(path) if path.exists() and is_mission_study(path) else None
 
 
-def load(name: str) -> Study | MissionStudy:
-    """A study by name or path: a mission study or an optimisation study."""
-    return mission_study(name) or load_study(name)
+def peers_study(name: str) -> PeersStudy | None:
+    """The peers study a name or path gives, or None for another kind."""
+    path = resolve_study_path(name)
+    return load_peers_study(path) if path.exists() and is_peers_study(path) else None
+
+
+def load(name: str) -> Study | MissionStudy | PeersStudy:
+    """A study by name or path: a mission study, a peers study or an optimisation study."""
+    return mission_study(name) or peers_study(name) or load_study(name)
 
 
 # ------------------------------------------------------------------ one design, one solve
@@ -388,6 +397,8 @@ def run(name: str, part: Slice = Slice(), options: RunOptions = RunOptions(), *,
         say: Say = _quiet, warn: Say = _quiet) -> RunDone:
     """Run (or resume) a study or a mission study slice: every task kind on one engine."""
     st = load(name)
+    if isinstance(st, PeersStudy):
+        return _run_peers(st, part, options, results, progress, say, warn)
     if isinstance(st, MissionStudy):
         confs, n = part.of_missions(st)
         sl = None
@@ -410,11 +421,33 @@ def run(name: str, part: Slice = Slice(), options: RunOptions = RunOptions(), *,
     return RunDone(st, summary, store.path, overview(store.to_dataframe()))
 
 
+def _run_peers(st: PeersStudy, part: Slice, options: RunOptions, results: str | Path | None,
+               progress: bool, say: Say, warn: Say) -> RunDone:
+    if part.experiments is not None or part.configurations is not None:
+        raise UsageError("--experiments / --configurations: a peers study runs its rows "
+                         "whole -- fix: use --starts N for its first N starts")
+    if part.starts is not None and not 1 <= part.starts <= st.starts:
+        raise UsageError(f"--starts: must be in 1..{st.starts}; got {part.starts}")
+    opts = options.checked(warn)
+    store = open_store(store_path(st.name, results))
+    say(f"{st.name} ({st.path}): solves in {store.path}")
+    try:
+        summary = run_peers(st, store, starts=part.starts, workers=opts.workers,
+                            executor=opts.executor, progress=progress,
+                            rerun_changed=opts.rerun_changed, grace=opts.grace)
+    except InputsChanged as exc:
+        raise UsageError(str(exc)) from None
+    return RunDone(st, summary, store.path, peers_overview(store.to_dataframe()), "solve")
+
+
 def status(name: str, part: Slice = Slice(), *,
            results: str | Path | None = None) -> StudyStatus:
     """What is stored, missing, stale and claimed of a study slice (read-only)."""
     st = load(name)
     path = store_path(st.name, results)
+    if isinstance(st, PeersStudy):
+        store = open_store(path, readonly=True) if path.exists() else None
+        return StudyStatus(peers_status(st, store)).claimed(store)
     if isinstance(st, MissionStudy):
         confs, n = part.of_missions(st)
         store = open_store(path, readonly=True) if path.exists() else None
@@ -448,6 +481,11 @@ def report(name: str, *, results: str | Path | None = None, out: str | Path | No
     """Write a study's report from its store (logged data only); returns what was written
     (``files``, ``markdown``, ``html``, ``damaged``, ``n_runs`` or ``n_flights``, ``out``)."""
     st, path = _stored(name, results)
+    if isinstance(st, PeersStudy):
+        out = report_dir(st.name, out)
+        info = build_peers_report(path, out, study_name=st.name, optima=packaged_optima(),
+                                  skip_damaged=skip_damaged)
+        return {**info, "out": out, "store": path}
     if isinstance(st, MissionStudy):
         out = report_dir(st.name, out)
         info = build_mission_report(path, out, study_name=st.name, problem=st.problem,
@@ -568,6 +606,7 @@ def preset_table(study: str | None = None, verbose: bool = False) -> list[str]:
                                                       ("max_time", p.max_time)) if v is not None)
         limits += "" if p.returned == "best" else f", returned {p.returned}"
         limits += f", gradient {p.gradient}" if p.gradient else ""
+        limits += f", padding {p.padding}" if p.padding else ""
         lines.append(f"{name:22s} backend {p.backend:14s} {limits}")
         if verbose:
             lines += [f"    {k:24s} = {v!r}{'' if k in p.settings else '  (default)'}"

@@ -10,7 +10,7 @@ from runners.backends.preset import PRESET_FIELDS, Preset
 from study.problem_file import read_toml
 
 DEFAULT_PRESET_FILE = Path(__file__).with_name("presets.toml")
-_KEYS = {"backend", "settings", "max_evaluations", "max_time", "returned", "gradient"}
+_KEYS = {"backend", "settings", "max_evaluations", "max_time", "returned", "gradient", "padding"}
 
 
 def parse_presets(tables: dict[str, Any], where: str) -> dict[str, Preset]:
@@ -33,7 +33,7 @@ def parse_presets(tables: dict[str, Any], where: str) -> dict[str, Preset]:
         v = parse_table(given, {k: PRESET_FIELDS[k] for k in given}, where, f"presets.{name}")
         out[name] = Preset(name, t["backend"], dict(t.get("settings", {})),
                            v.get("max_evaluations"), v.get("max_time"),
-                           v.get("returned", "best"), v.get("gradient"))
+                           v.get("returned", "best"), v.get("gradient"), v.get("padding"))
     return out
 
 

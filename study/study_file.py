@@ -26,7 +26,7 @@ _STUDY_KEYS = {"name", "problem", "presets", "starts", "lhs_seed", "description"
 # replacing the preset file's) and [ablation] (a grid of values, run as the product).
 _EXP_KEYS = {"name", "scenario", "configurations", "starts_from"}
 #: Packaged TOML files that are not studies.
-_NOT_STUDIES = ("problem", "presets", "backend-presets")
+_NOT_STUDIES = ("problem", "presets", "backend-presets", "presets-x0gradient", "presets-nodes")
 
 
 def packaged_studies() -> list[str]:

@@ -164,6 +164,39 @@ def test_small_study_end_to_end(small):
     assert len(store.environment_history()) == 1
 
 
+def test_stored_runs_get_the_dense_judge_without_a_rerun(small, tmp_path):
+    """Every record carries its design judged on 2000 points (``dense``), the same figures
+    as the audit of its stored design; a stored run that lacks it (made before the judge)
+    gets it from its design on the next run, and is not re-run."""
+    import sqlite3
+
+    from formulations.audit import audit
+
+    study, store, _ = small
+    recs = by_key(store)
+    task = next(t for ts in expand(study).values() for t in ts if recs[task_key(t)]["success"])
+    rec = recs[task_key(task)]
+    dense = audit(task["problem"], rec["x"], 2000)
+    assert rec["dense"]["samples"] == 2000
+    assert rec["dense"]["max_violation"] == dense["max_violation"]
+    assert rec["dense"]["feasible"] == dense["feasible"]
+    path = tmp_path / "old" / "runs.sqlite"
+    path.parent.mkdir()
+    with sqlite3.connect(store.path) as src, sqlite3.connect(path) as db:
+        src.backup(db)  # the whole database, its write-ahead log included
+        db.execute("UPDATE runs SET record = json_remove(record, '$.dense')")
+    old = ResultStore(path)
+    before = by_key(old)
+    assert all("dense" not in r for r in before.values())
+    summary = run_study(study, old, workers=1, progress=False, executor="inline")
+    assert (summary.done, summary.skipped) == (0, 12)
+    after = by_key(old)
+    for k, r in after.items():
+        assert r["dense"] == recs[k]["dense"], k
+        assert r["t_calc"] == before[k]["t_calc"] and r["x"] == before[k]["x"], k
+    old.close()
+
+
 def test_process_pool_matches_serial(small, tmp_path):
     study, serial_store, _ = small
     store = ResultStore(tmp_path / "pool" / "runs.sqlite")

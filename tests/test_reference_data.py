@@ -1,7 +1,8 @@
 """The committed reference data: the optima file and the reference runs.
 
 * Every committed optimum belongs to a problem of the packaged problem file, is feasible
-  under the study's judge, has the objective the model gives its design, and no
+  under the reference's judge (the constraints padded by their sample spacing) and on
+  2000 points of its path, has the objective the model gives its design, and no
   polisher started from it at tight tolerance improves it by more than 1e-7 (relative).
 * Every record of the committed reference stores has a gap and an anytime trace, and
   the report's gap and "within 1 %" rows agree with an independent re-evaluation of
@@ -15,12 +16,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from formulations.audit import audit
 from formulations.model import TrajectoryModel
 from formulations.problem import problem_key
 from formulations.quality import IMPROVEMENT_TOL, load_optima
 from report.tables import table2
 from runners.engine.store import ResultStore
-from runners.studies.optimum_search import certify
+from runners.studies.optimum_search import certify, judged
 from runners.studies.study import expand, task_key
 from study.optima_file import DEFAULT_OPTIMA_FILE
 from study.problem_file import load_problem
@@ -49,12 +51,13 @@ def test_committed_optimum_is_certified(key):
     opt = OPTIMA.entries[key]
     prob = _problem(opt)
     assert problem_key(prob) == key  # the problem file has not changed under it
-    model = TrajectoryModel(prob)
+    model = TrajectoryModel(judged(prob))  # padded: the reference holds between nodes
     x = np.asarray(opt.design)
     ev = model.evaluate(x)
     assert bool(model.feasible(x, ev.c_max)[0])
     assert float(ev.objective[0]) == pytest.approx(opt.objective, rel=1e-12)
     assert float(ev.c_max.max()) == pytest.approx(opt.max_constraint, rel=1e-9, abs=1e-12)
+    assert audit(prob, x, 2000)["feasible"]  # the oracle: every point of the path
     cert = certify(prob, x)
     assert cert["certified"], cert
     assert cert["max_improvement"] <= IMPROVEMENT_TOL

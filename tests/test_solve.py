@@ -348,7 +348,7 @@ def test_a_preset_gradient_mode_is_the_problem_model_option(fuel_problem, tmp_pa
     ``gradient`` wins."""
     import dataclasses
 
-    from runners.backends.preset import fold_gradient
+    from runners.backends.preset import fold_model_options
     from runners.backends.solve import solve_preset
     from runners.studies.identity import identity
     from runners.studies.study import expand
@@ -366,7 +366,7 @@ def test_a_preset_gradient_mode_is_the_problem_model_option(fuel_problem, tmp_pa
                      x0=x0)
     assert (a.x, a.nfval, a.ngrad, a.status) == (b.x, b.nfval, b.ngrad, b.status)
     assert a.x != c.x  # exact gradients take other steps: the field is not ignored
-    problem, preset = fold_gradient(fuel_problem, ip, fixed=True)
+    problem, preset = fold_model_options(fuel_problem, ip, fixed={"gradient"})
     assert problem.model.gradient == "exact" and preset.gradient is None
     with pytest.raises(ValueError, match="solve it on a Problem"):
         solve_preset(ConstrainedRosenbrock(), ip)

@@ -128,6 +128,20 @@ def test_creates_parent_dirs_and_schema(tmp_path):
     con.close()
 
 
+def test_amend_adds_fields_in_place(tmp_path):
+    """A derived figure added later keeps the run's meta, position and other fields."""
+    with ResultStore(tmp_path / "s.sqlite") as store:
+        store.put("a", {"x": [1.0], "t": 0.5}, meta={"study": "s", "configuration": "c"})
+        store.put("b", {"x": [2.0]}, meta={"study": "s", "configuration": "c"})
+        store.amend("a", {"dense": {"feasible": np.bool_(True), "max_violation": math.inf}})
+        got = store.get("a", with_meta=True)
+        assert got["x"] == [1.0] and got["t"] == 0.5 and got["configuration"] == "c"
+        assert got["dense"] == {"feasible": True, "max_violation": math.inf}
+        assert [r["key"] for r in store.records()] == ["a", "b"]  # order kept
+        with pytest.raises(KeyError):
+            store.amend("missing", {"dense": {}})
+
+
 def test_put_get_roundtrip_numpy_nan_inf(tmp_path):
     x = np.linspace(0.0, 1.0, 7)
     x[2] = np.nan

@@ -9,10 +9,11 @@ from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
 from formulations.fields import Field, choice, integer, number
-from formulations.problem import GRADIENT_MODES, Problem
+from formulations.problem import GRADIENT_MODES, PADDINGS, Problem
 from formulations.program import RETURNED
 
-__all__ = ["MAX_EVALUATIONS", "MAX_TIME", "PRESET_FIELDS", "RETURNED", "Preset", "fold_gradient"]
+__all__ = ["FOLDED", "MAX_EVALUATIONS", "MAX_TIME", "PRESET_FIELDS", "RETURNED", "Preset",
+           "fold_model_options"]
 
 #: The longest per-solve wall-clock budget a preset may set [s] (one day).
 MAX_TIME = 86400.0
@@ -30,7 +31,10 @@ PRESET_FIELDS: dict[str, Field] = {
                       "give a finite positive budget, e.g. 300.0"),
     "returned": Field(choice(RETURNED)),
     "gradient": Field(choice(GRADIENT_MODES)),
+    "padding": Field(choice(PADDINGS)),
 }
+#: Preset fields that are model options of the solve (:func:`fold_model_options`).
+FOLDED = ("gradient", "padding")
 
 
 @dataclass(frozen=True)
@@ -41,7 +45,9 @@ class Preset:
     solve; ``"final"`` the last iterate, as fmincon does at exitflag 0. ``gradient``
     (None: the problem's model option) fixes the gradient mode of this configuration
     alone, as fmincon's forward differences belong to the paper's configurations and not
-    to the other planners of a study; :func:`fold_gradient` applies it.
+    to the other planners of a study; ``padding`` likewise (``"spacing"``: constraints
+    padded by their sample spacing, so that its designs hold between the nodes).
+    :func:`fold_model_options` applies both.
     """
 
     name: str
@@ -51,9 +57,10 @@ class Preset:
     max_time: float | None = None
     returned: str = "best"
     gradient: str | None = None
+    padding: str | None = None
 
     #: Fields added after run identities were introduced (left out of one at their default).
-    ADDED: ClassVar[tuple[str, ...]] = ("returned", "gradient")
+    ADDED: ClassVar[tuple[str, ...]] = ("returned", "gradient", "padding")
 
     def with_settings(self, **overrides: Any) -> Preset:
         """A copy with some settings replaced (``local_settings.tol`` style keys nest)."""
@@ -67,17 +74,21 @@ class Preset:
         return replace(self, settings=s)
 
 
-def fold_gradient(problem: Problem, preset: Preset, *, fixed: bool = False) -> tuple[Problem, Preset]:
-    """The problem and preset of a solve, with the preset's gradient mode moved into the
-    problem's model options, the one place a solve reads it.
+def fold_model_options(problem: Problem, preset: Preset, *,
+                       fixed: frozenset[str] | set[str] = frozenset()) -> tuple[Problem, Preset]:
+    """The problem and preset of a solve, with the preset's model options (:data:`FOLDED`:
+    gradient mode, padding) moved into the problem's, the one place a solve reads them.
 
-    A preset's ``gradient`` overrides the study's ``[model]`` value; ``fixed`` (an
-    ablation point that sets ``gradient`` itself) keeps the problem's, so a screen factor
-    still moves the gradient mode of every configuration. The returned preset has no
-    gradient of its own, so a run's identity records the mode once, in the problem.
+    A preset's value overrides the study's ``[model]`` one; an option named in ``fixed``
+    (an ablation point that sets it itself) keeps the problem's, so a screen factor still
+    moves it for every configuration. The returned preset has none of its own, so a run's
+    identity records each option once, in the problem.
     """
-    if preset.gradient is None:
+    given = {k: getattr(preset, k) for k in FOLDED if getattr(preset, k) is not None}
+    if not given:
         return problem, preset
-    if not fixed and problem.model.gradient != preset.gradient:
-        problem = problem.with_model(gradient=preset.gradient)
-    return problem, replace(preset, gradient=None)
+    changes = {k: v for k, v in given.items()
+               if k not in fixed and getattr(problem.model, k) != v}
+    if changes:
+        problem = problem.with_model(**changes)
+    return problem, replace(preset, **{k: None for k in given})

@@ -53,11 +53,16 @@ from runners.backends.slsqp_core import SlsqpResult, slsqp
 
 
 def coarse_model(pp: PlanningProgram, nodes: int) -> TrajectoryModel | None:
-    """The program's model on ``nodes`` nodes (None when not coarser, or not an IDTO model)."""
+    """The program's model on ``nodes`` nodes (None when not coarser, or not an IDTO model).
+
+    Unpadded: padding by the spacing of 8 nodes (seconds apart) would be metres around a
+    sphere; the coarse stage only picks the basin, and the polish is judged on the
+    program's own (padded or not) model.
+    """
     problem = getattr(pp.model, "problem", None)
     if problem is None or nodes >= problem.model.n_nodes:
         return None
-    return model_for(problem.with_model(n_nodes=nodes))
+    return model_for(problem.with_model(n_nodes=nodes, padding="none"))
 
 
 def polish(pp: PlanningProgram, x: np.ndarray, ftol: float, maxiter: int,

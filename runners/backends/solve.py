@@ -32,7 +32,7 @@ from formulations.program import (
     build_program,
 )
 from runners.backends.base import Outcome, get_backend
-from runners.backends.preset import Preset, fold_gradient
+from runners.backends.preset import FOLDED, Preset, fold_model_options
 from runners.backends.result import SolveResult, Status
 
 
@@ -148,15 +148,17 @@ def solve_preset(problem: Problem | ModelLike | PlanningProgram, preset: Preset,
     """:func:`solve` with a preset's backend, settings and budgets.
 
     The one place a preset becomes a solve call (the runner, the CLI and the
-    benchmarks use it); ``max_time`` overrides the preset's. A preset's ``gradient`` needs
-    a :class:`~formulations.problem.Problem` (a bare model or a built program has its
-    gradient mode already).
+    benchmarks use it); ``max_time`` overrides the preset's. A preset's ``gradient`` or
+    ``padding`` needs a :class:`~formulations.problem.Problem` (a bare model or a built
+    program has its model options already).
     """
-    if preset.gradient is not None:
+    folded = [k for k in FOLDED if getattr(preset, k) is not None]
+    if folded:
         if not isinstance(problem, Problem):
-            raise ValueError(f"preset {preset.name!r} sets gradient = {preset.gradient!r}: "
-                             "solve it on a Problem, whose model options take the mode")
-        problem, preset = fold_gradient(problem, preset)
+            raise ValueError(f"preset {preset.name!r} sets {folded[0]} = "
+                             f"{getattr(preset, folded[0])!r}: solve it on a Problem, whose "
+                             "model options take it")
+        problem, preset = fold_model_options(problem, preset)
     return solve(problem, preset.backend, x0=x0, seed=seed, settings=preset.settings,
                  preset=preset.name or None, max_evaluations=preset.max_evaluations,
                  max_time=max_time if max_time is not None else preset.max_time,

@@ -582,6 +582,14 @@ class ResultStore:
             raise KeyError(key)
         return self._merge(*row) if with_meta else self._decode(*row)[1]
 
+    def amend(self, key: str, fields: Mapping[str, Any]) -> None:
+        """Add ``fields`` to the record stored under ``key``, in place (its meta, position
+        and identity kept): for figures derived from the stored record itself, such as a
+        judge added after the run was made. ``KeyError`` if nothing is stored there."""
+        record = self.get(key)
+        record.update(to_jsonable(dict(fields)))
+        self._write([("UPDATE runs SET record = ? WHERE key = ?", (dumps(record), key))])
+
     def _merge(self, key: str, meta_json: str, record_json: str) -> dict[str, Any]:
         meta, record = self._decode(key, meta_json, record_json)
         meta.update(record)

@@ -15,8 +15,16 @@ The search, per problem (scenario x objective x N):
    feasible result. Rounds repeat until one improves the incumbent by at most
    :data:`~formulations.quality.IMPROVEMENT_TOL` (relative), at most ``max_rounds`` times.
 3. **Certification.** From the final design every polisher runs once more; the optimum
-   is *certified* when it is feasible under the study's judge (max-aggregated C_j <=
-   zeta_C, in bounds) and no polisher improves it by more than 1e-7 relative.
+   is *certified* when it is feasible under the judge (max-aggregated C_j <= zeta_C, in
+   bounds), feasible on :data:`DENSE_SAMPLES` points of its path
+   (:func:`formulations.audit.audit`), and no polisher improves it by more than 1e-7
+   relative.
+
+The judge of a reference is the problem with its sampled constraints padded by their
+sample spacing (:func:`judged`, ``padding = "spacing"``): a design feasible at the nodes
+alone can cut into a sphere between them (the references of before did, by 2.6-7.5 mm),
+so the reference is the best design that holds between the nodes too. A run judged at
+the nodes alone may therefore come out slightly below it (a negative gap).
 
 Every solve here sees the program's constraints shifted to ``c(x) <= zeta_C - 1e-6``,
 so the reference is the best design feasible *under the judge* (formulation) with a
@@ -27,6 +35,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import math
 import subprocess
 import tempfile
 import time
@@ -39,6 +48,7 @@ import numpy as np
 import pandas as pd
 from scipy.stats import qmc
 
+from formulations.audit import DENSE_SAMPLES, audit
 from formulations.model import Evaluation, TrajectoryModel
 from formulations.problem import Problem, ProblemFile, problem_key
 from formulations.quality import IMPROVEMENT_TOL, Optimum, ReferenceOptima, gap
@@ -77,6 +87,12 @@ POLISHERS: dict[str, tuple[str, dict[str, Any], str]] = {
 }
 _POLISH_BUDGET = 5000  # evaluations per polishing solve
 _SEARCH_TIME = 300.0  # [s] the wall-clock limit of one search solve
+
+
+def judged(problem: Problem) -> Problem:
+    """The problem a reference is searched, polished and certified on: its constraints
+    padded by their sample spacing (same key, same objective)."""
+    return problem if problem.model.padding == "spacing" else problem.with_model(padding="spacing")
 
 
 class ShiftedModel:
@@ -157,23 +173,27 @@ def certify(problem: Problem, design: np.ndarray) -> dict[str, Any]:
         ``improvement`` (polisher -> relative improvement, positive = better than
         ``design``), ``max_improvement`` and ``certified``.
     """
+    problem = judged(problem)
     model = TrajectoryModel(problem)
     x = np.asarray(design, float)
     ev = model.evaluate(x)
     f0 = float(ev.objective[0])
-    feasible = bool(model.feasible(x, ev.c_max)[0])
+    dense = audit(problem, x, DENSE_SAMPLES)
+    feasible = bool(model.feasible(x, ev.c_max)[0]) and dense["feasible"]
     improvement = {}
     for name, (f, _x) in polish_round(problem, x).items():
         improvement[name] = float(-gap(f, f0)) if np.isfinite(f) else float("nan")
     finite = [v for v in improvement.values() if np.isfinite(v)]
     best = max(finite) if finite else float("nan")
     return dict(objective=f0, max_constraint=float(ev.c_max.max()), feasible=feasible,
+                dense_samples=DENSE_SAMPLES, dense_max_violation=dense["max_violation"],
                 improvement=improvement, max_improvement=best,
                 certified=bool(feasible and finite and best <= IMPROVEMENT_TOL))
 
 
 def known_candidates(problem: Problem, known: Sequence[Optimum]) -> list[Candidate]:
     """The designs of ``known`` that the judge accepts for ``problem``, with its objective."""
+    problem = judged(problem)
     model = TrajectoryModel(problem)
     out = []
     for k in known:
@@ -204,6 +224,7 @@ def find_optimum(problem: Problem, *, starts: int = 100, de_seeds: int = 3,
     design is an Exp 2 candidate.
     """
     t0 = time.perf_counter()
+    problem = judged(problem)
     tasks = search_tasks(problem, starts, de_seeds)
     records = run_search(tasks, store, workers=workers, executor=executor, progress=progress)
     cands: list[Candidate] = []
@@ -218,7 +239,12 @@ def find_optimum(problem: Problem, *, starts: int = 100, de_seeds: int = 3,
     log("  multistart: feasible from " + ", ".join(f"{n}/{starts} {k}" for k, n in counts.items())
         + f" starts, {len(cands) - n_multi}/{de_seeds} DE runs "
         f"({time.perf_counter() - t0:.1f} s)")
-    cands += known_candidates(problem, known)
+    accepted = known_candidates(problem, known)
+    cands += accepted
+    # A known design the judge rejects (a reference of before padding) is still a start.
+    cands += [Candidate(np.asarray(k.design, float), math.inf, f"the {k.scenario} reference "
+                        "(a start)") for k in known
+              if not any(np.array_equal(np.asarray(k.design, float), c.x) for c in accepted)]
     found_by = (f"scipy-slsqp (ftol 1e-12) and ipopt (tol 1e-8, adaptive and monotone) "
                 f"from {starts} LHS starts (seed {OPTIMA_LHS_SEED}) and DE (300 "
                 f"generations) from {de_seeds} seeds, plus the known references the judge "
@@ -320,26 +346,31 @@ def polish_and_certify(problem: Problem, cands: list[Candidate], searched: str,
     ``searched`` says where the candidates came from (it opens ``found_by``).
     """
     t0 = time.perf_counter() if t0 is None else t0
+    problem = judged(problem)
     if not cands:
         raise RuntimeError(f"{problem.scenario.name}: no feasible design found")
     model = TrajectoryModel(problem)
     best: Candidate | None = None
     for cand in _distinct(cands, polish_top):
         x, f = cand.x, cand.objective
+        ev0 = model.evaluate(x)
+        if not model.feasible(x, ev0.c_max)[0]:  # a start only (e.g. a reference of before
+            f = math.inf                         # padding): any feasible polish replaces it
         for _ in range(max_rounds):
             results = polish_round(problem, x)
             fin = [(fv, xv) for fv, xv in results.values() if np.isfinite(fv)]
             if not fin:
                 break
             f_new, x_new = min(fin, key=lambda t: t[0])
-            improved = -gap(f_new, f)
+            improved = math.inf if math.isinf(f) else -gap(f_new, f)
             if f_new < f:
                 x, f = x_new, f_new
             if not improved > IMPROVEMENT_TOL:
                 break
-        if best is None or f < best.objective:
+        if math.isfinite(f) and (best is None or f < best.objective):
             best = Candidate(x, f, cand.source)
-    assert best is not None
+    if best is None:
+        raise RuntimeError(f"{problem.scenario.name}: no polish of the candidates is feasible")
     cert = certify(problem, best.x)
     ev = model.evaluate(best.x)
     log(f"  best F* = {best.objective:.10g} at t_f = {best.x[6]:.4f} s "
@@ -398,6 +429,10 @@ def _known(ref: ReferenceOptima, prob: Problem) -> list[Optimum]:
 
 def _keep_better(ref: ReferenceOptima, prob: Problem, opt: Optimum, path: Path, say: Say) -> None:
     old = ref.get(prob)
+    if old is not None and not known_candidates(prob, [old]):
+        say(f"  previous reference {old.objective:.10g} fails the judge (between the "
+            "nodes): replaced")
+        old = None
     if old is not None:
         change = gap(opt.objective, old.objective)
         say(f"  previous reference {old.objective:.10g}: relative change {change:+.2e}"

@@ -27,6 +27,7 @@ import numba
 import numpy as np
 import scipy
 
+from formulations.audit import dense_judge
 from formulations.model import TrajectoryModel
 from formulations.problem import Problem, problem_key
 from formulations.quality import ReferenceOptima, exp4_group, judge_on, quality
@@ -144,7 +145,9 @@ def with_quality(record: dict[str, Any], problem: Problem,
     A run on another grid than the problem file's (``reference_nodes``, an N ablation)
     is judged for quality on that grid: its design re-evaluated there (``judged``), since
     the reference optimum is the formulation's problem's. ``judge_nodes`` adds the
-    design's judgement on a fine grid (``fine``).
+    design's judgement on a fine grid (``fine``). Every record gets ``dense``: its design
+    judged on :data:`~formulations.audit.DENSE_SAMPLES` points of its path (does it hold
+    between the nodes?), beside the solver's own ``success``.
     """
     objective = float(record.get("objective", float("nan")))
     feasible = bool(record.get("success"))
@@ -157,6 +160,7 @@ def with_quality(record: dict[str, Any], problem: Problem,
     record.update(quality(objective, feasible, ref, problem_key(problem)))
     if judge_nodes is not None:
         record["fine"] = dict(judge_on(problem, record.get("x"), judge_nodes), n_nodes=judge_nodes)
+    record["dense"] = dense_judge(problem, record.get("x"))
     return record
 
 
@@ -269,6 +273,7 @@ def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None
     optima : ReferenceOptima, optional
         The reference optima the gaps are computed against (here, in the parent, after
         each run); without them the gaps are NaN and the report fills them in later.
+        Every run, new or stored, gets its ``dense`` judge (:func:`judge_stored`).
     """
     t0 = time.perf_counter()
     sl = dict(experiments=experiments, configurations=configurations, starts=starts)
@@ -279,12 +284,13 @@ def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None
     ids, rerun = check_inputs(study, store, plan, rerun_changed=rerun_changed, stamp=stamp,
                               configurations=configurations, starts=starts)
     have = store.keys()
+    judge_stored(store, plan, have - rerun)
     n_todo = sum(task_key(t) not in have or task_key(t) in rerun
                  for ts in plan.values() for t in ts)
     if not n_todo and isinstance(executor, str):  # nothing to run: start no workers
         n_stored = sum(len(ts) for ts in plan.values())
         return RunSummary(0, n_stored, 0, time.perf_counter() - t0, workers=0)
-    kind = RUNS if optima is None else _with_optima(optima)
+    kind = _with_optima(optima)  # quality (NaN without optima) and the dense judge
     identities = _triples(ids)
     with session(kind, store, executor, n_todo, workers,
                  study.problem(study.experiments[0].scenario), partial(environment, study),
@@ -314,6 +320,27 @@ def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None
     return s
 
 
+def judge_stored(store: ResultStore, plan: dict[str, list[Task]], keys: set[str]) -> int:
+    """Give the stored runs of ``plan`` (among ``keys``) that lack it their ``dense``
+    judgement, from their stored design; the number judged.
+
+    The judge reads only the record's design and the task's problem, which the run's
+    identity fixes, so the run itself is kept (its identity, result and timings): only the
+    judge's figures are added, as :func:`with_quality` adds them to a new run.
+    """
+    n = 0
+    for tasks in plan.values():
+        for t in tasks:
+            key = task_key(t)
+            if key not in keys:
+                continue
+            record = store.get(key)
+            if "dense" not in record:
+                store.amend(key, {"dense": dense_judge(t["problem"], record.get("x"))})
+                n += 1
+    return n
+
+
 def _triples(ids: dict[str, Identity]) -> dict[str, tuple[str, str, dict[str, Any]]]:
     return {k: (i.input_hash, i.config_hash, i.config) for k, i in ids.items()}
 
@@ -337,8 +364,8 @@ def _max_time(t: Task) -> float | None:
 RUNS = TaskKind("run", run_task, task_key, _max_time, timed_out_record, lost_record, _run_meta)
 
 
-def _with_optima(optima: ReferenceOptima) -> TaskKind:
-    """The run kind whose records get their quality fields in the parent."""
+def _with_optima(optima: ReferenceOptima | None) -> TaskKind:
+    """The run kind whose records get their quality fields and dense judge in the parent."""
     def finish(out: dict[str, Any]) -> dict[str, Any]:
         t = out["task"]
         return with_quality(out["record"], t["problem"], optima,

@@ -21,7 +21,7 @@ from scipy.stats import qmc
 from formulations.fields import Field, fail, integer, text
 from formulations.problem import MAX_NODES, ConfigError, ModelOptions, Problem, ProblemFile
 from runners.backends.base import get_backend
-from runners.backends.preset import Preset, fold_gradient
+from runners.backends.preset import FOLDED, Preset, fold_model_options
 from runners.engine.codec import dumps, to_jsonable
 from runners.engine.executors import Task
 from runners.engine.keys import ablation_hash, run_key
@@ -249,9 +249,9 @@ def expand(study: Study, store: ResultStore | None = None, *,
                 # point that then repeats one already run (the base, when a level's keys
                 # do not apply to it) is not run again.
                 point = study.effective(conf, full_point)
-                problem, preset = fold_gradient(study.problem(exp.scenario, point),
-                                                study.preset(conf, point),
-                                                fixed="gradient" in point)
+                problem, preset = fold_model_options(
+                    study.problem(exp.scenario, point), study.preset(conf, point),
+                    fixed={k for k in FOLDED if k in point})
                 resolved = dumps(to_jsonable([asdict(problem), asdict(preset)]), canonical=True)
                 if (conf, resolved) in seen:
                     continue

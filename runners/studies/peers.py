@@ -1,0 +1,334 @@
+"""The peers study: the same mission solved by other formulations, judged alike.
+
+A *row* is one formulation at one size solved one way: the IDTO design by a preset of
+the study (``realtime``, ``converged-ip``), the B-spline and collocation peers
+(:mod:`formulations.peers`) by a Drake solver (Ipopt, SNOPT), and the CasADi programs
+(:mod:`formulations.peers.casadi_peers`, the ``peers`` extra) by CasADi's Ipopt with the
+exact Hessian. Each (row, experiment, start) is a task of the one engine
+(:mod:`runners.engine.loop`): stored with its identity, time-limited, claimed
+race-safely, resumable.
+
+Every returned path is judged by the one dense judge (:func:`formulations.audit.judge_path`
+on :data:`~formulations.audit.DENSE_SAMPLES` equally spaced samples, the same fuel
+integral and constraints for all), kept in the record beside the solver's own figures;
+a collocation is judged on its interpolant and on its controls flown forward.
+
+Starts: the IDTO rows start from the study's Latin-hypercube designs (the planners'
+own starts); the peers from their own straight line (start 0) and seeded perturbations
+of it (start k), since an IDTO design is not a peer's variable.
+"""
+from __future__ import annotations
+
+import functools
+import math
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from scipy.stats import qmc
+
+from formulations.audit import DENSE_SAMPLES, dense_judge, judge_path
+from formulations.peers.base import PathSamples
+from formulations.problem import Problem, ProblemFile
+from runners.backends.preset import Preset
+from runners.backends.solve import solve_preset
+from runners.engine.codec import to_jsonable
+from runners.engine.executors import DEFAULT_GRACE, Task
+from runners.engine.loop import InputsChanged, RunSummary, TaskKind, run_tasks, session
+from runners.engine.store import ResultStore
+from runners.studies.identity import digest
+
+__all__ = ["FORMULATIONS", "PEERS", "PEERS_VERSION", "PeersStudy", "Row", "peer_identity",
+           "peer_key", "peer_task", "peer_tasks", "peers_status", "run_peers"]
+
+#: Version of what a peer task computes: part of its identity.
+PEERS_VERSION = "1"
+#: The formulations a row may name, and their solvers.
+FORMULATIONS: dict[str, tuple[str, ...]] = {
+    "idto": (),  # a preset of the study names the solver
+    "bspline": ("ipopt", "snopt"),
+    "collocation": ("ipopt", "snopt"),
+    "casadi-idto": ("ipopt-exact",),
+    "casadi-collocation": ("ipopt-exact",),
+}
+
+
+@dataclass(frozen=True)
+class Row:
+    """One formulation x size x solver of the study.
+
+    ``variant``: the CasADi IDTO aggregation (``ks``, ``nodes``) or a peer's boundary
+    conditions (``pv``); ``padding``: the model option the row solves with (``none`` or
+    ``spacing``; the judge never pads).
+    """
+
+    formulation: str
+    size: int
+    solver: str
+    variant: str = ""
+    padding: str = "none"
+
+    @property
+    def label(self) -> str:
+        extra = f"/{self.variant}" if self.variant else ""
+        pad = "+pad" if self.padding == "spacing" else ""
+        return f"{self.formulation}{extra}-{self.size}/{self.solver}{pad}"
+
+
+def peer_key(task: Task) -> str:
+    return f"{task['experiment']}/{task['row'].label}/{task['start_index']}"
+
+
+# ------------------------------------------------------------------ building (per process)
+@functools.lru_cache(maxsize=32)
+def _drake_peer(problem: Problem, formulation: str, size: int, variant: str):
+    if formulation == "bspline":
+        from formulations.peers.bspline import build
+    else:
+        from formulations.peers.collocation import build
+    return build(problem, size, boundary=variant or "pv")
+
+
+@functools.lru_cache(maxsize=8)
+def _casadi_program(problem: Problem, formulation: str, size: int, variant: str):
+    from formulations.peers import casadi_peers as cp
+    if formulation == "casadi-idto":
+        return cp.casadi_idto(problem, aggregation=variant or "ks")
+    return cp.casadi_collocation(problem, size)
+
+
+def _drake_solver(name: str, max_time: float):
+    from pydrake.solvers import IpoptSolver, SnoptSolver, SolverOptions
+    opts = SolverOptions()
+    if name == "ipopt":
+        solver = IpoptSolver()
+        opts.SetOption(solver.solver_id(), "max_cpu_time", float(max_time))
+        opts.SetOption(solver.solver_id(), "print_level", 0)
+    else:  # Drake's SNOPT has no time limit we can trust to be read as one (an unknown
+        # option name is silently misread): the engine's hard limit bounds its time
+        solver = SnoptSolver()
+        opts.SetOption(solver.solver_id(), "Major iterations limit", 500)
+    return solver, opts
+
+
+# ------------------------------------------------------------------------ one task
+def _judged(problem: Problem, path: PathSamples) -> dict[str, Any]:
+    out = judge_path(problem, path.t_f, path.r, path.v, path.a)
+    out.pop("least_margin", None)
+    return out
+
+
+def _solve(task: Task) -> dict[str, Any]:
+    row: Row = task["row"]
+    problem: Problem = task["problem"]
+    solving = problem.with_model(padding=row.padding)
+    max_time = float(task["max_time"])
+    rec: dict[str, Any] = {}
+    if row.formulation == "idto":
+        res = solve_preset(solving, task["preset"], x0=np.asarray(task["x0"], float),
+                           seed=task["seed"], max_time=max_time)
+        rec.update(status=str(res.status), converged=bool(res.success),
+                   objective_solver=float(res.objective), t_calc=float(res.t_calc),
+                   n_fval=int(res.nfval), z=list(map(float, res.x)),
+                   t_f=float(res.x[6]))
+        rec["dense"] = dense_judge(problem, res.x)
+        return rec
+    if row.formulation.startswith("casadi"):
+        prog = _casadi_program(solving, row.formulation, row.size, row.variant)
+        t0 = time.thread_time()
+        if row.formulation == "casadi-idto":
+            out = prog.solve(np.asarray(task["x0"], float), max_time)
+        else:
+            out = prog.solve(task["start_index"], max_time)
+        rec.update(status=str(out["status"]), converged=bool(out["converged"]),
+                   objective_solver=float(out["objective"]), t_calc=float(out["t_calc"]),
+                   cpu_time=time.thread_time() - t0, n_fval=int(out["n_fval"]),
+                   iterations=int(out["iterations"]), timings=out.get("timings", {}),
+                   z=list(map(float, out["design"])))
+        if row.formulation == "casadi-idto":
+            rec["t_f"] = float(out["design"][6])
+            rec["dense"] = dense_judge(problem, out["design"])
+        else:
+            rec["t_f"] = float(out["t_f"])
+            rec["dense"] = _judged(problem, out["path"](DENSE_SAMPLES))
+        return rec
+    peer = _drake_peer(solving, row.formulation, row.size, row.variant)
+    solver, opts = _drake_solver(row.solver, max_time)
+    z0 = peer.initial_guess(task["start_index"])
+    n0 = peer.evaluations
+    t0, c0 = time.perf_counter(), time.thread_time()
+    result = solver.Solve(peer.prog, z0, opts)
+    t_calc, cpu = time.perf_counter() - t0, time.thread_time() - c0
+    z = np.asarray(result.GetSolution(peer.variables), float)
+    path = peer.path(z, DENSE_SAMPLES)
+    rec.update(status=str(result.get_solution_result()).split(".")[-1],
+               converged=bool(result.is_success()),
+               objective_solver=float(result.get_optimal_cost()), t_calc=t_calc,
+               cpu_time=cpu, n_fval=int(peer.evaluations - n0), z=list(map(float, z)),
+               t_f=float(path.t_f), dense=_judged(problem, path))
+    flown = peer.flown(z, DENSE_SAMPLES)
+    if flown is not None:
+        rec["dense_flown"] = _judged(problem, flown)
+        rec["end_miss_m"] = float(np.linalg.norm(flown.r[-1] - path.r[-1]))
+    return rec
+
+
+def peer_task(task: Task, progress: Callable | None = None) -> dict[str, Any]:
+    """One solve in a worker; always a record (a crash, NaN or fault is a failed one)."""
+    row: Row = task["row"]
+    base = dict(experiment=task["experiment"], formulation=row.formulation, size=row.size,
+                solver=row.solver, variant=row.variant, padding=row.padding,
+                row=row.label, start_index=task["start_index"])
+    try:
+        rec = _solve(task)
+        if not math.isfinite(rec.get("objective_solver", math.nan)):
+            rec["converged"] = False
+    except Exception as exc:  # noqa: BLE001 -- a crashed solve is a failed record
+        rec = dict(status="crashed", converged=False, message=f"{type(exc).__name__}: {exc}",
+                   traceback=traceback.format_exc(limit=3))
+    rec.setdefault("dense", dict(samples=DENSE_SAMPLES, objective=math.nan,
+                                 max_violation=math.inf, feasible=False,
+                                 feasible_engineering=False))
+    # success: the solver converged and the dense judge passes its path (what the
+    # engine counts and the report's success column is)
+    rec["success"] = bool(rec.get("converged")) and bool(rec["dense"]["feasible"])
+    return dict(key=peer_key(task), task=task, record={**base, **rec})
+
+
+def _failed(status: str) -> Callable[..., dict[str, Any]]:
+    def make(task: Task, *_: Any) -> dict[str, Any]:
+        row = task["row"]
+        return dict(experiment=task["experiment"], formulation=row.formulation,
+                    size=row.size, solver=row.solver, variant=row.variant,
+                    padding=row.padding, row=row.label, start_index=task["start_index"],
+                    status=status, converged=False, success=False,
+                    t_calc=float(task["max_time"]),
+                    dense=dict(samples=DENSE_SAMPLES, objective=math.nan,
+                               max_violation=math.inf, feasible=False,
+                               feasible_engineering=False))
+    return make
+
+
+#: Peer solves as a task kind of the engine: the row's time limit, then the grace.
+PEERS = TaskKind("solve", peer_task, peer_key, lambda t: float(t["max_time"]),
+                 _failed("timeout"), _failed("lost"),
+                 lambda t: dict(study=t["study"], experiment=t["experiment"],
+                                configuration=t["row"].label,
+                                start_index=t["start_index"]))
+
+
+def _solver_version(row: Row, preset: Preset | None) -> str:
+    if row.formulation.startswith("casadi"):
+        from formulations.peers.casadi_peers import casadi_version
+        return f"casadi {casadi_version()}"
+    if preset is not None:
+        from runners.backends.base import get_backend
+        return get_backend(preset.backend).solver_version(preset.settings)
+    from importlib.metadata import version
+    return f"drake {version('drake')}"
+
+
+def peer_identity(task: Task) -> tuple[str, str, dict[str, Any]]:
+    """(input hash, config hash, config doc) of a task: what fixes its result."""
+    row: Row = task["row"]
+    preset: Preset | None = task.get("preset")
+    doc = to_jsonable(dict(problem=asdict(task["problem"]), row=asdict(row),
+                           preset=None if preset is None else asdict(preset),
+                           max_time=task["max_time"], peers_version=PEERS_VERSION,
+                           dense_samples=DENSE_SAMPLES,
+                           solver=_solver_version(row, preset)))
+    config = digest(doc)
+    per = dict(config=config, x0=to_jsonable(task.get("x0")), seed=task.get("seed"),
+               start=task["start_index"])
+    return digest(per), config, doc
+
+
+# ------------------------------------------------------------------------ the study
+@dataclass(frozen=True)
+class PeersStudy:
+    """A peers study file, read (:mod:`study.peers_file`)."""
+
+    name: str
+    path: Any
+    problem_file: ProblemFile
+    experiments: tuple[str, ...]
+    objective: str
+    starts: int
+    lhs_seed: int
+    max_time: float
+    rows: tuple[Row, ...]
+    presets: dict[str, Preset]
+    description: str = ""
+    #: The LHS is drawn at this size and its first ``starts`` designs are used: with 100
+    #: and the paper study's seed, the IDTO rows start where that study's runs start.
+    lhs_size: int = 100
+
+    def problem(self, experiment: str) -> Problem:
+        return self.problem_file.problem(experiment).with_model(objective=self.objective)
+
+
+def peer_tasks(study: PeersStudy, starts: int | None = None) -> list[Task]:
+    """Every (experiment, row, start) of the study, the IDTO rows on the LHS starts."""
+    n = study.starts if starts is None else min(starts, study.starts)
+    out: list[Task] = []
+    for exp in study.experiments:
+        problem = study.problem(exp)
+        model_lo = np.asarray(problem.bounds.lower, float)
+        model_hi = np.asarray(problem.bounds.upper, float)
+        unit = qmc.LatinHypercube(d=len(model_lo), seed=study.lhs_seed).random(
+            max(study.lhs_size, study.starts))
+        lhs = qmc.scale(unit, model_lo, model_hi)
+        for row in study.rows:
+            for i in range(n):
+                t: Task = dict(study=study.name, experiment=exp, problem=problem, row=row,
+                               start_index=i, max_time=study.max_time, seed=i, x0=None,
+                               preset=None)
+                if row.formulation in ("idto", "casadi-idto"):
+                    t["x0"] = lhs[i]
+                if row.formulation == "idto":
+                    t["preset"] = study.presets[row.solver]
+                out.append(t)
+    return out
+
+
+def run_peers(study: PeersStudy, store: ResultStore, *, starts: int | None = None,
+              workers: int = 1, executor: str = "process", progress: bool = True,
+              rerun_changed: bool = False, grace: float = DEFAULT_GRACE) -> RunSummary:
+    """Run (or resume) the study: stored tasks with the same inputs are skipped; one
+    whose inputs changed raises :class:`InputsChanged` unless ``rerun_changed``."""
+    t0 = time.perf_counter()
+    tasks = peer_tasks(study, starts)
+    ids = {peer_key(t): peer_identity(t) for t in tasks}
+    stored = store.identities()
+    stale = {k for k, (ih, _, _) in ids.items() if k in stored and stored[k][0] != ih}
+    if stale and not rerun_changed:
+        raise InputsChanged(f"{store.path}: {len(stale)} stored peer solves were made with "
+                            "other inputs -- fix: run with --rerun-changed")
+    todo = sum(k not in stored or k in stale for k in ids)
+    if not todo:
+        return RunSummary(0, len(tasks), 0, time.perf_counter() - t0, workers=0)
+    with session(PEERS, store, executor, todo, workers, study.problem(study.experiments[0]),
+                 lambda w: dict(kind="peers", study=study.name, workers=w), total=len(tasks),
+                 progress=progress, grace=grace) as run:
+        run_tasks(PEERS, tasks, store, run.executor, identities=ids, rerun=stale,
+                  summary=run.summary, claims=run.claims, bar=run.bar)
+    run.summary.wall_time = time.perf_counter() - t0
+    return run.summary
+
+
+def peers_status(study: PeersStudy, store: ResultStore | None) -> list[str]:
+    """One line per row: stored of planned, stale."""
+    tasks = peer_tasks(study)
+    stored = store.identities() if store is not None else {}
+    lines = []
+    for row in study.rows:
+        mine = [t for t in tasks if t["row"] == row]
+        keys = {peer_key(t): t for t in mine}
+        have = [k for k in keys if k in stored]
+        stale = [k for k in have if stored[k][0] != peer_identity(keys[k])[0]]
+        line = f"{study.name} {row.label}: {len(have)} of {len(mine)} solves stored"
+        lines.append(line + (f", {len(stale)} with other inputs" if stale else ""))
+    return lines

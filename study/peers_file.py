@@ -1,0 +1,121 @@
+"""Reading a peers study file (``kind = "peers"``): formulations x sizes x solvers.
+
+Tables: ``[study]`` (kind, name, problem, presets, description, experiments, objective,
+starts, lhs_seed, max_time) and ``[[rows]]``, each with ``formulation``, ``sizes`` (a
+list), ``solvers`` (a list: Drake solvers for the peers, preset names for ``idto``),
+optional ``variant`` (``ks`` / ``nodes`` for ``casadi-idto``, boundary ``pv`` for the
+peers) and ``padding`` (``none`` / ``spacing``). Every error is one line naming the
+file, the field and the fix, before anything runs.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from formulations.fields import ConfigError, Field, choice, integer, number, parse_table
+from formulations.problem import PADDINGS, scenario_name
+from runners.studies.peers import FORMULATIONS, PeersStudy, Row
+from runners.studies.study import STUDY_FIELDS
+from study.preset_file import load_presets
+from study.problem_file import data_file, load_problem, read_toml
+
+__all__ = ["is_peers_study", "load_peers_study"]
+
+_STUDY_KEYS = {"kind", "name", "problem", "presets", "description", "experiments", "objective",
+               "starts", "lhs_seed", "lhs_size", "max_time"}
+_ROW_KEYS = {"formulation", "sizes", "solvers", "variant", "padding"}
+_MAX_TIME = Field(number, lambda v: 0 < v <= 3600, "must be a number of seconds in (0, 3600]",
+                  "give each solve a finite budget, e.g. 120")
+
+
+def is_peers_study(path: Path) -> bool:
+    st = read_toml(path).get("study")
+    return isinstance(st, dict) and st.get("kind") == "peers"
+
+
+def _list(value: Any, where: str, field: str, kind: type, example: str) -> list:
+    if not isinstance(value, list) or not value or not all(isinstance(v, kind) for v in value):
+        raise ConfigError(f"{where}: {field}: give a non-empty list -- fix: e.g. {example}")
+    return value
+
+
+def load_peers_study(path: Path) -> PeersStudy:
+    """Load and validate a peers study file."""
+    data = read_toml(path)
+    where = str(path)
+    bad = sorted(set(data) - {"study", "rows"})
+    if bad:
+        raise ConfigError(f"{where}: unknown table(s) {bad} -- fix: use [study] and [[rows]]")
+    st = data.get("study", {})
+    bad = sorted(set(st) - _STUDY_KEYS)
+    if bad:
+        raise ConfigError(f"{where}: study: unknown key(s) {bad} -- fix: use {sorted(_STUDY_KEYS)}")
+    keys = ("name", "problem", "description", "starts", "lhs_seed")
+    head = parse_table({k: st[k] for k in keys if k in st}, {k: STUDY_FIELDS[k] for k in keys},
+                       where, "study", defaults=dict(problem="problem.toml", description="",
+                                                     starts=30, lhs_seed=2018))
+    lhs_size = parse_table({"starts": st.get("lhs_size", 100)}, {"starts": STUDY_FIELDS["starts"]},
+                           where, "study.lhs_size")["starts"]
+    max_time = parse_table({"max_time": st.get("max_time", 120.0)}, {"max_time": _MAX_TIME},
+                           where, "study")["max_time"]
+    base = path.parent
+    problem_file = load_problem(data_file(base, head["problem"]))
+    exps = [scenario_name(e) for e in _list(st.get("experiments", ["exp3"]), where,
+                                             "study.experiments", (str, int), '["exp3"]')]
+    for e in exps:
+        if e not in problem_file.scenarios:
+            raise ConfigError(f"{where}: study.experiments: {e!r} is not in {problem_file.path} "
+                              f"-- fix: use one of {sorted(problem_file.scenarios)}")
+    objective = st.get("objective", "fuel")
+    if objective != "fuel":
+        raise ConfigError(f"{where}: study.objective: {objective!r} -- fix: use \"fuel\" (the "
+                          "peers are written for the fuel objective)")
+    files = st.get("presets", "presets.toml")
+    presets = {}
+    for f in [files] if isinstance(files, str) else list(files):
+        presets.update(load_presets(data_file(base, f)))
+    rows: list[Row] = []
+    raw_rows = data.get("rows")
+    if not isinstance(raw_rows, list) or not raw_rows:
+        raise ConfigError(f"{where}: rows: none given -- fix: add [[rows]] tables")
+    for i, r in enumerate(raw_rows):
+        f = f"rows[{i}]"
+        if not isinstance(r, dict):
+            raise ConfigError(f"{where}: {f}: must be a table -- fix: write [[rows]]")
+        bad = sorted(set(r) - _ROW_KEYS)
+        if bad:
+            raise ConfigError(f"{where}: {f}: unknown key(s) {bad} -- fix: use {sorted(_ROW_KEYS)}")
+        form = parse_table({"formulation": r.get("formulation")},
+                           {"formulation": Field(choice(tuple(FORMULATIONS)))}, where, f)["formulation"]
+        sizes = _list(r.get("sizes", [7] if form.endswith("idto") else None), where,
+                      f"{f}.sizes", int, "[20, 40]")
+        for n in sizes:
+            parse_table({"size": n}, {"size": Field(integer, lambda v: 4 <= v <= 400,
+                                                    "must be an integer in 4..400",
+                                                    "use a few knots or control points")},
+                        where, f)
+        if form.endswith("idto") and sizes != [7]:
+            raise ConfigError(f"{where}: {f}.sizes: the IDTO design has 7 variables -- fix: "
+                              "give [7] or leave it out")
+        solvers = _list(r.get("solvers"), where, f"{f}.solvers", str,
+                        '["realtime"]' if form == "idto" else '["ipopt", "snopt"]')
+        valid = tuple(presets) if form == "idto" else FORMULATIONS[form]
+        for s in solvers:
+            if s not in valid:
+                raise ConfigError(f"{where}: {f}.solvers: {s!r} -- fix: use one of {sorted(valid)}")
+        variant = r.get("variant", "")
+        if form == "casadi-idto" and variant not in ("ks", "nodes"):
+            raise ConfigError(f"{where}: {f}.variant: {variant!r} -- fix: use \"ks\" or \"nodes\"")
+        if form in ("bspline", "collocation") and variant not in ("", "pv"):
+            raise ConfigError(f"{where}: {f}.variant: {variant!r} -- fix: use \"pv\" (position "
+                              "and velocity pinned at the ends)")
+        padding = r.get("padding", "none")
+        if padding not in PADDINGS:
+            raise ConfigError(f"{where}: {f}.padding: {padding!r} -- fix: use one of {list(PADDINGS)}")
+        rows += [Row(form, int(n), s, variant, padding) for n in sizes for s in solvers]
+    labels = [r.label for r in rows]
+    if len(set(labels)) != len(labels):
+        raise ConfigError(f"{where}: rows: a row is listed twice -- fix: list each once")
+    return PeersStudy(head["name"], path, problem_file, tuple(exps), objective,
+                      int(head["starts"]), int(head["lhs_seed"]), float(max_time), tuple(rows),
+                      presets, head["description"], int(lhs_size))

@@ -1,0 +1,155 @@
+"""The peers study: its file, its tasks on the engine, and the report.
+
+Oracles: the dense judge recomputed here from each stored decision vector
+(:func:`formulations.audit.audit` for a design, the peer's own path for a peer), and
+the rows' counts recomputed from the stored records.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from formulations.audit import audit, judge_path
+from formulations.fields import ConfigError
+from runners.engine.store import ResultStore
+from runners.studies.peers import peer_tasks, run_peers
+from study.cli import main
+from study.peers_file import load_peers_study
+
+REPO = Path(__file__).resolve().parent.parent
+HEAD = f"""[study]
+kind = "peers"
+name = "tiny"
+problem = "{REPO / 'study' / 'problem.toml'}"
+presets = "{REPO / 'study' / 'presets.toml'}"
+experiments = ["exp1"]
+starts = 2
+max_time = 60.0
+"""
+
+
+def _write(tmp_path: Path, rows: str, head: str = HEAD) -> Path:
+    p = tmp_path / "tiny.toml"
+    p.write_text(head + rows)
+    return p
+
+
+ROWS = """
+[[rows]]
+formulation = "idto"
+solvers = ["realtime"]
+
+[[rows]]
+formulation = "bspline"
+sizes = [8]
+solvers = ["ipopt"]
+padding = "spacing"
+"""
+
+
+@pytest.mark.parametrize("rows, field", [
+    ('[[rows]]\nformulation = "spline"\nsolvers = ["ipopt"]\n', "formulation"),
+    ('[[rows]]\nformulation = "bspline"\nsizes = [10]\nsolvers = ["knitro"]\n', "rows[0].solvers"),
+    ('[[rows]]\nformulation = "idto"\nsizes = [9]\nsolvers = ["realtime"]\n', "rows[0].sizes"),
+    ('[[rows]]\nformulation = "idto"\nsolvers = ["no-such-preset"]\n', "rows[0].solvers"),
+    ('[[rows]]\nformulation = "casadi-idto"\nsolvers = ["ipopt-exact"]\n', "rows[0].variant"),
+    ('[[rows]]\nformulation = "bspline"\nsizes = [10]\nsolvers = ["ipopt"]\npadding = "x"\n',
+     "rows[0].padding"),
+    ('[[rows]]\nformulation = "bspline"\nsizes = [10]\nsolvers = ["ipopt"]\ncolour = 1\n',
+     "rows[0]"),
+])
+def test_a_bad_row_is_one_line_naming_its_field(tmp_path, rows, field):
+    with pytest.raises(ConfigError, match=field.replace("[", r"\[").replace("]", r"\]")) as exc:
+        load_peers_study(_write(tmp_path, rows))
+    assert "\n" not in str(exc.value) and "fix:" in str(exc.value)
+
+
+def test_the_cli_refuses_a_bad_peers_file_with_exit_2(tmp_path, capsys):
+    bad = _write(tmp_path, '[[rows]]\nformulation = "spline"\nsolvers = ["ipopt"]\n')
+    assert main(["run", str(bad), "--results", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "formulation" in err[0]
+    assert not (tmp_path / "r").exists()  # refused before anything was written
+
+
+def test_the_idto_rows_start_where_the_paper_fuel_study_starts(tmp_path):
+    from study.study_file import load_study
+
+    study = load_peers_study(_write(tmp_path, ROWS, HEAD.replace(
+        "starts = 2", "starts = 2\nlhs_seed = 20180909\nlhs_size = 100")))
+    paper = load_study("paper-fuel").lhs_starts()
+    idto = [t for t in peer_tasks(study) if t["row"].formulation == "idto"]
+    assert [t["start_index"] for t in idto] == [0, 1]
+    np.testing.assert_array_equal(np.array([t["x0"] for t in idto]), paper[:2])
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("peers")
+    study = load_peers_study(_write(tmp, ROWS))
+    store = ResultStore(tmp / "tiny" / "runs.sqlite")
+    summary = run_peers(study, store, executor="inline", progress=False)
+    yield study, store, summary, tmp
+    store.close()
+
+
+def test_every_solve_is_stored_once_with_the_dense_judge(tiny):
+    study, store, summary, _ = tiny
+    assert (summary.done, summary.skipped) == (4, 0)
+    recs = store.records()
+    assert len(recs) == len({r["key"] for r in recs}) == 4
+    for r in recs:
+        problem = study.problem(r["experiment"])
+        if r["formulation"] == "idto":
+            dense = audit(problem, r["z"], 2000)
+        else:
+            from formulations.peers.bspline import build
+            peer = build(problem.with_model(padding=r["padding"]), r["size"])
+            p = peer.path(np.asarray(r["z"]), 2000)
+            dense = judge_path(problem, p.t_f, p.r, p.v, p.a)
+        assert r["dense"]["objective"] == pytest.approx(dense["objective"], rel=1e-12)
+        assert r["dense"]["max_violation"] == pytest.approx(dense["max_violation"], abs=1e-12)
+        assert r["dense"]["feasible"] == dense["feasible"]
+        assert r["t_calc"] > 0 and r["n_fval"] >= 1
+    again = run_peers(study, store, executor="inline", progress=False)
+    assert (again.done, again.skipped) == (0, 4)
+
+
+def test_the_report_counts_what_the_store_holds(tiny, tmp_path):
+    from report.peers_report import build_peers_report
+
+    study, store, _, _ = tiny
+    info = build_peers_report(store.path, tmp_path / "out", study_name="tiny")
+    table = pd.read_csv(tmp_path / "out" / "peers.csv")
+    recs = pd.DataFrame(store.records())
+    for _, row in table.iterrows():
+        mine = recs[recs["row"] == row["row"]]
+        ok = [bool(r["converged"]) and bool(r["dense"]["feasible"]) for _, r in mine.iterrows()]
+        assert row["n"] == len(mine) and row["success"] == sum(ok)
+    assert set(table["formulation"]) == {"idto", "bspline"}
+    html = (tmp_path / "out" / "index.html").read_text()
+    assert "Verdict" in html and "fig_pareto_exp1" in html
+    assert {p.name for p in info["files"]} >= {"peers.csv", "best.csv", "index.html"}
+
+
+def test_a_crashing_peer_is_a_failed_record_not_a_crashed_study(tmp_path, monkeypatch):
+    import runners.studies.peers as peers
+
+    def boom(*a, **k):
+        raise RuntimeError("solver exploded")
+
+    monkeypatch.setattr(peers, "_drake_peer", boom)
+    study = load_peers_study(_write(tmp_path, ROWS))
+    with ResultStore(tmp_path / "s.sqlite") as store:
+        s = run_peers(study, store, executor="inline", progress=False)
+        recs = {r["key"]: r for r in store.records()}
+    assert s.done == 4
+    bad = [r for r in recs.values() if r["formulation"] == "bspline"]
+    assert len(bad) == 2 and all(r["status"] == "crashed" and not r["converged"] for r in bad)
+    assert all("solver exploded" in r["message"] for r in bad)
+    assert all(r["dense"]["feasible"] is False for r in bad)
+    json.dumps([r["dense"] for r in bad])  # stored as plain JSON
