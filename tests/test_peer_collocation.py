@@ -180,7 +180,8 @@ def test_path_is_the_flown_control_interpolant():
     fine = c.path(z, 4001)
     dt = t_f / 4000
     np.testing.assert_allclose(np.gradient(fine.r, dt, axis=0)[1:-1], fine.v[1:-1], atol=1e-4)
-    np.testing.assert_allclose(np.gradient(fine.v, dt, axis=0)[1:-1], fine.a[1:-1], atol=1e-2)  # a C2 path: jerk jumps at knots
+    # a C2 path: the jerk jumps at knots
+    np.testing.assert_allclose(np.gradient(fine.v, dt, axis=0)[1:-1], fine.a[1:-1], atol=1e-2)
 
 
 def test_ipopt_solves_exp3_fuel_near_the_idto_optimum():

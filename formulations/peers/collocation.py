@@ -137,8 +137,8 @@ from formulations.path import evaluate_path
 from formulations.peers.base import BOUNDARY_CONDITIONS, PathSamples, PeerProgram
 from formulations.problem import Problem
 
-__all__ = ["COST_SCALE", "DEFAULT_CHECK_POINTS", "DEFAULT_SMOOTHING", "PAD_SCOPES", "THRUST_SCALE", "Collocation", "build",
-           "pad_stencil"]
+__all__ = ["COST_SCALE", "DEFAULT_CHECK_POINTS", "DEFAULT_SMOOTHING", "PAD_SCOPES", "THRUST_SCALE",
+           "Collocation", "build", "pad_stencil"]
 
 #: The cost is the fuel times this (grams for the fuel objective).
 COST_SCALE = 1e3
@@ -524,7 +524,7 @@ class Collocation(PeerProgram):
         jd[3:6, T] = -(u0 + 4.0 * um + u1) / 6.0 * dhdt
         jac = np.zeros((out.size, window.size))
         jac[:6, self._defect_pos[k]] = jd
-        for i, t, m, mg, pos in self._plans[k]:
+        for i, t, _m, mg, pos in self._plans[k]:
             wgt = weights[rows[i], :, t]
             jac[6 + i * j: 6 + (i + 1) * j, pos] += wgt[:, None] * b.dc[mg - b.start][:, self._s_cols[mg]]
         return out, jac
