@@ -28,7 +28,7 @@ from runners.flight.missions import (
     MissionStudy,
 )
 from runners.studies.study import STUDY_FIELDS
-from study.preset_file import load_presets, parse_presets
+from study.preset_file import parse_presets, study_presets
 from study.problem_file import data_file, load_problem, read_toml
 from study.study_file import import_plugins
 
@@ -76,10 +76,7 @@ def load_mission_study(path: Path) -> MissionStudy:
                           "use exp3 (two known spheres and a third to hide)")
     flight = FlightSettings(**_parse(FlightSettings, data.get("flight", {}), FLIGHT_FIELDS, where,
                                      "flight")).check(where)
-    preset_files = st.get("presets", "presets.toml")
-    presets = {}
-    for f in [preset_files] if isinstance(preset_files, str) else list(preset_files):
-        presets.update(load_presets(data_file(base, f)))
+    presets = study_presets(st.get("presets", "presets.toml"), base, where)
     presets.update(parse_presets(data.get("presets", {}), where))
     confs = st.get("configurations")
     if not isinstance(confs, list) or not confs or not all(isinstance(c, str) for c in confs):

@@ -16,7 +16,7 @@ from formulations.fields import ConfigError, Field, choice, integer, number, par
 from formulations.problem import PADDINGS, scenario_name
 from runners.studies.peers import FORMULATIONS, PeersStudy, Row
 from runners.studies.study import STUDY_FIELDS
-from study.preset_file import load_presets
+from study.preset_file import study_presets
 from study.problem_file import data_file, load_problem, read_toml
 
 __all__ = ["is_peers_study", "load_peers_study"]
@@ -70,10 +70,7 @@ def load_peers_study(path: Path) -> PeersStudy:
     if objective != "fuel":
         raise ConfigError(f"{where}: study.objective: {objective!r} -- fix: use \"fuel\" (the "
                           "peers are written for the fuel objective)")
-    files = st.get("presets", "presets.toml")
-    presets = {}
-    for f in [files] if isinstance(files, str) else list(files):
-        presets.update(load_presets(data_file(base, f)))
+    presets = study_presets(st.get("presets", "presets.toml"), base, where)
     rows: list[Row] = []
     raw_rows = data.get("rows")
     if not isinstance(raw_rows, list) or not raw_rows:

@@ -7,7 +7,7 @@ from typing import Any
 from formulations.fields import parse_table
 from formulations.problem import ConfigError
 from runners.backends.preset import PRESET_FIELDS, Preset
-from study.problem_file import read_toml
+from study.problem_file import data_file, read_toml
 
 DEFAULT_PRESET_FILE = Path(__file__).with_name("presets.toml")
 _KEYS = {"backend", "settings", "max_evaluations", "max_time", "returned", "gradient", "padding"}
@@ -42,6 +42,19 @@ def load_presets(path: str | Path = DEFAULT_PRESET_FILE) -> dict[str, Preset]:
     path = Path(path)
     data = read_toml(path)
     return parse_presets(data.get("presets", {}), str(path))
+
+
+def study_presets(value: Any, base: Path, where: str) -> dict[str, Preset]:
+    """The presets of a study's ``presets`` key: one file or a list of them, relative to
+    the study's folder; later files override earlier ones."""
+    files = [value] if isinstance(value, str) else value
+    if not (isinstance(files, list) and files and all(isinstance(f, str) for f in files)):
+        raise ConfigError(f"{where}: study.presets: give a preset file or a list of them -- "
+                          "fix: e.g. \"presets.toml\"")
+    presets: dict[str, Preset] = {}
+    for f in files:
+        presets.update(load_presets(data_file(base, f)))
+    return presets
 
 
 def get_preset(name: str, presets: dict[str, Preset] | None = None) -> Preset:

@@ -14,9 +14,9 @@ from typing import Any
 from formulations.fields import check_value, parse_table
 from formulations.problem import ConfigError, Problem, check_model, scenario_name
 from runners.backends.base import get_backend, load_plugins
-from runners.backends.preset import PRESET_FIELDS, Preset
+from runners.backends.preset import PRESET_FIELDS
 from runners.studies.study import MODEL_KEYS, PRESET_KEYS, STUDY_FIELDS, Experiment, Screen, Study
-from study.preset_file import load_presets, parse_presets
+from study.preset_file import parse_presets, study_presets
 from study.problem_file import data_file, load_problem, read_toml
 
 STUDY_DIR = Path(__file__).parent
@@ -82,16 +82,8 @@ def load_study(name_or_path: str | Path) -> Study:
             raise ConfigError(f"{where}: model: unknown option(s) {bad}; valid: {sorted(MODEL_KEYS)}")
         model = check_model(dc_replace(problem_file.model, **overrides), where)
         problem_file = dc_replace(problem_file, model=model)
-    preset_files = st.get("presets", "presets.toml")
-    if isinstance(preset_files, str):
-        preset_files = [preset_files]
-    if not (isinstance(preset_files, list) and preset_files
-            and all(isinstance(f, str) for f in preset_files)):
-        raise ConfigError(f"{where}: study.presets: give a preset file or a list of them")
-    presets: dict[str, Preset] = {}
-    for f in preset_files:  # later files override earlier ones, the study's own last
-        presets.update(load_presets(data_file(base, f)))
-    presets.update(parse_presets(data.get("presets", {}), where))
+    presets = study_presets(st.get("presets", "presets.toml"), base, where)
+    presets.update(parse_presets(data.get("presets", {}), where))  # the study's own last
     exps = data.get("experiments")
     if not isinstance(exps, list) or not exps:
         raise ConfigError(f"{where}: experiments: give at least one [[experiments]] table")

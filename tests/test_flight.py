@@ -20,9 +20,12 @@ from runners.flight.closed_loop import FlightSettings, Mission, fly, preset_plan
 from runners.flight.missions import MissionSpec, make_missions
 from study.preset_file import DEFAULT_PRESET_FILE, load_presets
 
-#: The mission study's presets: the packaged ones with the earlier paper mapping over them
-#: (study/mission.toml), so these flights fly the planners the committed missions flew.
-PRESETS = {**load_presets(), **load_presets(DEFAULT_PRESET_FILE.with_name("presets-x0gradient.toml"))}
+#: The mission study's presets: the packaged ones with the earlier paper mapping and the
+#: unpadded planners over them (study/mission.toml), so these flights fly the planners
+#: the committed missions flew.
+PRESETS = {**load_presets(),
+           **load_presets(DEFAULT_PRESET_FILE.with_name("presets-x0gradient.toml")),
+           **load_presets(DEFAULT_PRESET_FILE.with_name("presets-nodes.toml"))}
 #: A feasible Exp 3 design (tests/test_inverse_dynamics.py, SMOOTH).
 SMOOTH = np.array([2.14, 4.116, -4.063, -4.627, -2.81, 5.667, 11.591])
 
