@@ -389,3 +389,5 @@ def warm_up(problem: Problem) -> None:
     model.evaluate(x, grad=True)
     model.evaluate(np.tile(x, (2, 1)))
     model.trajectory(x)
+    # the padded path's own compiled loop (a first padded solve would pay seconds for it)
+    TrajectoryModel(problem.with_model(n_nodes=8, padding="spacing")).evaluate(x, grad=True)
