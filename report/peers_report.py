@@ -30,6 +30,7 @@ from report.provenance import report_provenance
 from report.statements import sig3
 from report.writers import write_table
 from runners.engine.store import ResultStore
+from runners.studies.peers import FREE
 
 __all__ = ["GAP_TARGETS", "build_peers_report", "peers_overview", "peers_table"]
 
@@ -203,7 +204,7 @@ def _fastest(t: pd.DataFrame, exp: str, target: float) -> str:
 def verdict(t: pd.DataFrame, d: pd.DataFrame) -> list[str]:
     """The answers: does the 7-variable curve cost fuel, how much, who gets there fastest."""
     lines = []
-    for exp in t["experiment"].unique():
+    for exp in [e for e in t["experiment"].unique() if not str(e).endswith(FREE)]:
         dd = d[(d["experiment"] == exp) & d["success"]]
         if dd.empty:
             lines.append(f"{exp}: no solve succeeded under the dense judge.")
@@ -222,6 +223,13 @@ def verdict(t: pd.DataFrame, d: pd.DataFrame) -> list[str]:
             f"against the best of any formulation ({best['row']}, start {int(best['start_index'])}: "
             f"{sig3(1e3 * float(best['fuel']))} g): the paper's curve {word} "
             f"(resolution {100 * RESOLUTION:g} %).")
+        free = d[(d["experiment"] == f"{exp}{FREE}") & d["success"]]
+        if len(free):
+            lb = float(free["fuel"].min())
+            lines.append(f"{exp}: without its spheres the least fuel found is {sig3(1e3 * lb)} g "
+                         f"(the no-sphere relaxation, {len(free)} solves): the spheres cost "
+                         f"{100 * (float(best['fuel']) - lb) / lb:.3g} % of fuel, against which "
+                         f"the 7-variable curve's cost is {100 * cost:.3g} %.")
         lines += [f"{exp}: " + _fastest(t, exp, tau) + "." for tau in GAP_TARGETS]
     return lines
 

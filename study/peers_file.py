@@ -22,8 +22,8 @@ from study.problem_file import data_file, load_problem, read_toml
 __all__ = ["is_peers_study", "load_peers_study"]
 
 _STUDY_KEYS = {"kind", "name", "problem", "presets", "description", "experiments", "objective",
-               "starts", "lhs_seed", "lhs_size", "max_time"}
-_ROW_KEYS = {"formulation", "sizes", "solvers", "variant", "padding"}
+               "starts", "lhs_seed", "lhs_size", "max_time", "lower_bound_starts"}
+_ROW_KEYS = {"formulation", "sizes", "solvers", "variant", "padding", "starts"}
 _MAX_TIME = Field(number, lambda v: 0 < v <= 3600, "must be a number of seconds in (0, 3600]",
                   "give each solve a finite budget, e.g. 120")
 
@@ -56,6 +56,10 @@ def load_peers_study(path: Path) -> PeersStudy:
                                                      starts=30, lhs_seed=2018))
     lhs_size = parse_table({"starts": st.get("lhs_size", 100)}, {"starts": STUDY_FIELDS["starts"]},
                            where, "study.lhs_size")["starts"]
+    bound = parse_table({"n": st.get("lower_bound_starts", 0)},
+                        {"n": Field(integer, lambda v: 0 <= v <= 100, "must be an integer in 0..100",
+                                    "use a few starts, e.g. 5, or 0 for none")},
+                        where, "study.lower_bound_starts")["n"]
     max_time = parse_table({"max_time": st.get("max_time", 120.0)}, {"max_time": _MAX_TIME},
                            where, "study")["max_time"]
     base = path.parent
@@ -109,10 +113,14 @@ def load_peers_study(path: Path) -> PeersStudy:
         padding = r.get("padding", "none")
         if padding not in PADDINGS:
             raise ConfigError(f"{where}: {f}.padding: {padding!r} -- fix: use one of {list(PADDINGS)}")
-        rows += [Row(form, int(n), s, variant, padding) for n in sizes for s in solvers]
+        row_starts = None
+        if "starts" in r:
+            row_starts = parse_table({"starts": r["starts"]}, {"starts": STUDY_FIELDS["starts"]},
+                                     where, f)["starts"]
+        rows += [Row(form, int(n), s, variant, padding, row_starts) for n in sizes for s in solvers]
     labels = [r.label for r in rows]
     if len(set(labels)) != len(labels):
         raise ConfigError(f"{where}: rows: a row is listed twice -- fix: list each once")
     return PeersStudy(head["name"], path, problem_file, tuple(exps), objective,
                       int(head["starts"]), int(head["lhs_seed"]), float(max_time), tuple(rows),
-                      presets, head["description"], int(lhs_size))
+                      presets, head["description"], int(lhs_size), int(bound))

@@ -153,3 +153,13 @@ def test_a_crashing_peer_is_a_failed_record_not_a_crashed_study(tmp_path, monkey
     assert all("solver exploded" in r["message"] for r in bad)
     assert all(r["dense"]["feasible"] is False for r in bad)
     json.dumps([r["dense"] for r in bad])  # stored as plain JSON
+
+
+def test_the_no_sphere_relaxation_solves_the_same_mission_without_spheres(tmp_path):
+    rows = ROWS + '\n[[rows]]\nformulation = "idto"\nsolvers = ["converged-ip"]\n'
+    study = load_peers_study(_write(tmp_path, rows, HEAD + "lower_bound_starts = 1\n"))
+    free = [t for t in peer_tasks(study) if t["experiment"] == "exp1-free"]
+    assert {t["row"].label for t in free} == {"idto-7/converged-ip", "bspline-8/ipopt+pad"}
+    assert all(t["problem"].scenario.spheres == () and t["start_index"] == 0 for t in free)
+    full = study.problem("exp1")
+    assert free[0]["problem"].scenario.end == full.scenario.end and full.scenario.spheres

@@ -24,7 +24,7 @@ import math
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -46,6 +46,8 @@ __all__ = ["FORMULATIONS", "PEERS", "PEERS_VERSION", "PeersStudy", "Row", "peer_
 
 #: Version of what a peer task computes: part of its identity.
 PEERS_VERSION = "1"
+#: The suffix of an experiment without its spheres (the lower bound's tasks).
+FREE = "-free"
 #: The formulations a row may name, and their solvers.
 FORMULATIONS: dict[str, tuple[str, ...]] = {
     "idto": (),  # a preset of the study names the solver
@@ -70,6 +72,8 @@ class Row:
     solver: str
     variant: str = ""
     padding: str = "none"
+    #: This row's number of starts (None: the study's); not part of a solve's identity.
+    starts: int | None = None
 
     @property
     def label(self) -> str:
@@ -235,7 +239,8 @@ def peer_identity(task: Task) -> tuple[str, str, dict[str, Any]]:
     """(input hash, config hash, config doc) of a task: what fixes its result."""
     row: Row = task["row"]
     preset: Preset | None = task.get("preset")
-    doc = to_jsonable(dict(problem=asdict(task["problem"]), row=asdict(row),
+    what = {k: v for k, v in asdict(row).items() if k != "starts"}  # not the solve's input
+    doc = to_jsonable(dict(problem=asdict(task["problem"]), row=what,
                            preset=None if preset is None else asdict(preset),
                            max_time=task["max_time"], peers_version=PEERS_VERSION,
                            dense_samples=DENSE_SAMPLES,
@@ -265,24 +270,36 @@ class PeersStudy:
     #: The LHS is drawn at this size and its first ``starts`` designs are used: with 100
     #: and the paper study's seed, the IDTO rows start where that study's runs start.
     lhs_size: int = 100
+    #: Starts of the no-sphere lower bound (each experiment without its spheres, solved by
+    #: the IDTO and B-spline rows): the fuel no formulation can beat. 0: none.
+    lower_bound_starts: int = 0
 
     def problem(self, experiment: str) -> Problem:
-        return self.problem_file.problem(experiment).with_model(objective=self.objective)
+        """The problem of an experiment; ``EXP-free`` is ``EXP`` without its spheres."""
+        base, free = experiment.removesuffix(FREE), experiment.endswith(FREE)
+        problem = self.problem_file.problem(base).with_model(objective=self.objective)
+        if free:
+            problem = replace(problem, scenario=replace(problem.scenario, spheres=()))
+        return problem
 
 
 def peer_tasks(study: PeersStudy, starts: int | None = None) -> list[Task]:
     """Every (experiment, row, start) of the study, the IDTO rows on the LHS starts."""
     n = study.starts if starts is None else min(starts, study.starts)
     out: list[Task] = []
-    for exp in study.experiments:
+    bound = [(f"{e}{FREE}", min(n, study.lower_bound_starts)) for e in study.experiments
+             if study.lower_bound_starts]
+    for exp, n_exp in [(e, n) for e in study.experiments] + bound:
         problem = study.problem(exp)
         model_lo = np.asarray(problem.bounds.lower, float)
         model_hi = np.asarray(problem.bounds.upper, float)
         unit = qmc.LatinHypercube(d=len(model_lo), seed=study.lhs_seed).random(
             max(study.lhs_size, study.starts))
         lhs = qmc.scale(unit, model_lo, model_hi)
-        for row in study.rows:
-            for i in range(n):
+        rows = [r for r in study.rows if not exp.endswith(FREE)
+                or r.formulation in ("idto", "bspline") and r.solver != "realtime"]
+        for row in rows:
+            for i in range(n_exp if row.starts is None else min(n_exp, row.starts)):
                 t: Task = dict(study=study.name, experiment=exp, problem=problem, row=row,
                                start_index=i, max_time=study.max_time, seed=i, x0=None,
                                preset=None)
