@@ -78,15 +78,20 @@ def test_a_stored_run_is_audited_on_the_problem_stored_with_it(tmp_path, capsys)
     path = REPO / "results" / "reference" / "paper-fuel" / "runs.sqlite"
     if not path.exists():
         pytest.skip(f"no committed reference run {path}")
-    with ResultStore(path, readonly=True) as store:
-        key = sorted(k for k in store.keys() if "configuration=realtime" in k and "exp3" in k)[0]
-        rec = store.get(key)
-    assert main(["trajectory", "--study", "paper-fuel", "--results", str(REPO / "results" / "reference"),
-                 "--key", key, "--samples", "400", "--json"]) == 0
-    doc = json.loads(capsys.readouterr().out)
-    for name, value in rec["constraints"].items():
-        assert doc["least_margin"][name] == pytest.approx(-value, rel=0, abs=1e-9), name
-    assert doc["objective"] == pytest.approx(rec["objective"], rel=1e-12)
+    for conf in ("paper-hybrid", "realtime"):  # unpadded, and padded (presets.toml)
+        with ResultStore(path, readonly=True) as store:
+            key = sorted(k for k in store.keys() if f"configuration={conf}|" in k and "exp3" in k)[0]
+            rec = store.get(key)
+        assert main(["trajectory", "--study", "paper-fuel", "--results",
+                     str(REPO / "results" / "reference"), "--key", key, "--samples", "400",
+                     "--json"]) == 0
+        doc = json.loads(capsys.readouterr().out)
+        for name, value in rec["constraints"].items():
+            if conf == "paper-hybrid":  # the run's own C_j: the node values themselves
+                assert doc["least_margin"][name] == pytest.approx(-value, rel=0, abs=1e-9), name
+            else:  # the run saw them padded: the plain margins are never smaller
+                assert doc["least_margin"][name] >= -value - 1e-12, name
+        assert doc["objective"] == pytest.approx(rec["objective"], rel=1e-12)
 
 
 @pytest.mark.parametrize("argv, needle", [
