@@ -26,6 +26,16 @@ def fail(where: str, field: str, reason: str, fix: str) -> ConfigError:
     return ConfigError(f"{where}: {field}: {reason} -- fix: {fix}")
 
 
+def refuse_unknown(table: Any, valid: Any, where: str, field: str) -> dict:
+    """``table`` as a dict whose keys are all in ``valid``, else the one-line error."""
+    if not isinstance(table, dict):
+        raise fail(where, field, "must be a table", f"write it as [{field}]")
+    bad = sorted(set(table) - set(valid))
+    if bad:
+        raise fail(where, field, f"unknown key(s) {bad}", f"use {sorted(valid)}")
+    return table
+
+
 def kind(value: Any) -> str:
     return f"{type(value).__name__} {value!r}"
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from formulations.fields import ConfigError, Field, choice, integer, number, parse_table
+from formulations.fields import ConfigError, Field, choice, integer, number, parse_table, refuse_unknown
 from formulations.problem import PADDINGS, scenario_name
 from runners.studies.peers import FORMULATIONS, PeersStudy, Row
 from runners.studies.study import STUDY_FIELDS
@@ -41,15 +41,9 @@ def _list(value: Any, where: str, field: str, kind: type, example: str) -> list:
 
 def load_peers_study(path: Path) -> PeersStudy:
     """Load and validate a peers study file."""
-    data = read_toml(path)
     where = str(path)
-    bad = sorted(set(data) - {"study", "rows"})
-    if bad:
-        raise ConfigError(f"{where}: unknown table(s) {bad} -- fix: use [study] and [[rows]]")
-    st = data.get("study", {})
-    bad = sorted(set(st) - _STUDY_KEYS)
-    if bad:
-        raise ConfigError(f"{where}: study: unknown key(s) {bad} -- fix: use {sorted(_STUDY_KEYS)}")
+    data = refuse_unknown(read_toml(path), ("study", "rows"), where, "tables")
+    st = refuse_unknown(data.get("study", {}), _STUDY_KEYS, where, "study")
     keys = ("name", "problem", "description", "starts", "lhs_seed")
     head = parse_table({k: st[k] for k in keys if k in st}, {k: STUDY_FIELDS[k] for k in keys},
                        where, "study", defaults=dict(problem="problem.toml", description="",
@@ -81,11 +75,7 @@ def load_peers_study(path: Path) -> PeersStudy:
         raise ConfigError(f"{where}: rows: none given -- fix: add [[rows]] tables")
     for i, r in enumerate(raw_rows):
         f = f"rows[{i}]"
-        if not isinstance(r, dict):
-            raise ConfigError(f"{where}: {f}: must be a table -- fix: write [[rows]]")
-        bad = sorted(set(r) - _ROW_KEYS)
-        if bad:
-            raise ConfigError(f"{where}: {f}: unknown key(s) {bad} -- fix: use {sorted(_ROW_KEYS)}")
+        refuse_unknown(r, _ROW_KEYS, where, f)
         form = parse_table({"formulation": r.get("formulation")},
                            {"formulation": Field(choice(tuple(FORMULATIONS)))}, where, f)["formulation"]
         sizes = _list(r.get("sizes", [7] if form.endswith("idto") else None), where,
