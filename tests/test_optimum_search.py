@@ -51,3 +51,15 @@ def test_a_search_resumes_from_its_store(tmp_path):
     model = TrajectoryModel(prob)  # the judge: the optimum found is feasible
     x = np.asarray(first.design)
     assert model.feasible(x, model.evaluate(x).c_max)[0]
+
+
+def test_a_killed_search_solve_is_a_stored_record_not_a_crash():
+    """The engine stores what a task kind's ``timed_out`` / ``lost`` return as any task's
+    output (key, task, record): a search solve killed by its limit is no candidate."""
+    from runners.studies.optimum_search import SEARCH, search_key, search_tasks
+    from study.problem_file import load_problem
+
+    task = search_tasks(load_problem().problem(1).with_model(objective="fuel"), 1, 0)[0]
+    for out in (SEARCH.timed_out(task, None, 301.0), SEARCH.lost(task, "worker died")):
+        assert out["key"] == search_key(task) and out["task"] is task
+        assert out["record"]["success"] is False

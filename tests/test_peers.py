@@ -163,3 +163,16 @@ def test_the_no_sphere_relaxation_solves_the_same_mission_without_spheres(tmp_pa
     assert all(t["problem"].scenario.spheres == () and t["start_index"] == 0 for t in free)
     full = study.problem("exp1")
     assert free[0]["problem"].scenario.end == full.scenario.end and full.scenario.spheres
+
+
+def test_a_solve_past_its_limit_is_killed_into_a_failed_record(tmp_path):
+    """SNOPT has no time limit here: the engine's hard limit (max_time + grace) kills it;
+    the batch goes on and the record says so."""
+    head = HEAD.replace("max_time = 60.0", "max_time = 0.1").replace("starts = 2", "starts = 1")
+    rows = '[[rows]]\nformulation = "bspline"\nsizes = [16]\nsolvers = ["snopt"]\n'
+    study = load_peers_study(_write(tmp_path, rows, head))
+    with ResultStore(tmp_path / "k.sqlite") as store:
+        s = run_peers(study, store, executor="process", workers=1, progress=False, grace=0.5)
+        (rec,) = store.records()
+    assert s.done == 1 and rec["status"] == "timeout" and rec["success"] is False
+    assert rec["t_calc"] >= 0.6 and "hard time limit" in rec["message"]

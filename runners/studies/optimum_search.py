@@ -288,7 +288,9 @@ def search_task(task: Task, progress: Callable | None = None) -> dict[str, Any]:
 
 
 def _search_failed(status: str) -> Callable[..., dict[str, Any]]:
-    return lambda task, *_: dict(success=False, status=status)
+    """A killed or lost search solve: no candidate (the engine stores it as any record)."""
+    return lambda task, *_: dict(key=search_key(task), task=task,
+                                 record=dict(success=False, status=status))
 
 
 #: The multistart solves as a task kind of the engine (300 s each, as the solve's own limit).

@@ -203,16 +203,20 @@ def peer_task(task: Task, progress: Callable | None = None) -> dict[str, Any]:
 
 
 def _failed(status: str) -> Callable[..., dict[str, Any]]:
-    def make(task: Task, *_: Any) -> dict[str, Any]:
+    """The record of a solve the engine killed (``timeout``) or whose worker died (``lost``)."""
+    def make(task: Task, *args: Any) -> dict[str, Any]:
         row = task["row"]
-        return dict(experiment=task["experiment"], formulation=row.formulation,
-                    size=row.size, solver=row.solver, variant=row.variant,
-                    padding=row.padding, row=row.label, start_index=task["start_index"],
-                    status=status, converged=False, success=False,
-                    t_calc=float(task["max_time"]),
-                    dense=dict(samples=DENSE_SAMPLES, objective=math.nan,
-                               max_violation=math.inf, feasible=False,
-                               feasible_engineering=False))
+        elapsed = args[1] if status == "timeout" and len(args) > 1 else float(task["max_time"])
+        rec = dict(experiment=task["experiment"], formulation=row.formulation,
+                   size=row.size, solver=row.solver, variant=row.variant,
+                   padding=row.padding, row=row.label, start_index=task["start_index"],
+                   status=status, converged=False, success=False, t_calc=float(elapsed),
+                   message=str(args[0]) if status == "lost" and args else
+                   "killed by the hard time limit (max_time plus grace)",
+                   dense=dict(samples=DENSE_SAMPLES, objective=math.nan,
+                              max_violation=math.inf, feasible=False,
+                              feasible_engineering=False))
+        return dict(key=peer_key(task), task=task, record=rec)
     return make
 
 
