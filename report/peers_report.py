@@ -36,8 +36,10 @@ __all__ = ["GAP_TARGETS", "build_peers_report", "peers_overview", "peers_table"]
 
 #: Fuel gaps (fractions) for "which formulation gets there fastest".
 GAP_TARGETS = (1e-2, 1e-3)
-#: A fuel difference below this (relative) is within the judge's resolution: the
-#: trapezoid over 2000 points differs from a 4000-point one by about 1e-6 on these paths.
+#: A fuel difference below this (relative) is within the judge's resolution. Measured on
+#: Exp 3: the 2000-point trapezoid differs from an 8000-point one by 3e-7 (the best
+#: B-spline) and 6e-8 (the IDTO reference), and from the IDTO's own 400-node figure by
+#: 1.6e-6; 1e-5 keeps a margin over both.
 RESOLUTION = 1e-5
 
 
@@ -126,10 +128,14 @@ def peers_table(df: pd.DataFrame, reference: dict[str, float] | None = None,
 def _text_table(t: pd.DataFrame) -> TextTable:
     header = ["Row", "Success [%] (95 % CI)", "Engineering 1e-2 [%]", "Median gap [%] (95 % CI)",
               "Best gap [%]", "t_f [s]", "t_calc median / p95 [s]", "nFval", "Max dense viol."]
+    def ci(v: float, lo: float, hi: float) -> str:
+        return "–" if not math.isfinite(v) else (
+            f"{sig3(v)} ({sig3(lo)}–{sig3(hi)})" if math.isfinite(lo) else sig3(v))
+
     rows = [[f"{r['experiment']} {r['row']}",
-             f"{sig3(r['success_pct'])} ({sig3(r['success_lo_pct'])}–{sig3(r['success_hi_pct'])})",
+             ci(r["success_pct"], r["success_lo_pct"], r["success_hi_pct"]),
              sig3(r["engineering_pct"]),
-             f"{sig3(r['median_gap_pct'])} ({sig3(r['gap_lo_pct'])}–{sig3(r['gap_hi_pct'])})",
+             ci(r["median_gap_pct"], r["gap_lo_pct"], r["gap_hi_pct"]),
              sig3(r["best_gap_pct"]), sig3(r["t_f_median_s"]),
              f"{sig3(r['t_calc_median_s'])} / {sig3(r['t_calc_p95_s'])}",
              sig3(r["nfval_median"]), sig3(r["max_dense_violation"])]
