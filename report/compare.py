@@ -33,7 +33,7 @@ from report.site import write_site
 from report.statements import change_claim, interval, sig3, verdict_claim
 from report.tables import table2, table3
 from report.themes import CELLS, HEADERS, cell
-from report.verdicts import COLUMNS, verdict_counts, verdict_table
+from report.verdicts import COLUMNS, NOTE_SEP, verdict_counts, verdict_table
 from report.writers import write_table
 
 __all__ = ["side_by_side", "verdicts_side_by_side", "build_comparison"]
@@ -98,9 +98,15 @@ def verdicts_side_by_side(tables: dict[str, pd.DataFrame]) -> TextTable:
             row += [f"{sig3(o['our_value'])} {interval(o['our_ci_low'], o['our_ci_high'])}"
                     .strip(), str(o["verdict"])]
         rows.append(row)
-    notes = sorted({f"{k}: {n}" for k, t in tables.items() for n in t["note"] if n})
+    # a sentence every study's notes share is said once; the others are named by study
+    said = {k: list(dict.fromkeys(p.strip() for n in t["note"] if n
+                                  for p in n.split(NOTE_SEP) if p.strip()))
+            for k, t in tables.items()}
+    common = set.intersection(*(set(v) for v in said.values())) if said else set()
+    parts = [p for p in next(iter(said.values()), []) if p in common]
+    parts += [f"{k}: {p}" for k, v in said.items() for p in v if p not in common]
     return TextTable(title="", header=header, rows=rows, short_header=list(header),
-                     caption=("Note: " + " ".join(notes)) if notes else "")
+                     caption=("Note: " + ". ".join(parts) + ".") if parts else "")
 
 
 def agreement_with_references(stores: dict[str, Path], runs: dict[str, pd.DataFrame],

@@ -30,7 +30,7 @@ from report.metrics import bootstrap_mean_ci, bootstrap_ratio_ci, rate_differenc
 from report.paper import paper_table2, paper_table3
 from report.runs import PAPER_CONFIGURATIONS, baseline_runs, experiment_number, prepare_runs
 
-__all__ = ["COLUMNS", "VERDICTS", "EQ2_NOTE", "NODES_NOTE", "verdict", "verdict_table", "verdict_counts"]
+__all__ = ["COLUMNS", "VERDICTS", "EQ2_NOTE", "NODES_NOTE", "NOTE_SEP", "verdict", "verdict_table", "verdict_counts"]
 
 COLUMNS = ("claim_id", "claim", "paper_value", "our_value", "our_ci_low", "our_ci_high",
            "unit", "verdict", "note")
@@ -42,6 +42,8 @@ EQ2_NOTE = ("Eq. 2 as printed: its optimum flies at the 60 s t_f bound (docs/res
 NODES_NOTE = ("Judged at the paper's 400 nodes: the paper presets are not padded (our "
               "planners and references hold on 2000 points; docs/results.md, \"Between the "
               "nodes\")")
+#: Between the notes of one row (a side-by-side page says a note all studies share once).
+NOTE_SEP = " · "
 #: Factor within which a direction claim's size must agree (an order of magnitude).
 MAGNITUDE = 10.0
 _NAMES = {"paper-hybrid": "hybrid", "paper-de": "DE", "paper-ip": "IP"}
@@ -234,7 +236,7 @@ def verdict_table(runs: pd.DataFrame, *, objective: str | None = None, n_resampl
     df = df[df["configuration"].isin(list(PAPER_CONFIGURATIONS))]
     if df.empty:
         return pd.DataFrame(columns=list(COLUMNS))
-    note = NODES_NOTE + (". " + EQ2_NOTE if objective == "paper" else "")
+    note = NODES_NOTE + (NOTE_SEP + EQ2_NOTE if objective == "paper" else "")
     rows = _table2_rows(df, n_resamples, seed) + _replan_rows(df, n_resamples, seed)
     return pd.DataFrame([r.as_dict(note) for r in rows], columns=list(COLUMNS))
 

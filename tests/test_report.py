@@ -522,8 +522,8 @@ def test_side_by_side_report_has_both_studies_verdicts(store_path, tmp_path) -> 
                             tmp_path / "both", objectives={"A": "paper"}, n_resamples=50)
     v = pd.read_csv(tmp_path / "both" / "verdict.csv", keep_default_na=False)
     assert list(v["study"].unique()) == ["A", "B"] and list(v.columns)[0] == "study"
-    from report.verdicts import EQ2_NOTE, NODES_NOTE
-    assert (v.loc[v["study"] == "A", "note"] == f"{NODES_NOTE}. {EQ2_NOTE}").all()
+    from report.verdicts import EQ2_NOTE, NODES_NOTE, NOTE_SEP
+    assert (v.loc[v["study"] == "A", "note"] == NODES_NOTE + NOTE_SEP + EQ2_NOTE).all()
     assert (v.loc[v["study"] == "B", "note"] == NODES_NOTE).all()
     a, b = (v[v["study"] == s].reset_index(drop=True) for s in ("A", "B"))
     assert a["verdict"].tolist() == b["verdict"].tolist()  # the same store twice

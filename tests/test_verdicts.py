@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from report.metrics import bootstrap_ratio_ci, rate_difference_ci
-from report.verdicts import COLUMNS, EQ2_NOTE, NODES_NOTE, paper_replanning, verdict, verdict_table
+from report.verdicts import COLUMNS, EQ2_NOTE, NODES_NOTE, NOTE_SEP, paper_replanning, verdict, verdict_table
 
 
 def test_the_papers_replanning_changes_come_from_its_own_tables():
@@ -98,7 +98,7 @@ def test_claims_built_to_hold_are_reproduced_and_broken_ones_reversed():
     broken = broken.set_index("claim_id")
     assert {broken.loc[f"t3_replan_{c}_{w}", "verdict"] for c in ("ip", "hybrid")
             for w in ("nfval", "tcalc")} == {"reversed"}
-    assert (broken["note"] == f"{NODES_NOTE}. {EQ2_NOTE}").all()
+    assert (broken["note"] == NODES_NOTE + NOTE_SEP + EQ2_NOTE).all()
 
 
 def test_a_configuration_without_runs_makes_its_claims_not_testable():
