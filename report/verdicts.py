@@ -30,7 +30,8 @@ from report.metrics import bootstrap_mean_ci, bootstrap_ratio_ci, rate_differenc
 from report.paper import paper_table2, paper_table3
 from report.runs import PAPER_CONFIGURATIONS, baseline_runs, experiment_number, prepare_runs
 
-__all__ = ["COLUMNS", "VERDICTS", "EQ2_NOTE", "NODES_NOTE", "NOTE_SEP", "verdict", "verdict_table", "verdict_counts"]
+__all__ = ["COLUMNS", "VERDICTS", "EQ2_NOTE", "NODES_NOTE", "NOTE_SEP", "verdict", "verdict_table",
+           "verdict_counts"]
 
 COLUMNS = ("claim_id", "claim", "paper_value", "our_value", "our_ci_low", "our_ci_high",
            "unit", "verdict", "note")
