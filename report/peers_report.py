@@ -168,10 +168,9 @@ def _pareto(t: pd.DataFrame, out: Path) -> list[Path]:
             s = g[g["formulation"] == f]
             ax.scatter(s["t_calc_median_s"], np.maximum(s["median_gap_pct"], 1e-5),
                        s=20 + 80 * s["success_pct"] / 100, color=cmap(i), label=f, alpha=.85)
-            for _, r in s.iterrows():
-                ax.annotate(r["row"].split("/", 1)[-1] if "/" in r["row"] else r["row"],
-                            (r["t_calc_median_s"], max(r["median_gap_pct"], 1e-5)),
-                            fontsize=7, xytext=(3, 3), textcoords="offset points")
+            for k, (_, r) in enumerate(s.iterrows()):
+                ax.annotate(r["row"], (r["t_calc_median_s"], max(r["median_gap_pct"], 1e-5)),
+                            fontsize=7, xytext=(4, 4 + 9 * (k % 3)), textcoords="offset points")
         front = g.sort_values("t_calc_median_s")
         best, pts = math.inf, []
         for _, r in front.iterrows():
@@ -279,9 +278,11 @@ def build_peers_report(store_path: str | Path, out_dir: str | Path, *, study_nam
                     [Section("Rows", tables=[_text_table(t)]),
                      Section("Fuel gap against planning time", role="figure",
                              figures=[Figure(p, "Each row's median fuel gap to the best any "
-                                                "formulation found, against its median "
-                                                "t_calc; down-left is better; the dashed line "
-                                                "is the Pareto front.")
+                                                "formulation found (over its successful "
+                                                "solves), against its median t_calc; "
+                                                "down-left is better; the dashed line is the "
+                                                "Pareto front. A row with no successful solve "
+                                                "has no gap and is not drawn (see the table).")
                                       for p in figs if p.suffix == ".png"]),
                      Section("Notes", role="notes", bullets=[
                          "Boundary conditions: IDTO pins position, velocity and zero jerk at "
