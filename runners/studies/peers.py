@@ -341,15 +341,17 @@ def run_peers(study: PeersStudy, store: ResultStore, *, starts: int | None = Non
 
 
 def peers_status(study: PeersStudy, store: ResultStore | None) -> list[str]:
-    """One line per row: stored of planned, stale."""
+    """One line per experiment and row: stored of planned, and how many are stale."""
     tasks = peer_tasks(study)
     stored = store.identities() if store is not None else {}
+    groups: dict[tuple[str, str], list[Task]] = {}
+    for t in tasks:
+        groups.setdefault((t["experiment"], t["row"].label), []).append(t)
     lines = []
-    for row in study.rows:
-        mine = [t for t in tasks if t["row"] == row]
+    for (exp, label), mine in groups.items():
         keys = {peer_key(t): t for t in mine}
         have = [k for k in keys if k in stored]
         stale = [k for k in have if stored[k][0] != peer_identity(keys[k])[0]]
-        line = f"{study.name} {row.label}: {len(have)} of {len(mine)} solves stored"
+        line = f"{study.name} {exp} {label}: {len(have)} of {len(mine)} solves stored"
         lines.append(line + (f", {len(stale)} with other inputs" if stale else ""))
     return lines
