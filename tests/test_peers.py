@@ -176,3 +176,14 @@ def test_a_solve_past_its_limit_is_killed_into_a_failed_record(tmp_path):
         (rec,) = store.records()
     assert s.done == 1 and rec["status"] == "timeout" and rec["success"] is False
     assert rec["t_calc"] >= 0.6 and "hard time limit" in rec["message"]
+
+
+def test_status_counts_each_row_of_each_experiment(tiny):
+    from runners.studies.peers import peers_status
+
+    study, store, _, _ = tiny
+    lines = peers_status(study, store)
+    assert lines == ["tiny exp1 idto-7/realtime: 2 of 2 solves stored",
+                     "tiny exp1 bspline-8/ipopt+pad: 2 of 2 solves stored"]
+    assert [line.split(": ")[1] for line in peers_status(study, None)] == [
+        "0 of 2 solves stored"] * 2
