@@ -20,7 +20,9 @@ from formulations.audit import audit
 from formulations.model import TrajectoryModel
 from formulations.problem import problem_key
 from formulations.quality import IMPROVEMENT_TOL, load_optima
+from report.quality import refresh_quality
 from report.tables import table2
+from runners.backends.preset import fold_model_options
 from runners.engine.store import ResultStore
 from runners.studies.optimum_search import certify, judged
 from runners.studies.study import expand, task_key
@@ -95,10 +97,11 @@ def test_report_quality_rows_agree_with_reevaluated_designs(study):
     gaps, within = [], []
     for r in df.itertuples():
         scen = r.scenario
-        if scen not in models:
-            prob = st.problem_file.problem(scen)
-            models[scen] = (TrajectoryModel(prob), OPTIMA.get(prob))
-        model, opt = models[scen]
+        # the problem the run solved: a preset's own model options (padding) folded in
+        prob, _ = fold_model_options(st.problem_file.problem(scen), st.presets[r.configuration])
+        if prob not in models:
+            models[prob] = (TrajectoryModel(prob), OPTIMA.get(prob))
+        model, opt = models[prob]
         x = np.asarray(r.x, float)
         ev = model.evaluate(x)
         feasible = bool(model.feasible(x, ev.c_max)[0]) and r.status not in (
@@ -110,6 +113,7 @@ def test_report_quality_rows_agree_with_reevaluated_designs(study):
         gaps.append(g)
         within.append(feasible and g <= 1e-2)
     df = df.assign(regap=gaps, rewithin=within)
+    df, _ = refresh_quality(df, OPTIMA)  # as the report does when a reference has moved
     t2 = table2(df, n_resamples=50)
     for (exp, cfg), g in df[df.experiment.isin(["exp1", "exp2", "exp3"])].groupby(
             ["experiment", "configuration"]):
