@@ -193,9 +193,7 @@ def peer_task(task: Task, progress: Callable | None = None) -> dict[str, Any]:
     except Exception as exc:  # noqa: BLE001 -- a crashed solve is a failed record
         rec = dict(status="crashed", converged=False, message=f"{type(exc).__name__}: {exc}",
                    traceback=traceback.format_exc(limit=3))
-    rec.setdefault("dense", dict(samples=DENSE_SAMPLES, objective=math.nan,
-                                 max_violation=math.inf, feasible=False,
-                                 feasible_engineering=False))
+    rec.setdefault("dense", dense_judge(task["problem"], None))  # no path: not feasible
     # success: the solver converged and the dense judge passes its path (what the
     # engine counts and the report's success column is)
     rec["success"] = bool(rec.get("converged")) and bool(rec["dense"]["feasible"])
@@ -213,9 +211,7 @@ def _failed(status: str) -> Callable[..., dict[str, Any]]:
                    status=status, converged=False, success=False, t_calc=float(elapsed),
                    message=str(args[0]) if status == "lost" and args else
                    "killed by the hard time limit (max_time plus grace)",
-                   dense=dict(samples=DENSE_SAMPLES, objective=math.nan,
-                              max_violation=math.inf, feasible=False,
-                              feasible_engineering=False))
+                   dense=dense_judge(task["problem"], None))
         return dict(key=peer_key(task), task=task, record=rec)
     return make
 
