@@ -21,10 +21,10 @@ from unittest import mock
 
 import numpy as np
 
-from formulations.model import TrajectoryModel, warm_up
+from formulations.model import TrajectoryModel
 from formulations.quality import quality
 from report.metrics import bootstrap_mean_ci
-from runners.backends.solve import solve_preset
+from runners.backends.solve import solve_preset, warm_up
 from study.optima_file import packaged_optima
 from study.study_file import load_study
 

@@ -4,10 +4,11 @@ Figures: one value evaluation, one value+gradient evaluation, a batch of 70 desi
 generation), their ratio, and the Drake callback overhead per call (binding ``Eval``
 through the cached evaluator minus the bare model call). Then the cost of one counted
 evaluation inside a solve (the solve's t_calc over its nFval, medians over ``--solves``
-LHS starts of the paper-fuel study on Exp 3, fuel): paper-ip (Ipopt through Drake, exact
-gradients), realtime's SLSQP polish (its stage time over the stage's evaluations) and
-paper-ip with Eq. 2 (3000 evaluations a run, so no fixed cost to speak of), each over
-the bare value+gradient time measured in the same run.
+LHS starts of the paper-fuel study on Exp 3, fuel): paper-ip and converged-ip (Ipopt
+through Drake, exact gradients), realtime's two SLSQP stages (a stage's time over its
+evaluations) and paper-ip with Eq. 2 (3000 evaluations a run, so no fixed cost to speak
+of), each over the bare value+gradient time of its own model (N = 400, padded or the
+50-node copy) measured in the same run (:data:`IN_SOLVE`).
 
 Usage: python benchmarks/model.py [--nodes 400] [--repeat 2000] [--solves 10] [--json FILE]
 """
@@ -37,23 +38,34 @@ def _times(fn, repeat: int) -> np.ndarray:
     return out
 
 
+#: In-solve figures: (name, study, preset, stage or None for the whole solve, the bare
+#: model figure it is compared with). The planners' presets solve the padded model, the
+#: realtime middle stage a 50-node copy: each is set against that model's own bare time.
+IN_SOLVE = (("paper-ip (Ipopt), fuel", "paper-fuel", "paper-ip", None, "value+gradient"),
+            ("converged-ip (Ipopt, padded), fuel", "paper-fuel", "converged-ip", None,
+             "value+gradient, padded"),
+            ("realtime polish (SLSQP, padded), fuel", "paper-fuel", "realtime", "slsqp",
+             "value+gradient, padded"),
+            ("realtime middle stage (SLSQP, 50 nodes), fuel", "paper-fuel", "realtime",
+             "mid-slsqp", "value+gradient, 50 nodes"),
+            ("paper-ip (Ipopt), Eq. 2", "paper", "paper-ip", None, "value+gradient"))
+
+
 def per_evaluation(solves: int) -> dict[str, dict]:
-    """Median time per counted evaluation [us]: paper-ip's t_calc / nFval (fuel, and Eq. 2,
-    where a run spends its 3000 evaluations) and the realtime polish stage's time / nFval."""
+    """Median time per counted evaluation [us]: a solve's t_calc / nFval, or a stage's
+    time over its evaluations, over the first ``solves`` LHS starts of Exp 3."""
     out = {}
-    for name, study_name, preset in (("paper-ip (Ipopt), fuel", "paper-fuel", "paper-ip"),
-                                     ("realtime polish (SLSQP), fuel", "paper-fuel", "realtime"),
-                                     ("paper-ip (Ipopt), Eq. 2", "paper", "paper-ip")):
+    for name, study_name, preset, stage_name, bare in IN_SOLVE:
         study = load_study(study_name)
         prob = study.problem("exp3")
         per = []
         for i, x0 in enumerate(study.lhs_starts()[:solves]):
             r = solve_preset(prob, study.presets[preset], x0=x0, seed=i)
-            stage = next((s for s in r.stages if s.name == "slsqp"), None)
+            stage = next((s for s in r.stages if s.name == stage_name), None)
             t, n = (stage.time, stage.nfval) if stage is not None else (r.t_calc, r.nfval)
             per.append(1e6 * t / max(n, 1))
         out[name] = dict(solves=len(per), median_us=float(np.median(per)),
-                         range_us=[float(min(per)), float(max(per))])
+                         range_us=[float(min(per)), float(max(per))], bare=bare)
     return out
 
 
@@ -68,9 +80,13 @@ def run_bench(n_nodes: int = 400, repeat: int = 2000, solves: int = 10) -> dict:
     nxt = lambda: xs[next(it) % repeat]  # noqa: E731  fresh x each call: no cache effects
     pp = build_program(model)
     cost, con = pp.cost.evaluator(), pp.constraint.evaluator()
+    padded = TrajectoryModel(prob.with_model(padding="spacing"))
+    coarse = TrajectoryModel(prob.with_model(n_nodes=50))
     res = {
         "value": _times(lambda: model.evaluate(nxt()), repeat),
         "value+gradient": _times(lambda: model.evaluate(nxt(), grad=True), repeat),
+        "value+gradient, padded": _times(lambda: padded.evaluate(nxt(), grad=True), repeat),
+        "value+gradient, 50 nodes": _times(lambda: coarse.evaluate(nxt(), grad=True), repeat),
         "batch of 70 (values)": _times(lambda: model.evaluate(batch), max(repeat // 20, 20)),
         "drake cost+constraint Eval (float)": _times(
             lambda: (lambda x: (cost.Eval(x), con.Eval(x)))(nxt()), repeat),
@@ -89,7 +105,7 @@ def run_bench(n_nodes: int = 400, repeat: int = 2000, solves: int = 10) -> dict:
     }
     solve = per_evaluation(solves) if solves else {}
     for v in solve.values():
-        v["over_bare_value+gradient"] = v["median_us"] / med["value+gradient"]
+        v["over_bare_value+gradient"] = v["median_us"] / med[v["bare"]]
     out = {"n_nodes": n_nodes, "median_us": med, "iqr_us": iqr, "derived": derived,
            "per_counted_evaluation": solve}
     print(f"IDTO model, Exp 3, N = {n_nodes}, {repeat} calls (medians, IQR), microseconds")
@@ -99,7 +115,7 @@ def run_bench(n_nodes: int = 400, repeat: int = 2000, solves: int = 10) -> dict:
         print(f"  {k:40s} {v:10.2f}")
     for k, v in solve.items():
         print(f"  per evaluation in {k:30s} {v['median_us']:8.1f} us = "
-              f"{v['over_bare_value+gradient']:.2f} x the bare value+gradient")
+              f"{v['over_bare_value+gradient']:.2f} x the bare {v['bare']}")
     return out
 
 

@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import binomtest
 
-from formulations.model import warm_up
 from report.metrics import wilson_interval
+from runners.backends.solve import warm_up
 from runners.engine.store import ResultStore
 from runners.flight.closed_loop import fly, preset_planner
 from runners.flight.missions import make_missions

@@ -31,10 +31,9 @@ import numpy as np
 from guard import machine  # benchmarks/guard.py (scripts run from benchmarks/)
 from scipy.stats import binomtest, qmc
 
-from formulations.model import warm_up
 from formulations.problem import Problem, Sphere
 from formulations.quality import quality
-from runners.backends.solve import solve_preset
+from runners.backends.solve import solve_preset, warm_up
 from runners.studies.study import solver_seed
 from study.optima_file import packaged_optima
 from study.study_file import load_study

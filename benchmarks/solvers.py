@@ -11,10 +11,9 @@ import json
 
 import numpy as np
 
-from formulations.model import warm_up
 from formulations.quality import quality
 from report.paper import paper_table2
-from runners.backends.solve import solve_preset
+from runners.backends.solve import solve_preset, warm_up
 from runners.studies.study import solver_seed
 from study.optima_file import packaged_optima
 from study.preset_file import load_presets

@@ -19,9 +19,8 @@ from dataclasses import replace
 import numpy as np
 from guard import starts_args  # benchmarks/guard.py (scripts run from benchmarks/)
 
-from formulations.model import warm_up
 from formulations.quality import quality
-from runners.backends.solve import solve_preset
+from runners.backends.solve import solve_preset, warm_up
 from runners.studies.study import solver_seed
 from study.optima_file import packaged_optima
 from study.study_file import load_study

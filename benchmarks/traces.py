@@ -14,8 +14,7 @@ import json
 
 import numpy as np
 
-from formulations.model import warm_up
-from runners.backends.solve import solve_preset
+from runners.backends.solve import solve_preset, warm_up
 from runners.studies.study import solver_seed
 from study.preset_file import load_presets
 from study.study_file import load_study

@@ -255,3 +255,37 @@ def pad_between(c, dc, want_grad, pc, pdc):
                             g -= (dc[b, m + 1, j, k] - 2.0 * dc[b, m, j, k]
                                   + dc[b, m - 1, j, k]) / 8.0
                         pdc[b, n, j, k] = g
+
+
+@njit(cache=True)
+def padded_max(c, dc, want_grad, c_max, dc_max):
+    """The max over nodes of the padded constraints and its tangent, without the table.
+
+    ``c`` (B, N, J), ``dc`` (B, N, J, D) as for :func:`pad_between`; writes ``c_max``
+    (B, J), numpy's ``max`` over the padded nodes (a NaN wins), and, when ``want_grad``,
+    ``dc_max`` (B, J, D), the padded tangent at the first node attaining it (numpy's
+    ``argmax``): the same arithmetic as :func:`pad_between`, node by node, so the figures
+    are those of padding the whole table and reducing it.
+    """
+    n_des, n_nodes, n_con = c.shape
+    width = dc.shape[3]
+    for b in range(n_des):
+        for j in range(n_con):
+            cm = 0.0
+            at = 0
+            for n in range(n_nodes):
+                m = min(max(n, 1), n_nodes - 2)
+                d = c[b, m + 1, j] - 2.0 * c[b, m, j] + c[b, m - 1, j]
+                val = c[b, n, j] - d / 8.0 if d < 0.0 else c[b, n, j]
+                if n == 0 or (not math.isnan(cm) and (math.isnan(val) or val > cm)):
+                    cm = val
+                    at = n
+            c_max[b, j] = cm
+            if want_grad:
+                m = min(max(at, 1), n_nodes - 2)
+                d = c[b, m + 1, j] - 2.0 * c[b, m, j] + c[b, m - 1, j]
+                for k in range(width):
+                    g = dc[b, at, j, k]
+                    if d < 0.0:
+                        g -= (dc[b, m + 1, j, k] - 2.0 * dc[b, m, j, k] + dc[b, m - 1, j, k]) / 8.0
+                    dc_max[b, j, k] = g

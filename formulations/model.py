@@ -215,15 +215,14 @@ class TrajectoryModel:
         padded = self.problem.model.padding == "spacing"
         if agg == "max" and not padded:  # the kernel keeps the max and its tangent only
             c_max, dcons, integ, dinteg = self._max_pass(x, grad)
+        elif agg == "max":  # the padded max and its tangent, without the padded table
+            c, dc, integ, dinteg, *_ = self._node_pass(x, grad, nodes=False)
+            c_max = np.empty((x.shape[0], c.shape[2]))
+            dcons = np.empty((x.shape[0], c.shape[2], N_DESIGN)) if grad else self._dummy[0]
+            kernel.padded_max(c, dc, grad, c_max, dcons)
         else:
             c, dc, integ, dinteg, *_ = self._node_pass(x, grad, nodes=False)
-            if padded and agg == "max":  # the padded tangent at the max node only
-                pc, _ = pad_between_nodes(c, None)
-                first = pc.argmax(axis=1)  # (B, J): the first node attaining the max
-                if grad:
-                    dcons = _padded_tangent(c, dc, first)
-                c = pc
-            elif padded:
+            if padded:
                 c, dc = pad_between_nodes(c, dc if grad else None)
             c_max = c.max(axis=1)
         if self._added_objective is not None:
@@ -349,21 +348,6 @@ def pad_between_nodes(c: np.ndarray, dc: np.ndarray | None) -> tuple[np.ndarray,
     dout = np.empty_like(dc)
     kernel.pad_between(c, dc, True, out, dout)
     return out, dout
-
-
-def _padded_tangent(c: np.ndarray, dc: np.ndarray, node: np.ndarray) -> np.ndarray:
-    """The tangent (B, J, 7) of the padded c at ``node`` (B, J), as pad_between_nodes
-    gives it there, without padding the whole tangent table."""
-    n_nodes = c.shape[1]
-    m = np.clip(node, 1, n_nodes - 2)
-
-    def at(idx: np.ndarray, table: np.ndarray) -> np.ndarray:
-        return np.take_along_axis(table, idx[:, None, :, None] if table.ndim == 4
-                                  else idx[:, None, :], axis=1)[:, 0]
-
-    d = at(m + 1, c) - 2.0 * at(m, c) + at(m - 1, c)
-    dd = at(m + 1, dc) - 2.0 * at(m, dc) + at(m - 1, dc)
-    return at(node, dc) - np.where((d < 0.0)[..., None], dd, 0.0) / 8.0
 
 
 @functools.lru_cache(maxsize=64)

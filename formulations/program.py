@@ -284,7 +284,8 @@ class CountingEvaluator:
         self.last_x = x[-1]
         feas = self.model.feasible(x, ev.c_max)
         viol = np.maximum(ev.c_max.max(axis=-1), 0.0)
-        i = batch_candidate(ev.objective, viol, feas)
+        # one design: it is the candidate (BestPoint.offer refuses a non-finite one itself)
+        i = 0 if x.shape[0] == 1 else batch_candidate(ev.objective, viol, feas)
         if i is None:
             return
         # A batch offered one design at a time ends where its best candidate is offered.
@@ -305,14 +306,16 @@ class CountingEvaluator:
         self._record(x, ev)
         return ev
 
-    def screen(self, model: ModelLike, designs: np.ndarray) -> Evaluation:
-        """Values for a batch on another model of the same problem (e.g. a coarse grid):
-        counted and budgeted like :meth:`batch`, but never a best point or a trace entry
-        (the judge is the full model)."""
+    def screen(self, model: ModelLike, designs: np.ndarray, grad: bool = False) -> Evaluation:
+        """Values (with ``grad``, and exact gradients) for a batch on another model of the
+        same problem (e.g. a coarse grid): counted and budgeted like :meth:`batch` (a
+        value with its gradient is one evaluation), but never a best point or a trace
+        entry (the judge is the full model)."""
         x = np.atleast_2d(np.asarray(designs, float))
         self._charge(x.shape[0])
+        self.counters.gradients += x.shape[0] if grad else 0
         try:
-            return model.evaluate(x)
+            return model.evaluate(x, grad=grad)
         except Exception as exc:
             if self.fault is None:
                 self.fault = exc

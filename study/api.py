@@ -25,7 +25,7 @@ import pandas as pd
 
 from formulations.audit import audit
 from formulations.fields import Field, check_value, integer, number
-from formulations.model import DesignError, TrajectoryModel, warm_up
+from formulations.model import DesignError, TrajectoryModel
 from formulations.objectives import objective_names
 from formulations.problem import DESIGN_NAMES, MAX_NODES, ConfigError, Problem
 from formulations.quality import quality
@@ -38,7 +38,7 @@ from report.replay import write_replay
 from report.runs import overview
 from runners.backends.base import backend_names, get_backend
 from runners.backends.preset import PRESET_FIELDS, Preset
-from runners.backends.solve import solve_preset
+from runners.backends.solve import solve_preset, warm_up
 from runners.engine.codec import to_jsonable
 from runners.engine.executors import (
     DEFAULT_GRACE,
@@ -116,8 +116,11 @@ def name_list(text: str | None, what: str, prefix: str = "") -> list[str] | None
     return [f"{prefix}{t}" if prefix and t.isdigit() else t for t in items]
 
 
-def worker_count(requested: int, warn: Say = _quiet) -> int:
-    """Workers, capped at twice the cores (warned above the core count)."""
+def worker_count(requested: int | None, warn: Say = _quiet) -> int:
+    """Workers: one per core unless requested, capped at twice the cores (warned above
+    the core count)."""
+    if requested is None:
+        return os.cpu_count() or 1
     if requested < 1:
         raise UsageError(f"--workers must be >= 1; got {requested}")
     cores = os.cpu_count() or 1
@@ -132,8 +135,9 @@ def worker_count(requested: int, warn: Say = _quiet) -> int:
 
 @dataclass(frozen=True)
 class RunOptions:
-    """How a study runs (not what it computes): checked before any store is touched."""
-    workers: int = 1
+    """How a study runs (not what it computes): checked before any store is touched.
+    ``workers = None``: one per core (one for the inline executor, which runs here)."""
+    workers: int | None = None
     executor: str = "process"
     grace: float = DEFAULT_GRACE
     scheduler: str | None = None
@@ -148,7 +152,9 @@ class RunOptions:
             if not self.scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
                 raise UsageError(f"--scheduler {self.scheduler!r}: give an address such as "
                                  "tcp://HOST:8786")
-        return dc_replace(self, grace=grace, workers=worker_count(self.workers, warn))
+        workers = (1 if self.executor == "inline" and self.workers is None
+                   else worker_count(self.workers, warn))
+        return dc_replace(self, grace=grace, workers=workers)
 
 
 # ------------------------------------------------------------------ where things go

@@ -38,7 +38,9 @@ def build_parser(description: str = "idto-study") -> argparse.ArgumentParser:
         sp.add_argument("--starts", type=int, help="use the first N of the study's LHS starts")
 
     def run_args(sp):
-        sp.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+        sp.add_argument("--workers", type=int, default=None,
+                        help="worker processes (default: one per core; the inline executor "
+                             "runs in this process)")
         sp.add_argument("--quiet", action="store_true", help="no progress bar")
         sp.add_argument("--executor", choices=EXECUTORS, default="process",
                         help="process: worker processes under a watchdog (default); inline: "

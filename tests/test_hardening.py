@@ -184,10 +184,10 @@ def _done(out: str, noun: str) -> int:
 def test_two_concurrent_paper_runs_run_each_task_once(tmp_path):
     path = write(tmp_path, ["slow"], starts=20, name="pair", experiments=("exp1", "exp2"))
     db = tmp_path / "results" / "pair" / "runs.sqlite"
-    a = popen(tmp_path, "run", str(path), "--quiet")
+    a = popen(tmp_path, "run", str(path), "--quiet", "--workers", "1")  # one each: both share the work
     try:
         wait_for(lambda: db.exists() and n_rows(db) >= 1, what="the first run's first row")
-        b = popen(tmp_path, "run", str(path), "--quiet")
+        b = popen(tmp_path, "run", str(path), "--quiet", "--workers", "1")
         out_b, err_b = b.communicate(timeout=300)
         out_a, err_a = a.communicate(timeout=300)
     finally:
@@ -207,7 +207,7 @@ def test_two_concurrent_paper_runs_run_each_task_once(tmp_path):
 def test_two_concurrent_mission_runs_fly_each_flight_once(tmp_path):
     study = small_study(tmp_path)
     db = tmp_path / "results" / "mission" / "runs.sqlite"
-    args = ("run", str(study), "--quiet", "--starts", "2")
+    args = ("run", str(study), "--quiet", "--starts", "2", "--workers", "1")
     a = popen(tmp_path, *args)
     try:
         wait_for(lambda: db.exists() and n_rows(db) >= 1, timeout=240, what="the first flight")

@@ -25,6 +25,31 @@ NODE_OPTIMUM = [-2.88108434079929, 0.11766035761326372, -2.8810844480668596, 0.1
                 0.45643741517893616, -3.1906017438389513, 14.644663856382186]
 
 
+def test_the_padded_max_is_numpys_max_and_argmax_of_the_padded_table():
+    """Oracle: the rule written out in numpy (c_n - min(0, d_m) / 8, m = n clipped to
+    1..N-2), then numpy's max and its argmax (the first NaN wins); the kernel's fused
+    reduction must give the same figures bit for bit, NaNs and ties included."""
+    from formulations import kernel
+    rng = np.random.default_rng(5)
+    b, n, j, w = 6, 40, 5, 7
+    c = rng.normal(size=(b, n, j))
+    c[0, 17, 2] = np.nan
+    c[1, :, 3] = 0.5  # a tie everywhere: the first node
+    dc = rng.normal(size=(b, n, j, w))
+    m = np.clip(np.arange(n), 1, n - 2)
+    d = c[:, m + 1] - 2.0 * c[:, m] + c[:, m - 1]
+    dd = dc[:, m + 1] - 2.0 * dc[:, m] + dc[:, m - 1]
+    pc = np.where(d < 0.0, c - d / 8.0, c)
+    pdc = np.where((d < 0.0)[..., None], dc - dd / 8.0, dc)
+    first = pc.argmax(axis=1)
+    want = np.take_along_axis(pdc, first[:, None, :, None], axis=1)[:, 0]
+    c_max, dc_max = np.empty((b, j)), np.empty((b, j, w))
+    kernel.padded_max(c, dc, True, c_max, dc_max)
+    np.testing.assert_array_equal(c_max, pc.max(axis=1))
+    np.testing.assert_array_equal(dc_max, want)
+    assert np.isnan(c_max[0, 2]) and first[1, 3] == 0
+
+
 @pytest.mark.parametrize("peak", [0.13, 0.46, 0.77])
 def test_padding_bounds_a_parabola_between_its_nodes(peak):
     """c(t) = 1 - K (t - peak)^2 on nodes 0, h, ..: the padded node maximum is at least

@@ -47,6 +47,26 @@ def test_from_an_infeasible_start_it_runs_both_stages_and_is_judged(fuel):
                                         rel=1e-12)
 
 
+def test_the_mid_stage_runs_on_its_own_model_and_counts_each_design_once(fuel):
+    """The preset's three stages: the 50-node SLSQP's evaluations are counted (one per
+    design, value with gradient), its gradients too, and the answer is judged on the full
+    model; a mid stage that does not converge hands the polish the DE's best."""
+    settings = dict(mid_nodes=50, mid_scaling="bounds", mid_ftol=1e-5, mid_maxiter=30)
+    r = solve(fuel, "realtime", x0=INFEASIBLE_START, seed=3, settings=settings)
+    assert [s.name for s in r.stages] == ["coarse-de", "mid-slsqp", "slsqp"]
+    mid = r.stages[1]
+    assert mid.native_status.startswith("0:") and 0 < mid.iterations <= 30
+    assert mid.nfval >= mid.iterations  # one per distinct design SLSQP asked for
+    assert r.nfval == 1 + sum(s.nfval for s in r.stages)
+    assert r.success and r.ngrad >= mid.nfval
+    # one iteration cannot converge: the polish starts from the DE's best, as without it
+    cut = solve(fuel, "realtime", x0=INFEASIBLE_START, seed=3,
+                settings={**settings, "mid_maxiter": 1})
+    plain = solve(fuel, "realtime", x0=INFEASIBLE_START, seed=3)
+    assert cut.stages[1].native_status.startswith("9:")
+    assert cut.x == plain.x and cut.objective == plain.objective
+
+
 def test_from_a_feasible_start_it_only_polishes(fuel):
     full = exp3_model(objective="fuel")
     assert full.feasible(FEASIBLE_START, full.evaluate(FEASIBLE_START).c_max)[0]

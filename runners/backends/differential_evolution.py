@@ -181,10 +181,12 @@ def _clean(F: np.ndarray, Fp: np.ndarray) -> None:
             Fp[i] = 0.0
 
 
+# The compiled helpers take the mode as a bool (``penalty``): a str argument sends numba's
+# dispatcher to its slow typing path, about 15 us a call (twice a generation).
 @njit(cache=True)
-def _not_worse(f_new: float, fp_new: float, f_old: float, fp_old: float, mode: str) -> bool:
+def _not_worse(f_new: float, fp_new: float, f_old: float, fp_old: float, penalty: bool) -> bool:
     feas_new, feas_old = fp_new == 0.0, fp_old == 0.0
-    if mode == "penalty" or not (feas_new or feas_old):
+    if penalty or not (feas_new or feas_old):
         return fp_new <= fp_old
     if feas_new and feas_old:
         return f_new <= f_old
@@ -192,26 +194,44 @@ def _not_worse(f_new: float, fp_new: float, f_old: float, fp_old: float, mode: s
 
 
 @njit(cache=True)
+def _not_worse_all(f_new: np.ndarray, fp_new: np.ndarray, f_old: np.ndarray,
+                   fp_old: np.ndarray, penalty: bool) -> np.ndarray:
+    out = np.empty(f_new.size, np.bool_)
+    for i in range(f_new.size):
+        out[i] = _not_worse(f_new[i], fp_new[i], f_old[i], fp_old[i], penalty)
+    return out
+
+
 def not_worse(f_new: np.ndarray, fp_new: np.ndarray, f_old: np.ndarray,
               fp_old: np.ndarray, mode: str) -> np.ndarray:
     """Element-wise ``new <= old`` under the mode's order (inputs already NaN-free)."""
-    out = np.empty(f_new.size, np.bool_)
-    for i in range(f_new.size):
-        out[i] = _not_worse(f_new[i], fp_new[i], f_old[i], fp_old[i], mode)
-    return out
+    return _not_worse_all(f_new, fp_new, f_old, fp_old, mode == "penalty")
 
 
 @njit(cache=True)
 def _select(pop: np.ndarray, F: np.ndarray, Fp: np.ndarray, trial: np.ndarray,
-            Ft: np.ndarray, Fpt: np.ndarray, mode: str) -> None:
+            Ft: np.ndarray, Fpt: np.ndarray, penalty: bool) -> None:
     """Greedy one-to-one selection, in place: a trial not worse than its target replaces it."""
     for i in range(F.size):
-        if _not_worse(Ft[i], Fpt[i], F[i], Fp[i], mode):
+        if _not_worse(Ft[i], Fpt[i], F[i], Fp[i], penalty):
             pop[i] = trial[i]
             F[i], Fp[i] = Ft[i], Fpt[i]
 
 
 @njit(cache=True)
+def _best_worst(F: np.ndarray, Fp: np.ndarray, penalty: bool) -> tuple[int, int]:
+    b = w = 0
+    for i in range(F.size):
+        s_i = F[i] if penalty or Fp[i] == 0.0 else 0.0
+        s_b = F[b] if penalty or Fp[b] == 0.0 else 0.0
+        s_w = F[w] if penalty or Fp[w] == 0.0 else 0.0
+        if Fp[i] < Fp[b] or (Fp[i] == Fp[b] and s_i < s_b):
+            b = i
+        if Fp[i] > Fp[w] or (Fp[i] == Fp[w] and s_i >= s_w):
+            w = i
+    return b, w
+
+
 def best_worst(F: np.ndarray, Fp: np.ndarray, mode: str) -> tuple[int, int]:
     """Indices of the best and worst member under the mode's order.
 
@@ -219,16 +239,7 @@ def best_worst(F: np.ndarray, Fp: np.ndarray, mode: str) -> tuple[int, int]:
     ties in Fp (which matters when several members are feasible at once). Ties go to the
     first member for the best and to the last for the worst (a stable sort's ends).
     """
-    b = w = 0
-    for i in range(F.size):
-        s_i = F[i] if mode == "penalty" or Fp[i] == 0.0 else 0.0
-        s_b = F[b] if mode == "penalty" or Fp[b] == 0.0 else 0.0
-        s_w = F[w] if mode == "penalty" or Fp[w] == 0.0 else 0.0
-        if Fp[i] < Fp[b] or (Fp[i] == Fp[b] and s_i < s_b):
-            b = i
-        if Fp[i] > Fp[w] or (Fp[i] == Fp[w] and s_i >= s_w):
-            w = i
-    return b, w
+    return _best_worst(F, Fp, mode == "penalty")
 
 
 # The trial step is compiled (numba draws from a numpy Generator exactly as numpy does, in
@@ -381,11 +392,12 @@ def differential_evolution(evaluate: EvaluateFn, lower, upper, x0=None, *,
             callback(gen, pop.copy(), F.copy(), Fp.copy())
         if o.mode == "penalty":
             return penalty_stop()
-        b, w = best_worst(F, Fp, mode)
+        b, w = _best_worst(F, Fp, mode == "penalty")
         # Python floats: inf - inf gives nan (-> False) without a numpy warning.
         if Fp[b] == 0.0 and Fp[w] == 0.0 and abs(float(F[b]) - float(F[w])) <= o.f_tol:
             return "f_spread"
-        if float(np.linalg.norm(pop[b] - pop[w])) <= o.x_tol:
+        gap = pop[b] - pop[w]
+        if math.sqrt(float(gap @ gap)) <= o.x_tol:  # numpy's norm of a vector, without its checks
             return "x_spread"
         return None
 
@@ -414,11 +426,20 @@ def differential_evolution(evaluate: EvaluateFn, lower, upper, x0=None, *,
             Ft, Fpt = _evaluate(evaluate, trial.copy())   # evaluate may edit X freely
             nfev += H
             gen += 1
-            _select(pop, F, Fp, trial, Ft, Fpt, mode)
+            _select(pop, F, Fp, trial, Ft, Fpt, mode == "penalty")
             reason = report_and_check()
 
-    b, _ = best_worst(F, Fp, mode)
+    b, _ = _best_worst(F, Fp, mode == "penalty")
     return DEResult(x=pop[b].copy(), f=float(F[b]), fp=float(Fp[b]), feasible=bool(Fp[b] == 0.0),
                     generations=gen, nfev=nfev, stop_reason=reason,
                     elapsed=time.perf_counter() - t0, population=pop, population_f=F,
                     population_fp=Fp)
+
+
+def warm_up() -> None:
+    """Load the compiled helpers (numba's on-disk cache) with a two-generation run: a
+    first DE of a process otherwise pays about 30 ms of loading in its own time."""
+    differential_evolution(lambda X: (np.square(X).sum(axis=1), np.zeros(len(X))),
+                           [-1.0, -1.0], [1.0, 1.0], seed=0,
+                           options=DEOptions(population=5, max_generations=2,
+                                             mode="feasibility"))

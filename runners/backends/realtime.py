@@ -1,4 +1,4 @@
-"""A real-time planner (``realtime``): a coarse global stage, then one SLSQP polish.
+"""A real-time planner (``realtime``): a coarse global stage, then SLSQP coarse to fine.
 
 The landscape has several local optima (on Exp 3 with the fuel objective SQP often stops
 at about 18.24 g where the best known is 16.31 g; on Exp 1 a basin 30 % above the optimum
@@ -7,28 +7,34 @@ solve from a random start cannot be relied on; the paper's DE finds the basin bu
 70 designs a generation on the full model. This planner keeps the DE's job and makes it
 cheap:
 
-1. **Replanning.** A feasible start ``x0`` (a previous plan) is polished directly.
+1. **Replanning.** A feasible start ``x0`` (a previous plan) skips stages 2 and 3.
 2. **Global stage.** Otherwise our DE (feasibility-first, ``population`` members,
    ``generations`` generations, seeded by the solve's seed) runs on a coarse copy of the
    model (``coarse_nodes`` nodes instead of N: the kernel's cost is linear in N, and the
    basin, not the last digit, is what this stage decides). Every coarse evaluation is
    counted in nFval like a full one.
-3. **Polish.** SLSQP (scipy's compiled core, :mod:`runners.backends.slsqp_core`) from the
-   DE's best on the full model, through the program's counting evaluator (values and
-   exact gradients, cached, so a value and a gradient at one x are one evaluation), the
-   objective scaled by its start value (and, with ``scaling = "bounds"``, the design by
-   its bounds). The evaluator is
-   called directly rather than through Drake's AutoDiff bindings, whose wrapping costs
-   about 0.3 ms per gradient call, twice the model's own 0.14 ms.
+3. **Middle stage** (``mid_nodes`` > 0). SLSQP on an unpadded ``mid_nodes``-node copy
+   from the DE's best (``mid_scaling``, ``mid_ftol``, ``mid_maxiter``): most of the
+   polish's iterations at an eighth of the cost (on Exp 3, fuel, the fine polish then
+   takes about 4 iterations instead of 27). Each design it asks for counts one
+   evaluation. A middle stage that does not converge (any exit but 0, or a non-finite
+   design) hands the fine polish the DE's best, as if it had not run.
+4. **Polish.** SLSQP (scipy's compiled core, :mod:`runners.backends.slsqp_core`) on the
+   full model, through the program's counting evaluator (values and exact gradients,
+   cached, so a value and a gradient at one x are one evaluation), the objective scaled
+   by its start value (and, with ``scaling = "bounds"``, the design by its bounds). The
+   evaluator is called directly rather than through Drake's AutoDiff bindings, whose
+   wrapping costs about 0.3 ms per gradient call, twice the model's own 0.14 ms.
 
-**Budget and failure.** The packaged preset (``study/presets.toml``: 70 members, 40
-generations, ftol 1e-6, at most 60 SLSQP iterations) bounds the work to about 2,900
-coarse and a few dozen full evaluations; the solve's own budget (``max_time``,
-``max_evaluations``) reaches both stages (the DE does not start a generation that would
-pass it; the polish is stopped at its next evaluation). Whatever stops a stage, the
-design returned is the best the full-model evaluator has seen (feasible with the least
-objective, else the least violation): a DE that finds no feasible member hands SLSQP its
-least-violating one; an SLSQP that fails, or a budget stop, leaves that best design.
+**Budget and failure.** The packaged preset (``study/presets.toml``: 70 members, 30
+generations; a 50-node middle stage of at most 30 iterations; ftol 1e-6 and at most 60
+iterations on the full model) bounds the work to about 2,200 coarse and a few dozen
+middle and full evaluations; the solve's own budget (``max_time``, ``max_evaluations``)
+reaches every stage (the DE does not start a generation that would pass it; an SLSQP
+stage is stopped at its next evaluation). Whatever stops a stage, the design returned is
+the best the full-model evaluator has seen (feasible with the least objective, else the
+least violation): a DE that finds no feasible member hands on its least-violating one;
+an SLSQP that fails, or a budget stop, leaves that best design.
 
 The returned design is judged by :func:`runners.backends.solve.solve` like every other
 backend's. Nothing of a solve is kept for the next (the model's tables are built once
@@ -66,8 +72,14 @@ def coarse_model(pp: PlanningProgram, nodes: int) -> TrajectoryModel | None:
 
 
 def polish(pp: PlanningProgram, x: np.ndarray, ftol: float, maxiter: int,
-           scaling: str = "none") -> SlsqpResult:
-    """SLSQP on the full model through the program's evaluator, from ``x``.
+           scaling: str = "none", model: TrajectoryModel | None = None) -> SlsqpResult:
+    """SLSQP from ``x`` on the full model through the program's evaluator or, given
+    ``model`` (a coarser copy), on that model through :meth:`CountingEvaluator.screen`.
+
+    On the full model a value and its gradient at one x are one evaluation (the
+    evaluator's cache); on ``model`` each distinct design SLSQP asks for counts one
+    evaluation (value and gradient together) and is never a best point (the judge is the
+    program's own model). The objective is scaled by its start value.
 
     ``scaling = "bounds"`` runs SLSQP on the design scaled to the unit box, u = (x - L) /
     (U - L) (a fixed component, L = U, keeps width 1): its quasi-Newton model starts from
@@ -77,25 +89,37 @@ def polish(pp: PlanningProgram, x: np.ndarray, ftol: float, maxiter: int,
     its 60 s bound and end infeasible (docs/results.md), so it is not the preset's.
     """
     ev = pp.evaluator
+    if model is None:
+        def at(z: np.ndarray, grad: bool = True):
+            return ev.at(z, grad=grad)
+    else:
+        last: list = [b"", None]  # SLSQP asks for f, c and their gradients at one x
+
+        def at(z: np.ndarray, grad: bool = True):
+            key = z.tobytes()
+            if key != last[0]:
+                last[0], last[1] = key, ev.screen(model, z, grad=True)
+            return last[1]
     lo = pp.lower
     width = (np.where(pp.upper > lo, pp.upper - lo, 1.0) if scaling == "bounds"
              else np.ones_like(lo))
     # with its gradient: SLSQP's first request (value and gradient at x) is then a cache hit
-    scale = abs(float(ev.at(x, grad=True).objective[0])) or 1.0
+    scale = abs(float(at(x).objective[0])) or 1.0
 
     def design(u: np.ndarray) -> np.ndarray:
-        return np.clip(lo + u * width, pp.lower, pp.upper) if scaling == "bounds" else u
+        # np.minimum/np.maximum: np.clip's figures at a third of its call cost
+        return np.minimum(np.maximum(lo + u * width, lo), pp.upper) if scaling == "bounds" else u
 
     def fun(u: np.ndarray) -> tuple[float, np.ndarray]:
-        e = ev.at(design(u), grad=True)
+        e = at(design(u))
         return float(e.objective[0]) / scale, e.d_objective[0] * width / scale
 
     if scaling == "bounds":
         u0, u_lo, u_hi = (x - lo) / width, np.zeros_like(lo), (pp.upper - lo) / width
     else:
         u0, u_lo, u_hi = x, pp.lower, pp.upper
-    res = slsqp(fun, lambda u: -ev.at(design(u)).constraints[0],
-                lambda u: -ev.at(design(u), grad=True).d_constraints[0] * width,
+    res = slsqp(fun, lambda u: -at(design(u), grad=False).constraints[0],
+                lambda u: -at(design(u)).d_constraints[0] * width,
                 u0, u_lo, u_hi, ftol, maxiter)
     res.x = design(res.x)
     return res
@@ -115,6 +139,13 @@ class RealTime(Backend):
         "generations": Param(40, "DE generation limit", int, low=1),
         "ftol": Param(1e-6, "SLSQP ftol on the scaled objective"),
         "maxiter": Param(60, "SLSQP iteration limit", int, low=1),
+        "mid_nodes": Param(0, "nodes of an SLSQP stage on an unpadded coarser model between "
+                           "the DE and the polish (0: none)", int, low=0, high=MAX_NODES,
+                           added=True),
+        "mid_ftol": Param(1e-6, "that stage's ftol", added=True),
+        "mid_maxiter": Param(60, "that stage's iteration limit", int, low=1, added=True),
+        "mid_scaling": Param("none", "that stage's variables (as scaling)", str,
+                             choices=("none", "bounds"), added=True),
         "scaling": Param("none", "SLSQP's variables: the design (none) or scaled to the "
                          "unit box (bounds)", str, choices=("none", "bounds"), added=True),
     }
@@ -145,6 +176,24 @@ class RealTime(Backend):
                                       reached_feasible=de.feasible,
                                       native_status=de.stop_reason))
             start = de.x
+        mid = settings["mid_nodes"]
+        if mid:
+            mid_model = coarse_model(pp, mid)
+            if mid_model is not None:
+                n1, t1 = ev.counters.values, time.perf_counter()
+                try:
+                    r = polish(pp, start, settings["mid_ftol"], settings["mid_maxiter"],
+                               settings["mid_scaling"], model=mid_model)
+                except BudgetExceeded as stop:
+                    stages.append(StageRecord("mid-slsqp", time.perf_counter() - t1,
+                                              ev.counters.values - n1, native_status=str(stop)))
+                    return Outcome(ev.fallback(start), "budget exceeded",
+                                   Status.for_budget(stop.kind), message=str(stop), stages=stages)
+                stages.append(StageRecord("mid-slsqp", time.perf_counter() - t1,
+                                          ev.counters.values - n1, iterations=int(r.nit),
+                                          native_status=f"{r.status}: {r.message}"))
+                if r.status == 0 and np.all(np.isfinite(r.x)):  # else from the DE's best
+                    start = r.x
         n1, t1 = ev.counters.values, time.perf_counter()
         try:
             res = polish(pp, start, settings["ftol"], settings["maxiter"], settings["scaling"])

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from formulations.model import model_for
+from formulations.model import warm_up as warm_up_model
 from formulations.problem import Problem
 from formulations.program import (
     Budget,
@@ -31,6 +32,7 @@ from formulations.program import (
     Trace,
     build_program,
 )
+from runners.backends import differential_evolution as de
 from runners.backends.base import Outcome, get_backend
 from runners.backends.preset import FOLDED, Preset, fold_model_options
 from runners.backends.result import SolveResult, Status
@@ -140,6 +142,13 @@ def solve(target: Problem | ModelLike | PlanningProgram, backend: str, *,
             out = _failure(ev, x0, exc)
     t_calc, t_cpu = time.perf_counter() - t0, time.thread_time() - c0
     return _judge(_Solve(backend, preset, cfg, seed, x0, t_calc, t_cpu, ev, out))
+
+
+def warm_up(problem: Problem) -> None:
+    """Load every compiled path a solve runs (the model's kernel, the DE's helpers) once
+    per process, before anything is timed (see :func:`formulations.model.warm_up`)."""
+    warm_up_model(problem)
+    de.warm_up()
 
 
 def solve_preset(problem: Problem | ModelLike | PlanningProgram, preset: Preset, *,

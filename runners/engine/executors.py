@@ -36,9 +36,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from formulations.model import warm_up
 from formulations.problem import Problem
 from runners.backends.base import load_plugins
+from runners.backends.solve import warm_up
 
 #: Time a run may take beyond its preset's ``max_time`` before its worker is killed.
 DEFAULT_GRACE = 10.0
