@@ -150,6 +150,26 @@ class RealTime(Backend):
                          "unit box (bounds)", str, choices=("none", "bounds"), added=True),
     }
 
+    @staticmethod
+    def _slsqp_stage(name: str, pp: PlanningProgram, start: np.ndarray,
+                     stages: list[StageRecord], *args: Any, **kw: Any) -> SlsqpResult | Outcome:
+        """:func:`polish` from ``start`` recorded as stage ``name``: its result, or on a
+        budget stop the solve's outcome (the best design judged so far; the stage
+        records survive it)."""
+        ev = pp.evaluator
+        n1, t1 = ev.counters.values, time.perf_counter()
+        try:
+            res = polish(pp, start, *args, **kw)
+        except BudgetExceeded as stop:
+            stages.append(StageRecord(name, time.perf_counter() - t1, ev.counters.values - n1,
+                                      native_status=str(stop)))
+            return Outcome(ev.fallback(start), "budget exceeded", Status.for_budget(stop.kind),
+                           message=str(stop), stages=stages)
+        stages.append(StageRecord(name, time.perf_counter() - t1, ev.counters.values - n1,
+                                  iterations=int(res.nit),
+                                  native_status=f"{res.status}: {res.message}"))
+        return res
+
     def run(self, pp: PlanningProgram, x0: np.ndarray, settings: dict[str, Any], *,
             seed: int | None, budget: Budget) -> Outcome:
         ev = pp.evaluator
@@ -176,35 +196,19 @@ class RealTime(Backend):
                                       reached_feasible=de.feasible,
                                       native_status=de.stop_reason))
             start = de.x
-        mid = settings["mid_nodes"]
-        if mid:
-            mid_model = coarse_model(pp, mid)
-            if mid_model is not None:
-                n1, t1 = ev.counters.values, time.perf_counter()
-                try:
-                    r = polish(pp, start, settings["mid_ftol"], settings["mid_maxiter"],
-                               settings["mid_scaling"], model=mid_model)
-                except BudgetExceeded as stop:
-                    stages.append(StageRecord("mid-slsqp", time.perf_counter() - t1,
-                                              ev.counters.values - n1, native_status=str(stop)))
-                    return Outcome(ev.fallback(start), "budget exceeded",
-                                   Status.for_budget(stop.kind), message=str(stop), stages=stages)
-                stages.append(StageRecord("mid-slsqp", time.perf_counter() - t1,
-                                          ev.counters.values - n1, iterations=int(r.nit),
-                                          native_status=f"{r.status}: {r.message}"))
+            mid = coarse_model(pp, settings["mid_nodes"]) if settings["mid_nodes"] else None
+            if mid is not None:  # after the DE only: a feasible start is polished directly
+                r = self._slsqp_stage("mid-slsqp", pp, start, stages, settings["mid_ftol"],
+                                      settings["mid_maxiter"], settings["mid_scaling"],
+                                      model=mid)
+                if isinstance(r, Outcome):
+                    return r
                 if r.status == 0 and np.all(np.isfinite(r.x)):  # else from the DE's best
                     start = r.x
-        n1, t1 = ev.counters.values, time.perf_counter()
-        try:
-            res = polish(pp, start, settings["ftol"], settings["maxiter"], settings["scaling"])
-        except BudgetExceeded as stop:  # the stage records survive a budget stop
-            stages.append(StageRecord("slsqp", time.perf_counter() - t1,
-                                      ev.counters.values - n1, native_status=str(stop)))
-            return Outcome(ev.fallback(start), "budget exceeded", Status.for_budget(stop.kind),
-                           message=str(stop), stages=stages)
-        stages.append(StageRecord("slsqp", time.perf_counter() - t1, ev.counters.values - n1,
-                                  iterations=int(res.nit),
-                                  native_status=f"{res.status}: {res.message}"))
+        res = self._slsqp_stage("slsqp", pp, start, stages, settings["ftol"],
+                                settings["maxiter"], settings["scaling"])
+        if isinstance(res, Outcome):
+            return res
         best = ev.best.x if ev.best.x is not None else np.asarray(x0, float)
         if res.status == 0:
             hint = Status.SOLVED
