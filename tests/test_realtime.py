@@ -70,9 +70,9 @@ def test_the_mid_stage_runs_on_its_own_model_and_counts_each_design_once(fuel):
 def test_from_a_feasible_start_it_only_polishes(fuel):
     full = exp3_model(objective="fuel")
     assert full.feasible(FEASIBLE_START, full.evaluate(FEASIBLE_START).c_max)[0]
-    for settings in ({}, {"mid_nodes": 50}):  # the middle stage follows the DE only
+    for settings, names in (({}, ["slsqp"]), ({"mid_nodes": 50}, ["mid-slsqp", "slsqp"])):
         r = solve(fuel, "realtime", x0=FEASIBLE_START, seed=3, settings=settings)
-        assert [s.name for s in r.stages] == ["slsqp"]
+        assert [s.name for s in r.stages] == names  # no global stage
         assert r.success and r.objective < float(full.evaluate(FEASIBLE_START).objective[0])
 
 

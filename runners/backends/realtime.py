@@ -7,18 +7,19 @@ solve from a random start cannot be relied on; the paper's DE finds the basin bu
 70 designs a generation on the full model. This planner keeps the DE's job and makes it
 cheap:
 
-1. **Replanning.** A feasible start ``x0`` (a previous plan) skips stages 2 and 3.
+1. **Replanning.** A feasible start ``x0`` (a previous plan) skips the global stage.
 2. **Global stage.** Otherwise our DE (feasibility-first, ``population`` members,
    ``generations`` generations, seeded by the solve's seed) runs on a coarse copy of the
    model (``coarse_nodes`` nodes instead of N: the kernel's cost is linear in N, and the
    basin, not the last digit, is what this stage decides). Every coarse evaluation is
    counted in nFval like a full one.
 3. **Middle stage** (``mid_nodes`` > 0). SLSQP on an unpadded ``mid_nodes``-node copy
-   from the DE's best (``mid_scaling``, ``mid_ftol``, ``mid_maxiter``): most of the
-   polish's iterations at an eighth of the cost (on Exp 3, fuel, the fine polish then
-   takes about 4 iterations instead of 27). Each design it asks for counts one
-   evaluation. A middle stage that does not converge (any exit but 0, or a non-finite
-   design) hands the fine polish the DE's best, as if it had not run.
+   from the DE's best, or from the replan's start (``mid_scaling``, ``mid_ftol``,
+   ``mid_maxiter``): most of the polish's iterations at an eighth of the cost (on Exp 3,
+   fuel, the fine polish then takes about 4 iterations instead of 27; a replan's polish,
+   unscaled from the previous plan, often ran out of its 60). Each design it asks for
+   counts one evaluation. A middle stage that does not converge (any exit but 0, or a
+   non-finite design) hands the fine polish its own start, as if it had not run.
 4. **Polish.** SLSQP (scipy's compiled core, :mod:`runners.backends.slsqp_core`) on the
    full model, through the program's counting evaluator (values and exact gradients,
    cached, so a value and a gradient at one x are one evaluation), the objective scaled
@@ -196,15 +197,15 @@ class RealTime(Backend):
                                       reached_feasible=de.feasible,
                                       native_status=de.stop_reason))
             start = de.x
-            mid = coarse_model(pp, settings["mid_nodes"]) if settings["mid_nodes"] else None
-            if mid is not None:  # after the DE only: a feasible start is polished directly
-                r = self._slsqp_stage("mid-slsqp", pp, start, stages, settings["mid_ftol"],
-                                      settings["mid_maxiter"], settings["mid_scaling"],
-                                      model=mid)
-                if isinstance(r, Outcome):
-                    return r
-                if r.status == 0 and np.all(np.isfinite(r.x)):  # else from the DE's best
-                    start = r.x
+        mid = coarse_model(pp, settings["mid_nodes"]) if settings["mid_nodes"] else None
+        if mid is not None:
+            r = self._slsqp_stage("mid-slsqp", pp, start, stages, settings["mid_ftol"],
+                                  settings["mid_maxiter"], settings["mid_scaling"],
+                                  model=mid)
+            if isinstance(r, Outcome):
+                return r
+            if r.status == 0 and np.all(np.isfinite(r.x)):  # else from its own start
+                start = r.x
         res = self._slsqp_stage("slsqp", pp, start, stages, settings["ftol"],
                                 settings["maxiter"], settings["scaling"])
         if isinstance(res, Outcome):
