@@ -41,14 +41,16 @@ def _times(fn, repeat: int) -> np.ndarray:
 #: In-solve figures: (name, study, preset, stage or None for the whole solve, the bare
 #: model figure it is compared with). The planners' presets solve the padded model, the
 #: realtime middle stage a 50-node copy: each is set against that model's own bare time.
-IN_SOLVE = (("paper-ip (Ipopt), fuel", "paper-fuel", "paper-ip", None, "value+gradient"),
+#: paper-ip takes forward differences (the fingerprint's reading): each of its counted
+#: evaluations is one value, so its figure is set against a bare value.
+IN_SOLVE = (("paper-ip (Ipopt), fuel", "paper-fuel", "paper-ip", None, "value"),
             ("converged-ip (Ipopt, padded), fuel", "paper-fuel", "converged-ip", None,
              "value+gradient, padded"),
             ("realtime polish (SLSQP, padded), fuel", "paper-fuel", "realtime", "slsqp",
              "value+gradient, padded"),
             ("realtime middle stage (SLSQP, 50 nodes), fuel", "paper-fuel", "realtime",
              "mid-slsqp", "value+gradient, 50 nodes"),
-            ("paper-ip (Ipopt), Eq. 2", "paper", "paper-ip", None, "value+gradient"))
+            ("paper-ip (Ipopt), Eq. 2", "paper", "paper-ip", None, "value"))
 
 
 def per_evaluation(solves: int) -> dict[str, dict]:

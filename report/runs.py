@@ -120,8 +120,27 @@ def prepare_runs(runs: pd.DataFrame | None) -> pd.DataFrame:
     df["group"] = pd.Series([None if missing(g) else str(g) for g in df["group"]], dtype=object)
     df["ablation"] = pd.Series(["" if missing(a) else str(a) for a in df["ablation"]],
                                dtype=object)
+    df = canonical_order(df)
     df.attrs[PREPARED] = True
     return df
+
+
+#: The order every table and interval reads runs in. A store keeps insertion order, which
+#: differs between one worker and several; a bootstrap with a fixed seed over the same
+#: runs in another order gives another interval, so a borderline verdict could flip.
+ORDER = ("study", "experiment", "configuration", "ablation", "start_index", "key")
+
+
+def canonical_order(df: pd.DataFrame) -> pd.DataFrame:
+    """``df`` sorted by :data:`ORDER` (the columns it has; missing values last), with a
+    fresh RangeIndex: the same runs give the same frame however they were stored."""
+    cols = [c for c in ORDER if c in df.columns]
+    if not cols or len(df) < 2:
+        return df
+    keys = pd.DataFrame({c: df[c].map(lambda v: (1, "") if missing(v) else (0, v))
+                         for c in cols})
+    order = sorted(range(len(df)), key=lambda i: tuple(keys.iat[i, k] for k in range(len(cols))))
+    return df.iloc[order].reset_index(drop=True)
 
 
 def baseline_runs(runs: pd.DataFrame) -> pd.DataFrame:

@@ -528,3 +528,20 @@ def test_side_by_side_report_has_both_studies_verdicts(store_path, tmp_path) -> 
     a, b = (v[v["study"] == s].reset_index(drop=True) for s in ("A", "B"))
     assert a["verdict"].tolist() == b["verdict"].tolist()  # the same store twice
     assert "## Verdicts" in Path(info["markdown"]).read_text(encoding="utf-8")
+
+
+def test_prepared_runs_do_not_depend_on_the_stores_order():
+    """Two workers store runs in another order than one: the prepared frame, and so every
+    seeded bootstrap interval over it, must be the same for the same runs."""
+    from report.metrics import bootstrap_mean_ci
+    rng = np.random.default_rng(3)
+    runs = pd.DataFrame({"key": [f"k{i:03d}" for i in range(60)],
+                         "experiment": rng.choice(["exp1", "exp2"], 60),
+                         "configuration": rng.choice(["a", "b"], 60),
+                         "start_index": rng.permutation(60),
+                         "t_calc": rng.lognormal(size=60), "success": True})
+    shuffled = runs.sample(frac=1.0, random_state=1)
+    a, b = prepare_runs(runs), prepare_runs(shuffled)
+    pd.testing.assert_frame_equal(a, b)
+    assert bootstrap_mean_ci(a["t_calc"]) == bootstrap_mean_ci(b["t_calc"])
+    assert not runs["t_calc"].equals(shuffled["t_calc"].reset_index(drop=True))  # it was shuffled
