@@ -400,6 +400,13 @@ def test_a_worker_starts_deaf_to_ctrl_c_and_the_parent_never_is(tmp_path, monkey
                            if ln.startswith("SigIgn:")), 16)
         assert ignored & (1 << (signal.SIGINT - 1)), status
         assert (signal.SIGINT, signal.SIG_IGN) not in calls
+        # its thread pools are pinned to one thread (one solve per core), a user's own
+        # setting kept: the variables as the worker's kernel sees them
+        env = dict(e.split("=", 1) for e in
+                   Path(f"/proc/{p.pid}/environ").read_text().split("\0") if "=" in e)
+        from runners.engine.executors import THREAD_VARIABLES
+        for v in THREAD_VARIABLES:
+            assert env[v] == os.environ.get(v, "1"), (v, env.get(v))
         import multiprocessing.spawn as mp_spawn
         assert os.fsdecode(mp_spawn.get_executable()) == sys.executable  # restored
     finally:

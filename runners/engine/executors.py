@@ -283,13 +283,20 @@ def check_interrupt() -> None:
 
 #: The POSIX shell that starts a worker with SIGINT ignored (see :func:`deaf_python`).
 SHELL = "/bin/sh"
+#: Thread pools a worker's libraries would size to the machine, pinned to one thread
+#: before Python loads them (unless already set): each worker is one solve on one core,
+#: so its t_calc and t_cpu are not a share of pools that several workers oversubscribe.
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                    "NUMBA_NUM_THREADS")
+PIN_THREADS = "".join(f': "${{{v}:=1}}"; export {v}\n' for v in THREAD_VARIABLES)
 
 
 def deaf_python(folder: str) -> str | None:
     """An executable, written into ``folder``, that starts this Python with SIGINT
-    ignored: a shell that traps INT to nothing, then execs ``sys.executable`` (an ignored
-    signal stays ignored across exec, and Python then installs no KeyboardInterrupt
-    handler). None without a POSIX shell.
+    ignored: a shell that traps INT to nothing, pins the thread pools
+    (:data:`THREAD_VARIABLES`), then execs ``sys.executable`` (an ignored signal stays
+    ignored across exec, and Python then installs no KeyboardInterrupt handler). None
+    without a POSIX shell.
 
     Workers start through it, so they never see a Ctrl-C, not even while they import
     (before, a Ctrl-C there printed the worker's traceback beside the parent's one line),
@@ -306,7 +313,7 @@ def deaf_python(folder: str) -> str | None:
             return None
     path = os.path.join(folder, "python-deaf-to-ctrl-c")
     with open(path, "w", encoding="utf-8") as fh:
-        fh.write(f"#!{SHELL}\ntrap '' INT\nexec {shlex.quote(sys.executable)} \"$@\"\n")
+        fh.write(f"#!{SHELL}\ntrap '' INT\n{PIN_THREADS}exec {shlex.quote(sys.executable)} \"$@\"\n")
     os.chmod(path, 0o700)
     return path
 
