@@ -10,6 +10,8 @@ import sys
 
 
 def main() -> int:
+    from runners.engine.threads import pin_threads
+    pin_threads()  # before numpy loads: this process plans as its workers do
     try:
         from study.cli import main as cli_main
     except KeyboardInterrupt:

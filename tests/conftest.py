@@ -6,14 +6,18 @@ read from ``study/problem.toml``, so a drift of the problem file shows up as a f
 """
 from __future__ import annotations
 
-import dataclasses
-from functools import cache
+from runners.engine.threads import pin_threads
 
-import numpy as np
+pin_threads()  # before numpy loads: the tests plan as the study's workers do
 
-from formulations.model import TrajectoryModel
-from formulations.problem import Problem
-from study.problem_file import load_problem
+import dataclasses  # noqa: E402
+from functools import cache  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from formulations.model import TrajectoryModel  # noqa: E402
+from formulations.problem import Problem  # noqa: E402
+from study.problem_file import load_problem  # noqa: E402
 
 #: The formulation page, by hand (SI units, NED).
 FORMULATION = {

@@ -404,7 +404,7 @@ def test_a_worker_starts_deaf_to_ctrl_c_and_the_parent_never_is(tmp_path, monkey
         # setting kept: the variables as the worker's kernel sees them
         env = dict(e.split("=", 1) for e in
                    Path(f"/proc/{p.pid}/environ").read_text().split("\0") if "=" in e)
-        from runners.engine.executors import THREAD_VARIABLES
+        from runners.engine.threads import THREAD_VARIABLES
         for v in THREAD_VARIABLES:
             assert env[v] == os.environ.get(v, "1"), (v, env.get(v))
         import multiprocessing.spawn as mp_spawn

@@ -39,6 +39,7 @@ import numpy as np
 from formulations.problem import Problem
 from runners.backends.base import load_plugins
 from runners.backends.solve import warm_up
+from runners.engine.threads import THREAD_VARIABLES
 
 #: Time a run may take beyond its preset's ``max_time`` before its worker is killed.
 DEFAULT_GRACE = 10.0
@@ -284,10 +285,7 @@ def check_interrupt() -> None:
 #: The POSIX shell that starts a worker with SIGINT ignored (see :func:`deaf_python`).
 SHELL = "/bin/sh"
 #: Thread pools a worker's libraries would size to the machine, pinned to one thread
-#: before Python loads them (unless already set): each worker is one solve on one core,
-#: so its t_calc and t_cpu are not a share of pools that several workers oversubscribe.
-THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-                    "NUMBA_NUM_THREADS")
+#: before Python loads them (unless already set; :mod:`runners.engine.threads`).
 PIN_THREADS = "".join(f': "${{{v}:=1}}"; export {v}\n' for v in THREAD_VARIABLES)
 
 
