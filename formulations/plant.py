@@ -62,11 +62,12 @@ def plan_commands(t: np.ndarray, thrust: np.ndarray, lift: np.ndarray, R: np.nda
 
 
 class PlanCommands(LeafSystem):
-    """Output: the commands of the plan in force at mission time t.
+    """Output: the commands of the plan in force at mission time t (feedforward).
 
-    :meth:`switch` sets the plan (its command trajectory and takeover time). It is called
-    between ``AdvanceTo`` calls, and bumps a numeric parameter of the context so that
-    Drake's caches of the old plan's commands are invalidated.
+    :meth:`switch` sets the plan (anything with ``commands``, its command trajectory, and
+    ``origin``, the mission time of its tau = 0). It is called between ``AdvanceTo`` calls,
+    and bumps a numeric parameter of the context so that Drake's caches of the old plan's
+    commands are invalidated.
     """
 
     def __init__(self) -> None:
@@ -76,8 +77,8 @@ class PlanCommands(LeafSystem):
         self._version = self.DeclareNumericParameter(BasicVector([0.0]))
         self.DeclareVectorOutputPort("command", N_COMMAND, self._calc)
 
-    def switch(self, context, commands: PiecewisePolynomial, takeover: float) -> None:
-        self._plan, self._t0 = commands, float(takeover)
+    def switch(self, context, plan) -> None:
+        self._plan, self._t0 = plan.commands, float(plan.origin)
         p = context.get_mutable_numeric_parameter(self._version)
         p.SetAtIndex(0, p.GetAtIndex(0) + 1.0)
 
@@ -145,13 +146,13 @@ class Gusts:
     length: float = 200.0
 
 
-def gust_series(gusts: Gusts, duration: float, airspeed: float, seed: int,
-                dt: float = 0.05) -> PiecewisePolynomial:
-    """The wind w(t) (3 rows, NED) on [0, duration]: steady plus first-order Gauss-Markov
-    gusts per axis, exact discretisation w_{k+1} = phi w_k + sigma sqrt(1 - phi^2) n_k,
-    phi = exp(-dt V / L_u), started in its stationary distribution."""
+def gust_table(gusts: Gusts, duration: float, airspeed: float, seed: int,
+               dt: float = 0.05) -> tuple[float, np.ndarray]:
+    """The wind w(t) on [0, duration] as (dt, (n, 3) samples at k dt, NED): steady plus
+    first-order Gauss-Markov gusts per axis, exact discretisation
+    w_{k+1} = phi w_k + sigma sqrt(1 - phi^2) n_k, phi = exp(-dt V / L_u), started in its
+    stationary distribution. Both simulators hold it first-order between samples."""
     n = int(np.ceil(duration / dt)) + 2
-    t = dt * np.arange(n)
     rng = np.random.default_rng(seed)
     noise = rng.standard_normal((n, 3))
     phi = float(np.exp(-dt * airspeed / gusts.length))
@@ -159,5 +160,11 @@ def gust_series(gusts: Gusts, duration: float, airspeed: float, seed: int,
     g[0] = gusts.sigma * noise[0]
     for k in range(1, n):
         g[k] = phi * g[k - 1] + gusts.sigma * np.sqrt(1.0 - phi * phi) * noise[k]
-    w = g + np.asarray(gusts.steady, float)
-    return PiecewisePolynomial.FirstOrderHold(t, w.T)
+    return dt, g + np.asarray(gusts.steady, float)
+
+
+def gust_series(gusts: Gusts, duration: float, airspeed: float, seed: int,
+                dt: float = 0.05) -> PiecewisePolynomial:
+    """:func:`gust_table` as a first-order-hold trajectory (3 rows) for Drake."""
+    dt, w = gust_table(gusts, duration, airspeed, seed, dt)
+    return PiecewisePolynomial.FirstOrderHold(dt * np.arange(len(w)), w.T)

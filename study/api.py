@@ -556,10 +556,73 @@ def reproduce(starts: int | None = None, options: RunOptions = RunOptions(), *,
 
 
 # ------------------------------------------------------------------ closed-loop flight
+@dataclass(frozen=True)
+class FlyOptions:
+    """What ``fly`` may change of the mission study's flight (None: the study's)."""
+
+    replan: bool | None = None
+    wind: tuple[float, float, float] | None = None
+    gust_sigma: float | None = None
+    simulator: str | None = None
+    latency: str | None = None
+
+
+#: The strongest steady wind or gust a flight is asked to fly [m/s] (a strong gale).
+MAX_WIND = 30.0
+
+
+def parse_wind(text: str) -> tuple[float, float, float]:
+    """``--wind WX,WY,WZ`` [m/s, NED]: three finite numbers, at most ``MAX_WIND`` in all."""
+    try:
+        w = tuple(float(v) for v in str(text).split(","))
+    except ValueError:
+        w = ()
+    if len(w) != 3 or not all(math.isfinite(v) for v in w):
+        raise UsageError(f"--wind {text!r}: must be three numbers WX,WY,WZ in m/s (NED) -- fix: "
+                         "e.g. --wind 1,0,0")
+    if float(np.linalg.norm(w)) > MAX_WIND:
+        raise UsageError(f"--wind {text!r}: {np.linalg.norm(w):.3g} m/s is over {MAX_WIND:g} m/s "
+                         "-- fix: give a wind of at most a strong gale, e.g. --wind 3,0,0")
+    return w  # type: ignore[return-value]
+
+
+def _fly_settings(st: MissionStudy, m: Any, opts: FlyOptions, preset: str) -> tuple[Any, Any]:
+    """The mission and flight settings with ``opts`` applied, checked (exit 2 on a bad one)."""
+    from runners.flight.closed_loop import FLIGHT_FIELDS
+
+    flight = st.flight
+    for name in ("replan", "simulator", "latency"):
+        value = getattr(opts, name)
+        if value is not None:
+            try:
+                check_value(FLIGHT_FIELDS[name], value, "command line", "--" + name)
+            except ConfigError as exc:
+                raise UsageError(str(exc)) from None
+            flight = dc_replace(flight, **{name: value})
+    if flight.latency == "model" and preset not in st.latency_model:
+        raise UsageError(f"--preset {preset!r}: the study's latency model has no quantiles for it "
+                         "-- fix: --latency measured (or fixed:SECONDS)")
+    try:
+        flight = flight.check(str(st.path))
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    gusts = m.gusts
+    if opts.wind is not None:
+        gusts = dc_replace(gusts, steady=tuple(map(float, opts.wind)))
+    if opts.gust_sigma is not None:
+        sigma = opts.gust_sigma
+        if not (math.isfinite(sigma) and 0.0 <= sigma <= 10.0):
+            raise UsageError(f"--gust-sigma {sigma!r}: must be in [0, 10] m/s -- fix: e.g. "
+                             "--gust-sigma 1")
+        gusts = dc_replace(gusts, sigma=float(sigma))
+    return dc_replace(m, gusts=gusts), flight
+
+
 def fly_one(name: str = "mission", preset: str = "realtime", mission: str = "0",
-            html: str | Path | None = None) -> tuple[Any, dict[str, Any]]:
-    """One mission of a mission study flown with one configuration: ``(mission, record)``;
-    with ``html``, also its 3D replay."""
+            html: str | Path | None = None,
+            options: FlyOptions = FlyOptions()) -> tuple[Any, dict[str, Any]]:
+    """One mission of a mission study flown with one configuration (or baseline):
+    ``(mission, record)``; with ``html``, also its 3D replay."""
     st = mission_study(name)
     if st is None:
         raise UsageError(f"{name}: not a mission study (kind = \"mission\") -- fix: use "
@@ -571,9 +634,15 @@ def fly_one(name: str = "mission", preset: str = "realtime", mission: str = "0",
     if m is None:
         raise UsageError(f"--mission {mission!r}: not a mission of {st.path} -- fix: give an "
                          f"index 0..{len(missions) - 1} or a name such as {names[0]}")
-    presets = st.presets if preset in st.presets else load_presets()
-    if preset not in presets:
-        raise UsageError(f"--preset {preset!r}: unknown -- fix: use one of {sorted(presets)}")
+    if preset in st.baselines:
+        chosen, base_flight = st.preset_of(preset), st.flight_of(preset)
+    else:
+        presets = st.presets if preset in st.presets else load_presets()
+        if preset not in presets:
+            raise UsageError(f"--preset {preset!r}: unknown -- fix: use one of "
+                             f"{sorted(set(presets) | set(st.baselines))}")
+        chosen, base_flight = get_preset(preset, presets), st.flight
+    m, flight = _fly_settings(dc_replace(st, flight=base_flight), m, options, preset)
     with deferred_interrupt():
         warm_up(st.problem)
     if html:  # a replay needs the whole flown history
@@ -582,7 +651,7 @@ def fly_one(name: str = "mission", preset: str = "realtime", mission: str = "0",
     with in_process_limit(limit, f"idto-study fly: error: the flight overran its hard limit "
                                  f"of {limit:g} s and was stopped -- fix: raise "
                                  "study.flight_limit in the mission study"):
-        record = fly(st.problem, m, get_preset(preset, presets), st.flight)
+        record = fly(st.problem, m, chosen, flight, latency_model=st.latency_model.get(preset))
     if html:
         spheres = ([asdict(s) for s in m.scenario.spheres], [asdict(s) for s in m.hidden])
         write_replay({preset: record}, st.problem, Path(html), spheres=spheres)

@@ -115,10 +115,13 @@ def cmd_run(args) -> int:
 
 
 def cmd_fly(args) -> int:
-    mission, r = api.fly_one(args.study, args.preset, args.mission, args.html)
+    opts = api.FlyOptions(replan=False if args.no_replan else None,
+                          wind=None if args.wind is None else api.parse_wind(args.wind),
+                          gust_sigma=args.gust_sigma, simulator=args.simulator, latency=args.latency)
+    mission, r = api.fly_one(args.study, args.preset, args.mission, args.html, opts)
     if args.json:
         print(json.dumps(to_jsonable({k: v for k, v in r.items()
-                                      if k not in ("history", "plans", "path")}), indent=1))
+                                      if k not in ("history", "plans", "path")})))
     else:
         print(flight_line(mission.name, args.preset, r) + (f"\nreplay: {args.html}" if args.html else ""))
     return 0 if r["success"] else 1

@@ -94,7 +94,15 @@ def build_parser(description: str = "idto-study") -> argparse.ArgumentParser:
     sp.add_argument("--preset", "-p", default="realtime", help="configuration (default: realtime)")
     sp.add_argument("--mission", "-m", default="0", help="mission index or name (default 0: exp3-hidden)")
     sp.add_argument("--html", help="also write the interactive 3D replay (Meshcat) to this file")
-    sp.add_argument("--json", action="store_true")
+    sp.add_argument("--no-replan", action="store_true",
+                    help="fly the pre-flight plan only (the autopilot still tracks it)")
+    sp.add_argument("--wind", metavar="WX,WY,WZ", help="steady wind [m/s, NED] (default: the mission's)")
+    sp.add_argument("--gust-sigma", type=float, metavar="S",
+                    help="gust intensity [m/s] (default: the mission's)")
+    sp.add_argument("--simulator", choices=("fast", "drake"), help="compiled (fast) or the Drake "
+                    "diagram (the reference) (default: the study's)")
+    sp.add_argument("--latency", help='"measured", "model" or "fixed:SECONDS" (default: the study\'s)')
+    sp.add_argument("--json", action="store_true", help="one JSON object on stdout")
 
     sp = sub.add_parser("run", help="run (or resume) a study, or fly a mission study")
     slice_args(sp)

@@ -1,63 +1,74 @@
-"""Closed-loop flight: a planner replanning in the loop of a Drake simulation of the aircraft.
+"""Closed-loop flight: a planner replanning in the loop of a simulated aircraft and autopilot.
 
 One mission (:func:`fly`):
 
 1. **Pre-flight plan.** The configuration plans the mission's scenario (the obstacles
-   known at take-off) from the mission's initial guess, before the clock starts (its
-   t_calc is recorded, not flown).
-2. **Flight.** The plant (:class:`formulations.plant.PointMass`) flies the plan's
-   commands through the mission's wind and model mismatch.
-3. **Replanning, every ``period`` seconds.** At t_k the planner measures the state, learns
-   of any hidden sphere within ``sensing_range``, predicts the state at the takeover
-   t_k + period (the nominal plant, no wind, under the plan in force) and solves the
-   replanning problem from it (:mod:`formulations.replan`: that position and velocity,
-   the start acceleration the plan in force commands there). Its latency is the wall
-   clock of the planning call, measured here (a t_calc, everything included). The new
-   plan takes over at t_k + period only if it is feasible and ready by then; otherwise
-   the slot is missed, *late* (not ready within the period) or *failed* (ready, but
-   infeasible), and the old plan flies on.
-4. **End.** No replan is started whose takeover would leave less than ``min_horizon`` of
-   the plan in force; the flight ends when that plan ends (its t_f), or at
-   ``max_flight_time``, or when the aircraft departs controlled flight (its airspeed
-   below half the stall speed, :data:`formulations.plant.DEPARTURE_SPEED`, or the
-   integration failing): a failed mission, judged up to that moment.
+   known at take-off; every obstacle for the ``omniscient`` baseline) from the mission's
+   initial guess, before the clock starts (its t_calc is recorded, not flown).
+2. **Flight.** The aircraft (:class:`formulations.plant.PointMass`) flies through the
+   mission's wind and model mismatch under the controller (by default the tracking
+   autopilot, :mod:`formulations.autopilot`), which follows the plan in force. The
+   simulator is ``fast`` (compiled) or ``drake`` (the reference diagram);
+   :mod:`runners.flight.simulators`.
+3. **Sensing, every tick** (``sample_dt``, 50 Hz by default): a hidden sphere within
+   ``sensing_range`` becomes known; a position error to the plan above ``track_limit``
+   is an event too. Stall is tested at the same ticks: an airspeed below the stall speed,
+   or a lift that needs more than C_L,max, is a departure: the flight stops and fails,
+   judged up to that moment.
+4. **Replanning** starts on an event (a sphere seen, the tracking error) or when
+   ``period`` has passed since the last replan began; one replan at a time. At its start
+   t_k the planner predicts the state at t_k + h (its own model: nominal aircraft, still
+   air, :func:`runners.flight.simulators.predict`) and solves the replanning problem from
+   it (:mod:`formulations.replan`). The plan is ready at t_k + L, L the latency
+   (prediction included), and takes over at once, following its curve from its origin
+   t_k + h. ``latency``: ``measured`` (the wall clock; h the flight's median so far),
+   ``fixed:<s>`` (L = h = s) or ``model`` (L = h drawn, seeded, from the configuration's
+   measured latency quantiles, so a busy machine gives the same flights as an idle one).
+   A plan ready after one period is *late* and dropped, one that is infeasible *failed*:
+   either way the old plan flies on (counted). With ``model`` or ``fixed``, a latency over
+   the period is known before solving: that solve is skipped (its plan would be dropped).
+5. **End.** No replan starts whose plan would leave less than ``min_horizon`` of the plan
+   in force; the flight ends when the plan in force ends (its planned arrival), at
+   ``max_flight_time``, or at a departure.
 
-The flown record, sampled every ``sample_dt`` (the simulator's resolution for the
-judgement), gives the mission's measures (:func:`judge_flight`): the goal reached within
-``goal_radius``, no sphere entered (true radii, without the planner's 1 m margin), every
-performance limit held within the feasibility tolerance, the minimum clearance, the
-share of replans on time, fuel, path length and time to goal.
+The flown record, sampled every tick, gives the mission's measures (:func:`judge_flight`):
+the goal reached within ``goal_radius`` at the planned arrival, no sphere entered (true
+radii, without the planner's 1 m margin), every performance limit held within the
+feasibility tolerance, the minimum clearance, the share of replans on time, fuel, path
+length and time to goal.
 
 A replan's solve is stopped at ``solve_cap`` periods: a plan not ready within one period
-misses its slot whatever it would have returned later, so the cap changes no outcome,
-only bounds the study's cost (such a replan's latency is then censored at the cap).
+is dropped whatever it would have returned later, so the cap changes no outcome, only
+bounds the study's cost.
 """
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
-from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, TrajectorySource
 
+from formulations import fastsim
+from formulations.autopilot import reference_coefficients
 from formulations.dynamics import rotation_to_quaternion
-from formulations.fields import Field, choice, fail, number
+from formulations.fields import Field, boolean, choice, fail, number, text
 from formulations.model import PERFORMANCE_NAMES, TrajectoryModel
-from formulations.plant import Gusts, Mismatch, PointMass, gust_series, plan_commands
+from formulations.plant import Gusts, Mismatch, plan_commands
 from formulations.problem import Problem, Scenario, Sphere
 from formulations.replan import replan_guess, replanning_problem
 from runners.backends.preset import Preset
 from runners.backends.result import SolveResult
 from runners.backends.solve import solve_preset
 from runners.flight.controllers import DEFAULT as DEFAULT_CONTROLLER
-from runners.flight.controllers import controller_names, get_controller
+from runners.flight.controllers import controller_names
+from runners.flight.simulators import Sensors, make_flight, predict
 
 #: Version of what a flight computes: part of every mission record's identity.
-FLIGHT_VERSION = "3"
+FLIGHT_VERSION = "4"
 
 Planner = Callable[[Problem, np.ndarray, int], SolveResult]
 
@@ -65,11 +76,34 @@ Planner = Callable[[Problem, np.ndarray, int], SolveResult]
 #: The most samples a flight may log (``max_flight_time / sample_dt``): each is a few
 #: dozen floats, so this bounds a flight's memory to about 0.5 GiB.
 MAX_SAMPLES = 1_000_000
+#: What the aircraft knows of the obstacles: the sensed ones, or all from take-off.
+KNOWLEDGE = ("sensed", "omniscient")
+SIMULATORS = ("fast", "drake")
 
 
 def _within(low: float, high: float, fix: str, *, open_low: bool = False) -> Field:
     ok = (lambda v: low < v <= high) if open_low else (lambda v: low <= v <= high)
     return Field(number, ok, f"must be in {'(' if open_low else '['}{low:g}, {high:g}]", fix)
+
+
+def parse_latency(value: Any) -> tuple[str, float]:
+    """``"measured"``, ``"model"`` or ``"fixed:<s>"`` (0 <= s <= 60) as (kind, s)."""
+    v = str(value).strip()
+    if v in ("measured", "model"):
+        return v, 0.0
+    if v.startswith("fixed:"):
+        s = float(v[6:])
+        if math.isfinite(s) and 0.0 <= s <= 60.0:
+            return "fixed", s
+    raise ValueError(v)
+
+
+def _latency_ok(v: str) -> bool:
+    try:
+        parse_latency(v)
+    except ValueError:
+        return False
+    return True
 
 
 @dataclass(frozen=True)
@@ -81,21 +115,39 @@ class FlightSettings:
     sensing_range: float = 60.0
     goal_radius: float = 5.0
     min_horizon: float = 2.0
+    #: The sensor and judgement tick [s] (50 Hz).
     sample_dt: float = 0.02
     solve_cap: float = 1.5
     accuracy: float = 1e-8
     max_flight_time: float = 120.0
     #: What flies the plan in force (:mod:`runners.flight.controllers`).
     controller: str = DEFAULT_CONTROLLER
+    simulator: str = "fast"
+    latency: str = "measured"
+    #: A position error to the plan above this [m] starts a replan (0: never).
+    track_limit: float = 5.0
+    replan: bool = True
+    knowledge: str = "sensed"
+    #: Wall-clock limit of one Drake integration [s].
+    drake_wall_limit: float = 600.0
 
     def check(self, where: str) -> FlightSettings:
-        """The cross-field rule: the flown record must fit in memory."""
+        """The cross-field rules: the flown record must fit in memory; the compiled
+        simulator flies the autopilot only."""
         n = self.max_flight_time / self.sample_dt
         if n > MAX_SAMPLES:
             raise fail(where, "flight.max_flight_time", f"{self.max_flight_time:g} s at "
                        f"sample_dt {self.sample_dt:g} s would log {n:.3g} samples (at most "
                        f"{MAX_SAMPLES:g})", "shorten max_flight_time or coarsen sample_dt")
+        if self.simulator == "fast" and self.controller != DEFAULT_CONTROLLER:
+            raise fail(where, "flight.simulator", f"the compiled simulator flies the "
+                       f"{DEFAULT_CONTROLLER!r} controller only, not {self.controller!r}",
+                       'use simulator = "drake"')
         return self
+
+    @property
+    def latency_kind(self) -> tuple[str, float]:
+        return parse_latency(self.latency)
 
 
 #: The range of each flight setting [s, m]: finite, physical, and bounded so that no
@@ -106,14 +158,21 @@ FLIGHT_FIELDS: dict[str, Field] = {
     "sensing_range": _within(0.0, 10_000.0, "give a range in metres, e.g. 60.0"),
     "goal_radius": _within(0.0, 1000.0, "give a radius in metres, e.g. 5.0", open_low=True),
     "min_horizon": _within(1.0, 600.0, "use at least 1 s (the lower bound of t_f), e.g. 2.0"),
-    "sample_dt": _within(0.0, 0.1, "use a resolution of 0.1 s or finer, e.g. 0.02",
-                         open_low=True),
+    "sample_dt": _within(0.001, 0.1, "use a tick of 0.1 s or finer (a sensor rate of 10 Hz "
+                         "or more), e.g. 0.02"),
     "solve_cap": _within(1.0, 10.0, "use 1.5 (a cap of one period or less would change "
                          "which replans are on time)", open_low=True),
     "accuracy": _within(1e-12, 1e-4, "use 1e-8"),
     "max_flight_time": _within(0.0, 3600.0, "give a bound in seconds, e.g. 120.0",
                                open_low=True),
     "controller": Field(choice(controller_names)),
+    "simulator": Field(choice(lambda: SIMULATORS)),
+    "latency": Field(text, _latency_ok, 'must be "measured", "model" or "fixed:<s>" with '
+                     "0 <= s <= 60", 'e.g. "model" or "fixed:0.05"'),
+    "track_limit": _within(0.0, 1000.0, "give a distance in metres (0: off), e.g. 5.0"),
+    "replan": Field(boolean),
+    "knowledge": Field(choice(lambda: KNOWLEDGE)),
+    "drake_wall_limit": _within(1.0, 86400.0, "give seconds, e.g. 600.0"),
 }
 
 
@@ -131,6 +190,10 @@ class Mission:
     seed: int = 0
     #: Keep the full flown time history and every plan flown (for figures and the replay).
     record: bool = False
+    #: The hidden sphere's placement: "on" the straight route, "off" it, or "" (none).
+    threat: str = ""
+    #: The wind seed's index among the mission's paired winds.
+    wind: int = 0
 
     def spheres(self) -> tuple[Sphere, ...]:
         return tuple(self.scenario.spheres) + tuple(self.hidden)
@@ -138,114 +201,40 @@ class Mission:
 
 @dataclass
 class Plan:
-    """A plan in force: its problem, design, takeover time and command trajectory."""
+    """A plan in force: its problem and design, the mission time of its origin (tau = 0,
+    the moment it was planned for) and of its takeover."""
 
     problem: Problem
     x: np.ndarray
+    origin: float
     takeover: float
-    commands: Any = field(repr=False)
-    nodes: np.ndarray = field(repr=False)  # (N, 3) planned positions
-    t_nodes: np.ndarray = field(repr=False)  # mission times of the nodes
-    v0: np.ndarray = field(repr=False)  # planned start velocity
 
-    @classmethod
-    def make(cls, problem: Problem, x: np.ndarray, takeover: float) -> Plan:
-        tr = TrajectoryModel(problem).trajectory(x)
-        return cls(problem, np.asarray(x, float), takeover,
-                   plan_commands(tr.t, tr.T, tr.L, tr.attitude.R), tr.r, takeover + tr.t, tr.v[0])
+    @cached_property
+    def coef(self) -> np.ndarray:
+        return reference_coefficients(self.problem, self.x)
+
+    @property
+    def t_f(self) -> float:
+        return float(self.x[6])
+
+    @cached_property
+    def commands(self):
+        """The command trajectory of the plan's nodes (what ``feedforward`` flies)."""
+        tr = TrajectoryModel(self.problem).trajectory(self.x)
+        return plan_commands(tr.t, tr.T, tr.L, tr.attitude.R)
 
     @property
     def end(self) -> float:
-        return self.takeover + float(self.x[6])
+        return self.origin + self.t_f
 
-
-class _Loop:
-    """The flown diagram (wind, mismatch) and the planner's nominal copy (for predictions)."""
-
-    def __init__(self, problem: Problem, mission: Mission, settings: FlightSettings) -> None:
-        ac = problem.aircraft
-        airspeed = problem.boundary.speed
-        duration = settings.max_flight_time + settings.period
-        controller = get_controller(settings.controller)
-        self.plant, self.commands, self.sim, self.logs = self._build(
-            ac, mission.mismatch, gust_series(mission.gusts, duration, airspeed, mission.gust_seed),
-            settings, controller, log=True)
-        self.nominal, self.nominal_commands, self.nominal_sim, _ = self._build(
-            ac, Mismatch(), None, settings, controller, log=False)
-
-    @staticmethod
-    def _build(ac, mismatch, wind, settings, controller, log):
-        b = DiagramBuilder()
-        plant = b.AddSystem(PointMass(ac, mismatch))
-        commands = b.AddSystem(controller.system(ac))
-        b.Connect(commands.GetOutputPort("command"), plant.command)
-        if commands.HasInputPort("state"):  # a controller that closes a loop
-            b.Connect(plant.get_output_port(), commands.GetInputPort("state"))
-        source = TrajectorySource(wind) if wind is not None else ConstantVectorSource(np.zeros(3))
-        wind_src = b.AddSystem(source)
-        b.Connect(wind_src.get_output_port(), plant.wind)
-        logs = None
-        if log:
-            logs = tuple(LogVectorOutput(port, b, settings.sample_dt) for port in
-                         (plant.get_output_port(), commands.GetOutputPort("command"),
-                          wind_src.get_output_port()))
-        diagram = b.Build()
-        sim = Simulator(diagram)
-        integrator = sim.get_mutable_integrator()
-        integrator.set_target_accuracy(settings.accuracy)
-        integrator.set_maximum_step_size(settings.sample_dt)
-        return plant, commands, sim, logs
-
-    def _sub(self, sim, system):
-        return system.GetMyMutableContextFromRoot(sim.get_mutable_context())
-
-    def start(self, plan: Plan, r0: np.ndarray, v0: np.ndarray) -> None:
-        self._sub(self.sim, self.plant).SetContinuousState(np.concatenate([r0, v0, [0.0]]))
-        self.switch(plan)
-        self.sim.Initialize()
-
-    def switch(self, plan: Plan) -> None:
-        self.commands.switch(self._sub(self.sim, self.commands), plan.commands, plan.takeover)
-
-    def state(self) -> np.ndarray:
-        return self._sub(self.sim, self.plant).get_continuous_state_vector().CopyToVector()
-
-    def advance(self, t: float) -> bool:
-        """Fly on to mission time t; False if the aircraft departed controlled flight on
-        the way (airspeed below half the stall speed, or the integration failed)."""
-        try:
-            self.sim.AdvanceTo(t)
-        except RuntimeError as exc:
-            self.departure = f"{type(exc).__name__}: {exc}"
-            return False
-        return True
-
-    departure: str | None = None
-
-    @property
-    def time(self) -> float:
-        return self.sim.get_context().get_time()
-
-    def predict(self, plan: Plan, t: float, state: np.ndarray, horizon: float):
-        """(r, v, a) at t + horizon from ``state`` at t: the nominal plant, no wind, under
-        ``plan``'s commands (what the planner can know)."""
-        ctx = self.nominal_sim.get_mutable_context()
-        ctx.SetTime(t)
-        self._sub(self.nominal_sim, self.nominal).SetContinuousState(state)
-        self.nominal_commands.switch(self._sub(self.nominal_sim, self.nominal_commands),
-                                     plan.commands, plan.takeover)
-        self.nominal_sim.Initialize()
-        self.nominal_sim.AdvanceTo(t + horizon)
-        x = self._sub(self.nominal_sim, self.nominal).get_continuous_state_vector().CopyToVector()
-        u = plan.commands.value(min(t + horizon - plan.takeover, plan.commands.end_time())).ravel()
-        return x[0:3], x[3:6], self.nominal.acceleration(x[3:6], u, np.zeros(3))
-
-    def log_data(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(t, state, commands, wind) sampled every sample_dt."""
-        ctx = self.sim.get_context()
-        logs = [lg.FindLog(ctx) for lg in self.logs]
-        t = logs[0].sample_times()
-        return t, logs[0].data().T, logs[1].data().T, logs[2].data().T
+    def points(self, n: int = 50) -> dict[str, list]:
+        """The planned path at n times from its takeover to its end (for the record)."""
+        t = np.linspace(self.takeover, self.end, n)
+        r = np.empty((n, 3))
+        v, a = np.empty(3), np.empty(3)
+        for j, tj in enumerate(t):
+            fastsim.reference(self.coef, self.t_f, tj - self.origin, r[j], v, a)
+        return dict(t=t.tolist(), r=r.tolist())
 
 
 def preset_planner(preset: Preset, cap: float | None = None) -> Planner:
@@ -256,9 +245,38 @@ def preset_planner(preset: Preset, cap: float | None = None) -> Planner:
     return plan
 
 
+class _Latency:
+    """The latency of each replan and the prediction horizon it implies (module docstring)."""
+
+    def __init__(self, settings: FlightSettings, quantiles: np.ndarray | None, seed: list[int]):
+        self.kind, self.fixed = settings.latency_kind
+        if self.kind == "model" and quantiles is None and settings.replan:
+            raise ValueError("latency = \"model\" needs the configuration's latency quantiles "
+                             "-- fix: add them to the study's latency model, or use "
+                             "latency = \"measured\"")
+        self.q = None if quantiles is None else np.asarray(quantiles, float)
+        self.rng = np.random.default_rng(seed)
+        self.measured: list[float] = []
+
+    def draw(self) -> float | None:
+        """The latency if known before solving (model, fixed), else None."""
+        if self.kind == "fixed":
+            return self.fixed
+        if self.kind == "model":
+            u = self.rng.uniform()
+            return float(np.interp(u, np.linspace(0.0, 1.0, len(self.q)), self.q))
+        return None
+
+    def horizon(self, known: float | None) -> float:
+        if known is not None:
+            return known
+        return float(np.median(self.measured)) if self.measured else 0.0
+
+
 def fly(problem: Problem, mission: Mission, preset: Preset | None = None,
         settings: FlightSettings = FlightSettings(), *, planner: Planner | None = None,
-        preflight: Planner | None = None) -> dict[str, Any]:
+        preflight: Planner | None = None,
+        latency_model: np.ndarray | None = None) -> dict[str, Any]:
     """Fly one mission with a planner in the loop; returns the flight record (a dict).
 
     Parameters
@@ -274,6 +292,9 @@ def fly(problem: Problem, mission: Mission, preset: Preset | None = None,
         ``(problem, x0, seed) -> SolveResult``: the in-flight planner and the pre-flight
         one (default: the preset, capped at ``solve_cap`` periods in flight, its own
         budget before it).
+    latency_model : array, optional
+        The configuration's latency quantiles [s] at evenly spaced probabilities 0..1
+        (for ``latency = "model"``).
     """
     if planner is None:
         if preset is None:
@@ -281,96 +302,134 @@ def fly(problem: Problem, mission: Mission, preset: Preset | None = None,
         planner = preset_planner(preset, settings.solve_cap * settings.period)
         preflight = preflight or preset_planner(preset)
     preflight = preflight or planner
+    period, cap = settings.period, settings.solve_cap * settings.period
+    latency = _Latency(settings, latency_model, [mission.seed, mission.gust_seed, 7])
+    omniscient = settings.knowledge == "omniscient"
+    known = list(mission.scenario.spheres) + (list(mission.hidden) if omniscient else [])
     base = replace(problem, scenario=mission.scenario)
     x0 = np.asarray(mission.x0, float) if mission.x0 else (base.bounds.lower + np.asarray(
         base.bounds.upper)) / 2
-    first = preflight(base, x0, mission.seed)
-    plan = Plan.make(base, np.asarray(first.x), 0.0)
-    loop = _Loop(base, mission, settings)
-    loop.start(plan, plan.nodes[0], plan.v0)
-    known = list(mission.scenario.spheres)
+    first = preflight(replace(base, scenario=replace(base.scenario, spheres=tuple(known))),
+                      x0, mission.seed)
+    plan = Plan(base, np.asarray(first.x, float), 0.0, 0.0)
+    duration = settings.max_flight_time + 2 * cap + settings.period
+    sim = make_flight(settings.simulator, base, mission, settings, duration)
+    sim.start(plan, np.concatenate([base.scenario.start, _start_velocity(base), [0.0]]))
     hidden = list(mission.hidden)
+    sensors = Sensors(np.array([s.centre for s in hidden], float).reshape(-1, 3),
+                      np.array([s.radius for s in hidden], float),
+                      np.full(len(hidden), omniscient, dtype=np.bool_), settings.sensing_range,
+                      settings.track_limit)
     revealed: list[tuple[int, float]] = []
     replans: list[dict[str, Any]] = []
-    flown = [dict(takeover=0.0, x=plan.x.tolist(), nodes=_decimate(plan.t_nodes, plan.nodes))]
-    period = settings.period
-    k = 0
-    while True:
-        t_k = k * period
-        takeover = t_k + period
-        if takeover > plan.end - settings.min_horizon or takeover > settings.max_flight_time:
+    flown = [dict(takeover=0.0, x=plan.x.tolist(), nodes=plan.points())]
+    departed = False
+
+    def on_event(ev: int, idx: int) -> str | None:
+        nonlocal departed
+        if ev == fastsim.DEPARTED:
+            departed = True
+        elif ev == fastsim.SEEN:
+            sensors.seen[idx] = True
+            known.append(hidden[idx])
+            revealed.append((idx, sim.t))
+            return "seen"
+        elif ev == fastsim.TRACKING:
+            sensors.track_limit = 0.0  # re-armed by the next takeover
+            return "tracking"
+        return None
+
+    next_periodic = period if settings.replan else math.inf
+    pending: str | None = None
+    while not departed:
+        end = min(plan.end, settings.max_flight_time)
+        if sim.t >= end - 1e-9:
             break
-        if not loop.advance(t_k):
-            break
-        state = loop.state()
-        for s in list(hidden):  # sensing: a hidden sphere within range
-            if np.linalg.norm(state[:3] - s.centre) - s.radius <= settings.sensing_range:
-                known.append(s)
-                hidden.remove(s)
-                revealed.append((mission.hidden.index(s), t_k))
-        try:
-            r_p, v_p, a_p = loop.predict(plan, t_k, state, period)
-        except RuntimeError as exc:  # the nominal aircraft departs within the period: no plan
-            replans.append(dict(t=t_k, takeover=takeover, latency=0.0, t_calc=0.0, success=False,
-                                on_time=False, outcome="failed", status="no_prediction",
-                                objective=float("nan"), known=len(known), t_f=float("nan"),
-                                message=f"{type(exc).__name__}: {str(exc)[:200]}"))
-            if not loop.advance(takeover):
+        reason, pending = pending, None
+        if reason is None:
+            reason = on_event(*sim.advance(min(next_periodic, end), sensors))
+            if departed or sim.t >= end - 1e-9:
                 break
-            k += 1
+            reason = reason or "period"
+        if not settings.replan:
+            continue
+        t_k = sim.t
+        drawn = latency.draw()
+        h = latency.horizon(drawn)
+        if plan.end - (t_k + h) < settings.min_horizon:
+            next_periodic = math.inf  # too close to the end to replan: fly it out
+            continue
+        c0 = time.perf_counter()
+        y = sim.state()
+        entry: dict[str, Any] = dict(t=t_k, reason=reason, horizon=h, known=len(known))
+        try:
+            r_p, v_p, a_p = predict(base, plan, y, t_k, h, settings.sample_dt)
+        except RuntimeError as exc:  # the nominal aircraft departs within the horizon: no plan
+            entry.update(takeover=t_k, latency=0.0, t_calc=0.0, success=False, on_time=False,
+                         outcome="failed", status="no_prediction", objective=float("nan"),
+                         t_f=float("nan"), message=f"{type(exc).__name__}: {str(exc)[:200]}")
+            replans.append(entry)
+            next_periodic = t_k + period
             continue
         prob = replanning_problem(base, r_p, v_p, a_p, spheres=known)
-        guess = replan_guess(prob, plan.x, plan.end - takeover)
-        c0 = time.perf_counter()
-        res = planner(prob, guess, mission.seed * 1000 + k + 1)
-        latency = time.perf_counter() - c0
-        on_time = bool(res.success) and latency <= period
-        # a slot is missed late (not ready within the period, whatever the design) or
-        # failed (ready in time, but infeasible)
-        outcome = "on_time" if on_time else "late" if latency > period else "failed"
-        entry = dict(t=t_k, takeover=takeover, latency=latency, t_calc=res.t_calc,
-                     success=bool(res.success), on_time=on_time, outcome=outcome,
-                     status=str(res.status.value),
-                     objective=res.objective, known=len(known), t_f=float(res.x[6]))
-        if not loop.advance(takeover):
-            break
-        flown_state = loop.state()
-        entry["prediction_error"] = float(np.linalg.norm(flown_state[:3] - r_p))
-        entry["start"] = dict(r=r_p.tolist(), v=v_p.tolist(), a=a_p.tolist())
-        entry["flown"] = dict(r=flown_state[0:3].tolist(), v=flown_state[3:6].tolist())
+        guess = replan_guess(prob, plan.x, plan.end - (t_k + h))
+        skip = drawn is not None and drawn > period
+        res = None if skip else planner(prob, guess, mission.seed * 1000 + len(replans) + 1)
+        measured = time.perf_counter() - c0
+        L = measured if drawn is None else drawn
+        if drawn is None:
+            latency.measured.append(measured)
+        success = res is not None and bool(res.success)
+        on_time = success and L <= period
+        outcome = "on_time" if on_time else "late" if L > period else "failed"
+        # the old plan flies on while the planner works (sensing goes on; an event waits)
+        t_ready = t_k + min(L, cap)
+        while not departed and sim.t < min(t_ready, plan.end) - 1e-12:
+            pending = on_event(*sim.advance(min(t_ready, plan.end), sensors)) or pending
+        entry.update(takeover=sim.t, latency=L, measured=measured,
+                     t_calc=res.t_calc if res is not None else float("nan"), success=success,
+                     on_time=on_time, outcome=outcome,
+                     status="skipped_late" if res is None else str(res.status.value),
+                     objective=res.objective if res is not None else float("nan"),
+                     t_f=float(res.x[6]) if res is not None else float("nan"),
+                     start=dict(r=r_p.tolist(), v=v_p.tolist(), a=a_p.tolist()))
+        if not departed and abs(sim.t - (t_k + h)) < 1e-9:  # flown against predicted start
+            entry["prediction_error"] = float(np.linalg.norm(sim.state()[:3] - r_p))
         replans.append(entry)
-        if on_time:
-            plan = Plan.make(prob, np.asarray(res.x), takeover)
-            loop.switch(plan)
+        if on_time and not departed and sim.t >= t_ready - 1e-9:
+            plan = Plan(prob, np.asarray(res.x, float), t_k + h, sim.t)
+            sim.switch(plan)
+            sensors.track_limit = settings.track_limit
             if mission.record:
-                flown.append(dict(takeover=takeover, x=plan.x.tolist(),
-                                  nodes=_decimate(plan.t_nodes, plan.nodes)))
-        k += 1
-    t_end = min(plan.end, settings.max_flight_time)
-    if loop.departure is None:
-        loop.advance(t_end)
-    if loop.departure is not None:  # judged up to the departure, a failed mission
-        t_end = loop.time
-    record = judge_flight(base, mission, settings, *loop.log_data(), loop.state(), t_end)
-    record["departed"] = loop.departure is not None
-    if loop.departure is not None:
-        record.update(success=False, message=f"departed controlled flight at t = {t_end:.2f} s: "
-                      f"{loop.departure[:200]}")
+                flown.append(dict(takeover=plan.takeover, x=plan.x.tolist(), nodes=plan.points()))
+        next_periodic = t_k + period if settings.replan else math.inf
+    t_end = sim.t if departed else min(plan.end, settings.max_flight_time)
+    t, ys, us, ws = sim.log()
+    record = judge_flight(base, mission, settings, t, ys[:, :7], us, ws, sim.state()[:7], t_end)
+    record["departed"] = departed
+    if departed:
+        record.update(success=False, message=f"departed controlled flight at t = {t_end:.2f} s "
+                      "(airspeed below stall, or a lift beyond C_L,max)")
     record.update(
-        mission=mission.name, preflight=dict(success=bool(first.success), t_calc=first.t_calc,
-                                             objective=first.objective, status=first.status.value,
-                                             x=list(map(float, first.x))),
+        status="flown", mission=mission.name,
+        preflight=dict(success=bool(first.success), t_calc=first.t_calc,
+                       objective=first.objective, status=first.status.value,
+                       x=list(map(float, first.x))),
         replans=replans, revealed=revealed, n_replans=len(replans),
         on_time=sum(r["outcome"] == "on_time" for r in replans),
         late=sum(r["outcome"] == "late" for r in replans),
         failed=sum(r["outcome"] == "failed" for r in replans),
-        plans=flown if mission.record else [flown[0]])
+        capped=sum(r.get("measured", 0.0) >= 0.95 * cap for r in replans),
+        plans=flown if mission.record else [flown[0]], threat=mission.threat, wind=mission.wind)
     return record
 
 
-def _decimate(t: np.ndarray, r: np.ndarray, every: int = 8) -> dict[str, list]:
-    idx = np.unique(np.r_[np.arange(0, len(t), every), len(t) - 1])
-    return dict(t=t[idx].tolist(), r=r[idx].tolist())
+def _start_velocity(problem: Problem) -> np.ndarray:
+    from formulations.kinematics import boundary_velocity
+    sv = problem.scenario.start_velocity
+    b = problem.boundary
+    return np.asarray(sv, float) if sv is not None else boundary_velocity(b.speed, b.gamma_deg,
+                                                                           b.psi_deg)
 
 
 def judge_flight(problem: Problem, mission: Mission, settings: FlightSettings, t: np.ndarray,
@@ -430,12 +489,13 @@ def judge_flight(problem: Problem, mission: Mission, settings: FlightSettings, t
     return out
 
 
-def mission_document(mission: Mission, settings: FlightSettings) -> dict[str, Any]:
-    """The mission and flight settings as data (for a record's identity)."""
-    flight = asdict(settings)
-    if flight["controller"] == DEFAULT_CONTROLLER:  # the flights made before controllers
-        del flight["controller"]                    # existed keep their identity
-    return dict(mission=asdict(mission), flight=flight, flight_version=FLIGHT_VERSION)
+def mission_document(mission: Mission, settings: FlightSettings,
+                     latency_model: Any = None) -> dict[str, Any]:
+    """The mission, flight settings and latency model as data (a record's identity)."""
+    doc = dict(mission=asdict(mission), flight=asdict(settings), flight_version=FLIGHT_VERSION)
+    if settings.latency_kind[0] == "model":
+        doc["latency_model"] = None if latency_model is None else list(map(float, latency_model))
+    return doc
 
 
 def flight_line(name: str, configuration: str, r: dict[str, Any]) -> str:

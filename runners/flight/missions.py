@@ -43,6 +43,14 @@ from runners.studies.runs import environment
 
 Task = dict[str, Any]
 HIDDEN_MISSION = "exp3-hidden"
+#: The baselines: the flight settings each overrides. ``omniscient`` knows every sphere
+#: from take-off and plans with no latency; ``oracle`` (the sensing-limited oracle) knows
+#: what was sensed and plans with no latency; ``no-replan`` flies its pre-flight plan.
+BASELINES: dict[str, dict[str, Any]] = {
+    "omniscient": dict(knowledge="omniscient", latency="fixed:0"),
+    "oracle": dict(latency="fixed:0"),
+    "no-replan": dict(replan=False, latency="fixed:0"),
+}
 
 
 @dataclass(frozen=True)
@@ -63,6 +71,12 @@ class MissionSpec:
     hidden_mission: bool = True
     random: int = 100
     seed: int = 2026
+    #: Paired winds per mission: every configuration flies each mission in each of them.
+    wind_seeds: int = 1
+    #: The share of random missions whose hidden sphere is moved off the straight route
+    #: (its surface ``off_gap`` m from the line, horizontally): the threat split.
+    off_route: float = 0.0
+    off_gap: tuple[float, float] = (2.0, 15.0)
     offset: float = 15.0
     hidden_offset: float = 10.0
     along: tuple[float, float] = (0.35, 0.75)
@@ -97,6 +111,10 @@ MISSION_FIELDS: dict[str, Field] = {
                    "start to goal, e.g. [0.35, 0.75]", upper_open=True),
     "radius": _pair(1000.0, "must be [low, high] with 0 < low <= high <= 1000",
                     "give radii in metres, e.g. [8.0, 12.0]"),
+    "wind_seeds": _range(integer, 1, 100, "use 3 (paired winds per mission)"),
+    "off_route": _range(number, 0.0, 1.0, "give a share, e.g. 0.5"),
+    "off_gap": _pair(1000.0, "must be [low, high] with 0 < low <= high <= 1000",
+                     "give gaps in metres, e.g. [2.0, 15.0]"),
 }
 #: The rules of its ``[disturbance]`` table (wind in m/s, lengths in m): a wind or gust
 #: beyond a strong gale is refused, as is a mismatch beyond a factor of two.
@@ -127,69 +145,131 @@ class MissionStudy:
     file_hash: str = field(default="", compare=False)
     #: Modules imported in the parent and every worker (backends, objectives, controllers).
     plugins: tuple[str, ...] = ()
+    #: The baselines flown beside the configurations (:data:`BASELINES`) and their planner.
+    baselines: tuple[str, ...] = ()
+    baseline_planner: str = ""
+    #: The sensing-range sweep: ranges [m] and the entries (configurations or baselines)
+    #: flown at each.
+    sweep_ranges: tuple[float, ...] = ()
+    sweep_entries: tuple[str, ...] = ()
+    #: Per configuration: latency quantiles [s] at evenly spaced probabilities 0..1.
+    latency_model: dict[str, tuple[float, ...]] = field(default_factory=dict)
+
+    @property
+    def entries(self) -> tuple[str, ...]:
+        """What flies: the configurations, then the baselines."""
+        return self.configurations + self.baselines
+
+    def flight_of(self, entry: str, sensing: float | None = None) -> FlightSettings:
+        """The flight settings an entry flies with (a baseline's overrides; a sweep's range)."""
+        f = replace(self.flight, **BASELINES.get(entry, {}))
+        return f if sensing is None else replace(f, sensing_range=float(sensing))
+
+    def preset_of(self, entry: str) -> Preset:
+        return self.presets[self.baseline_planner if entry in BASELINES else entry]
 
 
 def make_missions(problem: Problem, spec: MissionSpec) -> list[Mission]:
-    """The study's missions, in order (index = position), from ``spec.seed``."""
+    """The study's missions, in order (mission-major: each mission's winds together), from
+    ``spec.seed``; :func:`base_name` names the mission a wind belongs to."""
     scen = problem.scenario
     rng = np.random.default_rng(spec.seed)
     lower, upper = np.asarray(problem.bounds.lower), np.asarray(problem.bounds.upper)
     mismatch = Mismatch(spec.mass_factor, spec.drag_factor)
     out = []
 
-    def wind(r: np.random.Generator) -> Gusts:
-        speed, heading = r.uniform(0.0, spec.steady_max), r.uniform(0.0, 2 * np.pi)
-        return Gusts((speed * np.cos(heading), speed * np.sin(heading), 0.0), spec.gust_sigma,
-                     spec.gust_length)
-
     if spec.hidden_mission:
         r = np.random.default_rng([spec.seed, 0])
-        out.append(Mission(HIDDEN_MISSION, replace(scen, spheres=tuple(scen.spheres[:2])),
-                           hidden=tuple(scen.spheres[2:]), gusts=wind(r),
-                           gust_seed=int(r.integers(2**31)), mismatch=mismatch,
-                           x0=tuple(map(float, r.uniform(lower, upper))), seed=0, record=True))
+        gusts, gust_seed = _wind(spec, r), int(r.integers(2**31))
+        out += _winds(spec, Mission(
+            HIDDEN_MISSION, replace(scen, spheres=tuple(scen.spheres[:2])),
+            hidden=tuple(scen.spheres[2:]), gusts=gusts, gust_seed=gust_seed, mismatch=mismatch,
+            x0=tuple(map(float, r.uniform(lower, upper))), seed=0, record=True, threat="on"))
     start, end = np.asarray(scen.start, float), np.asarray(scen.end, float)
+    route = (end - start) / np.linalg.norm(end - start)
+    side = np.cross(route, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    off = np.random.default_rng([spec.seed, 2])
     for i in range(spec.random):
         known = tuple(Sphere(tuple(map(float, np.asarray(s.centre) + rng.uniform(
             -spec.offset, spec.offset, 3))), float(rng.uniform(*spec.radius)))
             for s in scen.spheres[:2])
         u = rng.uniform(*spec.along)
         centre = start + u * (end - start) + rng.uniform(-spec.hidden_offset, spec.hidden_offset, 3)
-        hidden = (Sphere(tuple(map(float, centre)), float(rng.uniform(*spec.radius))),)
-        out.append(Mission(f"random-{i + 1:03d}", replace(scen, name=f"{scen.name}-random",
-                                                           spheres=known),
-                           hidden=hidden, gusts=wind(rng), gust_seed=int(rng.integers(2**31)),
-                           mismatch=mismatch, x0=tuple(map(float, rng.uniform(lower, upper))),
-                           seed=i + 1, record=False))
+        radius = float(rng.uniform(*spec.radius))
+        threat = "on"
+        if off.uniform() < spec.off_route:  # moved sideways, clear of the straight route
+            threat = "off"
+            centre = start + u * (end - start) + side * np.sign(off.uniform(-1, 1)) * (
+                radius + off.uniform(*spec.off_gap))
+        hidden = (Sphere(tuple(map(float, centre)), radius),)
+        gusts, gust_seed = _wind(spec, rng), int(rng.integers(2**31))
+        out += _winds(spec, Mission(
+            f"random-{i + 1:03d}", replace(scen, name=f"{scen.name}-random", spheres=known),
+            hidden=hidden, gusts=gusts, gust_seed=gust_seed, mismatch=mismatch,
+            x0=tuple(map(float, rng.uniform(lower, upper))), seed=i + 1, record=False,
+            threat=threat))
     return out
 
 
-def mission_key(configuration: str, mission: Mission) -> str:
-    return f"{configuration}/{mission.name}"
+def _winds(spec: MissionSpec, m: Mission) -> list[Mission]:
+    """The mission in its paired winds: its own draw first (a one-wind study keeps its
+    missions), the others drawn from the mission's seed."""
+    r = np.random.default_rng([spec.seed, 1, m.seed])
+    return [m] + [replace(m, name=f"{m.name}/w{j}", gusts=_wind(spec, r),
+                          gust_seed=int(r.integers(2**31)), wind=j)
+                  for j in range(1, spec.wind_seeds)]
+
+
+def _wind(spec: MissionSpec, r: np.random.Generator) -> Gusts:
+    speed, heading = r.uniform(0.0, spec.steady_max), r.uniform(0.0, 2 * np.pi)
+    return Gusts((speed * np.cos(heading), speed * np.sin(heading), 0.0), spec.gust_sigma,
+                 spec.gust_length)
+
+
+def base_name(mission: Mission) -> str:
+    """The mission a flight's mission is a wind of (``random-001/w2`` -> ``random-001``)."""
+    return mission.name.split("/")[0]
+
+
+def mission_key(entry: str, mission: Mission, sensing: float | None = None) -> str:
+    """A flight's key: entry / mission (/ sensing-R for a sweep flight)."""
+    return f"{entry}/{mission.name}" + ("" if sensing is None else f"/sensing-{sensing:g}")
 
 
 def tasks(study: MissionStudy, configurations: list[str] | None = None,
           missions: int | None = None) -> list[Task]:
-    """One task per (configuration, mission), missions first to last."""
-    ms = make_missions(study.problem, study.spec)[:missions]
-    out = []
-    for c in configurations or study.configurations:
-        if c not in study.configurations:
+    """One task per (entry, mission, wind) at the study's sensing range, then the sweep's:
+    per (sweep entry, range, mission, wind). ``missions`` keeps the first N missions (with
+    all their winds); ``configurations`` selects entries (configurations or baselines)."""
+    ms = make_missions(study.problem, study.spec)
+    if missions is not None:
+        keep = list(dict.fromkeys(base_name(m) for m in ms))[:missions]
+        ms = [m for m in ms if base_name(m) in keep]
+    wanted = configurations or list(study.entries)
+    for c in wanted:
+        if c not in study.entries:
             raise ValueError(f"{study.path}: unknown configuration {c!r}; the study has "
-                             f"{list(study.configurations)}")
+                             f"{list(study.entries)}")
+    runs = [(c, None) for c in wanted]
+    runs += [(c, r) for c in study.sweep_entries if c in wanted for r in study.sweep_ranges]
+    out = []
+    for c, sensing in runs:
         for i, m in enumerate(ms):
-            out.append(dict(key=mission_key(c, m), configuration=c, index=i, mission=m,
-                            problem=study.problem, preset=study.presets[c],
-                            flight=study.flight, study=study.name, limit=study.flight_limit))
+            out.append(dict(key=mission_key(c, m, sensing), configuration=c, index=i, mission=m,
+                            problem=study.problem, preset=study.preset_of(c),
+                            flight=study.flight_of(c, sensing), sensing=sensing,
+                            latency_model=study.latency_model.get(c), study=study.name,
+                            limit=study.flight_limit))
     return out
 
 
 def inputs(task: Task) -> dict[str, Any]:
     """Everything that fixes a flight: the problem and preset (as for a run), the mission,
-    the flight settings and the flight code's version."""
+    the flight settings, the latency model (when used) and the flight code's version."""
     doc = config_document(dict(preset=task["preset"], problem=task["problem"],
                                configuration=task["configuration"], lhs_seed=None))
-    doc.update(mission_document(task["mission"], task["flight"]))
+    doc.update(mission_document(task["mission"], task["flight"], task.get("latency_model")))
     return doc
 
 
@@ -202,7 +282,8 @@ def fly_task(task: Task, progress: Callable | None = None) -> dict[str, Any]:
     """Fly one task in this process; always returns a record (a fault is a failed flight)."""
     t0 = time.perf_counter()
     try:
-        rec = fly(task["problem"], task["mission"], task["preset"], task["flight"])
+        rec = fly(task["problem"], task["mission"], task["preset"], task["flight"],
+                  latency_model=task.get("latency_model"))
         rec["status"] = "flown"
     except Exception as exc:  # a planner or simulator fault: a failed mission, not a crash
         rec = failed_record(task, "crashed", f"{type(exc).__name__}: {exc}")
@@ -233,7 +314,12 @@ def _flight_meta(t: Task) -> dict[str, Any]:
 
 
 def _flight_record(out: dict[str, Any]) -> dict[str, Any]:
-    return dict(out["record"], workers=out["task"].get("workers", 1))
+    t = out["task"]
+    m = t["mission"]
+    # what the report groups by: the mission a wind belongs to, the threat, the sweep
+    return dict(out["record"], workers=t.get("workers", 1), base=base_name(m), threat=m.threat,
+                wind=m.wind, sensing_range=t["flight"].sensing_range,
+                sweep=t.get("sensing") is not None, latency_mode=t["flight"].latency)
 
 
 #: Closed-loop flights as the engine's tasks.
