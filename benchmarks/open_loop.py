@@ -1,11 +1,12 @@
 """The mission study's missions flown with no replan on time: the paper's planning speed.
 
 The paper's planners took 22-32 s per plan (its Table 2), so with a 1 s replanning period
-none of their replans would ever take over: the aircraft would fly its pre-flight plan
-open loop, however the obstacle and the wind turn out. This flies every mission of the
-mission study that way (the pre-flight plan of each configuration, then no replan: a
-period longer than any flight) and sets each flight beside the same configuration's
-closed-loop flight of the same mission in the committed reference store (paired).
+none of their replans would ever take over: the aircraft would fly its pre-flight plan,
+however the obstacle and the wind turn out. This flies every mission of the mission
+study that way (the pre-flight plan of each configuration under the autopilot, then no
+replan; the study's ``no-replan`` baseline does the same with the real-time planner's
+plan) and sets each flight beside the same configuration's replanning flight of the same
+mission in the committed reference store (paired).
 
 Usage: python benchmarks/open_loop.py [--configurations paper-hybrid,paper-ip]
        [--missions N] [--json benchmarks/open-loop-result.json]
@@ -42,7 +43,7 @@ def main() -> None:
     study = load_mission_study(resolve_study_path("mission"))
     warm_up(study.problem)
     missions = make_missions(study.problem, study.spec)[:args.missions]
-    never = replace(study.flight, period=10 * study.flight.max_flight_time)
+    never = replace(study.flight, replan=False)
     out = {}
     for c in args.configurations.split(","):
         preset = study.presets.get(c)

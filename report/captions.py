@@ -66,15 +66,40 @@ CAPTIONS: dict[str, str] = {
         "1 % and whether it keeps falling or stalls. Greyed configurations have no band. "
         + _GREY),
     "mission_paths": (
-        "The hidden-sphere mission (Exp 3, third sphere hidden until within sensing range), "
-        "one panel per configuration: the flown path (solid, in the configuration's colour) "
-        "against the plans in force (dashed grey), hidden sphere in red. Look for: how soon "
-        "after the reveal the path turns away from the red sphere, and plans that jump "
-        "between replans."),
+        "The hidden-sphere mission (Exp 3, third sphere hidden until within sensing range) "
+        "in its first wind, one panel per entry: the flown path (solid, in the entry's "
+        "colour) against the plans in force (dashed grey), hidden sphere in red. Look for: "
+        "how soon after the reveal the path turns away from the red sphere, and plans that "
+        "jump between replans."),
     "mission_histories": (
-        "Thrust, airspeed, load factor and pitch term flown on the hidden-sphere mission, "
-        "one line per configuration in its colour, against their limits (dotted). Look for: "
-        "spikes at the reveal and any excursion past a limit (a failed mission). " + _GREY),
+        "Thrust, airspeed, load factor and pitch term flown on the hidden-sphere mission "
+        "(first wind), one line per entry in its colour, against their limits (dotted). "
+        "Look for: spikes at the reveal and any excursion past a limit (a failed mission). "
+        + _GREY),
+    "mission_success": (
+        "Mission success per entry (base flights), over all cases (left) and, when the store "
+        "has oracle flights, over the winnable cases, those the sensing-limited oracle flew "
+        "successfully (right), with 95 % bootstrap intervals over missions; configurations "
+        "in their colour, baselines in grey. The dashed lines and shaded bands are the floor "
+        "(no-replan, flying its pre-flight plan) and the ceiling (omniscient, every sphere "
+        "known from take-off) with their intervals, when flown. Look for: where each "
+        "configuration falls between floor and ceiling, and whether its interval clears the "
+        "floor's band at all."),
+    "mission_sweep": (
+        "Mission success over all cases against the sensing range [m], one line per sweep "
+        "entry, with 95 % bootstrap intervals over missions (points slightly offset "
+        "sideways so that the bars do not hide each other); the dotted line marks the "
+        "study's base sensing range, whose point comes from the entry's base flights. Look "
+        "for: the range below which success drops, and a gap between the real-time planner "
+        "and the zero-latency oracle that closes (or not) as the range grows."),
+    "mission_threat": (
+        "The threat split: mission success per entry on cases whose hidden sphere lies on "
+        "the pre-flight route (red: the no-replan flight entered it; without no-replan "
+        "flights, the generator's label) and off it (blue), with "
+        "95 % bootstrap intervals over missions and the number of cases at the foot of each "
+        "bar. Look for: how much of the gap to the floor comes from the on-route cases (the "
+        "ones where replanning matters), and off-route success that falls below the "
+        "floor's (replanning that hurts)."),
 }
 
 #: File stem prefix of the per-factor figures of an ablation screen.

@@ -378,9 +378,9 @@ class Slice:
             raise UsageError("--experiments: a mission study has missions, not experiments -- "
                              "fix: use --starts N for its first N missions")
         for c in self.configurations or ():
-            if c not in study.configurations:
+            if c not in study.entries:
                 raise UsageError(f"--configurations: {c!r} is not in {study.path} -- fix: use "
-                                 f"one of {list(study.configurations)}")
+                                 f"one of {list(study.entries)}")
         n_all = study.spec.random + study.spec.hidden_mission
         if self.starts is not None and not 1 <= self.starts <= n_all:
             raise UsageError(f"--starts: must be in 1..{n_all} (the study's missions); got "

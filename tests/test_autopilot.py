@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from conftest import END, model
 from scipy.interpolate import BPoly
-from test_flight import PRESETS, SMOOTH, mission, problem
+from test_flight import PRESETS, SMOOTH, problem
 from test_replan import v_boundary
 
 from formulations import fastsim

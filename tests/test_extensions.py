@@ -112,8 +112,8 @@ RECIPES = {
                 self.state = self.DeclareVectorInputPort("state", 7)
                 self.DeclareVectorOutputPort("command", 8, self._calc)
 
-            def switch(self, context, commands, takeover):
-                self._plan, self._t0 = commands, float(takeover)
+            def switch(self, context, plan):
+                self._plan, self._t0 = plan.commands, float(plan.origin)
                 p = context.get_mutable_numeric_parameter(self._version)
                 p.SetAtIndex(0, p.GetAtIndex(0) + 1.0)
 
@@ -128,7 +128,7 @@ RECIPES = {
             name = "ext-mirror"
             description = "feedforward through a state-reading system (conformance test)"
 
-            def system(self, aircraft):
+            def system(self, aircraft, limits):
                 return StateReadingFeedforward()
 
 
@@ -235,18 +235,22 @@ def test_an_added_objective_has_exact_gradients(tmp_path):
 
 def test_a_controller_from_outside_flies_a_mission_study(tmp_path, extensions):
     """The added controller reads the state and flies the plan unchanged, so its flight
-    must match the built-in feedforward's (the oracle) while its identity differs. The
-    replanning period (60 s) outlasts the flight: only the pre-flight plan is flown, so
-    no wall-clock latency decides which replan takes over."""
+    must match the built-in feedforward's (the oracle) while its identity differs. Both
+    fly on the Drake simulator (the compiled one flies the autopilot only), with no
+    replanning, so no latency decides which replan takes over."""
     work = tmp_path / "work"
     work.mkdir()
-    base = (REPO / "study" / "mission.toml").read_text().replace("random = 100", "random = 0")
+    base = re.sub(r"(?m)^random = \d+", "random = 0", (REPO / "study" / "mission.toml").read_text())
+    base = re.sub(r"(?m)^wind_seeds = \d+", "wind_seeds = 1", base)
     base = re.sub(r"configurations = \[[^]]*\]", 'configurations = ["realtime"]', base)
+    base = re.sub(r"(?ms)^\[(baselines|sweep)\].*?(?=^\[)", "", base)
     base = base.replace('kind = "mission"', 'kind = "mission"\nplugins = ["ext_controller"]', 1)
-    base = base.replace("period = 1.0", "period = 60.0", 1)
-    (work / "ff.toml").write_text(base.replace('name = "mission"', 'name = "ff"', 1))
+    base = re.sub(r'(?m)^latency = .*$', 'latency = "fixed:0"\nreplan = false', base)
+    base = re.sub(r'(?m)^simulator = .*$', 'simulator = "drake"', base)
+    (work / "ff.toml").write_text(base.replace('name = "mission"', 'name = "ff"', 1)
+                                  .replace('controller = "autopilot"', 'controller = "feedforward"'))
     (work / "mirror.toml").write_text(base.replace('name = "mission"', 'name = "mirror"', 1)
-                                      .replace("[flight]\n", '[flight]\ncontroller = "ext-mirror"\n', 1))
+                                      .replace('controller = "autopilot"', 'controller = "ext-mirror"'))
     for name in ("ff", "mirror"):
         p = _cli(["run", f"{name}.toml", "--quiet"], work, extensions)
         assert p.returncode == 0, p.stderr

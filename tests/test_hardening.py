@@ -51,8 +51,8 @@ def test_a_non_finite_or_huge_preset_time_limit_is_refused(tmp_path, value):
 @pytest.mark.parametrize("edit,field", [
     (("configurations = [", "flight_limit = nan\nconfigurations = ["), "study.flight_limit"),
     (("configurations = [", "flight_limit = inf\nconfigurations = ["), "study.flight_limit"),
-    (("solve_cap = 1.5", "solve_cap = 1.5\nmax_flight_time = 1e9"), "flight.max_flight_time"),
-    (("sample_dt = 0.02", "sample_dt = 0.001\nmax_flight_time = 3600.0"),
+    (("max_flight_time = 60.0", "max_flight_time = 1e9"), "flight.max_flight_time"),
+    (("max_flight_time = 60.0\nsample_dt = 0.02", "max_flight_time = 3600.0\nsample_dt = 0.001"),
      "flight.max_flight_time"),
     (("gust_sigma = 0.5", "gust_sigma = 1e6"), "disturbance.gust_sigma"),
     (("steady_max = 1.0", "steady_max = 1e6"), "disturbance.steady_max"),

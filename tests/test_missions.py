@@ -28,9 +28,17 @@ MISSION_TOML = Path(__file__).parents[1] / "study" / "mission.toml"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 
-def small_study(tmp_path: Path, extra: str = "") -> Path:
-    text = MISSION_TOML.read_text().replace("random = 100", "random = 2")
+def small_study(tmp_path: Path, extra: str = "", *, baselines: bool = False) -> Path:
+    """The packaged mission study made small: 3 missions in one wind, realtime and fast-ip,
+    a fixed latency (fast-ip has no latency quantiles), no sweep and (unless asked) no
+    baselines."""
+    text = re.sub(r"(?m)^random = \d+", "random = 2", MISSION_TOML.read_text())
+    text = re.sub(r"(?m)^wind_seeds = \d+", "wind_seeds = 1", text)
     text = re.sub(r"configurations = \[[^]]*\]", 'configurations = ["realtime", "fast-ip"]', text)
+    text = re.sub(r'(?m)^latency = .*$', 'latency = "fixed:0.05"', text)
+    text = re.sub(r"(?ms)^\[sweep\].*?(?=^\[)", "", text)
+    if not baselines:
+        text = re.sub(r"(?ms)^\[baselines\].*?(?=^\[)", "", text)
     p = tmp_path / "mission-small.toml"
     p.write_text(text + extra)
     return p
@@ -109,11 +117,15 @@ def test_report_and_replay_in_a_headless_browser(tmp_path):
                      progress=False)
     info = build_mission_report(path, tmp_path / "rep", study_name="small", problem=st.problem)
     md = info["markdown"].read_text()
-    assert "exp3-hidden" in md and "Mission success" in md and "## Findings" in md
-    for f in ("mission_paths.png", "mission_histories.png", "replay.html"):
+    assert "exp3-hidden" in md and "## Success" in md and "## Findings" in md
+    for f in ("mission_paths.png", "mission_histories.png", "mission_success.png",
+              "replay.html"):
         assert (tmp_path / "rep" / f).stat().st_size > 10_000
-    table = pd.read_csv(tmp_path / "rep" / "missions_all.csv")
-    assert list(table["Configuration"]) == ["realtime"] and table["Flights"].item() == 2
+    with ResultStore(path, readonly=True) as store:
+        cases = {(r["mission"], r.get("wind")) for r in store.records() if not r.get("sweep")}
+    table = pd.read_csv(tmp_path / "rep" / "missions_success.csv")
+    assert list(table["Entry"]) == ["realtime"] and table["Cases"].item() == len(cases)
+    assert "No oracle flights: success over winnable cases is left out." in info["missing"]
     html = (tmp_path / "rep" / "replay.html").read_text()
     assert "<script src=\"http" not in html  # self-contained: no remote script
     if CHROMIUM is None:
@@ -172,8 +184,30 @@ def test_the_committed_mission_store_is_the_codes():
     with ResultStore(path, readonly=True) as store:
         ids = store.identities()
     todo = tasks(st)
-    assert len(ids) == len(todo) == 606
+    assert len(ids) == len(todo) == 41 * 3 * (9 + 2 * 4)
     assert all(ids[t["key"]][0] == flight_hash(t) for t in todo)
+
+
+def test_baselines_and_the_sweep_are_tasks_with_their_settings(tmp_path):
+    """Each baseline flies the baseline planner with its overrides; each sweep entry flies
+    every mission again at each range; every key is unique; a latency model without a
+    configuration's quantiles is refused in one line."""
+    p = small_study(tmp_path, baselines=True)
+    p.write_text(p.read_text() + '\n[sweep]\nsensing_range = [40.0, 200.0]\nentries = ["oracle"]\n')
+    st = load_mission_study(p)
+    ts = tasks(st)
+    assert len(ts) == 3 * (2 + 3) + 3 * 2 and len({t["key"] for t in ts}) == len(ts)
+    by = {t["key"]: t for t in ts}
+    assert by["omniscient/exp3-hidden"]["flight"].knowledge == "omniscient"
+    assert by["oracle/exp3-hidden"]["flight"].latency == "fixed:0"
+    assert not by["no-replan/exp3-hidden"]["flight"].replan
+    assert by["oracle/exp3-hidden"]["preset"] == st.presets["realtime"]
+    assert by["oracle/exp3-hidden/sensing-200"]["flight"].sensing_range == 200.0
+    assert flight_hash(by["oracle/exp3-hidden"]) != flight_hash(by["oracle/exp3-hidden/sensing-200"])
+    q = p.read_text().replace('latency = "fixed:0.05"', 'latency = "model"')
+    p.write_text(q)
+    with pytest.raises(ConfigError, match="fast-ip.*latency"):
+        load_mission_study(p)
 
 
 def test_tasks_cover_every_configuration_and_mission(tmp_path):

@@ -107,10 +107,9 @@ def test_the_planners_are_padded_and_the_paper_presets_are_not():
     # an ablation point that sets padding itself keeps its own
     kept, _ = fold_model_options(exp3, presets["realtime"], fixed={"padding"})
     assert kept.model.padding == "none"
-    # the committed flights keep their unpadded planners (presets-nodes.toml)
+    # the mission study flies the packaged (padded) planners
     mission = load_mission_study(DEFAULT_PRESET_FILE.with_name("mission.toml")).presets
-    assert all(mission[n].padding is None for n in ("realtime", "converged-ip"))
-    assert DEFAULT_PRESET_FILE.with_name("presets-nodes.toml").exists()
+    assert all(mission[n].padding == "spacing" for n in ("realtime", "converged-ip"))
 
 
 def test_every_packaged_reference_holds_between_the_nodes():
