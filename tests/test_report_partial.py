@@ -23,6 +23,33 @@ MISSION_STORE = ROOT / "results" / "reference" / "mission" / "runs.sqlite"
 PAPER_STORE = ROOT / "results" / "reference" / "paper-fuel" / "runs.sqlite"
 CONFIGURATIONS = ["paper-hybrid", "paper-ip", "paper-de", "converged-ip", "converged-hybrid",
                   "realtime"]
+#: The hidden-sphere mission in its three paired winds (keys "<entry>/<mission>").
+HIDDEN_WINDS = [HIDDEN, f"{HIDDEN}/w1", f"{HIDDEN}/w2"]
+#: Names of the report's tables and figures (a figure also has its .pdf).
+TABLES = {"missions_success.csv", "missions_replanning.csv", "missions_paired.csv",
+          "missions_sweep.csv", "missions_threat.csv", "missions_hidden.csv"}
+HIDDEN_FILES = {"missions_hidden.csv", "mission_paths.png", "mission_paths.pdf",
+                "mission_histories.png", "mission_histories.pdf", "replay.html"}
+SWEEP_FILES = {"missions_sweep.csv", "mission_sweep.png", "mission_sweep.pdf"}
+WINNABLE = "Success, winnable cases [%] [95 % CI]"
+
+# The sentences of "Missing from this store" (report.mission_report._missing and
+# _hidden_section), as written.
+NO_ORACLE = "No oracle flights: success over winnable cases is left out."
+NO_FLOOR = ("No no-replan flights: the floor is left out, and the threat split uses the "
+            "generator's labels.")
+NO_CEILING = "No omniscient flights: the ceiling is left out."
+NO_SWEEP = "No sensing-range sweep flights: the sweep table and figure are left out."
+NO_HIDDEN = (f"No {HIDDEN} flight in this store: its table, the figure of flown paths, the "
+             "time histories and the replay are left out.")
+ONE_MISSION = "Fewer than two missions: no interval (the bootstrap resamples missions)."
+UNTESTABLE = ("Fewer than two missions in some paired comparison: no test for it (the "
+              "permutation test needs two missions).")
+
+
+def only_one(configuration: str) -> str:
+    return (f"Only one configuration ({configuration}), nothing to pair it with: the paired "
+            "tests are left out.")
 
 pytestmark = pytest.mark.skipif(not (MISSION_STORE.exists() and PAPER_STORE.exists()),
                                 reason="the reference stores are not checked out")
@@ -69,21 +96,52 @@ def assert_whole(info: dict, out: Path) -> str:
         assert csv.stat().st_size > 50, csv
         assert len(pd.read_csv(csv)) >= 1, csv
     assert not [p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.")]
-    return Path(info["markdown"]).read_text(encoding="utf-8")
+    md = Path(info["markdown"]).read_text(encoding="utf-8")
+    assert missing_bullets(md) == info["missing"]  # each one named on the page
+    return md
+
+
+def missing_bullets(md: str) -> list[str]:
+    """The bullets of the section "Missing from this store" of report.md ([] without it)."""
+    if "\n## Missing from this store\n" not in md:
+        return []
+    section = md.split("\n## Missing from this store\n", 1)[1].split("\n## ", 1)[0]
+    return [line[2:] for line in section.splitlines() if line.startswith("- ")]
+
+
+def names_of(info: dict) -> set[str]:
+    return {Path(f).name for f in info["files"]}
 
 
 # --------------------------------------------------------------------------- partial stores
 def test_only_the_hidden_mission(tmp_path, problem):
-    info = mission_report(tmp_path, problem, flights(CONFIGURATIONS, [HIDDEN]))
+    """Every configuration on exp3-hidden in its three winds: one mission, no baselines,
+    no sweep."""
+    info = mission_report(tmp_path, problem, flights(CONFIGURATIONS, HIDDEN_WINDS))
     md = assert_whole(info, tmp_path / "rep")
-    names = {Path(f).name for f in info["files"]}
-    assert {"missions_all.csv", "missions_hidden.csv", "missions_paired.csv",
-            "missions_reveal.csv", "mission_paths.png", "mission_histories.png",
-            "replay.html", "report.md"} <= names
-    assert "missions_random.csv" not in names
-    assert "No random missions in this store: the randomised-mission tables are left out." in md
-    assert "## Randomised missions" not in md and f"## {HIDDEN}" in md
-    assert info["n_flights"] == 6 and len(info["missing"]) == 1
+    names = names_of(info)
+    assert {"missions_success.csv", "missions_replanning.csv", "missions_paired.csv",
+            "missions_threat.csv", "mission_success.png", "mission_threat.png",
+            "report.md"} | HIDDEN_FILES <= names
+    assert not names & SWEEP_FILES
+    assert info["n_flights"] == 18
+    assert ("18 flights read from runs.sqlite: 18 base flights of 6 entries (6 configurations, "
+            "0 baselines) on 3 cases (1 mission, up to 3 paired winds each), and 0 "
+            "sensing-range sweep flights.") in md
+    # the hidden mission's own section is there, the sweep's is not
+    assert f"## {HIDDEN} (Exp 3, third sphere hidden until within sensing range)" in md
+    assert ("Interactive 3D replay of its wind-0 flights (Meshcat, self-contained): "
+            "replay.html.") in md
+    assert "## Sensing-range sweep" not in md and "## Paired against paper-hybrid" in md
+    # missing: the baselines, the sweep and (one mission) the intervals and tests; not the
+    # hidden mission
+    assert info["missing"] == [NO_ORACLE, NO_FLOOR, NO_CEILING, UNTESTABLE, ONE_MISSION,
+                               NO_SWEEP]
+    hidden = pd.read_csv(tmp_path / "rep" / "missions_hidden.csv")
+    assert hidden["Entry"].tolist() == CONFIGURATIONS and hidden["Cases"].tolist() == [3] * 6
+    paired = pd.read_csv(tmp_path / "rep" / "missions_paired.csv")
+    assert set(paired["Against"]) == {"paper-hybrid"}
+    assert paired["Verdict"].tolist() == ["not testable"] * 5  # one mission: no test
 
 
 def test_only_random_missions(tmp_path, problem):
@@ -91,43 +149,68 @@ def test_only_random_missions(tmp_path, problem):
                           flights(["paper-hybrid", "realtime"], ["random-001", "random-002",
                                                                  "random-003"]))
     md = assert_whole(info, tmp_path / "rep")
-    names = {Path(f).name for f in info["files"]}
-    assert {"missions_all.csv", "missions_random.csv", "missions_paired.csv"} <= names
-    assert not names & {"missions_hidden.csv", "mission_paths.png", "mission_histories.png",
-                        "replay.html"}
-    assert f"No {HIDDEN} flight in this store" in md
+    names = names_of(info)
+    assert {"missions_success.csv", "missions_replanning.csv", "missions_paired.csv",
+            "missions_threat.csv"} <= names
+    assert not names & (HIDDEN_FILES | SWEEP_FILES)
+    assert info["missing"] == [NO_ORACLE, NO_FLOOR, NO_CEILING, NO_SWEEP, NO_HIDDEN]
     assert f"## {HIDDEN}" not in md and "mission_paths.png" not in md and "replay.html" not in md
-    assert "## Randomised missions" in md and "## Paired" in md and "## Findings" in md
+    for section in ("## Findings", "## Success", "## Replanning and cost",
+                    "## Paired against paper-hybrid", "## Threat split"):
+        assert section in md, section
+    paired = pd.read_csv(tmp_path / "rep" / "missions_paired.csv")
+    assert paired[["Configuration", "Against", "Missions", "Cases"]].values.tolist() == [
+        ["realtime", "paper-hybrid", 3, 3]]
 
 
 def test_one_configuration_without_the_paired_base(tmp_path, problem):
     info = mission_report(tmp_path, problem, flights(["realtime"], [HIDDEN, "random-001"]),
                           configurations=CONFIGURATIONS)
     md = assert_whole(info, tmp_path / "rep")
-    names = {Path(f).name for f in info["files"]}
-    assert "missions_paired.csv" not in names and "## Paired" not in md
-    assert "No paper-hybrid flights in this store: the paired comparison" in md
+    assert "missions_paired.csv" not in names_of(info) and "## Paired" not in md
+    assert only_one("realtime") in info["missing"]
+    assert "No paper-hybrid flights" not in md  # nothing to pair, not paired instead
     assert ("No flights of paper-hybrid, paper-ip, paper-de, converged-ip, converged-hybrid "
-            "in this store") in md
-    assert "(the only configuration)" in md
-    assert list(pd.read_csv(tmp_path / "rep" / "missions_all.csv")["Configuration"]) == [
-        "realtime"]
+            "in this store: they are left out of every table.") in info["missing"]
+    assert "realtime is the only configuration (table 'Success'" in md
+    success = pd.read_csv(tmp_path / "rep" / "missions_success.csv")
+    assert success["Entry"].tolist() == ["realtime"] and success["Cases"].tolist() == [2]
+
+
+def test_two_configurations_without_the_paired_base(tmp_path, problem):
+    """No paper-hybrid flights: the first configuration is the one paired against."""
+    info = mission_report(tmp_path, problem,
+                          flights(["paper-ip", "realtime"], ["random-001", "random-002"]))
+    md = assert_whole(info, tmp_path / "rep")
+    assert ("No paper-hybrid flights: the configurations are paired against paper-ip "
+            "instead.") in info["missing"]
+    assert "## Paired against paper-ip" in md and "## Paired against paper-hybrid" not in md
+    paired = pd.read_csv(tmp_path / "rep" / "missions_paired.csv")
+    assert paired[["Configuration", "Against", "Missions", "Cases"]].values.tolist() == [
+        ["realtime", "paper-ip", 2, 2]]
 
 
 def test_the_paired_base_alone(tmp_path, problem):
-    md = assert_whole(mission_report(tmp_path, problem, flights(["paper-hybrid"], [HIDDEN])),
-                      tmp_path / "rep")
-    assert "Only paper-hybrid in this store, nothing to pair it with" in md
-    assert "No random missions" in md and "## Paired" not in md
+    info = mission_report(tmp_path, problem, flights(["paper-hybrid"], [HIDDEN]))
+    md = assert_whole(info, tmp_path / "rep")
+    assert only_one("paper-hybrid") in info["missing"] and ONE_MISSION in info["missing"]
+    assert "missions_paired.csv" not in names_of(info) and "## Paired" not in md
+    assert "missions_hidden.csv" in names_of(info)  # the mission it flew keeps its table
 
 
 def test_one_flight(tmp_path, problem):
     info = mission_report(tmp_path, problem, ["paper-ip/random-005"])
     md = assert_whole(info, tmp_path / "rep")
     assert info["n_flights"] == 1
-    assert "1 flights (1 configuration, 1 mission)" in md
-    assert f"No {HIDDEN} flight in this store" in md and "No paper-hybrid flights" in md
-    assert "## Agreement" in md  # one configuration agrees with itself on its mission
+    assert ("1 flight read from runs.sqlite: 1 base flight of 1 entry (1 configuration, "
+            "0 baselines) on 1 case (1 mission, up to 1 paired wind each), and 0 "
+            "sensing-range sweep flights.") in md
+    # everything it has no data for is named, and only that
+    assert info["missing"] == [NO_ORACLE, NO_FLOOR, NO_CEILING, only_one("paper-ip"),
+                               ONE_MISSION, NO_SWEEP, NO_HIDDEN]
+    assert "paper-ip is the only configuration (table 'Success'" in md
+    assert names_of(info) & TABLES == {"missions_success.csv", "missions_replanning.csv",
+                                       "missions_threat.csv"}
 
 
 def test_an_interrupted_run(tmp_path, problem):
@@ -136,10 +219,40 @@ def test_an_interrupted_run(tmp_path, problem):
                                                                              + HIDDEN]
     info = mission_report(tmp_path, problem, keys, configurations=CONFIGURATIONS)
     md = assert_whole(info, tmp_path / "rep")
-    assert "different numbers of missions (paper-hybrid 3, paper-ip 1" in md
+    assert ("The entries flew different numbers of cases (paper-hybrid 3, paper-ip 1; an "
+            "interrupted run?)") in md
+    assert UNTESTABLE in info["missing"]
+    success = pd.read_csv(tmp_path / "rep" / "missions_success.csv")
+    assert success["Cases"].tolist() == [3, 1]  # each rate over the cases its entry flew
     paired = pd.read_csv(tmp_path / "rep" / "missions_paired.csv")
-    assert paired["Missions"].tolist() == [1]  # only the mission both flew
-    assert "| 1 |" in md.split("## Agreement")[1].split("##")[0]
+    assert paired["Missions"].tolist() == [1] and paired["Cases"].tolist() == [1]  # both flew
+    assert "by success over the 1 cases every configuration flew" in md  # the order too
+
+
+def test_the_baselines_and_a_sweep_leave_nothing_of_them_missing(tmp_path, problem):
+    """realtime and the three baselines on two missions (wind 0), and realtime's sweep
+    flights at 40 m: the winnable column, the floor, the ceiling, the data-driven threat
+    split and the sweep are there; only the paired tests are missing."""
+    keys = (flights(["realtime", "oracle", "no-replan", "omniscient"], [HIDDEN, "random-001"])
+            + [f"realtime/{HIDDEN}/sensing-40", "realtime/random-001/sensing-40"])
+    info = mission_report(tmp_path, problem, keys)
+    md = assert_whole(info, tmp_path / "rep")
+    assert info["n_flights"] == 10 and info["missing"] == [only_one("realtime")]
+    assert SWEEP_FILES | {"missions_success.csv", "missions_threat.csv"} <= names_of(info)
+    assert ("10 flights read from runs.sqlite: 8 base flights of 4 entries (1 configuration, "
+            "3 baselines) on 2 cases (2 missions, up to 1 paired wind each), and 2 "
+            "sensing-range sweep flights.") in md
+    success = pd.read_csv(tmp_path / "rep" / "missions_success.csv")
+    assert success["Entry"].tolist() == ["realtime", "omniscient", "oracle", "no-replan"]
+    assert WINNABLE in success.columns and success[WINNABLE].notna().all()
+    sweep = pd.read_csv(tmp_path / "rep" / "missions_sweep.csv")
+    assert sweep[["Entry", "Sensing range [m]", "Flights from", "Flights"]].values.tolist() == [
+        ["realtime", 40.0, "sweep", 2], ["realtime", 60.0, "base", 2]]
+    assert "## Sensing-range sweep" in md and "Floor and ceiling (table 'Success'" in md
+    assert ("A case is on the route when the no-replan flight of it entered the hidden "
+            "sphere") in md  # the split from the flights, not the generator's labels
+    for line in (NO_ORACLE, NO_FLOOR, NO_CEILING, NO_SWEEP):
+        assert line not in md
 
 
 def test_a_crashed_hidden_flight_logs_no_path(tmp_path, problem):
@@ -209,14 +322,18 @@ def test_a_failing_mission_report_leaves_the_previous_one(tmp_path, problem, mon
 
 
 def test_a_new_report_replaces_the_old_one_whole(tmp_path, problem):
-    """A full report, then a report of a store without random missions: the old
-    randomised-mission table must not survive next to the new report."""
-    mission_report(tmp_path, problem, flights(["paper-hybrid"], [HIDDEN, "random-001"]))
-    assert (tmp_path / "rep" / "missions_random.csv").exists()
+    """A report with the hidden mission and a sweep, then one of a store without them: the
+    old hidden-mission table, figures and replay and the old sweep table and figure must
+    not survive next to the new report."""
+    first = mission_report(tmp_path, problem, flights(["realtime"], [HIDDEN, "random-001"])
+                           + ["realtime/random-001/sensing-40"])
+    assert HIDDEN_FILES | SWEEP_FILES <= names_of(first)
+    assert all((tmp_path / "rep" / name).exists() for name in HIDDEN_FILES | SWEEP_FILES)
     (tmp_path / "runs.sqlite").unlink()
-    info = mission_report(tmp_path, problem, flights(["paper-hybrid"], [HIDDEN]))
+    info = mission_report(tmp_path, problem, flights(["realtime"], ["random-001"]))
     assert_whole(info, tmp_path / "rep")
-    assert not (tmp_path / "rep" / "missions_random.csv").exists()
+    assert NO_HIDDEN in info["missing"] and NO_SWEEP in info["missing"]
+    assert not [name for name in HIDDEN_FILES | SWEEP_FILES if (tmp_path / "rep" / name).exists()]
 
 
 @pytest.fixture(scope="module")
