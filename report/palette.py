@@ -57,7 +57,8 @@ def _s(colour: str, marker: str, linestyle: str = "-") -> Style:
     return Style(colour, marker, linestyle)
 
 
-# Every known name has its own colour (18 names, 18 colours), so no two ever share one.
+# Every known name has its own colour (18 names, 18 colours, and the 3 baselines' greys),
+# so no two ever share one.
 _KNOWN: dict[str, Style] = {
     "paper-hybrid": _s("#0072B2", "o"),
     "paper-de": _s("#D55E00", "s"),
@@ -77,6 +78,11 @@ _KNOWN: dict[str, Style] = {
     "nlopt-isres": _s("#EE3377", "*"),
     "scipy-slsqp": _s("#DDCC77", "d", "--"),
     "scipy-trust-constr": _s("#F0E442", "H", "--"),
+    # the mission study's baselines frame the configurations: three greys, all darker
+    # than GREY (the de-emphasised curves), dotted
+    "omniscient": _s("#333333", "*", ":"),
+    "oracle": _s("#5E5E5E", "X", ":"),
+    "no-replan": _s("#8A8A8A", "v", ":"),
 }
 
 #: Which configurations keep their colour first when a panel has too many.
