@@ -37,7 +37,7 @@ from numba import njit
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from formulations.bezier import control_points
-from formulations.kinematics import boundary_velocity
+from formulations.kinematics import end_states
 from formulations.problem import Aircraft, Limits, Problem
 
 #: Layout of the aircraft vector the compiled law and plant take.
@@ -85,11 +85,7 @@ def reference_coefficients(problem: Problem, x: np.ndarray) -> np.ndarray:
     """
     x = np.asarray(x, float)
     t_f = float(x[6])
-    b = problem.boundary
-    vf = boundary_velocity(b.speed, b.gamma_deg, b.psi_deg)
-    sv = problem.scenario.start_velocity
-    v0 = vf if sv is None else np.asarray(sv, float)
-    p0, pf = np.asarray(problem.scenario.start, float), np.asarray(problem.scenario.end, float)
+    p0, v0, pf, vf = end_states(problem)
     out = np.empty((3, 8))
     for i in range(3):
         bnd = np.array([p0[i], v0[i], x[2 * i], 0.0, pf[i], vf[i], x[2 * i + 1], 0.0])

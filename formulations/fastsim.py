@@ -39,11 +39,10 @@ from formulations.autopilot import (
     command,
     reference,
 )
+from formulations.plant import DEPARTURE_SPEED
 
 N_Y = 10
 NONE, DEPARTED, SEEN, TRACKING, STOPPED = 0, 1, 2, 3, 4
-#: Guard of the integration itself: below half the stall speed the forces blow up.
-GUARD_SPEED = 0.5
 
 
 @njit(cache=True)
@@ -68,7 +67,7 @@ def plant(y, u, w, ac, mass_factor, drag_factor, dy):
     airspeed is below the guard (the integration cannot go on)."""
     va = y[3:6] - w
     speed = math.sqrt(va[0] * va[0] + va[1] * va[1] + va[2] * va[2])
-    if speed < GUARD_SPEED * ac[AC_VSTALL]:
+    if speed < DEPARTURE_SPEED * ac[AC_VSTALL]:  # the Drake plant's integration guard
         return False
     xa = va / speed
     ld = -u[5:8]

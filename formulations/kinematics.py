@@ -30,6 +30,17 @@ def boundary_velocity(speed: float, gamma_deg: float, psi_deg: float) -> np.ndar
     return speed * np.array([np.cos(g) * np.cos(p), np.cos(g) * np.sin(p), -np.sin(g)])
 
 
+def end_states(problem: Problem) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(p0, v0, pf, vf): the curve's start and end positions and velocities (a replanning
+    problem starts at its flown velocity; Exp 1-4 at the boundary state's)."""
+    b = problem.boundary
+    vf = boundary_velocity(b.speed, b.gamma_deg, b.psi_deg)
+    sv = problem.scenario.start_velocity
+    v0 = vf if sv is None else np.asarray(sv, float)
+    return (np.asarray(problem.scenario.start, float), v0,
+            np.asarray(problem.scenario.end, float), vf)
+
+
 class CurveData:
     """Design-independent kinematic data of a scenario at its N nodes.
 
@@ -43,12 +54,7 @@ class CurveData:
 
     def __init__(self, problem: Problem) -> None:
         h = node_operators(problem.model.n_nodes)
-        self.p0 = np.asarray(problem.scenario.start, float)
-        self.pf = np.asarray(problem.scenario.end, float)
-        b = problem.boundary
-        self.vf = boundary_velocity(b.speed, b.gamma_deg, b.psi_deg)
-        sv = problem.scenario.start_velocity  # a replanning problem starts at a flown velocity
-        self.v0 = self.vf if sv is None else np.asarray(sv, float)
+        self.p0, self.v0, self.pf, self.vf = end_states(problem)
         self.fixed = np.ascontiguousarray(np.array([
             [hk[:, [_X0]] * self.p0 + hk[:, [_XF]] * self.pf,
              hk[:, [_V0]] * self.v0 + hk[:, [_VF]] * self.vf] for hk in h]))

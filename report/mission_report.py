@@ -101,8 +101,6 @@ CONFIDENCE, N_RESAMPLES, N_PERMUTATIONS, SEED = 0.95, 2000, 9999, 2026
 ALPHA = 0.05
 #: Replan reasons that are events (the rest are the period's).
 EVENTS = ("seen", "tracking")
-#: Baselines are drawn in greys (distinct markers): the colours belong to configurations.
-_BASELINE_STYLE = {CEILING: ("0.15", "^"), ORACLE: ("0.4", "D"), FLOOR: ("0.6", "v")}
 _FLOOR_BAND, _CEILING_BAND = palette.LEVEL_COLOURS[1], palette.LEVEL_COLOURS[2]
 _ON_ROUTE, _OFF_ROUTE = palette.HIDDEN_SPHERE, palette.LEVEL_COLOURS[0]
 _NAN = float("nan")
@@ -712,9 +710,7 @@ def findings(a: Analysis) -> list[str]:
 
 # --------------------------------------------------------------------------- figures
 def _style(entry: str, colours: Mapping[str, str]) -> tuple[str, str]:
-    """(colour, marker): a configuration's palette colour, a baseline's grey."""
-    if entry in _BASELINE_STYLE:
-        return _BASELINE_STYLE[entry]
+    """(colour, marker): a configuration's colour as drawn, a baseline's palette grey."""
     return colours.get(entry, palette.colour(entry)), palette.style(entry).marker
 
 

@@ -49,7 +49,7 @@ from runners.engine.executors import (
 )
 from runners.engine.loop import InputsChanged, RunSummary
 from runners.engine.store import ResultStore, StoreError
-from runners.flight.closed_loop import fly
+from runners.flight.closed_loop import FLIGHT_FIELDS, fly
 from runners.flight.missions import MissionStudy, make_missions, mission_status, run_missions
 from runners.studies import optimum_search
 from runners.studies.peers import PeersStudy, peers_status, run_peers
@@ -588,8 +588,6 @@ def parse_wind(text: str) -> tuple[float, float, float]:
 
 def _fly_settings(st: MissionStudy, m: Any, opts: FlyOptions, preset: str) -> tuple[Any, Any]:
     """The mission and flight settings with ``opts`` applied, checked (exit 2 on a bad one)."""
-    from runners.flight.closed_loop import FLIGHT_FIELDS
-
     flight = st.flight
     for name in ("replan", "simulator", "latency"):
         value = getattr(opts, name)

@@ -18,7 +18,7 @@ One mission (:func:`fly`):
 4. **Replanning** starts on an event (a sphere seen, the tracking error) or when
    ``period`` has passed since the last replan began; one replan at a time. At its start
    t_k the planner predicts the state at t_k + h (its own model: nominal aircraft, still
-   air, :func:`runners.flight.simulators.predict`) and solves the replanning problem from
+   air, :meth:`runners.flight.simulators.FastFlight.predict`) and solves the replanning problem from
    it (:mod:`formulations.replan`). The plan is ready at t_k + L, L the latency
    (prediction included), and takes over at once, following its curve from its origin
    t_k + h. ``latency``: ``measured`` (the wall clock; h the flight's median so far),
@@ -56,6 +56,7 @@ from formulations import fastsim
 from formulations.autopilot import reference_coefficients
 from formulations.dynamics import rotation_to_quaternion
 from formulations.fields import Field, boolean, choice, fail, number, text
+from formulations.kinematics import end_states
 from formulations.model import PERFORMANCE_NAMES, TrajectoryModel
 from formulations.plant import Gusts, Mismatch, plan_commands
 from formulations.problem import Problem, Scenario, Sphere
@@ -63,9 +64,9 @@ from formulations.replan import replan_guess, replanning_problem
 from runners.backends.preset import Preset
 from runners.backends.result import SolveResult
 from runners.backends.solve import solve_preset
+from runners.flight.controllers import COMPILED, controller_names
 from runners.flight.controllers import DEFAULT as DEFAULT_CONTROLLER
-from runners.flight.controllers import controller_names
-from runners.flight.simulators import Sensors, make_flight, predict
+from runners.flight.simulators import Sensors, make_flight
 
 #: Version of what a flight computes: part of every mission record's identity.
 FLIGHT_VERSION = "4"
@@ -139,9 +140,9 @@ class FlightSettings:
             raise fail(where, "flight.max_flight_time", f"{self.max_flight_time:g} s at "
                        f"sample_dt {self.sample_dt:g} s would log {n:.3g} samples (at most "
                        f"{MAX_SAMPLES:g})", "shorten max_flight_time or coarsen sample_dt")
-        if self.simulator == "fast" and self.controller != DEFAULT_CONTROLLER:
+        if self.simulator == "fast" and self.controller != COMPILED:
             raise fail(where, "flight.simulator", f"the compiled simulator flies the "
-                       f"{DEFAULT_CONTROLLER!r} controller only, not {self.controller!r}",
+                       f"{COMPILED!r} controller only, not {self.controller!r}",
                        'use simulator = "drake"')
         return self
 
@@ -314,7 +315,8 @@ def fly(problem: Problem, mission: Mission, preset: Preset | None = None,
     plan = Plan(base, np.asarray(first.x, float), 0.0, 0.0)
     duration = settings.max_flight_time + 2 * cap + settings.period
     sim = make_flight(settings.simulator, base, mission, settings, duration)
-    sim.start(plan, np.concatenate([base.scenario.start, _start_velocity(base), [0.0]]))
+    p0, v0, _, _ = end_states(base)
+    sim.start(plan, np.concatenate([p0, v0, [0.0]]))
     hidden = list(mission.hidden)
     sensors = Sensors(np.array([s.centre for s in hidden], float).reshape(-1, 3),
                       np.array([s.radius for s in hidden], float),
@@ -363,7 +365,7 @@ def fly(problem: Problem, mission: Mission, preset: Preset | None = None,
         y = sim.state()
         entry: dict[str, Any] = dict(t=t_k, reason=reason, horizon=h, known=len(known))
         try:
-            r_p, v_p, a_p = predict(base, plan, y, t_k, h, settings.sample_dt)
+            r_p, v_p, a_p = sim.predict(plan, y, t_k, h)
         except RuntimeError as exc:  # the nominal aircraft departs within the horizon: no plan
             entry.update(takeover=t_k, latency=0.0, t_calc=0.0, success=False, on_time=False,
                          outcome="failed", status="no_prediction", objective=float("nan"),
@@ -422,14 +424,6 @@ def fly(problem: Problem, mission: Mission, preset: Preset | None = None,
         capped=sum(r.get("measured", 0.0) >= 0.95 * cap for r in replans),
         plans=flown if mission.record else [flown[0]], threat=mission.threat, wind=mission.wind)
     return record
-
-
-def _start_velocity(problem: Problem) -> np.ndarray:
-    from formulations.kinematics import boundary_velocity
-    sv = problem.scenario.start_velocity
-    b = problem.boundary
-    return np.asarray(sv, float) if sv is not None else boundary_velocity(b.speed, b.gamma_deg,
-                                                                           b.psi_deg)
 
 
 def judge_flight(problem: Problem, mission: Mission, settings: FlightSettings, t: np.ndarray,

@@ -8,8 +8,9 @@ integrated by Drake's error-controlled RK3 at the flight's ``accuracy``. ``fast`
 :mod:`formulations.fastsim`, RK4 at a fixed step (the autopilot only). tests/test_autopilot.py
 checks that they agree.
 
-The planner's prediction (:func:`predict`) is the planner's own model, not the simulated
-world: the nominal aircraft, still air, the autopilot, compiled, from the measured state.
+The planner's prediction (``predict``, the same for both) is the planner's own model, not
+the simulated world: the nominal aircraft, still air, the autopilot, compiled, from the
+measured state.
 """
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ from formulations import fastsim
 from formulations.autopilot import Gains, aircraft_vector, limits_vector
 from formulations.plant import Mismatch, PointMass, gust_table
 from formulations.problem import Problem
-from runners.flight.controllers import COMPILED, get_controller
+from runners.flight.controllers import get_controller
 
 #: RK4 steps per sensor tick of the compiled simulator (0.01 s at the default tick).
 SUBSTEPS = 2
@@ -48,6 +49,11 @@ class Sensors:
     track_limit: float = 0.0
 
 
+#: Still air and no sensors: the prediction's world.
+_STILL = (1.0, np.zeros((2, 3)))
+_NO_SENSORS = (np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=np.bool_))
+
+
 class _Base:
     def __init__(self, problem: Problem, wind: tuple[float, np.ndarray], mismatch: Mismatch,
                  tick: float, capacity: int) -> None:
@@ -64,6 +70,21 @@ class _Base:
         self.n_log = 0
         self.t = 0.0
         self.plan = None
+
+    def predict(self, plan, y: np.ndarray, t: float, horizon: float):
+        """(r, v, a) at t + horizon from state y at t: the nominal aircraft in still air
+        under the autopilot following ``plan`` (what the planner can know), compiled."""
+        z = np.array(y, float)
+        t_end, ev, _, _ = fastsim.advance(
+            z, t, t + horizon, self.tick, SUBSTEPS, plan.coef, plan.t_f, plan.origin, self.ac,
+            self.lim, self.gains, 1.0, 1.0, *_STILL, *_NO_SENSORS, 0.0, 0.0, np.empty(0),
+            np.empty((0, fastsim.N_Y)), np.empty((0, 8)), np.empty((0, 3)), 0)
+        if ev == fastsim.DEPARTED:
+            raise RuntimeError(f"the nominal aircraft departs within the prediction at t = "
+                               f"{t_end:.2f} s")
+        a = fastsim.acceleration(z, t + horizon, plan.coef, plan.t_f, plan.origin, self.ac,
+                                 self.lim, self.gains, 1.0, 1.0, *_STILL)
+        return z[0:3].copy(), z[3:6].copy(), a
 
     def log(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(t, state [r, v, fuel, integrator], commands, wind) at every tick so far."""
@@ -166,35 +187,12 @@ class DrakeFlight(_Base):
         return fastsim.NONE, -1
 
 
-_STILL = (1.0, np.zeros((2, 3)))
-_NO_SENSORS = (np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=np.bool_))
-
-
-def predict(problem: Problem, plan, y: np.ndarray, t: float, horizon: float, tick: float):
-    """(r, v, a) at t + horizon from state y at t: the nominal aircraft in still air under
-    the autopilot following ``plan`` (what the planner can know)."""
-    ac, lim, gains = aircraft_vector(problem.aircraft), limits_vector(problem.limits), Gains().vector()
-    z = np.array(y, float)
-    empty = np.empty(0)
-    t_end, ev, _, _ = fastsim.advance(z, t, t + horizon, tick, SUBSTEPS, plan.coef, plan.t_f,
-                                      plan.origin, ac, lim, gains, 1.0, 1.0, *_STILL, *_NO_SENSORS,
-                                      0.0, 0.0, empty, np.empty((0, fastsim.N_Y)),
-                                      np.empty((0, 8)), np.empty((0, 3)), 0)
-    if ev == fastsim.DEPARTED:
-        raise RuntimeError(f"the nominal aircraft departs within the prediction at t = {t_end:.2f} s")
-    a = fastsim.acceleration(z, t + horizon, plan.coef, plan.t_f, plan.origin, ac, lim, gains,
-                             1.0, 1.0, *_STILL)
-    return z[0:3].copy(), z[3:6].copy(), a
-
-
 def make_flight(kind: str, problem: Problem, mission, settings, duration: float):
     """The simulator ``kind`` ("fast" or "drake") of one mission."""
     wind = gust_table(mission.gusts, duration, problem.boundary.speed, mission.gust_seed)
     capacity = int(np.ceil(duration / settings.sample_dt)) + 4
+    settings.check("flight settings")  # e.g. the compiled simulator flies the autopilot only
     if kind == "fast":
-        if settings.controller != COMPILED:
-            raise ValueError(f"simulator 'fast' flies the {COMPILED!r} controller only, not "
-                             f"{settings.controller!r} -- fix: simulator = \"drake\"")
         return FastFlight(problem, wind, mission.mismatch, settings.sample_dt, capacity)
     return DrakeFlight(problem, wind, mission.mismatch, settings.sample_dt, capacity,
                        settings.controller, settings.accuracy, settings.drake_wall_limit)
