@@ -135,6 +135,16 @@ class TrajectoryModel:
                             (4, 5, lim.speed_max - ac.v_stall), (6, 7, lim.load_max - lim.load_min),
                             (8, 9, 2.0 * lim.pitch_sin_max))
 
+    @property
+    def fuel_flow_scale(self) -> float:
+        """``s`` of the objective's flow ``p = s T V``: sfc / eta (over 4.5 on Eq. 2)."""
+        return float(self._aircraft[8])
+
+    @property
+    def node_weights(self) -> np.ndarray:
+        """The trapezoidal weights of the nodes divided by t_f (``F = t_f w . g(p)``)."""
+        return self._trap.copy()
+
     @functools.cached_property
     def _segment_nodes(self) -> np.ndarray:
         """Node indices of each group of the ``segments`` aggregation (equal sizes +-1), as

@@ -1,19 +1,24 @@
 """Does a new run of a study agree with the committed reference? (``agreement.csv``)
 
-numba compiles the model for the host CPU, so the same code gives bit-identical designs
-only on the CPU that made the reference: elsewhere the last bits of an evaluation differ
-and an iterative solver can take another path from the same start (an AMD EPYC ends one
-paper-ip run after 100 evaluations where the Intel-made store has 224). So:
+numba compiles the model for the host CPU, and numpy and OpenBLAS pick SIMD kernels by
+CPU, so the same code gives bit-identical designs only on the CPU that made the
+reference: elsewhere the last bits of an evaluation differ and an iterative solver can
+take another path from the same start (an AMD EPYC ends one paper-ip run after 100
+evaluations where the Intel-made store has 224). So:
 
-* on the **same CPU** (every environment stamp of both stores names the same processor
-  and numba version), every
-  run both stores hold must have the same design, success flag and nFval:
-  ``bit-identical``, else ``differs`` with the number of runs that do;
-* on **another CPU**, each (experiment, configuration) cell is judged statistically over
-  the starts both stores hold: the new success rate inside the reference's 95 % Wilson
-  interval, the median t_f and the median gap within :data:`BOUNDS`, and a two-sided
-  Mann-Whitney U test on nFval at :data:`ALPHA` (its power is low for a few starts, which
-  the row's ``n`` says): ``agrees`` when all four hold, else ``differs`` naming which.
+* on the **same CPU** (every environment stamp of both stores names the same processor,
+  numba version and target and numpy SIMD targets, :func:`machines`), every run both stores hold must
+  have the same design, success flag and nFval: ``bit-identical``, else ``differs`` with
+  the number of runs that do;
+* on **another CPU**, each (experiment, configuration) cell is judged by paired
+  two-sample tests over the starts both stores hold (the same start on both CPUs, so the
+  pair's difference is symmetric about zero when the CPU changes nothing but the path):
+  McNemar's exact test on success, and Wilcoxon's signed-rank test on t_f and the gap
+  (runs successful on both) and on nFval (all), Holm-adjusted as a family of four at
+  :data:`ALPHA`. ``agrees`` when none rejects, else ``differs`` naming which. At ``n``
+  pairs the exact signed-rank test's smallest p-value is ``2 / 2**n``, so a cell of fewer
+  than 10 pairs can only ever agree (``min_detectable`` says so on the row): it is
+  evidence of agreement only as strong as its ``n``.
 
 Timings are never compared (they depend on the machine and its load). Reads the two
 stores' logged data only.
@@ -28,40 +33,31 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy.stats import mannwhitneyu
+from scipy.stats import binomtest, wilcoxon
 
 from report.metrics import wilson_interval
 from report.runs import baseline_runs, prepare_runs
+from report.statements import holm
 from runners.engine.store import ResultStore
 
-__all__ = ["BOUNDS", "ALPHA", "Bounds", "machines", "store_machines", "same_cpu", "agreement",
+__all__ = ["ALPHA", "machines", "store_machines", "same_cpu", "agreement",
            "AGREEMENT_COLUMNS"]
 
 ALPHA = 0.01
 AGREEMENT_COLUMNS = ("experiment", "configuration", "n", "mode", "verdict", "differences",
                      "success_new_pct", "success_ref_pct", "success_ref_ci_low",
                      "success_ref_ci_high", "t_f_median_new", "t_f_median_ref",
-                     "gap_median_new_pct", "gap_median_ref_pct", "nfval_p_value")
-
-
-@dataclass(frozen=True)
-class Bounds:
-    """How far the medians of two CPUs' runs may be apart and still agree."""
-
-    #: Median t_f: this many seconds, or this fraction of the reference's, the larger.
-    t_f_s: float = 0.5
-    t_f_rel: float = 0.02
-    #: Median gap to F*: this many percentage points, or this fraction of the reference's.
-    gap_pp: float = 0.1
-    gap_rel: float = 0.25
-
-
-BOUNDS = Bounds()
+                     "gap_median_new_pct", "gap_median_ref_pct", "success_p_value",
+                     "t_f_p_value", "gap_p_value", "nfval_p_value", "min_detectable")
 
 
 def machines(history: list[Mapping[str, Any]]) -> set[str]:
-    """The (CPU, numba) pairs a store's environment history names: what compiled its runs."""
-    return {f"{e.get('cpu') or '?'} (numba {e.get('numba') or '?'})" for e in history}
+    """The (CPU, numba version and target, numpy's SIMD targets) a store's environment
+    history names: what decided the last bits of its runs. A stamp without a target (made
+    before they were recorded) names ``?``: never taken for the same bits as another."""
+    return {f"{e.get('cpu') or '?'} (numba {e.get('numba') or '?'}, target "
+            f"{e.get('numba_target') or '?'}, numpy {e.get('numpy_simd') or '?'})"
+            for e in history}
 
 
 def store_machines(path: str | Path) -> set[str]:
@@ -88,36 +84,59 @@ def _identical(a: pd.Series, b: pd.Series) -> bool:
             and bool(a["success"]) == bool(b["success"]) and a["nfval"] == b["nfval"])
 
 
-def _statistical(new: pd.DataFrame, ref: pd.DataFrame, bounds: Bounds) -> dict[str, Any]:
+def _signed_rank(new: pd.Series, ref: pd.Series) -> float:
+    """Wilcoxon's two-sided signed-rank p-value of the pairs' differences (1 when every
+    finite pair is equal: nothing to rank)."""
+    d = pd.to_numeric(new, errors="coerce").to_numpy(float) - pd.to_numeric(
+        ref, errors="coerce").to_numpy(float)
+    d = d[np.isfinite(d)]
+    if not np.any(d != 0):
+        return 1.0
+    return float(wilcoxon(d, zero_method="wilcox", alternative="two-sided").pvalue)
+
+
+def _mcnemar(new: pd.Series, ref: pd.Series) -> float:
+    """McNemar's exact p-value: of the pairs that disagree on success, are the two kinds
+    of disagreement equally likely?"""
+    a, b = new.astype(bool).to_numpy(), ref.astype(bool).to_numpy()
+    up, down = int(np.sum(a & ~b)), int(np.sum(~a & b))
+    return 1.0 if up + down == 0 else float(binomtest(up, up + down, 0.5).pvalue)
+
+
+def min_detectable(n: int, family: int = 4, alpha: float = ALPHA) -> str:
+    """What a cell of ``n`` pairs can see: the fewest pairs that must all move one way for
+    the exact signed-rank test to reject after Holm's correction (``2 / 2**k`` p-value)."""
+    k = next((k for k in range(1, 64) if 2.0 / 2**k * family < alpha), 64)
+    return (f"{k} of {n} pairs moved one way" if n >= k
+            else f"nothing: {n} pairs cannot reject at alpha {alpha:g} (needs {k})")
+
+
+def _statistical(new: pd.DataFrame, ref: pd.DataFrame) -> dict[str, Any]:
     k_new, k_ref = int(new["success"].sum()), int(ref["success"].sum())
     lo, hi = wilson_interval(k_ref, len(ref))
-    s_new = k_new / len(new)
-    tf_new, tf_ref = _median(new.loc[new["success"], "t_f"]), _median(ref.loc[ref["success"], "t_f"])
+    both = new["success"].astype(bool).to_numpy() & ref["success"].astype(bool).to_numpy()
     g_new = 100 * _median(new.loc[new["success"], "gap"]) if "gap" in new else math.nan
     g_ref = 100 * _median(ref.loc[ref["success"], "gap"]) if "gap" in ref else math.nan
-    nf_new, nf_ref = new["nfval"].to_numpy(float), ref["nfval"].to_numpy(float)
-    p = (1.0 if np.array_equal(np.sort(nf_new), np.sort(nf_ref))
-         else float(mannwhitneyu(nf_new, nf_ref, alternative="two-sided").pvalue))
-    off = []
-    if not lo - 1e-12 <= s_new <= hi + 1e-12:
-        off.append("success rate")
-    if not (math.isnan(tf_new) and math.isnan(tf_ref)) and not abs(tf_new - tf_ref) <= max(
-            bounds.t_f_s, bounds.t_f_rel * abs(tf_ref)):
-        off.append("median t_f")
-    if not (math.isnan(g_new) and math.isnan(g_ref)) and not abs(g_new - g_ref) <= max(
-            bounds.gap_pp, bounds.gap_rel * abs(g_ref)):
-        off.append("median gap")
-    if p < ALPHA:
-        off.append("nFval distribution")
+    p = dict(success=_mcnemar(new["success"], ref["success"]),
+             t_f=_signed_rank(new["t_f"][both], ref["t_f"][both]),
+             gap=(_signed_rank(new["gap"][both], ref["gap"][both])
+                  if "gap" in new and "gap" in ref else 1.0),
+             nfval=_signed_rank(new["nfval"], ref["nfval"]))
+    adjusted = dict(zip(p, holm(list(p.values()))))
+    names = {"success": "success rate", "t_f": "t_f", "gap": "gap", "nfval": "nFval"}
+    off = [names[k] for k, v in adjusted.items() if v < ALPHA]
     return dict(verdict="differs" if off else "agrees", differences=", ".join(off),
-                success_new_pct=100 * s_new, success_ref_pct=100 * k_ref / len(ref),
+                success_new_pct=100 * k_new / len(new), success_ref_pct=100 * k_ref / len(ref),
                 success_ref_ci_low=100 * lo, success_ref_ci_high=100 * hi,
-                t_f_median_new=tf_new, t_f_median_ref=tf_ref, gap_median_new_pct=g_new,
-                gap_median_ref_pct=g_ref, nfval_p_value=p)
+                t_f_median_new=_median(new.loc[new["success"], "t_f"]),
+                t_f_median_ref=_median(ref.loc[ref["success"], "t_f"]),
+                gap_median_new_pct=g_new, gap_median_ref_pct=g_ref,
+                success_p_value=p["success"], t_f_p_value=p["t_f"], gap_p_value=p["gap"],
+                nfval_p_value=p["nfval"], min_detectable=min_detectable(len(new)))
 
 
 def agreement(new_runs: pd.DataFrame, new_machines: set[str], ref_runs: pd.DataFrame,
-              ref_machines: set[str], *, bounds: Bounds = BOUNDS) -> pd.DataFrame:
+              ref_machines: set[str]) -> pd.DataFrame:
     """One row per (experiment, configuration) both stores hold, over their common runs
     (the same keys: the same start, seed and study point), columns
     :data:`AGREEMENT_COLUMNS`. ``mode`` is ``same CPU`` or ``another CPU`` (see
@@ -136,6 +155,6 @@ def agreement(new_runs: pd.DataFrame, new_machines: set[str], ref_runs: pd.DataF
             row.update(verdict="differs" if n_diff else "bit-identical",
                        differences=f"{n_diff} of {len(keys)} runs" if n_diff else "")
         else:
-            row.update(_statistical(a, b, bounds))
+            row.update(_statistical(a, b))
         rows.append(row)
     return pd.DataFrame(rows, columns=list(AGREEMENT_COLUMNS))

@@ -5,10 +5,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from report.agreement import agreement, machines, same_cpu, store_machines
+from report.agreement import agreement, machines, min_detectable, same_cpu, store_machines
 
-INTEL = machines([{"cpu": "Intel(R) Xeon(R) Processor", "numba": "0.68.1"}])
-AMD = machines([{"cpu": "AMD EPYC 7B13", "numba": "0.68.1"}])
+INTEL = machines([{"cpu": "Intel(R) Xeon(R) Processor", "numba": "0.68.1",
+                   "numba_target": "skylake-avx512 1a2b3c4d5e6f", "numpy_simd": "X86_V3+X86_V4"}])
+AMD = machines([{"cpu": "AMD EPYC 7B13", "numba": "0.68.1", "numba_target": "znver3 0f1e2d3c4b5a",
+                 "numpy_simd": "X86_V3"}])
 
 
 def _runs(rng, n=40, nfval_scale=1.0, success_p=1.0, tf=14.6):
@@ -26,6 +28,12 @@ def test_machines_decide_the_mode():
     assert same_cpu(INTEL, INTEL) and not same_cpu(INTEL, AMD)
     assert not same_cpu(INTEL | AMD, INTEL)  # a store made on two machines: statistics
     assert not same_cpu(machines([{}]), machines([{}]))  # unknown CPU: never "identical"
+    # The same CPU model compiled for another target (NUMBA_CPU_NAME=generic, say), or a
+    # stamp made before the target was recorded: other bits, so statistics.
+    generic = machines([{"cpu": "Intel(R) Xeon(R) Processor", "numba": "0.68.1",
+                         "numba_target": "generic 000000000000", "numpy_simd": "X86_V3+X86_V4"}])
+    legacy = machines([{"cpu": "Intel(R) Xeon(R) Processor", "numba": "0.68.1"}])
+    assert not same_cpu(generic, INTEL) and not same_cpu(legacy, legacy)
 
 
 def test_same_cpu_demands_every_bit():
@@ -46,11 +54,24 @@ def test_another_cpu_is_judged_statistically():
     a = agreement(same_law, AMD, ref, INTEL).iloc[0]
     assert (a["mode"], a["verdict"]) == ("another CPU", "agrees"), a["differences"]
     slower = agreement(_runs(np.random.default_rng(1), nfval_scale=3.0), AMD, ref, INTEL)
-    assert slower.iloc[0]["differences"] == "nFval distribution"
+    assert slower.iloc[0]["differences"] == "nFval"
     failing = agreement(_runs(np.random.default_rng(1), success_p=0.6), AMD, ref, INTEL)
     assert "success rate" in failing.iloc[0]["differences"]
     longer = agreement(_runs(np.random.default_rng(1), tf=16.0), AMD, ref, INTEL)
-    assert longer.iloc[0]["differences"] == "median t_f"
+    assert longer.iloc[0]["differences"] == "t_f"
+
+
+def test_the_paired_tests_know_their_size():
+    """Nine pairs cannot reject at alpha 0.01 after Holm (2 / 2**9 * 4 > 0.01), ten can:
+    the row says what its size could have seen, and ten pairs all shifted one way do
+    differ."""
+    assert min_detectable(9).startswith("nothing") and min_detectable(10).startswith("10 of")
+    ref = _runs(np.random.default_rng(0), n=10)
+    longer = agreement(_runs(np.random.default_rng(0), n=10, tf=15.0), AMD, ref, INTEL)
+    assert longer.iloc[0]["differences"] == "t_f", longer.iloc[0].to_dict()
+    nine = agreement(_runs(np.random.default_rng(0), n=9, tf=15.0), AMD, ref.iloc[:9], INTEL)
+    assert nine.iloc[0]["verdict"] == "agrees" and nine.iloc[0]["min_detectable"].startswith(
+        "nothing")
 
 
 def test_only_common_runs_are_compared():
@@ -63,8 +84,9 @@ def test_only_common_runs_are_compared():
 
 def test_a_fresh_slice_agrees_with_the_committed_reference(tmp_path):
     """paper-fuel's paper-ip on Exp 3, 10 starts, run now and set beside the committed
-    store: bit for bit where this CPU made the reference, statistically elsewhere (the
-    mode is part of the assertion's message, so a run says which it checked)."""
+    store: bit for bit where this CPU (and numba target) made the reference, by the paired
+    tests elsewhere (the mode is part of the assertion's message, so a run says which it
+    checked). Ten pairs is the smallest slice the paired tests can reject at all."""
     from report.build import load_runs
     from study.api import REFERENCE_RESULTS, RunOptions, Slice, run
     ref = REFERENCE_RESULTS / "paper-fuel" / "runs.sqlite"

@@ -2,8 +2,10 @@
 
 * Every committed optimum belongs to a problem of the packaged problem file, is feasible
   under the reference's judge (the constraints padded by their sample spacing) and on
-  2000 points of its path, has the objective the model gives its design, and no
-  polisher started from it at tight tolerance improves it by more than 1e-7 (relative).
+  2000 points of its path, has the objective the model gives its design (within the
+  design's rounding bound), and, when the file calls it certified, no polisher started
+  from it at tight tolerance sees a feasible design better by more than 1e-7
+  (relative); one the file calls uncertified names the better design that refuted it.
 * Every record of the committed reference stores has a gap and an anytime trace, and
   the report's gap and "within 1 %" rows agree with an independent re-evaluation of
   the stored designs against the optima file.
@@ -17,6 +19,7 @@ import pandas as pd
 import pytest
 
 from formulations.audit import audit
+from formulations.conditioning import objective_rounding_bound
 from formulations.model import TrajectoryModel
 from formulations.problem import problem_key
 from formulations.quality import IMPROVEMENT_TOL, load_optima
@@ -57,9 +60,25 @@ def test_committed_optimum_is_certified(key):
     x = np.asarray(opt.design)
     ev = model.evaluate(x)
     assert bool(model.feasible(x, ev.c_max)[0])
-    assert float(ev.objective[0]) == pytest.approx(opt.objective, rel=1e-12)
+    # Within rounding of the design's own conditioning (formulations.conditioning): the
+    # optimum was certified on another CPU. The normalised constraint's operands are of
+    # the order of its limit, so its rounding is ~K u: 1e-9 relative holds it 1e3 times.
+    assert float(ev.objective[0]) == pytest.approx(
+        opt.objective, rel=0, abs=objective_rounding_bound(model, x))
     assert float(ev.c_max.max()) == pytest.approx(opt.max_constraint, rel=1e-9, abs=1e-12)
     assert audit(prob, x, 2000)["feasible"]  # the oracle: every point of the path
+    if not opt.certified:
+        # Best known, not certified: the file says which lower feasible design refuted it
+        # (the Eq. 2 references, at the edge of the log's domain), and that one is real.
+        better = opt.certification["refuted_by"]
+        assert better["relative_improvement"] > IMPROVEMENT_TOL
+        xb = np.asarray(better["design"])
+        evb = model.evaluate(xb)
+        assert bool(model.feasible(xb, evb.c_max)[0]) and audit(prob, xb, 2000)["feasible"]
+        assert float(evb.objective[0]) < opt.objective
+        return
+    # Polishers count every feasible design they pass (not only where they stop), so the
+    # verdict does not hang on whether one ends in a numerical error on this CPU.
     cert = certify(prob, x)
     assert cert["certified"], cert
     assert cert["max_improvement"] <= IMPROVEMENT_TOL
@@ -107,8 +126,9 @@ def test_report_quality_rows_agree_with_reevaluated_designs(study):
         feasible = bool(model.feasible(x, ev.c_max)[0]) and r.status not in (
             "numerical_error", "crashed")
         assert feasible == bool(r.success)
-        if np.isfinite(r.objective):  # the recorded objective is the design's
-            assert float(ev.objective[0]) == pytest.approx(r.objective, rel=1e-12, abs=1e-15)
+        if np.isfinite(r.objective):  # the design's, within its rounding on another CPU
+            assert float(ev.objective[0]) == pytest.approx(
+                r.objective, rel=1e-12, abs=objective_rounding_bound(model, x))
         g = (float(ev.objective[0]) - opt.objective) / abs(opt.objective)
         gaps.append(g)
         within.append(feasible and g <= 1e-2)
@@ -132,8 +152,11 @@ def test_report_quality_rows_agree_with_reevaluated_designs(study):
 def test_every_stored_objective_is_its_designs(study):
     """Each committed run's objective, re-evaluated from its stored design on the problem
     its study gives that run (ablation points included: log_domain, objective, N, ...),
-    is the stored one (NaN where it is NaN). This caught the ``log_domain = nan`` runs
-    made while that mode still floored ln p below 1e-9."""
+    is the stored one (NaN where it is NaN), within the rounding bound of the design's own
+    conditioning (:func:`formulations.conditioning.objective_rounding_bound`: the stores
+    were made on another CPU, and on Eq. 2 a near-zero thrust turns the thrust's last
+    bits into ``dT / T`` of the log). This caught the ``log_domain = nan`` runs made while
+    that mode still floored ln p below 1e-9 (changes of order ln(1e-9 / p), far above it)."""
     path = ROOT / "results" / "reference" / study / "runs.sqlite"
     if not path.exists():
         pytest.skip(f"no committed reference run {path}")
@@ -154,8 +177,9 @@ def test_every_stored_objective_is_its_designs(study):
         now = float(m.evaluate(x).objective[0])
         stored = float("nan") if r["objective"] is None else float(r["objective"])
         checked += 1
-        if not (np.isnan(now) and np.isnan(stored)) and not now == pytest.approx(
-                stored, rel=1e-12, abs=1e-15):
+        if (np.isnan(now) and np.isnan(stored)) or now == stored:
+            continue
+        if not abs(now - stored) <= objective_rounding_bound(m, x):
             wrong.append((task_key(t), t["ablation_label"], stored, now))
     assert checked >= 0.9 * len(recs), (checked, len(recs))
     assert not wrong, f"{len(wrong)} of {checked} differ, e.g. {wrong[:3]}"

@@ -62,7 +62,8 @@ def quiet() -> Iterator[None]:
         logger.setLevel(level)
 
 
-def _program(target: Problem | ModelLike | PlanningProgram) -> PlanningProgram:
+def program_for(target: Problem | ModelLike | PlanningProgram) -> PlanningProgram:
+    """The program :func:`solve` runs for ``target`` (a built one is itself)."""
     if isinstance(target, PlanningProgram):
         return target
     if isinstance(target, Problem):  # the gradient mode is a model option (one home)
@@ -122,7 +123,7 @@ def solve(target: Problem | ModelLike | PlanningProgram, backend: str, *,
     t0, c0 = time.perf_counter(), time.thread_time()
     cfg = be.settings(settings)
     ok, why = be.available()
-    pp = _program(target)
+    pp = program_for(target)
     x0 = _start(pp.model, x0, seed)
     budget = Budget.within(max_evaluations, max_time, start=t0)
     ev = pp.evaluator

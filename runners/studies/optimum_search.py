@@ -17,8 +17,10 @@ The search, per problem (scenario x objective x N):
 3. **Certification.** From the final design every polisher runs once more; the optimum
    is *certified* when it is feasible under the judge (max-aggregated C_j <= zeta_C, in
    bounds), feasible on :data:`DENSE_SAMPLES` points of its path
-   (:func:`formulations.audit.audit`), and no polisher improves it by more than 1e-7
-   relative.
+   (:func:`formulations.audit.audit`), and no polisher sees a feasible design better
+   by more than 1e-7 relative anywhere on its path (:func:`shifted_solve`: not only where
+   it stops, so the verdict does not hang on whether a polisher ends in a numerical error,
+   which on Eq. 2 depends on the CPU's last bits).
 
 The judge of a reference is the problem with its sampled constraints padded by their
 sample spacing (:func:`judged`, ``padding = "spacing"``): a design feasible at the nodes
@@ -49,11 +51,12 @@ import pandas as pd
 from scipy.stats import qmc
 
 from formulations.audit import DENSE_SAMPLES, audit
+from formulations.conditioning import objective_rounding_bound
 from formulations.model import Evaluation, TrajectoryModel
 from formulations.problem import Problem, ProblemFile, problem_key
 from formulations.quality import IMPROVEMENT_TOL, Optimum, ReferenceOptima, gap
 from runners.backends.base import get_backend
-from runners.backends.solve import solve
+from runners.backends.solve import program_for, solve
 from runners.engine.codec import to_jsonable
 from runners.engine.executors import Task
 from runners.engine.loop import TaskKind, run_tasks, session
@@ -136,12 +139,22 @@ def _shifted(problem: Problem, aggregation: str) -> ShiftedModel:
 def shifted_solve(problem: Problem, backend: str, settings: dict[str, Any], x0: np.ndarray,
                   aggregation: str = "max", seed: int | None = None,
                   max_evaluations: int = _POLISH_BUDGET) -> Candidate | None:
-    """One solve of the shifted program (counted, budgeted, judged): a candidate if feasible."""
-    res = solve(_shifted(problem, aggregation), backend, x0=x0, seed=seed, settings=settings,
-                max_evaluations=max_evaluations, max_time=_SEARCH_TIME, trace=False)
-    if not res.success:
+    """One solve of the shifted program (counted, budgeted): the best feasible design it
+    *saw* (None: it saw none), wherever the solver ended.
+
+    A search asks what lies within a solver's reach, not whether the solver ended well:
+    on Eq. 2 as printed the optimum sits at the edge of the log's domain, where a polisher
+    often ends in a numerical error after passing better feasible designs, and whether it
+    does depends on the CPU's last bits. Counting only its end let such designs go unseen
+    (the Eq. 2 references of before were improved by 3e-5 to 1e-4 this way).
+    """
+    pp = program_for(_shifted(problem, aggregation))
+    solve(pp, backend, x0=x0, seed=seed, settings=settings, max_evaluations=max_evaluations,
+          max_time=_SEARCH_TIME, trace=False)
+    best = pp.evaluator.best
+    if not (best.feasible and best.x is not None and np.isfinite(best.objective)):
         return None
-    return Candidate(np.asarray(res.x, float), float(res.objective), backend)
+    return Candidate(np.asarray(best.x, float), float(best.objective), backend)
 
 
 def _distinct(cands: list[Candidate], k: int) -> list[Candidate]:
@@ -254,7 +267,7 @@ def find_optimum(problem: Problem, *, starts: int = 100, de_seeds: int = 3,
 
 # ----------------------------------------------------------------- the multistart as tasks
 #: Version of what a search task computes: part of its identity in a store.
-SEARCH_VERSION = "1"
+SEARCH_VERSION = "2"  # 2: a solve gives the best feasible design it saw
 _DE_SEARCH = {"max_generations": 300, "f_tol": 0.0, "x_tol": 0.0}
 
 
@@ -415,7 +428,8 @@ def check_all(problems: Sequence[Problem], ref: ReferenceOptima, say: Say) -> bo
             bad += 1
             continue
         c = certify(prob, opt.design)
-        ok = c["certified"] and abs(c["objective"] - opt.objective) <= 1e-12 * abs(opt.objective)
+        bound = objective_rounding_bound(TrajectoryModel(judged(prob)), np.asarray(opt.design))
+        ok = c["certified"] and abs(c["objective"] - opt.objective) <= bound
         bad += not ok
         say(f"{prob.scenario.name} {prob.model.objective:5s} N={prob.model.n_nodes}: "
             f"F* = {opt.objective:.10g}, max C_j = {c['max_constraint']:.3g}, "

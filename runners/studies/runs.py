@@ -11,6 +11,8 @@ stores meanwhile (two ``run`` commands on one store) is skipped, not repeated.
 """
 from __future__ import annotations
 
+import hashlib
+
 import os
 import platform
 import subprocess
@@ -185,6 +187,27 @@ def git_state(where: Path = Path(__file__).parent) -> tuple[str, bool]:
     return commit, dirty if commit else False
 
 
+def numba_target() -> str:
+    """What numba compiles for: the LLVM CPU name and a hash of its feature string (the
+    same CPU model name can hide another target, e.g. ``NUMBA_CPU_NAME=generic``)."""
+    import llvmlite.binding as ll
+    from numba.core import config
+    from numba.core.codegen import get_host_cpu_features
+    name = config.CPU_NAME or ll.get_host_cpu_name()
+    features = config.CPU_FEATURES if config.CPU_FEATURES is not None else get_host_cpu_features()
+    return f"{name} {hashlib.sha256(str(features).encode()).hexdigest()[:12]}"
+
+
+def numpy_simd() -> str:
+    """The SIMD targets numpy dispatches its loops to here (``NPY_DISABLE_CPU_FEATURES``
+    removes some): they move the last bits of numpy's sums and transcendental functions."""
+    try:
+        from numpy._core import _multiarray_umath as um
+        return "+".join(d for d in um.__cpu_dispatch__ if um.__cpu_features__.get(d)) or "baseline"
+    except (ImportError, AttributeError):  # another numpy layout: unknown, never "the same"
+        return ""
+
+
 def machine() -> dict[str, Any]:
     """Versions, CPU model, cores and the code's commit: what a timing depends on."""
     cpu = platform.processor() or ""
@@ -195,7 +218,9 @@ def machine() -> dict[str, Any]:
         pass
     commit, dirty = git_state()
     return dict(python=sys.version.split()[0], drake=version("drake"), numpy=np.__version__,
-                scipy=scipy.__version__, numba=numba.__version__, cpu=cpu,
+                scipy=scipy.__version__, numba=numba.__version__, numba_target=numba_target(),
+                numpy_simd=numpy_simd(),
+                cpu=cpu,
                 cores=os.cpu_count(), platform=platform.platform(), git_commit=commit,
                 git_dirty=dirty)
 
