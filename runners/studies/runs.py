@@ -12,7 +12,6 @@ stores meanwhile (two ``run`` commands on one store) is skipped, not repeated.
 from __future__ import annotations
 
 import hashlib
-
 import os
 import platform
 import subprocess
