@@ -174,7 +174,7 @@ def relative_error(x: np.ndarray, n_nodes: int, hold: str) -> float:
 
 def test_simulation_follows_plan_N400_attitude_hold(record_property):
     err = relative_error(SMOOTH, 400, "attitude")
-    record_property("error_pct_smooth_N400_attitude", 100 * err)
+    record_property("error_pct_smooth_N400_attitude", float(100 * err))
     assert err < CLAIM, f"{100 * err:.2e} % of the path length"
 
 
@@ -183,8 +183,8 @@ def test_simulation_error_grows_at_N50_second_order(record_property):
     e400 = relative_error(SMOOTH, 400, "attitude")
     e50 = relative_error(SMOOTH, 50, "attitude")
     e3200 = relative_error(SMOOTH, 3200, "attitude")
-    record_property("error_pct_smooth_N50_attitude", 100 * e50)
-    record_property("error_pct_smooth_N3200_attitude", 100 * e3200)
+    record_property("error_pct_smooth_N50_attitude", float(100 * e50))
+    record_property("error_pct_smooth_N3200_attitude", float(100 * e3200))
     assert e50 > CLAIM
     expected = ((400 - 1) / (50 - 1)) ** 2  # 66: first-order hold, O(h^2)
     assert 0.5 * expected < e50 / e400 < 2.0 * expected, (e50, e400)
@@ -195,7 +195,7 @@ def test_simulation_error_grows_at_N50_second_order(record_property):
 @pytest.mark.parametrize("name,x", [("smooth", SMOOTH), ("looping", LOOPING)])
 def test_simulation_follows_plan_N400_force_hold(name, x, record_property):
     err = relative_error(x, 400, "force")
-    record_property(f"error_pct_{name}_N400_force", 100 * err)
+    record_property(f"error_pct_{name}_N400_force", float(100 * err))
     assert err < CLAIM, f"{100 * err:.2e} % of the path length"
 
 
@@ -204,8 +204,8 @@ def test_simulation_looping_design_attitude_hold(record_property):
     about 0.0044 %, above the 0.001 % of the smooth design but still second order."""
     e400 = relative_error(LOOPING, 400, "attitude")
     e50 = relative_error(LOOPING, 50, "attitude")
-    record_property("error_pct_looping_N400_attitude", 100 * e400)
-    record_property("error_pct_looping_N50_attitude", 100 * e50)
+    record_property("error_pct_looping_N400_attitude", float(100 * e400))
+    record_property("error_pct_looping_N50_attitude", float(100 * e50))
     assert e400 < 1e-4
     expected = ((400 - 1) / (50 - 1)) ** 2
     assert 0.5 * expected < e50 / e400 < 2.0 * expected, (e50, e400)
