@@ -62,7 +62,7 @@ def test_undisturbed_flight_reproduces_the_plan(controller, simulator, record_pr
     h = rec["history"]
     t, r = np.array(h["t"]), np.array(h["r"])
     err = np.linalg.norm(r - bpoly_path(x, t), axis=1).max() / rec["path_length"]
-    record_property("open_loop_error_pct", 100 * err)
+    record_property("open_loop_error_pct", float(100 * err))
     assert rec["n_replans"] == 0 and rec["preflight"]["success"]
     assert err < 1e-4, f"{100 * err:.2e} % of the path"
     assert rec["success"] and rec["goal_miss"] < 1e-4 * rec["path_length"]
