@@ -80,7 +80,7 @@ def test_fast_and_drake_simulators_agree(index, record_property):
         drake = fly(problem(), mm, PRESETS["realtime"], replace(s, simulator="drake"))
         assert fast["n_replans"] == drake["n_replans"] > 0
         gaps[name] = _path_gap(fast, drake)
-        record_property(f"gap_{name}_m", gaps[name])
+        record_property(f"gap_{name}_m", float(gaps[name]))
         if name == "calm":
             assert abs(fast["goal_miss"] - drake["goal_miss"]) <= 1e-3
     assert gaps["calm"] <= 1e-4 and gaps["gusts"] <= 1e-3, gaps
