@@ -260,11 +260,12 @@ def note_terminate(signum: int, frame: Any) -> None:
 
 
 @contextlib.contextmanager
-def deferred_interrupt() -> Iterator[None]:
+def deferred_interrupt(check: bool = True) -> Iterator[None]:
     """Take a Ctrl-C only once the block ends: for code that calls back into Python from
     C, where a KeyboardInterrupt raised in the callback is swallowed with a traceback
     ("Exception ignored on calling ctypes callback", numba's JIT cache in llvmlite) and
-    the study would go on. Inside, a Ctrl-C only sets :data:`INTERRUPTED`."""
+    the study would go on. Inside, a Ctrl-C only sets :data:`INTERRUPTED`; with ``check``
+    false the caller raises it later itself (:func:`check_interrupt`)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -273,7 +274,8 @@ def deferred_interrupt() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGINT, old)
-    check_interrupt()
+    if check:
+        check_interrupt()
 
 
 def check_interrupt() -> None:
@@ -394,8 +396,13 @@ class WorkerPool:
 
     def _spawn(self) -> _Worker:
         assert self._fn is not None
-        return _Worker(self._ctx, self._fn, self._problem, self._plugins, self.scratch_root,
-                       self._executable)
+        # A Ctrl-C while Process.start() writes the child's preparation data left a
+        # half-fed child that printed multiprocessing's EOFError traceback and was in no
+        # pool to be killed: the worker is made whole first, and the loop's own
+        # check_interrupt() then stops the run with it in the pool.
+        with deferred_interrupt(check=False):
+            return _Worker(self._ctx, self._fn, self._problem, self._plugins,
+                           self.scratch_root, self._executable)
 
     def map_unordered(self, fn, tasks):
         if self._fn is not fn:
