@@ -15,7 +15,7 @@ evaluations where the Intel-made store has 224). So:
   pair's difference is symmetric about zero when the CPU changes nothing but the path):
   McNemar's exact test on success, and Wilcoxon's signed-rank test on t_f and the gap
   (runs successful on both) and on nFval (all), Holm-adjusted as a family of four at
-  :data:`ALPHA`. ``agrees`` when none rejects, else ``differs`` naming which. At ``n``
+  :data:`ALPHA`; pairs within rounding of each other (:data:`TIE`) are ties. ``agrees`` when none rejects, else ``differs`` naming which. At ``n``
   pairs the exact signed-rank test's smallest p-value is ``2 / 2**n``, so a cell of fewer
   than 10 pairs can only ever agree (``min_detectable`` says so on the row): it is
   evidence of agreement only as strong as its ``n``.
@@ -83,12 +83,22 @@ def _identical(a: pd.Series, b: pd.Series) -> bool:
             and bool(a["success"]) == bool(b["success"]) and a["nfval"] == b["nfval"])
 
 
+#: Pairs closer than this (relative to max(1, |a|, |b|)) are ties: the same design
+#: evaluated with other last bits (the largest rounding bound of a stored objective,
+#: formulations.conditioning, is 1e-8 relative), not another path. Without it, 60 pairs
+#: of paper-de on Exp 1 that differ by 2e-16 in the gap, all one way, "differed".
+TIE = 1e-7
+
+
 def _signed_rank(new: pd.Series, ref: pd.Series) -> float:
-    """Wilcoxon's two-sided signed-rank p-value of the pairs' differences (1 when every
-    finite pair is equal: nothing to rank)."""
-    d = pd.to_numeric(new, errors="coerce").to_numpy(float) - pd.to_numeric(
-        ref, errors="coerce").to_numpy(float)
-    d = d[np.isfinite(d)]
+    """Wilcoxon's two-sided signed-rank p-value of the pairs' differences, rounding-level
+    differences counted as ties (1 when every pair ties: nothing to rank)."""
+    a = pd.to_numeric(new, errors="coerce").to_numpy(float)
+    b = pd.to_numeric(ref, errors="coerce").to_numpy(float)
+    d = a - b
+    keep = np.isfinite(d)
+    d, a, b = d[keep], a[keep], b[keep]
+    d[np.abs(d) <= TIE * np.maximum(1.0, np.maximum(np.abs(a), np.abs(b)))] = 0.0
     if not np.any(d != 0):
         return 1.0
     return float(wilcoxon(d, zero_method="wilcox", alternative="two-sided").pvalue)

@@ -61,6 +61,16 @@ def test_another_cpu_is_judged_statistically():
     assert longer.iloc[0]["differences"] == "t_f"
 
 
+def test_rounding_level_differences_are_ties():
+    """The same designs with other last bits (every gap 2e-16 larger, as another CPU's
+    evaluation gives) agree; the same shift at 1e-4 does not."""
+    ref = _runs(np.random.default_rng(0))
+    bits = ref.assign(gap=ref["gap"] + 2e-16)
+    assert agreement(bits, AMD, ref, INTEL).iloc[0]["verdict"] == "agrees"
+    moved = ref.assign(gap=ref["gap"] + 1e-4)
+    assert agreement(moved, AMD, ref, INTEL).iloc[0]["differences"] == "gap"
+
+
 def test_the_paired_tests_know_their_size():
     """Nine pairs cannot reject at alpha 0.01 after Holm (2 / 2**9 * 4 > 0.01), ten can:
     the row says what its size could have seen, and ten pairs all shifted one way do
