@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -185,8 +186,13 @@ class Problem:
                                 tuple(Sphere(tuple(o["centre"]), o["radius"]) for o in s["spheres"]),
                                 tuple(s["start_velocity"]) if s.get("start_velocity") else None)
             b = doc["bounds"]
+            model = dict(doc["model"])
+            # The store's codec keeps a non-finite float as the string "nan" and reads that
+            # string back as a float, so the option value "nan" returns as NaN.
+            if isinstance(model.get("log_domain"), float) and math.isnan(model["log_domain"]):
+                model["log_domain"] = "nan"
             out = cls(Aircraft(**doc["aircraft"]), Limits(**doc["limits"]),
-                      Bounds(tuple(b["lower"]), tuple(b["upper"])), ModelOptions(**doc["model"]),
+                      Bounds(tuple(b["lower"]), tuple(b["upper"])), ModelOptions(**model),
                       BoundaryState(**doc["boundary"]), scenario)
         except (KeyError, TypeError) as exc:
             raise ConfigError(f"{where}: problem: not a stored problem document ({exc}) -- fix: "

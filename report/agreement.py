@@ -15,9 +15,10 @@ evaluations where the Intel-made store has 224). So:
   pair's difference is symmetric about zero when the CPU changes nothing but the path):
   McNemar's exact test on success, and Wilcoxon's signed-rank test on t_f and the gap
   (runs successful on both) and on nFval (all), Holm-adjusted as a family of four at
-  :data:`ALPHA`; pairs within rounding of each other (:data:`TIE`) are ties. ``agrees`` when none rejects, else ``differs`` naming which. At ``n``
-  pairs the exact signed-rank test's smallest p-value is ``2 / 2**n``, so a cell of fewer
-  than 10 pairs can only ever agree (``min_detectable`` says so on the row): it is
+  :data:`ALPHA`; pairs within rounding of each other (:data:`TIE`) are ties. ``agrees``
+  when none rejects, else ``differs`` naming which. At ``n`` pairs the exact signed-rank
+  test's smallest p-value is ``2 / 2**n``, so a cell of fewer than 10 pairs can only ever
+  agree (``min_detectable`` says so on the row): it is
   evidence of agreement only as strong as its ``n``.
 
 Timings are never compared (they depend on the machine and its load). Reads the two

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +38,19 @@ from report.paper import PAPER_CITATION
 from report.provenance import report_provenance
 from report.quality import has_quality, quality_ranking, refresh_quality
 from report.quality_figures import make_quality_figures
-from report.runs import PAPER_CONFIGURATIONS, baseline_runs, experiment_label, missing, prepare_runs
+from report.runs import (
+    PAPER_CONFIGURATIONS,
+    PAPER_EXPERIMENTS,
+    PAPER_TABLE2_EXPERIMENTS,
+    REPLANNING_EXPERIMENT,
+    STUDY_ORDER,
+    baseline_runs,
+    experiment_label,
+    experiment_order,
+    experiments_title,
+    missing,
+    prepare_runs,
+)
 from report.site import write_site
 from report.statements import beside_paper, change_claim, order_claim, sig3, verdict_claim
 from report.tables import (
@@ -46,9 +59,10 @@ from report.tables import (
     RUN_RATE_METRICS,
     ablation_table,
     table2,
+    table2_runs,
     table3,
 )
-from report.themes import themed_tables
+from report.themes import table_name, themed_tables
 from report.verdicts import verdict_counts, verdict_table
 from report.writers import write_table
 from runners.engine.store import ResultStore
@@ -81,8 +95,8 @@ CAUSES_PARAGRAPH = (
 
 # --------------------------------------------------------------------------- loading
 def load_runs(store_path: str | Path, study_name: str | None = None,
-              optima: ReferenceOptima | None = None, *,
-              skip_damaged: bool = False) -> tuple[pd.DataFrame, dict[str, Any]]:
+              optima: ReferenceOptima | None = None, *, skip_damaged: bool = False,
+              experiments: Sequence[str] | None = None) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Runs (prepared, see :func:`report.runs.prepare_runs`) and environment of a store.
 
     Parameters
@@ -97,6 +111,10 @@ def load_runs(store_path: str | Path, study_name: str | None = None,
     skip_damaged : bool
         Leave out rows whose JSON cannot be read (their keys in ``runs.attrs["damaged"]``)
         instead of raising :class:`runners.engine.store.DamagedRecord`.
+    experiments : sequence of str, optional
+        The study's experiment names in study order (``runs.attrs[STUDY_ORDER]``, see
+        :func:`report.runs.experiment_order`); without them the report orders the
+        experiments it finds by name.
 
     Returns
     -------
@@ -117,6 +135,7 @@ def load_runs(store_path: str | Path, study_name: str | None = None,
     runs.attrs["quality_refreshed"] = n
     runs.attrs["damaged"] = damaged
     runs.attrs["environments"] = history or [env]
+    runs.attrs[STUDY_ORDER] = list(experiments) if experiments is not None else None
     return runs, env
 
 
@@ -211,36 +230,44 @@ def paper_summary(verdicts: pd.DataFrame, t2: pd.DataFrame, rank: pd.DataFrame |
                 text = change_claim(words, (r["our_value"], r["our_ci_low"], r["our_ci_high"]))
                 out.append(f"{text[:-1]}; the paper: {sig3(r['paper_value'])} %, "
                            f"{r['verdict']}.")
+    span = experiments_title(dict.fromkeys(t2["experiment"]))
     if not t2.empty:
+        # The paper's headline experiment, where its Table 2 has figures to set beside ours.
         e3 = t2[(t2["experiment"] == "exp3") & (t2["metric"] == "t_calc_mean_s")]
         e3 = e3[e3["n_success"] >= MIN_INTERVAL_RUNS]
         if len(e3) > 1:
             out.append("Exp 3: " + order_claim(
                 {r["configuration"]: (r["ours"], r["lo"], r["hi"]) for _, r in e3.iterrows()},
                 "mean t_calc", " s", lower_is_better=True, best_word="fastest")[:-1]
-                + " (table \"Table 2 (Exp 1–3): speed\").")
+                + f" (table \"{table_name(t2, table='2')}: speed\").")
         ip = t2[(t2["experiment"] == "exp3") & (t2["configuration"] == "paper-ip")]
         e = _estimate(ip, "success_rate_pct")
         if e is not None and not missing(e[1]):
             out.append("Exp 3, " + beside_paper("IP's success", e[0], e[1], " %"))
     if rank is not None and len(rank) > 1:
-        out.append("Exp 1–3: " + order_claim(
+        out.append(f"{span}: " + order_claim(
             {r["configuration"]: (r["within_pct"], r["within_lo_pct"], r["within_hi_pct"])
              for _, r in rank.iterrows()}, "the share of runs within 1 % of F*", " %",
             lower_is_better=False, best_word="most reliable")[:-1]
-            + " (section \"Ranked by time to quality (Exp 1–3)\").")
+            + f" (section \"Ranked by time to quality ({span})\").")
     return out[:7]
 
 
 def _data_notes(runs: pd.DataFrame, t2: pd.DataFrame, t3: pd.DataFrame) -> list[str]:
     notes = []
     present = set(runs["experiment"].dropna())
-    for e in ("exp1", "exp2", "exp3", "exp4"):
+    # What the store should hold: the study's experiments when the caller named them, else
+    # the paper's where it holds some of them (their Table 2 and 3 columns go missing);
+    # a study of other experiments expects nothing of the paper's.
+    study = runs.attrs.get(STUDY_ORDER)
+    expected = list(study) if study is not None else (
+        list(PAPER_EXPERIMENTS) if present & set(PAPER_EXPERIMENTS) else [])
+    for e in expected:
         if e not in present:
             notes.append(f"{experiment_label(e)} has no runs in the store; its columns are "
                          "omitted.")
     base = baseline_runs(runs)
-    for e in ("exp1", "exp2", "exp3"):
+    for e in PAPER_TABLE2_EXPERIMENTS:  # the experiments the paper gives figures for
         have = set(base.loc[base["experiment"] == e, "configuration"].dropna())
         if have:
             missing = [c for c in PAPER_CONFIGURATIONS if c not in have]
@@ -280,7 +307,7 @@ def _data_notes(runs: pd.DataFrame, t2: pd.DataFrame, t3: pd.DataFrame) -> list[
     else:
         notes.append("The runs record no gap (made before solution quality was measured): "
                      "quality rows and figures are empty.")
-    if "exp4" in present and t3.empty:
+    if REPLANNING_EXPERIMENT in present and t3.empty:
         notes.append("Exp 4 runs exist but none could be grouped; Table 3 is empty.")
     if len(runs) and not runs["success"].any():
         notes.append("No run succeeded: every per-success statistic is missing (–).")
@@ -291,8 +318,11 @@ def _data_notes(runs: pd.DataFrame, t2: pd.DataFrame, t3: pd.DataFrame) -> list[
 def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str | None = None,
                  problem_file: ProblemFile | None = None,
                  optima: ReferenceOptima | None = None, seed: int = 0, n_resamples: int = 2000,
-                 make_figures: bool = True, skip_damaged: bool = False) -> dict[str, Any]:
-    """Write the whole report of a results store into ``out_dir``.
+                 make_figures: bool = True, skip_damaged: bool = False,
+                 force: bool = False,
+                 experiments: Sequence[str] | None = None) -> dict[str, Any]:
+    """Write the whole report of a results store into ``out_dir`` (``force``: replace a
+    folder that is not a report this tool built, :func:`report.atomic.building`).
 
     Files: ``table2.{csv,md,tex}``, ``table3.{csv,md,tex}``, ``ablation.{csv,md,tex}``
     (only with ablation runs), the figures of :func:`report.figures.make_figures`
@@ -317,6 +347,10 @@ def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str
         Bootstrap resamples.
     make_figures : bool
         Skip the figures when False.
+    experiments : sequence of str, optional
+        The study's experiment names in study order: tables and figures follow it, and
+        an experiment of it without runs is named in "About the data" (see
+        :func:`load_runs`). Default: the experiments the store holds, ordered by name.
 
     Returns
     -------
@@ -333,9 +367,10 @@ def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str
     """
     out = Path(out_dir)
     started = time.perf_counter()
-    runs, env = load_runs(store_path, study_name, optima, skip_damaged=skip_damaged)
+    runs, env = load_runs(store_path, study_name, optima, skip_damaged=skip_damaged,
+                          experiments=experiments)
     damaged = runs.attrs["damaged"]
-    with building(out, keep=[store_path]) as tmp:
+    with building(out, keep=[store_path], force=force) as tmp:
         info = _write_report(runs, env, store_path, tmp, study_name=study_name,
                              problem_file=problem_file, seed=seed, n_resamples=n_resamples,
                              make_figures=make_figures, started=started)
@@ -379,7 +414,8 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
     blocks2, blocks3 = themed_tables(t2, table="2"), themed_tables(t3, table="3")
     tables = {}
     if blocks2:
-        tables["table2"] = write_table(t2, blocks2, out, "table2", title="Table 2 — Exp 1–3")
+        span2 = experiments_title(dict.fromkeys(t2["experiment"]))
+        tables["table2"] = write_table(t2, blocks2, out, "table2", title=f"Table 2 — {span2}")
     if blocks3:
         tables["table3"] = write_table(t3, blocks3, out, "table3",
                                        title="Table 3 — Exp 4 (replanning)")
@@ -404,15 +440,15 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
         fp_beside.title = "The best three beside the paper (Tables 2 and 3, IP)"
         tables["ranking"] = write_table(fp, fp_blocks, out, "ranking",
                                         title="Combinations ranked by distance to the paper's IP")
-    q_runs = baseline_runs(runs)
-    q_runs = q_runs[q_runs["experiment"].isin(["exp1", "exp2", "exp3"])]
+    q_runs = table2_runs(runs)
+    span = experiments_title(experiment_order(q_runs))
     quality_block, rank = None, None
     if has_quality(q_runs):
         rank = quality_ranking(q_runs, n_resamples=n_resamples, seed=seed)
         quality_block = ranking_text_table(rank)
         tables["quality_ranking"] = write_table(
             rank, [quality_block], out, "quality_ranking",
-            title="Configurations ranked by time to quality (Exp 1–3)")
+            title=f"Configurations ranked by time to quality ({span})")
     found = write_findings(runs, out, title=study_name or Path(store_path).stem, seed=seed,
                            make_figures=make_figures)
     refs = reference_summary(runs)
@@ -432,9 +468,9 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
         Section("Verdicts, claim by claim", tables=[verdict_block] if verdict_block else [],
                 paragraphs=[verdict_summary(verdict_counts(verdicts))] if verdict_block else []),
         Section("The fingerprint", tables=([fp_beside] if fp_beside else []) + fp_blocks),
-        Section("Ranked by time to quality (Exp 1–3)",
+        Section(f"Ranked by time to quality ({span})",
                 tables=[quality_block] if quality_block else []),
-        Section("Table 2 (Exp 1–3)", tables=blocks2),
+        Section(table_name(t2, table="2"), tables=blocks2),
         Section("Table 3 (Exp 4, replanning)", tables=blocks3),
         Section("Ablation screen", tables=(found or {}).get("text_tables", [])
                 + ([abl_block] if abl_block else []),

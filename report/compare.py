@@ -28,10 +28,10 @@ from report.page import Page, Section, sibling_links
 from report.paper import PAPER_CITATION
 from report.provenance import report_provenance
 from report.quality import has_quality, quality_ranking
-from report.runs import PAPER_CONFIGURATIONS, baseline_runs, experiment_label, missing
+from report.runs import PAPER_CONFIGURATIONS, experiment_label, experiments_title, missing
 from report.site import write_site
 from report.statements import change_claim, interval, sig3, verdict_claim
-from report.tables import table2, table3
+from report.tables import table2, table2_runs, table3
 from report.themes import CELLS, HEADERS, cell
 from report.verdicts import COLUMNS, NOTE_SEP, verdict_counts, verdict_table
 from report.writers import write_table
@@ -152,7 +152,7 @@ def agreement_lines(a: pd.DataFrame) -> list[str]:
 def build_comparison(stores: dict[str, Path], reports: dict[str, Path], out_dir: Path, *,
                      objectives: dict[str, str] | None = None,
                      references: dict[str, Path] | None = None, n_resamples: int = 2000,
-                     seed: int = 0) -> dict[str, Any]:
+                     seed: int = 0, force: bool = False) -> dict[str, Any]:
     """Write ``report.md``, ``index.html`` and ``verdict.{csv,md,tex}`` setting the studies
     of ``stores`` side by side (labels are the dict keys); ``reports`` are the full
     reports to link; ``objectives`` (label -> the study's objective) adds the Eq. 2 note
@@ -166,7 +166,7 @@ def build_comparison(stores: dict[str, Path], reports: dict[str, Path], out_dir:
     started = time.perf_counter()
     runs = {k: load_runs(p, None)[0] for k, p in stores.items()}
     agree = agreement_with_references(stores, runs, references or {})
-    with building(out_dir, keep=list(stores.values())) as tmp:
+    with building(out_dir, keep=list(stores.values()), force=force) as tmp:
         info = _write_comparison(runs, reports, tmp, out_dir, objectives=objectives or {},
                                  agree=agree, n_resamples=n_resamples, seed=seed,
                                  started=started)
@@ -198,11 +198,11 @@ def _write_comparison(runs: dict[str, pd.DataFrame], reports: dict[str, Path], t
     t2 = {k: table2(r, n_resamples=n_resamples, seed=seed) for k, r in runs.items()}
     t3 = {k: table3(r, n_resamples=n_resamples, seed=seed) for k, r in runs.items()}
     b2, b3 = side_by_side(t2), side_by_side(t3)
-    ranks = []
+    ranks, ranked = [], {}
     for k, r in runs.items():
-        base = baseline_runs(r)
-        base = base[base["experiment"].isin(["exp1", "exp2", "exp3"])]
+        base = table2_runs(r)
         if has_quality(base):
+            ranked.update(dict.fromkeys(t2[k]["experiment"]))
             ranks.append(ranking_text_table(quality_ranking(base, n_resamples=n_resamples,
                                                             seed=seed), title=k))
     refs = {k: reference_summary(r) for k, r in runs.items()}
@@ -226,7 +226,8 @@ def _write_comparison(runs: dict[str, pd.DataFrame], reports: dict[str, Path], t
                                              "CPUs\"."] if a_block else []),
         Section("Table 2 side by side", tables=b2),
         Section("Table 3 side by side", tables=b3),
-        Section("Configurations ranked by time to quality (Exp 1–3)", tables=ranks),
+        Section(f"Configurations ranked by time to quality ({experiments_title(ranked)})",
+                tables=ranks),
         Section("Reference optima", role="notes",
                 paragraphs=[f"Best known, as stored with the runs: {ref_text}."] if ref_text
                 else [])]

@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 
 from formulations.problem import DESIGN_NAMES
+from report.atomic import check_output, write_file
 from runners.engine.store import ResultStore
 
 FORMATS = ("csv", "parquet")
@@ -48,8 +49,10 @@ def runs_table(store: ResultStore, study_name: str | None = None) -> pd.DataFram
 
 
 def export_runs(store: ResultStore, out: str | Path, fmt: str = "csv",
-                study_name: str | None = None) -> int:
-    """Write :func:`runs_table` to ``out``; returns the number of rows.
+                study_name: str | None = None, force: bool = False) -> int:
+    """Write :func:`runs_table` to ``out`` as an output file
+    (:func:`report.atomic.write_file`: whole or not at all, never over the store or a file
+    the tool did not write unless ``force``); returns the number of rows.
 
     Raises
     ------
@@ -57,17 +60,20 @@ def export_runs(store: ResultStore, out: str | Path, fmt: str = "csv",
         ``fmt="parquet"`` without pyarrow (the message names the extra to install).
     ValueError
         An unknown format.
+    OutputError
+        ``out`` may not be replaced, or cannot be written (one line).
     """
     if fmt not in FORMATS:
         raise ValueError(f"format {fmt!r}: use one of {list(FORMATS)}")
     if fmt == "parquet" and importlib.util.find_spec("pyarrow") is None:
         raise ImportError("--format parquet needs pyarrow -- fix: pip install "
                           "'idto-study[parquet]' (or use --format csv)")
+    reading = [store.path, Path(f"{store.path}-wal"), Path(f"{store.path}-shm")]
+    check_output(out, force=force, reading=reading)  # before the table is built
     table = runs_table(store, study_name)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
     if fmt == "csv":
-        table.to_csv(out, index=False)
+        write_file(out, lambda tmp: table.to_csv(tmp, index=False), force=force, reading=reading)
     else:
-        table.to_parquet(out, index=False, engine="pyarrow")
+        write_file(out, lambda tmp: table.to_parquet(tmp, index=False, engine="pyarrow"),
+                   force=force, reading=reading)
     return len(table)

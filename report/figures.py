@@ -35,6 +35,7 @@ from report.runs import (
     baseline_runs,
     experiment_label,
     experiment_number,
+    experiment_order,
     order_configurations,
     prepare_runs,
 )
@@ -82,13 +83,6 @@ def legend_outside(fig: Figure, handles: Sequence[Any], **kw: Any) -> None:
     if by_label:
         fig.legend(list(by_label.values()), list(by_label), loc="outside right upper",
                    fontsize=kw.pop("fontsize", 8), frameon=False, **kw)
-
-
-def experiment_order(df: pd.DataFrame, include: Sequence[str] | None = None) -> list[str]:
-    exps = [e for e in df["experiment"].dropna().unique()
-            if include is None or e in include]
-    return sorted(exps, key=lambda e: (experiment_number(e) is None,
-                                       experiment_number(e) or 0, str(e)))
 
 
 def save(fig: Figure, out_dir: str | Path, name: str) -> list[Path]:

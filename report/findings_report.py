@@ -14,6 +14,7 @@ from matplotlib.figure import Figure
 from report import palette
 from report.findings import RATES, effects, factors_of, findings, interactions, screen_runs
 from report.layout import TextTable
+from report.writers import md_row, md_text
 
 __all__ = ["write_findings", "factor_text_tables", "headline_findings"]
 
@@ -38,7 +39,7 @@ def _table_md(t: pd.DataFrame) -> str:
             "success % [Wilson]", "Δ success pp [95 % CI]", "within 1 % (base)",
             "within 1 %", "Δ within pp [CI]", "fine-grid feasible %", "Δ fine pp [CI]",
             "median gap", "t_calc ratio [CI]", "median t_calc s (base)", "median time to 1 % s (base)"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines = [md_row(head), "|" + "---|" * len(head)]
     for r in t.itertuples(index=False):
         r = r._asdict()
         cells = [str(r["row"]), r["configuration"], r["context"] or "–", r["level"],
@@ -56,18 +57,18 @@ def _table_md(t: pd.DataFrame) -> str:
                  f"{_num(r['t_calc_median'])} ({_num(r['t_calc_base_median'])})",
                  f"{_num(r['ttt_median'])} ({_num(r['ttt_base_median'])}); reached "
                  f"{r['ttt_reached']} ({r['ttt_base_reached']})"]
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append(md_row(cells))
     return "\n".join(lines) + "\n"
 
 
 def _interactions_md(t: pd.DataFrame) -> str:
     head = ["row", "configuration", "kind", "term", "context", "measure", "runs",
             "interaction pp [95 % CI]"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines = [md_row(head), "|" + "---|" * len(head)]
     for r in t.itertuples(index=False):
-        lines.append("| " + " | ".join([str(r.row), r.configuration, r.kind, r.term, r.context,
-                                        RATES[r.measure][0], str(r.n),
-                                        _pct(r.interaction_pp, r.lo, r.hi, True)]) + " |")
+        lines.append(md_row([str(r.row), r.configuration, r.kind, r.term, r.context,
+                             RATES[r.measure][0], str(r.n),
+                             _pct(r.interaction_pp, r.lo, r.hi, True)]))
     return "\n".join(lines) + "\n"
 
 
@@ -194,16 +195,16 @@ def write_findings(runs: pd.DataFrame, out_dir: str | Path, *, title: str, seed:
     inter = interactions(df, seed=seed)
     found = findings(tables, inter)
     files: list[Path] = []
-    md = [f"# Findings: {title}", "",
+    md = [f"# Findings: {md_text(title)}", "",
           f"{len(df)} runs of a one-factor-at-a-time screen ({df['start_index'].nunique()} starts "
-          f"on {', '.join(sorted(df['experiment'].unique()))}). Each level is paired with the base "
+          f"on {md_text(', '.join(sorted(df['experiment'].unique())))}). Each level is paired with the base "
           "point's run of the same experiment, configuration, context and start; differences are "
           "level minus base, with 95 % intervals (Wilson for a rate; BCa bootstrap of the mean "
           "paired difference; for t_calc the geometric mean of the paired ratios). 'Within 1 %' "
           "is '–' where the problem has no reference optimum. Every sentence below names the "
           "table and row that carry it.", "", "## Findings", ""]
     for f in found:
-        md.append(f"- {f.text} [{f.table}, row {f.row}]")
+        md.append(f"- {md_text(f.text)} [{md_text(f.table)}, row {f.row}]")
     md += [""]
     for factor, t in tables.items():
         csv = out / f"factor_{''.join(ch if ch.isalnum() else '_' for ch in factor)}.csv"

@@ -66,15 +66,18 @@ def _strip_group(header: str) -> str:
 
 #: Characters :func:`latex_escape` replaces. It lives here, not in :mod:`report.writers`,
 #: because the layout already gives each row its LaTeX-ready label (``latex_first``).
+#: ``< > |`` are no specials, but the default (OT1) text font prints them as "¡ ¿ —".
 _LATEX_SPECIAL = {
     "\\": r"\textbackslash{}", "%": r"\%", "_": r"\_", "&": r"\&", "#": r"\#",
     "$": r"\$", "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}",
+    "<": r"\textless{}", ">": r"\textgreater{}", "|": r"\textbar{}",
     "μ": r"$\mu$", "–": "--", "−": "$-$", "∞": r"$\infty$",
 }
 
 
 def latex_escape(text: Any) -> str:
-    """Escape LaTeX special characters (``% _ & # $ { } ~ ^ \\``) and a few symbols."""
+    """Escape LaTeX special characters (``% _ & # $ { } ~ ^ \\``), the characters the
+    default text font misprints (``< > |``) and a few symbols."""
     return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in str(text))
 
 

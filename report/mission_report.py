@@ -77,7 +77,7 @@ from report.figures import (  # noqa: E402
 from report.layout import TextTable  # noqa: E402
 from report.page import Figure, Page, Section, sibling_links  # noqa: E402
 from report.provenance import report_provenance  # noqa: E402
-from report.replay import write_replay  # noqa: E402
+from report.replay import replay_page  # noqa: E402
 from report.site import write_site  # noqa: E402
 from report.statements import Estimate, difference_claim, holm, interval, order_claim, sig3  # noqa: E402
 from runners.engine.store import ResultStore  # noqa: E402
@@ -953,7 +953,7 @@ def _records(path: Path, skip_damaged: bool = False
 
 def build_mission_report(path: Path, out: Path, *, study_name: str, problem: Problem,
                          configurations: Sequence[str] | None = None,
-                         skip_damaged: bool = False) -> dict[str, Any]:
+                         skip_damaged: bool = False, force: bool = False) -> dict[str, Any]:
     """Write the mission report (report.md, tables as CSV, figures, replay.html) to ``out``.
 
     A partial store (one entry, no baselines, no sweep, no ``exp3-hidden``, an
@@ -984,7 +984,7 @@ def build_mission_report(path: Path, out: Path, *, study_name: str, problem: Pro
     if not recs:
         raise NothingToReport(f"{path} holds no flights: nothing to report; run "
                               f"'idto-study run {study_name}' first")
-    with building(out, keep=[path]) as tmp:
+    with building(out, keep=[path], force=force) as tmp:
         info = _write_mission_report(recs, docs, env, path, tmp, study_name=study_name,
                                      problem=problem, configurations=configurations,
                                      started=started)
@@ -1083,8 +1083,9 @@ def _hidden_section(recs: list[dict[str, Any]], docs: dict[str, dict[str, Any]],
         files += fig_hidden_histories(recs, a.entries, problem, out)
         figures.append(Figure(out / "mission_histories.png", caption("mission_histories")))
         doc = docs.get(next(iter(flights.values()))["key"], {})
-        replay = write_replay({e: flights[e] for e in a.entries if e in flights}, problem,
-                              out / "replay.html", spheres=_spheres(doc))
+        replay = out / "replay.html"  # inside the report's own fresh folder
+        replay.write_text(replay_page({e: flights[e] for e in a.entries if e in flights},
+                                      problem, spheres=_spheres(doc)), encoding="utf-8")
         files.append(replay)
     else:
         missing.append(f"No {HIDDEN} flight logged its time histories (wind 0): the "

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from report.layout import TextTable
-from report.writers import to_html, to_markdown
+from report.writers import md_row, md_text, to_html, to_markdown
 
 __all__ = ["KINDS", "Figure", "Section", "Page", "sibling_links", "CSS"]
 
@@ -110,26 +110,29 @@ class Page:
 
     # ----------------------------------------------------------------- markdown
     def markdown(self) -> str:
-        md = [f"# {self.title}", "", self.intro, "",
+        """``report.md``: every text escaped for Markdown (:func:`report.writers.md_text`;
+        names and descriptions come from the store)."""
+        esc = md_text
+        md = [f"# {esc(self.title)}", "", esc(self.intro), "",
               f"[All reports]({INDEX.replace('.html', '.md')}) · "
               f"[Glossary]({GLOSSARY.replace('.html', '.md')})", ""]
         if self.summary:
-            md += [f"## {KINDS[self.kind]}", ""] + [f"- {s}" for s in self.summary] + [""]
+            md += [f"## {KINDS[self.kind]}", ""] + [f"- {esc(s)}" for s in self.summary] + [""]
         for s in self.ordered():
-            md += [f"## {s.title}", ""]
-            md += [p + "\n" for p in s.paragraphs]
-            md += [f"- {b}" for b in s.bullets] + ([""] if s.bullets else [])
+            md += [f"## {esc(s.title)}", ""]
+            md += [esc(p) + "\n" for p in s.paragraphs]
+            md += [f"- {esc(b)}" for b in s.bullets] + ([""] if s.bullets else [])
             for t in s.tables:
                 md.append(to_markdown(t))
             for f in s.figures:
                 md += [f"![{f.png.stem}]({f.png.name})", "",
-                       f"*{f.caption}* ([PDF]({f.png.with_suffix('.pdf').name}))", ""]
+                       f"*{esc(f.caption)}* ([PDF]({f.png.with_suffix('.pdf').name}))", ""]
         if self.links:
-            md += ["## Files", "", " · ".join(f"[{lab}]({_as_markdown(href)})"
+            md += ["## Files", "", " · ".join(f"[{esc(lab)}]({_as_markdown(href)})"
                                               for lab, href in self.links), ""]
         if self.provenance:
             md += ["## Provenance", "", "| Item | Value |", "|:---|:---|"]
-            md += [f"| {k} | {str(v).replace('|', '/')} |" for k, v in self.provenance] + [""]
+            md += [md_row([k, v]) for k, v in self.provenance] + [""]
         return "\n".join(md)
 
     # ----------------------------------------------------------------- HTML

@@ -240,7 +240,8 @@ def verdict(t: pd.DataFrame, d: pd.DataFrame) -> list[str]:
 
 
 def build_peers_report(store_path: str | Path, out_dir: str | Path, *, study_name: str = "peers",
-                       optima: Any = None, skip_damaged: bool = False) -> dict[str, Any]:
+                       optima: Any = None, skip_damaged: bool = False,
+                       force: bool = False) -> dict[str, Any]:
     """Write the peers report from its store; returns the files written and counts."""
     t0 = time.perf_counter()
     df, damaged, envs = _frame(Path(store_path), skip_damaged)
@@ -253,7 +254,7 @@ def build_peers_report(store_path: str | Path, out_dir: str | Path, *, study_nam
                 reference.setdefault(o.scenario, o.objective)
     d = _prepare(df)
     t = peers_table(df, reference)
-    with building(out_dir) as tmp:
+    with building(out_dir, keep=[store_path], force=force) as tmp:
         files = write_table(t, [_text_table(t)], tmp, "peers", title="Peers: every row judged alike")
         best_rows = []
         for exp, g in d[d["success"]].groupby("experiment"):

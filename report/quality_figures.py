@@ -14,7 +14,6 @@ from matplotlib.figure import Figure
 
 from report.figures import (
     configuration_colours,
-    experiment_order,
     legend_outside,
     no_data,
     prepared_runs,
@@ -31,7 +30,7 @@ from report.quality import (
     has_quality,
     performance_profile,
 )
-from report.runs import experiment_label, order_configurations
+from report.runs import experiment_label, experiment_order, order_configurations
 
 __all__ = ["QUALITY_FIGURES", "fig_data_profiles", "fig_performance_profiles",
            "fig_convergence", "make_quality_figures"]
@@ -41,7 +40,6 @@ QUALITY_FIGURES = ("fig_data_profiles", "fig_performance_profile", "fig_converge
 
 def _runs(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
     df = prepared_runs(runs)
-    df = df[df["experiment"].isin(["exp1", "exp2", "exp3", "exp4"])]
     return df, experiment_order(df)
 
 

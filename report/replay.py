@@ -33,6 +33,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 
 from formulations.problem import Problem
 from report import palette
+from report.atomic import write_file
 
 FPS = 25
 #: Size [Meshcat units] the start-to-goal distance is drawn at.
@@ -85,8 +86,18 @@ _SCRIPT = """
 
 
 def write_replay(flights: dict[str, dict[str, Any]], problem: Problem, path: Path, *,
-                 spheres: tuple[Sequence[dict], Sequence[dict]] = ((), ())) -> Path:
-    """Write the replay of ``flights`` (configuration -> flight record with ``history``)."""
+                 spheres: tuple[Sequence[dict], Sequence[dict]] = ((), ()),
+                 force: bool = False) -> Path:
+    """Write the replay of ``flights`` (configuration -> flight record with ``history``)
+    to ``path`` as an output file (:func:`report.atomic.write_file`: never over a file
+    the tool did not write unless ``force``; a failed write is one line)."""
+    page = replay_page(flights, problem, spheres=spheres)
+    return write_file(path, lambda tmp: tmp.write_text(page, encoding="utf-8"), force=force)
+
+
+def replay_page(flights: dict[str, dict[str, Any]], problem: Problem, *,
+                spheres: tuple[Sequence[dict], Sequence[dict]] = ((), ())) -> str:
+    """The replay of ``flights`` as one static HTML page."""
     meshcat = Meshcat()
     meshcat.Delete()
     # NED -> Meshcat's z-up world, scaled and centred so that the default camera sees the
@@ -125,8 +136,6 @@ def write_replay(flights: dict[str, dict[str, Any]], problem: Problem, path: Pat
             meshcat.SetTransform(body, pose, float(t[j]))
     meshcat.StopRecording()
     meshcat.PublishRecording()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     duration = max((float(rec["history"]["t"][-1]) for rec in flights.values()
                     if len(rec["history"]["t"])), default=0.0)
     page = meshcat.StaticHtml()
@@ -134,8 +143,7 @@ def write_replay(flights: dict[str, dict[str, Any]], problem: Problem, path: Pat
     if end < 0:
         raise ValueError("Meshcat.StaticHtml() returned a page without </body>")
     overlay = _overlay(list(flights), duration, bool(known), bool(hidden))
-    path.write_text(page[:end] + overlay + page[end:])
-    return path
+    return page[:end] + overlay + page[end:]
 
 
 def _overlay(configurations: list[str], duration: float, known: bool, hidden: bool) -> str:

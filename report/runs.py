@@ -16,12 +16,18 @@ import pandas as pd
 
 __all__ = [
     "PAPER_CONFIGURATIONS",
+    "PAPER_TABLE2_EXPERIMENTS",
+    "REPLANNING_EXPERIMENT",
+    "PAPER_EXPERIMENTS",
+    "STUDY_ORDER",
     "missing",
     "prepare_runs",
     "baseline_runs",
     "experiment_number",
     "experiment_label",
     "experiment_sort_key",
+    "experiment_order",
+    "experiments_title",
     "order_configurations",
     "paper_name",
     "overview",
@@ -34,8 +40,21 @@ PAPER_CONFIGURATIONS: dict[str, str] = {
     "paper-ip": "IP",
 }
 
+#: The paper's experiments, by name: Exp 1-3 make its Table 2; Exp 4 replans in Exp 3's
+#: scenario and makes its Table 3. Any other experiment is reported under its own name,
+#: beside these but without a paper figure.
+PAPER_TABLE2_EXPERIMENTS: tuple[str, ...] = ("exp1", "exp2", "exp3")
+REPLANNING_EXPERIMENT = "exp4"
+PAPER_EXPERIMENTS: tuple[str, ...] = PAPER_TABLE2_EXPERIMENTS + (REPLANNING_EXPERIMENT,)
+#: The scenario a replanning run flies when its record names none.
+_REPLANNING_SCENARIO = "exp3"
+
 #: Key of ``DataFrame.attrs`` that marks a frame made by :func:`prepare_runs`.
 PREPARED = "prepared"
+#: Key of ``DataFrame.attrs`` holding the study's experiment names in study order (set by
+#: :func:`report.build.load_runs` when the caller knows them; pandas carries it over to
+#: selections and copies, as it does :data:`PREPARED`).
+STUDY_ORDER = "study_experiments"
 
 
 def missing(value: Any) -> bool:
@@ -66,7 +85,7 @@ def prepare_runs(runs: pd.DataFrame | None) -> pd.DataFrame:
     ``t_f``, ``x``, ``x0``, ``objective``); success flags become bool (missing ->
     False); ``t_calc``/``nfval``/``t_f`` become float (``t_f`` from ``x[6]``
     where missing); ``scenario`` defaults to the experiment (``exp3`` for
-    ``exp4``); ``ablation`` is "" for baseline runs.
+    the replanning ``exp4``); ``ablation`` is "" for baseline runs.
 
     The result is marked (``attrs["prepared"]``, which pandas carries over to
     selections and copies of it); a marked frame is returned as it is, so the
@@ -112,8 +131,8 @@ def prepare_runs(runs: pd.DataFrame | None) -> pd.DataFrame:
     for s, e in zip(df["scenario"], df["experiment"]):
         if not missing(s):
             scen.append(str(s))
-        elif e == "exp4":
-            scen.append("exp3")
+        elif e == REPLANNING_EXPERIMENT:
+            scen.append(_REPLANNING_SCENARIO)
         else:
             scen.append(e)
     df["scenario"] = pd.Series(scen, dtype=object)
@@ -152,13 +171,14 @@ def baseline_runs(runs: pd.DataFrame) -> pd.DataFrame:
 
 
 def experiment_number(experiment: Any) -> int | None:
-    """``"exp3"`` -> 3 (None when there is no number)."""
-    m = re.search(r"(\d+)", str(experiment))
+    """``"exp3"`` -> 3; None for a name not of the form ``exp<N>`` (``"hidden-sphere"``,
+    ``"exp3-hidden"``: a digit inside another name does not make it the paper's Exp 3)."""
+    m = re.fullmatch(r"exp(\d+)", str(experiment))
     return int(m.group(1)) if m else None
 
 
 def experiment_label(experiment: Any) -> str:
-    """``"exp3"`` -> ``"Exp 3"``."""
+    """``"exp3"`` -> ``"Exp 3"``; any other name as it is."""
     k = experiment_number(experiment)
     return f"Exp {k}" if k is not None else str(experiment)
 
@@ -167,6 +187,28 @@ def experiment_sort_key(e: Any) -> tuple:
     """Sort key of experiments: numbered ones by number, then the others by name."""
     k = experiment_number(e)
     return (0, k, str(e)) if k is not None else (1, 0, str(e))
+
+
+def experiment_order(runs: pd.DataFrame, include: Iterable[str] | None = None) -> list[str]:
+    """The distinct experiments of ``runs`` (those in ``include`` only, when given): in
+    study order where ``runs.attrs`` has it (:data:`STUDY_ORDER`), the others after them
+    sorted by :func:`experiment_sort_key`."""
+    keep = None if include is None else {str(e) for e in include}
+    names = [str(e) for e in dict.fromkeys(runs["experiment"].dropna())
+             if keep is None or str(e) in keep] if "experiment" in runs.columns else []
+    study = [str(e) for e in runs.attrs.get(STUDY_ORDER) or ()]
+    first = [e for e in study if e in names]
+    return first + sorted((e for e in names if e not in first), key=experiment_sort_key)
+
+
+def experiments_title(experiments: Iterable[str]) -> str:
+    """What a table over ``experiments`` names in its title: "Exp 1–3" (the paper's
+    Table 2) when they are all of the paper's Exp 1-3 (some of them, too), else their
+    labels: "Exp 1, hidden-sphere"."""
+    exps = list(experiments)
+    if all(e in PAPER_TABLE2_EXPERIMENTS for e in exps):
+        return "Exp 1–3"
+    return ", ".join(experiment_label(e) for e in exps)
 
 
 def order_configurations(configurations: Iterable[Any]) -> list[str]:

@@ -12,6 +12,8 @@ import html
 import re
 from pathlib import Path
 
+from report.writers import md_cell
+
 __all__ = ["GLOSSARY", "MARK_MD", "write_site"]
 
 #: Term -> definition (docs/formulation.md is the definitive source of each).
@@ -116,7 +118,7 @@ def write_site(root: str | Path) -> list[Path]:
     index.append("</table></body></html>")
     md = [MARK_MD, "# IDTO study reports", "", "Each report opens with its verdict or findings. Terms: "
           "[glossary](glossary.md).", "", "| Report | What it opens with |", "|:---|:---|"]
-    md += [f"| [{name}]({name}/report.md) | {(desc or title).replace('|', '/')} |"
+    md += [f"| [{md_cell(name)}]({name}/report.md) | {md_cell(desc or title)} |"
            for name, title, desc in rows]
     gloss = [head, f"<title>Glossary</title><style>{_CSS}</style></head><body>",
              "<h1>Glossary</h1><p><a href='index.html'>All reports</a></p><dl>"]

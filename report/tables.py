@@ -33,9 +33,10 @@ from report.metrics import (
 from report.paper import paper_table2, paper_table3
 from report.quality import HEADLINE_TAU, tau_column
 from report.runs import (
+    REPLANNING_EXPERIMENT,
     baseline_runs,
     experiment_number,
-    experiment_sort_key,
+    experiment_order,
     missing,
     order_configurations,
     paper_name,
@@ -54,6 +55,7 @@ __all__ = [
     "REFERENCE_EXPERIMENT",
     "REFERENCE_CONFIGURATION",
     "group_statistics",
+    "table2_runs",
     "table2",
     "table3",
     "ablation_table",
@@ -195,17 +197,30 @@ def _metric_rows(keys: dict[str, Any], configuration: str, stats: dict[str, floa
     return rows
 
 
-def table2(runs: pd.DataFrame, *, experiments: Sequence[str] = ("exp1", "exp2", "exp3"),
+def table2_runs(runs: pd.DataFrame, experiments: Sequence[str] | None = None) -> pd.DataFrame:
+    """The baseline runs (no ablation) Table 2 and the quality ranking read: those of
+    ``experiments``, or by default of every experiment but the replanning one (Table 3's
+    ``exp4``), whatever their names."""
+    df = baseline_runs(prepare_runs(runs))
+    if experiments is None:
+        return df[df["experiment"].notna() & (df["experiment"] != REPLANNING_EXPERIMENT)]
+    return df[df["experiment"].isin(list(experiments))]
+
+
+def table2(runs: pd.DataFrame, *, experiments: Sequence[str] | None = None,
            confidence: float = 0.95, n_resamples: int = 2000, seed: int = 0) -> pd.DataFrame:
-    """Table 2 (Exp 1-3) in tidy long format, ours beside the paper's.
+    """Table 2 (the paper's Exp 1-3, and any other experiment under its own name) in tidy
+    long format, ours beside the paper's.
 
     Parameters
     ----------
     runs : pandas.DataFrame
         Runs (raw or prepared); only baseline runs (no ablation) of ``experiments``
         are used.
-    experiments : sequence of str
-        Experiments to tabulate (those without runs are omitted).
+    experiments : sequence of str, optional
+        Experiments to tabulate (those without runs are omitted); default: every
+        experiment but the replanning one (:func:`table2_runs`). Rows follow
+        :func:`report.runs.experiment_order` (study order, else sorted).
     confidence, n_resamples, seed
         Interval level and bootstrap settings (see :mod:`report.metrics`).
 
@@ -214,13 +229,13 @@ def table2(runs: pd.DataFrame, *, experiments: Sequence[str] = ("exp1", "exp2", 
     pandas.DataFrame
         One row per experiment x configuration x metric (:data:`TABLE2_METRICS`)
         with columns ``experiment`` and :data:`LONG_COLUMNS`. ``paper`` is from
-        :func:`report.paper.paper_table2` for the paper's configurations.
+        :func:`report.paper.paper_table2` for the paper's configurations on the paper's
+        experiments (NaN elsewhere).
     """
-    df = baseline_runs(prepare_runs(runs))
-    df = df[df["experiment"].isin(list(experiments))]
+    df = table2_runs(runs, experiments)
     paper = paper_table2()
     rows: list[dict[str, Any]] = []
-    for exp in sorted(df["experiment"].dropna().unique(), key=experiment_sort_key):
+    for exp in experiment_order(df):
         sub = df[df["experiment"] == exp]
         for cfg in order_configurations(sub["configuration"]):
             g = sub[sub["configuration"] == cfg]
@@ -261,7 +276,7 @@ def table3(runs: pd.DataFrame, *, confidence: float = 0.95,
         of runs in the group.
     """
     df = baseline_runs(prepare_runs(runs))
-    exp4 = df[df["experiment"] == "exp4"]
+    exp4 = df[df["experiment"] == REPLANNING_EXPERIMENT]
     ref = df[(df["experiment"] == REFERENCE_EXPERIMENT)
              & (df["configuration"] == REFERENCE_CONFIGURATION)]
     kw = {"confidence": confidence, "n_resamples": n_resamples, "seed": seed}
@@ -317,7 +332,7 @@ def ablation_table(runs: pd.DataFrame, *, confidence: float = 0.95, n_resamples:
     df = prepare_runs(runs)
     df = df[df["ablation"] != ""]
     rows = []
-    for exp in sorted(df["experiment"].dropna().unique(), key=experiment_sort_key):
+    for exp in experiment_order(df):
         sub = df[df["experiment"] == exp]
         for cfg in order_configurations(sub["configuration"]):
             g = sub[sub["configuration"] == cfg]

@@ -13,11 +13,18 @@ from collections.abc import Sequence
 import pandas as pd
 
 from report.layout import TextTable, format_number
-from report.runs import experiment_label, missing, paper_name
+from report.runs import (
+    PAPER_TABLE2_EXPERIMENTS,
+    experiment_label,
+    experiments_title,
+    missing,
+    paper_name,
+)
 from report.statements import interval, sig3
 from report.tables import MIN_INTERVAL_RUNS, REFERENCE_GROUP, RUN_RATE_METRICS
 
-__all__ = ["HEADERS", "THEMES_2", "THEMES_3", "themed_tables", "cell", "CELLS"]
+__all__ = ["HEADERS", "THEMES_2", "THEMES_3", "themed_tables", "table_name", "cell",
+           "CELLS"]
 
 #: Column header (with unit) of each metric.
 HEADERS: dict[str, str] = {
@@ -68,8 +75,10 @@ def _theme(long: pd.DataFrame, outer: str, title: str, metrics: Sequence[str],
            paper: bool) -> TextTable | None:
     """One themed table over every (experiment or group, configuration) of ``long``."""
     sub = long[long["metric"].isin(metrics)]
-    if paper:
+    if paper:  # the paper's configurations on its experiments: where it has figures
         sub = sub[sub["configuration"].map(paper_name).notna()]
+        if outer == "experiment":
+            sub = sub[sub["experiment"].isin(PAPER_TABLE2_EXPERIMENTS)]
     keys = list(dict.fromkeys(zip(sub[outer], sub["configuration"])))
     if not keys:
         return None
@@ -99,14 +108,25 @@ def _theme(long: pd.DataFrame, outer: str, title: str, metrics: Sequence[str],
                      caption=CELLS)
 
 
+def table_name(long: pd.DataFrame, *, table: str) -> str:
+    """"Table 2 (Exp 1–3)" (or the experiments it holds, by their names: "Table 2
+    (hidden-sphere)") or "Table 3 (Exp 4, replanning)": the title of its section and
+    the first words of its themes' titles."""
+    if table != "2":
+        return "Table 3 (Exp 4, replanning)"
+    exps = dict.fromkeys(long["experiment"]) if "experiment" in long.columns else {}
+    return f"Table 2 ({experiments_title(exps)})"
+
+
 def themed_tables(long: pd.DataFrame, *, table: str) -> list[TextTable]:
     """The themed tables of Table 2 (``table="2"``) or Table 3 (``"3"``); none for an
-    empty table, and a theme with no row (no paper configuration) is left out."""
+    empty table, and a theme with no row (no paper configuration on one of the paper's
+    experiments) is left out."""
     if long.empty:
         return []
     outer = "experiment" if "experiment" in long.columns else "group"
     themes = THEMES_2 if table == "2" else THEMES_3
-    name = "Table 2 (Exp 1–3)" if table == "2" else "Table 3 (Exp 4, replanning)"
+    name = table_name(long, table=table)
     out = []
     for title, metrics, paper in themes:
         t = _theme(long, outer, f"{name}: {title}", metrics, paper)

@@ -28,7 +28,15 @@ import pandas as pd
 
 from report.metrics import bootstrap_mean_ci, bootstrap_ratio_ci, rate_difference_ci, wilson_interval
 from report.paper import paper_table2, paper_table3
-from report.runs import PAPER_CONFIGURATIONS, baseline_runs, experiment_number, prepare_runs
+from report.runs import (
+    PAPER_CONFIGURATIONS,
+    PAPER_EXPERIMENTS,
+    PAPER_TABLE2_EXPERIMENTS,
+    REPLANNING_EXPERIMENT,
+    baseline_runs,
+    experiment_number,
+    prepare_runs,
+)
 
 __all__ = ["COLUMNS", "VERDICTS", "EQ2_NOTE", "NODES_NOTE", "NOTE_SEP", "verdict", "verdict_table",
            "verdict_counts"]
@@ -121,7 +129,7 @@ def _binding(cands: list[tuple[float, float, float]]) -> tuple[float, float, flo
 def _table2_rows(df: pd.DataFrame, n_resamples: int, seed: int) -> list[_Row]:
     paper = paper_table2()
     rows: list[_Row] = []
-    for exp in ("exp1", "exp2", "exp3"):
+    for exp in PAPER_TABLE2_EXPERIMENTS:
         k = experiment_number(exp)
         sub = df[df["experiment"] == exp]
         groups = {c: sub[sub["configuration"] == c] for c in PAPER_CONFIGURATIONS}
@@ -201,7 +209,7 @@ def _replan_rows(df: pd.DataFrame, n_resamples: int, seed: int) -> list[_Row]:
     paper = paper_replanning()
     rows = []
     for c in ("paper-ip", "paper-hybrid"):
-        e4 = df[(df["experiment"] == "exp4") & (df["configuration"] == c)]
+        e4 = df[(df["experiment"] == REPLANNING_EXPERIMENT) & (df["configuration"] == c)]
         e3 = df[(df["experiment"] == "exp3") & (df["configuration"] == c)]
         for what, col, code in (("nfval", "nfval", "nfval"), ("t_calc", "t_calc", "tcalc")):
             r, lo, hi = bootstrap_ratio_ci(e4[col], e3[col], n_resamples=n_resamples, seed=seed)
@@ -223,7 +231,7 @@ def verdict_table(runs: pd.DataFrame, *, objective: str | None = None, n_resampl
     ----------
     runs : pandas.DataFrame
         The study's runs (raw or prepared); its baseline runs of the paper's three
-        configurations are used.
+        configurations on the paper's experiments (Exp 1-4) are used.
     objective : str, optional
         The study's objective; ``"paper"`` (Eq. 2 as printed) adds :data:`EQ2_NOTE`.
 
@@ -231,10 +239,12 @@ def verdict_table(runs: pd.DataFrame, *, objective: str | None = None, n_resampl
     -------
     pandas.DataFrame
         One row per claim, columns :data:`COLUMNS`; empty when the study has none of the
-        paper's configurations.
+        paper's configurations on the paper's experiments (a study of other experiments
+        tests none of its claims).
     """
     df = baseline_runs(prepare_runs(runs))
-    df = df[df["configuration"].isin(list(PAPER_CONFIGURATIONS))]
+    df = df[df["configuration"].isin(list(PAPER_CONFIGURATIONS))
+            & df["experiment"].isin(list(PAPER_EXPERIMENTS))]
     if df.empty:
         return pd.DataFrame(columns=list(COLUMNS))
     note = NODES_NOTE + (NOTE_SEP + EQ2_NOTE if objective == "paper" else "")

@@ -1,25 +1,68 @@
 """Writers of the text tables: Markdown, LaTeX (booktabs) and HTML, and the files of a
-table (``<stem>.csv``, ``.md``, ``.tex``).
+table (``<stem>.csv``, ``.md``, ``.tex``); :func:`md_text` and :func:`md_cell`, the escaping
+of every Markdown the report writes.
+
+Each format escapes what it prints, names and descriptions from the store included:
+Markdown with :func:`md_text` / :func:`md_cell`, LaTeX with
+:func:`report.layout.latex_escape`, HTML with :func:`html.escape`.
 """
 from __future__ import annotations
 
 import html
+import re
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
 from report.layout import TextTable, latex_escape
 
-__all__ = ["to_markdown", "to_latex", "to_html", "write_table"]
+__all__ = ["md_text", "md_cell", "md_row", "to_markdown", "to_latex", "to_html", "write_table"]
 
 
 #: First characters of a numeric cell ("–" is a missing number).
 _NUMERIC_START = frozenset("0123456789+-−–∞.")
 
 
-def _md_cell(text: str) -> str:
-    return str(text).replace("|", "\\|").replace("\n", " ")
+#: Where HTML, and so Markdown, reads markup: a "<" that opens a tag, comment,
+#: declaration or autolink (before a letter, "/", "!" or "?") and a "&" that opens a
+#: character reference (before a letter, digit or "#"). Elsewhere ("t_calc < t_f",
+#: "a & b") both are text to a browser and to Markdown and stay as written; with every
+#: opening "<" escaped, no ">" can close markup.
+_MARKUP = re.compile(r"<(?=[A-Za-z/!?])|&(?=[A-Za-z0-9#])")
+_ENTITIES = {"<": "&lt;", "&": "&amp;"}
+
+
+def md_text(text: Any) -> str:
+    """``text`` for Markdown prose (titles, sentences, captions): markup escaped, so
+    ``<script>`` reads as text, not HTML.
+
+    Examples
+    --------
+    >>> md_text("a <b>bold</b> & t < 1")
+    'a &lt;b>bold&lt;/b> & t < 1'
+    """
+    return _MARKUP.sub(lambda m: _ENTITIES[m.group()], str(text))
+
+
+def md_cell(text: Any) -> str:
+    r"""``text`` for a cell of a Markdown pipe table: :func:`md_text`, on one line, with
+    ``|`` (and a backslash, which would otherwise escape it) escaped so that the row keeps
+    its columns.
+
+    Examples
+    --------
+    >>> md_cell("a|b <i>")
+    'a\\|b &lt;i>'
+    """
+    one_line = md_text(text).replace("\r", " ").replace("\n", " ")
+    return one_line.replace("\\", "\\\\").replace("|", "\\|")
+
+
+def md_row(cells: Sequence[Any]) -> str:
+    """One row of a Markdown pipe table, each cell through :func:`md_cell`."""
+    return "| " + " | ".join(md_cell(c) for c in cells) + " |"
 
 
 def to_markdown(tables: TextTable | Sequence[TextTable], *, heading_level: int = 3) -> str:
@@ -28,13 +71,12 @@ def to_markdown(tables: TextTable | Sequence[TextTable], *, heading_level: int =
     out = []
     for t in tables:
         if t.title:
-            out.append(f"{'#' * heading_level} {t.title}\n")
+            out.append(f"{'#' * heading_level} {md_text(t.title)}\n")
         if t.caption:
-            out.append(t.caption + "\n")
-        out.append("| " + " | ".join(_md_cell(h) for h in t.header) + " |")
+            out.append(md_text(t.caption) + "\n")
+        out.append(md_row(t.header))
         out.append("|" + "|".join([":---"] + ["---:"] * (len(t.header) - 1)) + "|")
-        for row in t.rows:
-            out.append("| " + " | ".join(_md_cell(c) for c in row) + " |")
+        out += [md_row(row) for row in t.rows]
         out.append("")
     return "\n".join(out)
 
@@ -129,7 +171,7 @@ def write_table(long: pd.DataFrame, blocks: Sequence[TextTable], out_dir: str | 
     out_dir.mkdir(parents=True, exist_ok=True)
     csv_path, md_path, tex_path = (out_dir / f"{stem}.{ext}" for ext in ("csv", "md", "tex"))
     long.to_csv(csv_path, index=False, float_format="%.17g")
-    md = (f"## {title}\n\n" if title else "") + to_markdown(list(blocks))
+    md = (f"## {md_text(title)}\n\n" if title else "") + to_markdown(list(blocks))
     md_path.write_text(md if blocks else md + "_No runs._\n", encoding="utf-8")
     tex = to_latex(list(blocks)) if blocks else "% no runs\n"
     tex_path.write_text(tex, encoding="utf-8")

@@ -29,6 +29,7 @@ from formulations.model import DesignError, TrajectoryModel
 from formulations.objectives import objective_names
 from formulations.problem import DESIGN_NAMES, MAX_NODES, ConfigError, Problem
 from formulations.quality import quality
+from report.atomic import check_output, check_report_folder, write_file
 from report.build import build_report
 from report.compare import build_comparison
 from report.export import export_runs
@@ -235,11 +236,19 @@ def stored_design(name: str, key: str, results: str | Path | None = None) -> tup
                              f"'idto-study export {name}' (its key column)")
         rec = store.get(key, with_meta=True)
         doc = store.inputs(rec.get("config_hash") or "")
+    if "x" not in rec:  # a peers row or a flight: no 7-variable design of the model
+        raise UsageError(f"--key {key!r}: the run of {path} is not an IDTO run (a peers "
+                         "formulation or a flight keeps no 7-variable design) -- fix: give "
+                         "the key of a run of a paper, backends or ablation study")
+    x = rec["x"]
+    if x is None or len(x) != 7 or not np.all(np.isfinite(np.asarray(x, float))):
+        raise UsageError(f"--key {key!r}: the run of {path} stored no finite design (status "
+                         f"{rec.get('status')!r}) -- fix: give the key of another run")
     if not doc or "problem" not in doc:
         raise UsageError(f"--key {key!r}: {path} keeps no inputs for this run (an older "
                          "store) -- fix: re-run it, or give the design with -e and --design")
     try:
-        return Problem.from_document(doc["problem"], f"{path} [{key}]"), np.asarray(rec["x"], float)
+        return Problem.from_document(doc["problem"], f"{path} [{key}]"), np.asarray(x, float)
     except ConfigError as exc:
         raise UsageError(str(exc)) from None
 
@@ -273,13 +282,10 @@ def trajectory_text(info: dict[str, Any], fmt: str = "summary") -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_text_file(path: str | Path, text: str) -> None:
-    """Write an output file the user named (its folder must exist)."""
-    try:
-        Path(path).write_text(text, encoding="utf-8")
-    except OSError as exc:
-        raise UsageError(f"--out {path}: {exc.strerror} -- fix: give a writable file in an "
-                         "existing folder") from None
+def write_text_file(path: str | Path, text: str, force: bool = False) -> None:
+    """Write an output file the user named, whole (:func:`report.atomic.write_file`:
+    never over a file the tool did not write unless ``force``; a failure is one line)."""
+    write_file(path, lambda tmp: tmp.write_text(text, encoding="utf-8"), force=force)
 
 
 def settings_from_text(items: list[str] | None) -> dict[str, Any]:
@@ -427,13 +433,19 @@ def run(name: str, part: Slice = Slice(), options: RunOptions = RunOptions(), *,
     return RunDone(st, summary, store.path, overview(store.to_dataframe()))
 
 
-def _run_peers(st: PeersStudy, part: Slice, options: RunOptions, results: str | Path | None,
-               progress: bool, say: Say, warn: Say) -> RunDone:
+def _peers_starts(st: PeersStudy, part: Slice) -> int | None:
+    """The one slice flag a peers study takes (``run`` and ``status`` alike)."""
     if part.experiments is not None or part.configurations is not None:
         raise UsageError("--experiments / --configurations: a peers study runs its rows "
                          "whole -- fix: use --starts N for its first N starts")
     if part.starts is not None and not 1 <= part.starts <= st.starts:
         raise UsageError(f"--starts: must be in 1..{st.starts}; got {part.starts}")
+    return part.starts
+
+
+def _run_peers(st: PeersStudy, part: Slice, options: RunOptions, results: str | Path | None,
+               progress: bool, say: Say, warn: Say) -> RunDone:
+    _peers_starts(st, part)
     opts = options.checked(warn)
     store = open_store(store_path(st.name, results))
     say(f"{st.name} ({st.path}): solves in {store.path}")
@@ -452,8 +464,9 @@ def status(name: str, part: Slice = Slice(), *,
     st = load(name)
     path = store_path(st.name, results)
     if isinstance(st, PeersStudy):
+        starts = _peers_starts(st, part)
         store = open_store(path, readonly=True) if path.exists() else None
-        return StudyStatus(peers_status(st, store)).claimed(store)
+        return StudyStatus(peers_status(st, store, starts)).claimed(store)
     if isinstance(st, MissionStudy):
         confs, n = part.of_missions(st)
         store = open_store(path, readonly=True) if path.exists() else None
@@ -483,20 +496,20 @@ def damaged_line(path: Path, keys: list[str]) -> str | None:
 
 
 def report(name: str, *, results: str | Path | None = None, out: str | Path | None = None,
-           skip_damaged: bool = False) -> dict[str, Any]:
+           skip_damaged: bool = False, force: bool = False) -> dict[str, Any]:
     """Write a study's report from its store (logged data only); returns what was written
     (``files``, ``markdown``, ``html``, ``damaged``, ``n_runs`` or ``n_flights``, ``out``)."""
     st, path = _stored(name, results)
     if isinstance(st, PeersStudy):
         out = report_dir(st.name, out)
         info = build_peers_report(path, out, study_name=st.name, optima=packaged_optima(),
-                                  skip_damaged=skip_damaged)
+                                  skip_damaged=skip_damaged, force=force)
         return {**info, "out": out, "store": path}
     if isinstance(st, MissionStudy):
         out = report_dir(st.name, out)
         info = build_mission_report(path, out, study_name=st.name, problem=st.problem,
                                     configurations=list(st.configurations),
-                                    skip_damaged=skip_damaged)
+                                    skip_damaged=skip_damaged, force=force)
         return {**info, "out": out, "store": path}
     out = report_dir(st.name, out)
     with open_store(path, readonly=True) as store:
@@ -505,19 +518,20 @@ def report(name: str, *, results: str | Path | None = None, out: str | Path | No
         raise UsageError(f"{path} holds no runs: nothing to report; run "
                          f"'idto-study run {name}' first")
     info = build_report(path, out, study_name=st.name, problem_file=st.problem_file,
-                        optima=packaged_optima(), skip_damaged=skip_damaged)
+                        optima=packaged_optima(), skip_damaged=skip_damaged, force=force)
     return {**info, "out": out, "store": path}
 
 
 def export(name: str, fmt: str = "csv", *, results: str | Path | None = None,
-           out: str | Path | None = None, skip_damaged: bool = False) -> dict[str, Any]:
+           out: str | Path | None = None, skip_damaged: bool = False,
+           force: bool = False) -> dict[str, Any]:
     """One flat row per run, as CSV or Parquet: ``{n, out, store, damaged}``."""
     st, path = _stored(name, results)
     out = Path(out) if out else path.with_name(f"runs.{fmt}")
     with open_store(path, readonly=True) as store:
         store.skip_damaged = skip_damaged
         try:
-            n = export_runs(store, out, fmt, study_name=st.name)
+            n = export_runs(store, out, fmt, study_name=st.name, force=force)
         except ImportError as exc:
             raise UsageError(str(exc)) from None
         return dict(n=n, out=out, store=path, damaged=list(store.damaged), study=st.name)
@@ -534,16 +548,20 @@ REFERENCE_RESULTS = Path(__file__).resolve().parents[1] / "results" / "reference
 def reproduce(starts: int | None = None, options: RunOptions = RunOptions(), *,
               results: str | Path | None = None, out: str | Path | None = None,
               progress: bool = False, say: Say = _quiet, warn: Say = _quiet,
-              done: Callable[[RunDone, dict[str, Any]], None] | None = None) -> dict[str, Any]:
+              done: Callable[[RunDone, dict[str, Any]], None] | None = None,
+              force: bool = False) -> dict[str, Any]:
     """The main job: the paper study with both objectives, each reported, then side by
-    side. ``done(run, report)`` is called after each study."""
+    side. ``done(run, report)`` is called after each study; ``force`` replaces report
+    folders this tool did not build."""
     out_root = Path(out) if out else Path.cwd() / "report"
+    for name in (*REPRODUCE_STUDIES.values(), "reproduce"):  # refused before any run
+        check_report_folder(out_root / name, force)
     stores, reports, objectives = {}, {}, {}
     for label, name in REPRODUCE_STUDIES.items():
         say(f"== {name} ({label}) ==")
         r = run(name, Slice(starts=starts), options, results=results, progress=progress,
                 say=say, warn=warn)
-        info = report(name, results=results, out=out_root / name)
+        info = report(name, results=results, out=out_root / name, force=force)
         if done is not None:
             done(r, info)
         stores[label], reports[label] = r.store, out_root / name
@@ -552,7 +570,7 @@ def reproduce(starts: int | None = None, options: RunOptions = RunOptions(), *,
                   for label, name in REPRODUCE_STUDIES.items()
                   if (REFERENCE_RESULTS / name / "runs.sqlite").is_file()}
     return build_comparison(stores, reports, out_root / "reproduce", objectives=objectives,
-                            references=references)
+                            references=references, force=force)
 
 
 # ------------------------------------------------------------------ closed-loop flight
@@ -617,10 +635,14 @@ def _fly_settings(st: MissionStudy, m: Any, opts: FlyOptions, preset: str) -> tu
 
 
 def fly_one(name: str = "mission", preset: str = "realtime", mission: str = "0",
-            html: str | Path | None = None,
-            options: FlyOptions = FlyOptions()) -> tuple[Any, dict[str, Any]]:
+            html: str | Path | None = None, options: FlyOptions = FlyOptions(),
+            force: bool = False) -> tuple[Any, dict[str, Any]]:
     """One mission of a mission study flown with one configuration (or baseline):
-    ``(mission, record)``; with ``html``, also its 3D replay."""
+    ``(mission, record)``. With ``html`` the flight keeps its whole history for a replay
+    (written by :func:`write_fly_replay`, after the result is shown: a replay that
+    cannot be written loses nothing); the target is checked before the flight."""
+    if html:
+        check_output(html, force=force)
     st = mission_study(name)
     if st is None:
         raise UsageError(f"{name}: not a mission study (kind = \"mission\") -- fix: use "
@@ -650,10 +672,15 @@ def fly_one(name: str = "mission", preset: str = "realtime", mission: str = "0",
                                  f"of {limit:g} s and was stopped -- fix: raise "
                                  "study.flight_limit in the mission study"):
         record = fly(st.problem, m, chosen, flight, latency_model=st.latency_model.get(preset))
-    if html:
-        spheres = ([asdict(s) for s in m.scenario.spheres], [asdict(s) for s in m.hidden])
-        write_replay({preset: record}, st.problem, Path(html), spheres=spheres)
     return m, record
+
+
+def write_fly_replay(mission: Any, preset: str, record: dict[str, Any], html: str | Path,
+                     name: str = "mission", force: bool = False) -> Path:
+    """The 3D replay of one flight of :func:`fly_one` (``mission``, ``record``)."""
+    st = mission_study(name)
+    spheres = ([asdict(s) for s in mission.scenario.spheres], [asdict(s) for s in mission.hidden])
+    return write_replay({preset: record}, st.problem, Path(html), spheres=spheres, force=force)
 
 
 # ------------------------------------------------------------------ registries

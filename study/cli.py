@@ -69,7 +69,7 @@ def cmd_trajectory(args) -> int:
     info = api.trajectory(prob, x, args.samples)
     text = api.trajectory_text(info, "json" if args.json else "csv" if args.csv else "summary")
     if args.out:
-        api.write_text_file(args.out, text)
+        api.write_text_file(args.out, text, force=args.force)
         print(f"{info['samples']} samples of {prob.scenario.name} written to {args.out}")
     else:
         print(text, end="" if text.endswith("\n") else "\n")
@@ -118,12 +118,17 @@ def cmd_fly(args) -> int:
     opts = api.FlyOptions(replan=False if args.no_replan else None,
                           wind=None if args.wind is None else api.parse_wind(args.wind),
                           gust_sigma=args.gust_sigma, simulator=args.simulator, latency=args.latency)
-    mission, r = api.fly_one(args.study, args.preset, args.mission, args.html, opts)
+    mission, r = api.fly_one(args.study, args.preset, args.mission, args.html, opts,
+                             force=args.force)
     if args.json:
         print(json.dumps(to_jsonable({k: v for k, v in r.items()
-                                      if k not in ("history", "plans", "path")})))
+                                      if k not in ("history", "plans", "path")})), flush=True)
     else:
-        print(flight_line(mission.name, args.preset, r) + (f"\nreplay: {args.html}" if args.html else ""))
+        print(flight_line(mission.name, args.preset, r), flush=True)
+    if args.html:  # after the result: a replay that cannot be written loses nothing
+        api.write_fly_replay(mission, args.preset, r, args.html, args.study, force=args.force)
+        if not args.json:
+            print(f"replay: {args.html}")
     return 0 if r["success"] else 1
 
 
@@ -149,13 +154,13 @@ def _print_report(info: dict[str, Any]) -> None:
 
 def cmd_report(args) -> int:
     _print_report(api.report(args.study, results=args.results, out=args.out,
-                             skip_damaged=args.skip_damaged))
+                             skip_damaged=args.skip_damaged, force=args.force))
     return 0
 
 
 def cmd_export(args) -> int:
     info = api.export(args.study, args.format, results=args.results, out=args.out,
-                      skip_damaged=args.skip_damaged)
+                      skip_damaged=args.skip_damaged, force=args.force)
     _say_damaged(info["store"], info["damaged"])
     print(f"{info['n']} runs of {info['study']} written to {info['out']}")
     return 0
@@ -164,7 +169,8 @@ def cmd_export(args) -> int:
 def cmd_reproduce(args) -> int:
     info = api.reproduce(args.starts, _options(args), results=args.results, out=args.out,
                          progress=not args.quiet, say=_say, warn=_warn,
-                         done=lambda r, rep: (_print_run(r), _print_report(rep)))
+                         done=lambda r, rep: (_print_run(r), _print_report(rep)),
+                         force=args.force)
     print(f"side-by-side report written to {info['html'].parent}: open {info['html']} or "
           f"read {info['markdown']}")
     return 0

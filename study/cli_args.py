@@ -76,6 +76,8 @@ def build_parser(description: str = "idto-study") -> argparse.ArgumentParser:
     g.add_argument("--csv", action="store_true", help="the table as CSV (one row per sample)")
     g.add_argument("--json", action="store_true", help="the table and its summary as JSON")
     sp.add_argument("--out", help="write to this file instead of the terminal")
+    sp.add_argument("--force", action="store_true",
+                    help="replace --out even if idto-study did not write it")
 
     sp = sub.add_parser("plan", help="one solve with one backend or preset (exit 1: infeasible)")
     problem_args(sp)
@@ -94,6 +96,8 @@ def build_parser(description: str = "idto-study") -> argparse.ArgumentParser:
     sp.add_argument("--preset", "-p", default="realtime", help="configuration (default: realtime)")
     sp.add_argument("--mission", "-m", default="0", help="mission index or name (default 0: exp3-hidden)")
     sp.add_argument("--html", help="also write the interactive 3D replay (Meshcat) to this file")
+    sp.add_argument("--force", action="store_true",
+                    help="replace --html even if idto-study did not write it")
     sp.add_argument("--no-replan", action="store_true",
                     help="fly the pre-flight plan only (the autopilot still tracks it)")
     sp.add_argument("--wind", metavar="WX,WY,WZ", help="steady wind [m/s, NED] (default: the mission's)")
@@ -120,6 +124,8 @@ def build_parser(description: str = "idto-study") -> argparse.ArgumentParser:
     sp.add_argument("--results", help="results root (default: ./results)")
     sp.add_argument("--out", help="report root (default: ./report); the reports go to "
                                   "OUT/paper, OUT/paper-fuel and OUT/reproduce")
+    sp.add_argument("--force", action="store_true",
+                    help="replace report folders even if idto-study did not build them")
     run_args(sp)
 
     sp = sub.add_parser("status", help="what is done and missing of a study (or a slice)")
@@ -128,12 +134,16 @@ def build_parser(description: str = "idto-study") -> argparse.ArgumentParser:
     sp = sub.add_parser("report", help="tables and figures of a study's results")
     study_arg(sp)
     sp.add_argument("--out", help="output folder (default: ./report/STUDY)")
+    sp.add_argument("--force", action="store_true",
+                    help="replace --out whole even if it is not a report idto-study built")
     damaged_arg(sp)
 
     sp = sub.add_parser("export", help="one flat row per run, as CSV or Parquet")
     study_arg(sp)
     sp.add_argument("--format", choices=FORMATS, default="csv")
     sp.add_argument("--out", help="output file (default: RESULTS/STUDY/runs.FORMAT)")
+    sp.add_argument("--force", action="store_true",
+                    help="replace --out even if idto-study did not write it")
     damaged_arg(sp)
 
     sp = sub.add_parser("optima", help="find, check or adopt the reference optima")

@@ -34,6 +34,7 @@ from runners.flight.missions import (
     MissionSpec,
     MissionStudy,
 )
+from runners.studies.names import check_task_count
 from runners.studies.study import STUDY_FIELDS
 from study.preset_file import parse_presets, study_presets
 from study.problem_file import data_file, load_problem, read_toml
@@ -116,10 +117,20 @@ def load_mission_study(path: Path) -> MissionStudy:
     problem = problem_file.problem(scen)
     problem = dc_replace(problem, model=model)
     used = {c: presets[c] for c in confs + ([planner] if planner else [])}
-    return MissionStudy(name, path, problem, used, tuple(confs), flight, spec,
-                        head["description"], float(limit),
-                        hashlib.sha256(path.read_bytes()).hexdigest()[:16], plugins,
-                        baselines, planner, ranges, swept, latency)
+    study = MissionStudy(name, path, problem, used, tuple(confs), flight, spec,
+                         head["description"], float(limit),
+                         hashlib.sha256(path.read_bytes()).hexdigest()[:16], plugins,
+                         baselines, planner, ranges, swept, latency)
+    # Counted before any mission is drawn: status and run list every flight.
+    runs = len(entries) + len(swept) * len(ranges)
+    check_task_count(
+        study.n_flights, f"{study.n_missions:,} missions (missions.random + "
+        f"missions.hidden_mission, each in missions.wind_seeds winds) x {runs:,} flights each "
+        "(study.configurations + baselines.include + sweep.entries x sweep.sensing_range)",
+        where, "missions",
+        "lower missions.random or missions.wind_seeds, fly fewer entries or sweep ranges, or "
+        "split the study into several files")
+    return study
 
 
 def _baselines(raw: Any, presets: dict, where: str) -> tuple[tuple[str, ...], str]:

@@ -14,6 +14,7 @@ from typing import Any
 
 from formulations.fields import ConfigError, Field, choice, integer, number, parse_table, refuse_unknown
 from formulations.problem import PADDINGS, scenario_name
+from runners.studies.names import check_task_count
 from runners.studies.peers import FORMULATIONS, PeersStudy, Row
 from runners.studies.study import STUDY_FIELDS
 from study.preset_file import study_presets
@@ -70,6 +71,7 @@ def load_peers_study(path: Path) -> PeersStudy:
                           "peers are written for the fuel objective)")
     presets = study_presets(st.get("presets", "presets.toml"), base, where)
     rows: list[Row] = []
+    planned = 0  # solves, counted as rows are read: the rows' product is never built past it
     raw_rows = data.get("rows")
     if not isinstance(raw_rows, list) or not raw_rows:
         raise ConfigError(f"{where}: rows: none given -- fix: add [[rows]] tables")
@@ -107,6 +109,15 @@ def load_peers_study(path: Path) -> PeersStudy:
         if "starts" in r:
             row_starts = parse_table({"starts": r["starts"]}, {"starts": STUDY_FIELDS["starts"]},
                                      where, f)["starts"]
+        # As runners.studies.peers.peer_tasks: each experiment's starts, and (at most) its
+        # lower-bound starts of the no-sphere experiment.
+        n_row = int(head["starts"]) if row_starts is None else min(int(head["starts"]), row_starts)
+        planned += len(exps) * len(sizes) * len(solvers) * (n_row + min(n_row, bound))
+        check_task_count(
+            planned, f"{len(exps)} experiment(s) (study.experiments) x the sizes x solvers x "
+            f"starts (study.starts, study.lower_bound_starts) of rows[0..{i}]", where, f,
+            "lower study.starts, give fewer sizes or solvers, or split the study into several "
+            "files")
         rows += [Row(form, int(n), s, variant, padding, row_starts) for n in sizes for s in solvers]
     labels = [r.label for r in rows]
     if len(set(labels)) != len(labels):

@@ -7,6 +7,7 @@ from typing import Any
 from formulations.fields import parse_table
 from formulations.problem import ConfigError
 from runners.backends.preset import PRESET_FIELDS, Preset
+from runners.studies.names import check_name
 from study.problem_file import data_file, read_toml
 
 DEFAULT_PRESET_FILE = Path(__file__).with_name("presets.toml")
@@ -19,6 +20,8 @@ def parse_presets(tables: dict[str, Any], where: str) -> dict[str, Preset]:
     if not isinstance(tables, dict):
         raise ConfigError(f"{where}: presets: must be a table of tables")
     for name, t in tables.items():
+        # A preset's name is the configuration of its runs: part of their run keys.
+        check_name(name, where, "presets")
         f = f"{where}: presets.{name}"
         if not isinstance(t, dict):
             raise ConfigError(f"{f}: must be a table")

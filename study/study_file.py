@@ -7,6 +7,7 @@ run as the cross product (:func:`runners.studies.study.expand` makes the run tas
 """
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import replace as dc_replace
 from pathlib import Path
 from typing import Any
@@ -15,7 +16,15 @@ from formulations.fields import check_value, parse_table
 from formulations.problem import ConfigError, Problem, check_model, scenario_name
 from runners.backends.base import get_backend, load_plugins
 from runners.backends.preset import PRESET_FIELDS
-from runners.studies.study import MODEL_KEYS, PRESET_KEYS, STUDY_FIELDS, Experiment, Screen, Study
+from runners.studies.names import check_name, check_task_count
+from runners.studies.study import (
+    MODEL_KEYS,
+    PRESET_KEYS,
+    STUDY_FIELDS,
+    Experiment,
+    Screen,
+    Study,
+)
 from study.preset_file import parse_presets, study_presets
 from study.problem_file import data_file, load_problem, read_toml
 
@@ -98,6 +107,7 @@ def load_study(name_or_path: str | Path) -> Study:
         name = e.get("name")
         if not isinstance(name, str) or not name:
             raise ConfigError(f"{f}.name: missing or not a string")
+        check_name(name, where, f"experiments[{i}].name")  # a part of its runs' keys
         if name in [x.name for x in experiments]:
             raise ConfigError(f"{f}.name: {name!r} is already the name of an earlier experiment "
                               "-- fix: give each experiment its own name")
@@ -108,7 +118,7 @@ def load_study(name_or_path: str | Path) -> Study:
         confs = e.get("configurations")
         if not isinstance(confs, list) or not confs or not all(isinstance(c, str) for c in confs):
             raise ConfigError(f"{f}.configurations: give a non-empty list of preset names")
-        dup = sorted({c for c in confs if confs.count(c) > 1})
+        dup = sorted(c for c, n in Counter(confs).items() if n > 1)  # linear: lists may be long
         if dup:
             raise ConfigError(f"{f}.configurations: {dup} listed twice -- fix: list each "
                               "configuration once")
@@ -146,9 +156,23 @@ def load_study(name_or_path: str | Path) -> Study:
     study = Study(path, head["name"], problem_file, presets, head["starts"], head["lhs_seed"],
                   experiments, {k: list(vals) for k, vals in ablation.items()},
                   head["description"], plugins, screen, head["judge_nodes"])
+    _check_size(study, where)  # before the checks below list the design's points
     _check_settings(study, where)
     _check_applies(study, where)
     return study
+
+
+def _check_size(study: Study, where: str) -> None:
+    """The study's task count, from its fields (no task or point list is built)."""
+    n_confs = sum(len(e.configurations) for e in study.experiments)
+    design = "[screen]" if study.screen is not None else "[ablation]"
+    check_task_count(
+        study.planned_tasks(),
+        f"{n_confs:,} configuration(s) over {len(study.experiments):,} experiment(s) "
+        f"(experiments[*].configurations) x {study.n_points():,} design point(s) ({design}) "
+        f"x {study.starts:,} starts (study.starts)", where, "experiments",
+        "lower study.starts, list fewer configurations or design values, or split the "
+        "study into several files")
 
 
 def _check_assignment(key: str, value: Any, where: str, probe: Problem) -> None:

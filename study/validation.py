@@ -3,7 +3,9 @@
 :func:`validate_problem_dict` turns parsed TOML data into a
 :class:`~formulations.problem.ProblemFile`; the generic parsing is
 :mod:`formulations.fields`, the model options' rules live with them in
-:mod:`formulations.problem` (an ablation point is checked by the same rules).
+:mod:`formulations.problem` (an ablation point is checked by the same rules). Scenario
+names follow the one rule of every user-given name,
+:func:`runners.studies.names.check_name`.
 """
 from __future__ import annotations
 
@@ -38,6 +40,7 @@ from formulations.problem import (
     check_model,
     scenario_name,
 )
+from runners.studies.names import check_name
 
 __all__ = ["validate_problem_dict"]
 
@@ -123,6 +126,7 @@ def _scenarios(raw: Any, margin: float, where: str) -> dict[str, Scenario]:
                     "add a table [scenarios.exp1] with start, end and spheres")
     out: dict[str, Scenario] = {}
     for name, table in raw.items():
+        check_name(name, where, "scenarios")  # a scenario names experiments and peer keys
         if scenario_name(name) != name:
             raise fail(where, f"scenarios.{name}",
                         f"scenario name {name!r} cannot be selected by ProblemFile.problem()",

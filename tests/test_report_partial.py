@@ -11,7 +11,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from report.atomic import NotAReportFolder, NothingToReport, building, relocate
+from report.atomic import REPORT_MARK, NotAReportFolder, NothingToReport, building, relocate
 from report.build import build_report
 from report.compare import build_comparison
 from report.mission_report import HIDDEN, build_mission_report
@@ -91,7 +91,9 @@ def assert_whole(info: dict, out: Path) -> str:
     assert Path(info["markdown"]) == out / "report.md"
     for f in info["files"]:
         assert Path(f).parent == out and Path(f).is_file(), f
-    assert sorted(p.name for p in out.iterdir()) == sorted(Path(f).name for f in info["files"])
+    assert sorted(p.name for p in out.iterdir() if p.name != REPORT_MARK) == sorted(
+        Path(f).name for f in info["files"])
+    assert (out / REPORT_MARK).is_file()  # the mark that this tool may replace it
     for csv in out.glob("*.csv"):
         assert csv.stat().st_size > 50, csv
         assert len(pd.read_csv(csv)) >= 1, csv
@@ -420,10 +422,32 @@ def test_building_refuses_a_folder_that_is_not_a_report(tmp_path):
     assert sorted(p.name for p in home.iterdir()) == ["notes.md", "runs.sqlite"]
 
 
+def test_building_replaces_only_a_folder_it_built(tmp_path):
+    """Report-like suffixes do not make a report: a folder of a user's CSV and notes is
+    refused (issue 37's probe), unless ``force``; one this tool built is replaced."""
+    mydata = tmp_path / "mydata"
+    mydata.mkdir()
+    (mydata / "experiment.csv").write_text("x\n")
+    (mydata / "notes.md").write_text("n\n")
+    with pytest.raises(NotAReportFolder, match="experiment.csv"):
+        with building(mydata):
+            pytest.fail("must not build")
+    assert sorted(p.name for p in mydata.iterdir()) == ["experiment.csv", "notes.md"]
+    with building(tmp_path / "rep") as tmp:
+        (tmp / "a.md").write_text("a")
+    with building(tmp_path / "rep") as tmp:  # its own: replaced whole
+        (tmp / "b.md").write_text("b")
+    assert sorted(p.name for p in (tmp_path / "rep").iterdir()) == [REPORT_MARK, "b.md"]
+    with building(mydata, force=True) as tmp:
+        (tmp / "c.md").write_text("c")
+    assert sorted(p.name for p in mydata.iterdir()) == [REPORT_MARK, "c.md"]
+
+
 def test_building_replaces_whole_and_keeps_a_symlink(tmp_path):
     real = tmp_path / "real"
     real.mkdir()
     (real / "old.csv").write_text("a\n1\n")
+    (real / REPORT_MARK).write_text("built before\n")
     link = tmp_path / "link"
     link.symlink_to(real, target_is_directory=True)
     with building(link) as tmp:
@@ -431,7 +455,7 @@ def test_building_replaces_whole_and_keeps_a_symlink(tmp_path):
         (tmp / "new.md").write_text("new")
         got = relocate({"files": [tmp / "new.md"], "n": 1}, tmp, link)
     assert link.is_symlink() and got == {"files": [link / "new.md"], "n": 1}
-    assert sorted(p.name for p in real.iterdir()) == ["new.md"]
+    assert sorted(p.name for p in real.iterdir()) == [REPORT_MARK, "new.md"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "real"]
     assert oct(real.stat().st_mode & 0o777) == oct(0o755)
 

@@ -93,21 +93,48 @@ class TaskKind:
 @dataclass
 class StudyStatus:
     """What ``status`` reports of a study slice: one line per group (stored, missing,
-    stale), then the tasks other processes are running now."""
+    stale), then the stored records that cannot be read, the tasks other processes are
+    running now and the claims of processes that are gone."""
     lines: list[str] = field(default_factory=list)
 
     def claimed(self, store: ResultStore | None) -> StudyStatus:
-        """Add the tasks another ``run`` is executing now (claimed, not yet stored)."""
-        claims = store.claims() if store is not None else {}
-        if claims:
-            pids = sorted({f"{c['host']}:{c['pid']}" for c in claims.values()})
-            self.lines.append(f"running now: {len(claims)} task{'s' if len(claims) != 1 else ''} "
-                              f"claimed by {', '.join(pids)} (a claim whose process is gone is "
-                              "taken over by the next run)")
+        """Add what the store says beyond the groups: its damaged records (which a
+        read-only store does not count as stored), the tasks another ``run`` is executing
+        now (claimed by a live process, not yet stored) and the stale claims (their
+        process is gone, or silent for :data:`STALE_AFTER` s: the next run takes them
+        over, so they are not running)."""
+        if store is None:
+            return self
+        damaged = store.damaged_keys()
+        if damaged:
+            more = f" and {len(damaged) - 3} more" if len(damaged) > 3 else ""
+            self.lines.append(
+                f"damaged: {_count(len(damaged), 'stored record')} cannot be read, counted as "
+                f"missing: {', '.join(damaged[:3])}{more} -- fix: delete the rows and re-run "
+                "them (report and export leave them out with --skip-damaged)")
+        claims = store.claims(stale_after=STALE_AFTER)
+        live = [c for c in claims.values() if not c["stale"]]
+        gone = [c for c in claims.values() if c["stale"]]
+        if live:
+            self.lines.append(f"running now: {_count(len(live), 'task')} claimed by "
+                              f"{_holders(live)}")
+        if gone:
+            self.lines.append(f"stale claims: {_count(len(gone), 'task')} claimed by "
+                              f"{_holders(gone)}, whose process is gone (or silent for over "
+                              f"{STALE_AFTER:g} s): not running; the next run takes them over")
         return self
 
     def text(self) -> str:
         return "\n".join(self.lines)
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'s' if n != 1 else ''}"
+
+
+def _holders(claims: list[dict[str, Any]]) -> str:
+    """The processes holding ``claims``, as ``host:pid``."""
+    return ", ".join(sorted({f"{c['host']}:{c['pid']}" for c in claims}))
 
 
 @dataclass

@@ -69,6 +69,17 @@ store (damaged, truncated, another database) raises :class:`StoreError` and is l
 untouched. A read-only store with no writer reads the main file as immutable, so it
 leaves no side files either (and works in a read-only folder).
 
+A store opened for writing first checks that its file, its ``-wal``/``-shm`` files and its
+folder are writable and that the disk has room (:data:`MIN_FREE`), before SQLite makes a
+side file; a failure to write then or later (read-only file or folder, full disk, I/O
+error, a lock held too long) raises :class:`StoreWriteError`, one line naming the cause:
+the transaction is rolled back, so the store keeps what it held. "Damaged" is said only
+when SQLite finds the content corrupt. A read-only store lists only the runs it can read
+(:meth:`ResultStore.keys`, :meth:`ResultStore.identities`; the others are in
+:meth:`ResultStore.damaged_keys`), so that ``status`` never counts a damaged run as done.
+A store reached through a symlink (``RESULTS/<study>/runs.sqlite``, the file or its study
+folder) that another study's runs are in is refused (:meth:`ResultStore.recorded_study`).
+
 Records and meta are strict JSON written by :mod:`runners.engine.codec` (non-finite floats as
 the strings "nan", "inf", "-inf"); the store imports no other project module.
 """
@@ -76,6 +87,8 @@ the strings "nan", "inf", "-inf"); the store imports no other project module.
 from __future__ import annotations
 
 import contextlib
+import errno
+import fcntl
 import json
 import os
 import socket
@@ -83,7 +96,7 @@ import sqlite3
 import tempfile
 import time
 import warnings
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -91,7 +104,7 @@ import pandas as pd
 
 from runners.engine.codec import dumps, flatten, loads, to_jsonable
 
-__all__ = ["DamagedRecord", "ResultStore", "StoreError"]
+__all__ = ["DamagedRecord", "ResultStore", "StoreError", "StoreWriteError"]
 
 SCHEMA_VERSION = 2
 
@@ -163,9 +176,34 @@ CREATE TABLE IF NOT EXISTS claims (
 
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 
+#: Free space [bytes] a writer needs to start: SQLite's 32 KiB ``-shm`` index and its first
+#: WAL transactions. With less, the disk is reported full before any run starts.
+MIN_FREE = 256 * 1024
+
+#: Below this free space [bytes], an I/O error of SQLite is the full disk (a page of the
+#: 32 KiB ``-shm`` index, or of the WAL, could not be allocated).
+_IO_ROOM = 64 * 1024
+
+#: SQLite result codes of a store that cannot be written now while its content is sound
+#: (``sqlite3.Error.sqlite_errorname``; extended codes start with these).
+_ENVIRONMENT_CODES = ("SQLITE_FULL", "SQLITE_READONLY", "SQLITE_IOERR", "SQLITE_CANTOPEN",
+                      "SQLITE_PERM", "SQLITE_BUSY", "SQLITE_LOCKED", "SQLITE_NOLFS",
+                      "SQLITE_PROTOCOL")
+#: ... and those of a store whose content is corrupt: the only ones called "damaged".
+_CORRUPT_CODES = ("SQLITE_CORRUPT", "SQLITE_NOTADB")
+
 
 class StoreError(ValueError):
     """A results file that cannot be used (damaged, not a store, newer schema)."""
+
+
+class StoreWriteError(StoreError):
+    """A store that cannot be written (read-only file or folder, full disk, I/O error):
+    one line naming the path, the cause and the fix. Its content is intact."""
+
+
+class _Corrupt(sqlite3.DatabaseError):
+    """SQLite's integrity check of the store failed."""
 
 
 class DamagedRecord(StoreError):
@@ -194,6 +232,21 @@ class ResultStore:
         resumable study needs; ``"FULL"`` also makes each commit durable across
         power loss, at an fsync per run (measured here: 0.47 ms per row against
         0.12 ms, about 4 % of a 28 ms planning call).
+    readonly : bool, optional
+        Never write (``status``, ``report``, ``export``).
+    skip_damaged : bool, optional
+        Leave out rows whose JSON cannot be read instead of raising :class:`DamagedRecord`.
+    study : str, optional
+        The study the store must be of: one whose runs are another study's is refused.
+        Without it, a store reached through a symlink (the file or its folder) must be of
+        the study its folder names (``RESULTS/<study>/runs.sqlite``).
+
+    Raises
+    ------
+    StoreWriteError
+        Opened for writing, the store cannot be written (the cause in one line).
+    StoreError
+        The file is not a usable results store, or is another study's.
 
     Notes
     -----
@@ -213,8 +266,10 @@ class ResultStore:
     """
 
     def __init__(self, path: str | Path, *, timeout: float = 60.0, synchronous: str = "NORMAL",
-                 readonly: bool = False, skip_damaged: bool = False) -> None:
+                 readonly: bool = False, skip_damaged: bool = False,
+                 study: str | None = None) -> None:
         self.path = Path(path)
+        self.study = study
         #: Leave out rows whose JSON cannot be read (their keys in :attr:`damaged`)
         #: instead of raising :class:`DamagedRecord`.
         self.skip_damaged = bool(skip_damaged)
@@ -224,16 +279,16 @@ class ResultStore:
         self.readonly = bool(readonly)
         if self.synchronous not in {"FULL", "NORMAL", "OFF", "EXTRA"}:
             raise ValueError(f"invalid synchronous mode {synchronous!r}")
-        self._check_file()
+        self._damaged_keys: list[str] | None = None  # cached when the file is immutable
+        self._immutable = False
         if not self.readonly:
+            self._check_writable()  # before SQLite makes a side file, or a run starts
+        self._check_file()
+        if not self.readonly and not self.path.exists():
             try:
-                self.path.parent.mkdir(parents=True, exist_ok=True)
-                if not self.path.exists():
-                    self._create()
-            except OSError as exc:  # e.g. a path through a file, or a read-only folder
-                raise StoreError(f"{self.path}: cannot create the results store ({exc.strerror}: "
-                                 f"{exc.filename}) -- fix: give --results a folder you can "
-                                 "write") from None
+                self._create()
+            except (OSError, sqlite3.DatabaseError) as exc:  # e.g. the disk filled meanwhile
+                raise self._write_error(exc) from None
         self._conn: sqlite3.Connection | None = None
         self._pid = os.getpid()
         self._closed = False
@@ -242,6 +297,47 @@ class ResultStore:
         _OPEN[self._inode] = _OPEN.get(self._inode, 0) + 1
 
     # -- connection handling -------------------------------------------------
+    def _check_writable(self) -> None:
+        """Make the store's folder, and refuse a store that cannot be written now."""
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:  # e.g. a path through a file, or a read-only folder
+            if exc.errno in (errno.EACCES, errno.EPERM):  # in the folder it was to be made in
+                where = Path(exc.filename or self.path.parent).parent
+                raise StoreWriteError(_write_line(
+                    self.path, "permission denied (read-only folder)",
+                    f"make {where} writable, {_ELSEWHERE}")) from None
+            raise self._write_error(exc) from None
+        problem = _fs_problem(self.path)
+        if problem is not None:
+            raise StoreWriteError(_write_line(self.path, *problem))
+
+    def _write_error(self, exc: BaseException) -> StoreError:
+        """The one-line error of a failure to write: "damaged" only for a corrupt store,
+        else the cause the file system shows now, else the one SQLite or the OS gave."""
+        if _is_corrupt(exc):
+            return self._damaged(exc)
+        problem = None if isinstance(exc, OSError) else _fs_problem(self.path)
+        problem = problem or _cause(exc, self.path.parent, self.timeout)
+        return StoreWriteError(_write_line(self.path, *problem))
+
+    def _damaged(self, exc: BaseException) -> StoreError:
+        return StoreError(f"{self.path}: damaged results store ({exc}) -- fix: restore it "
+                          "from a copy, or move it away and re-run")
+
+    @contextlib.contextmanager
+    def _writing(self) -> Iterator[None]:
+        """Turn a failure to write (read-only file or folder, full disk, I/O error, a lock
+        held too long) into one :class:`StoreWriteError`; SQL errors (bugs), a duplicate
+        key and a write to a store opened read-only stay as they are."""
+        try:
+            yield
+        except (sqlite3.DatabaseError, OSError) as exc:
+            if self.readonly or not (isinstance(exc, OSError) or _is_environment(exc)
+                                     or _is_corrupt(exc)):
+                raise
+            raise self._write_error(exc) from None
+
     def _check_file(self) -> None:
         """Refuse, before SQLite touches it, a file that is not a store (an empty file
         would otherwise be silently turned into a new, empty store)."""
@@ -290,15 +386,25 @@ class ResultStore:
                     os.unlink(tmp + suffix)
 
     def _connect(self) -> sqlite3.Connection:
+        before = {s for s in ("-wal", "-shm") if _side(self.path, s).exists()}
         try:
             return self._open()
-        except sqlite3.DatabaseError as exc:
-            raise StoreError(f"{self.path}: damaged or unreadable results store ({exc}) -- fix: "
-                             "restore it from a copy, or move it away and re-run") from None
+        except BaseException as exc:
+            if not self.readonly:  # a failed open leaves no side file of its own behind
+                _drop_new_side_files(self.path, before)
+            if not isinstance(exc, sqlite3.DatabaseError):
+                raise
+            if _is_corrupt(exc):
+                raise self._damaged(exc) from None
+            if not self.readonly and _is_environment(exc):
+                raise self._write_error(exc) from None
+            raise StoreError(f"{self.path}: cannot read the results store ({exc}) -- fix: "
+                             "check the file and its folder (permissions, disk), then run "
+                             "again") from None
 
     def _open(self) -> sqlite3.Connection:
         if self.readonly:
-            conn = _readonly_connection(self.path, self.timeout)
+            conn, self._immutable = _readonly_connection(self.path, self.timeout)
         else:
             conn = sqlite3.connect(self.path, timeout=self.timeout, isolation_level=None)
         try:
@@ -314,7 +420,8 @@ class ResultStore:
                 raise StoreError(f"{self.path}: schema version {version} is newer than this "
                                  f"idto-study reads ({SCHEMA_VERSION}) -- fix: upgrade idto-study")
             if conn.execute("PRAGMA quick_check(1)").fetchone()[0] != "ok":
-                raise sqlite3.DatabaseError("integrity check failed")
+                raise _Corrupt("integrity check failed")
+            self._check_study(conn, tables)  # before a writer migrates anything
             if self.readonly:
                 if version == 0:
                     raise StoreError(f"{self.path}: an empty database, not a results store")
@@ -355,17 +462,38 @@ class ResultStore:
         assert self._conn is not None
         return self._conn
 
+    def _check_study(self, conn: sqlite3.Connection, tables: set[str]) -> None:
+        """Refuse a store of another study: the one given, or, for a store reached through
+        a symlink, the one its folder names (``RESULTS/<study>/runs.sqlite``)."""
+        expected, linked = self.study, self.path.is_symlink() or self.path.parent.is_symlink()
+        if expected is None and linked:
+            expected = self.path.parent.name
+        recorded = _recorded_study(conn, tables) if expected else None
+        if recorded is None or recorded == expected:
+            return
+        via = f" (reached through a symlink to {self.path.resolve()})" if linked else ""
+        raise StoreError(f"{self.path}: a store of study {recorded!r}, not of {expected!r}{via} "
+                         f"-- fix: remove the link or point it at a store of {expected!r}, or "
+                         "give --results a folder of its own")
+
+    def recorded_study(self) -> str | None:
+        """The study the store's runs are of: its recorded environment's ``study``, else
+        the one study of its runs (None: not known)."""
+        tables = {n for (n,) in self._db.execute("SELECT name FROM sqlite_master "
+                                                 "WHERE type='table'")}
+        return _recorded_study(self._db, tables)
+
     def _write(self, statements: Iterable[tuple[str, tuple]]) -> list[sqlite3.Cursor]:
         """Run ``statements`` in one ``BEGIN IMMEDIATE`` transaction."""
-        db = self._db
-        db.execute("BEGIN IMMEDIATE")
-        try:
-            cursors = [db.execute(sql, params) for sql, params in statements]
-            db.execute("COMMIT")
-        except BaseException:
-            if db.in_transaction:
-                db.execute("ROLLBACK")
-            raise
+        with self._writing():
+            db = self._db
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                cursors = [db.execute(sql, params) for sql, params in statements]
+                db.execute("COMMIT")
+            except BaseException:
+                _rollback(db)
+                raise
         return cursors
 
     def close(self) -> None:
@@ -387,12 +515,13 @@ class ResultStore:
 
     def __getstate__(self) -> dict[str, Any]:
         return {"path": self.path, "timeout": self.timeout, "synchronous": self.synchronous,
-                "readonly": self.readonly, "skip_damaged": self.skip_damaged}
+                "readonly": self.readonly, "skip_damaged": self.skip_damaged,
+                "study": self.study}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__init__(state["path"], timeout=state["timeout"], synchronous=state["synchronous"],
                       readonly=state.get("readonly", False),
-                      skip_damaged=state.get("skip_damaged", False))
+                      skip_damaged=state.get("skip_damaged", False), study=state.get("study"))
 
     def __repr__(self) -> str:
         return f"ResultStore({str(self.path)!r})"
@@ -415,23 +544,24 @@ class ResultStore:
         """
         info_json = dumps(dict(info), canonical=True)
         items = [(str(k), dumps(v)) for k, v in to_jsonable(dict(info)).items()]
-        db = self._db
-        db.execute("BEGIN IMMEDIATE")
-        try:
-            n_env = db.execute("SELECT COUNT(*) FROM environment").fetchone()[0]
-            if n_env == 0:
-                db.executemany("INSERT INTO environment(key, value) VALUES (?, ?)", items)
-            last = db.execute("SELECT info FROM environment_history ORDER BY id DESC LIMIT 1").fetchone()
-            if last is None or last[0] != info_json:
-                db.execute(
-                    "INSERT INTO environment_history(recorded, info) VALUES (?, ?)",
-                    (time.time(), info_json),
-                )
-            db.execute("COMMIT")
-        except BaseException:
-            if db.in_transaction:
-                db.execute("ROLLBACK")
-            raise
+        with self._writing():
+            db = self._db
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                n_env = db.execute("SELECT COUNT(*) FROM environment").fetchone()[0]
+                if n_env == 0:
+                    db.executemany("INSERT INTO environment(key, value) VALUES (?, ?)", items)
+                last = db.execute("SELECT info FROM environment_history ORDER BY id DESC "
+                                  "LIMIT 1").fetchone()
+                if last is None or last[0] != info_json:
+                    db.execute(
+                        "INSERT INTO environment_history(recorded, info) VALUES (?, ?)",
+                        (time.time(), info_json),
+                    )
+                db.execute("COMMIT")
+            except BaseException:
+                _rollback(db)
+                raise
 
     def environment(self) -> dict[str, Any]:
         """Return the first recorded environment (``{}`` if none).
@@ -478,8 +608,36 @@ class ResultStore:
         Returns
         -------
         set of str
+            Every stored key; a read-only store leaves out the runs it cannot read
+            (:meth:`damaged_keys`), so that ``status`` does not count them as done.
         """
-        return {k for (k,) in self._db.execute("SELECT key FROM runs")}
+        keys = {k for (k,) in self._db.execute("SELECT key FROM runs")}
+        return keys - set(self.damaged_keys()) if self.readonly else keys
+
+    def damaged_keys(self) -> list[str]:
+        """Keys of the stored runs whose meta or record cannot be read, in insertion order.
+
+        Returns
+        -------
+        list of str
+            Empty for a sound store. SQLite's JSON check picks the suspects (fast: no
+            record is decoded in Python), the decoder of :meth:`records` confirms them.
+        """
+        if self._damaged_keys is not None:
+            return list(self._damaged_keys)
+        suspects = self._db.execute(
+            "SELECT key, meta, record FROM runs WHERE CASE WHEN json_valid(meta) AND "
+            "json_valid(record) THEN json_type(meta) != 'object' OR json_type(record) != "
+            "'object' ELSE 1 END ORDER BY seq").fetchall()
+        out = []
+        for key, meta_json, record_json in suspects:
+            try:
+                self._decode(key, meta_json, record_json)
+            except DamagedRecord:
+                out.append(key)
+        if self._immutable:  # no writer: the answer cannot change
+            self._damaged_keys = out
+        return list(out)
 
     def __len__(self) -> int:
         return self._db.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
@@ -694,21 +852,21 @@ class ResultStore:
         process holds it. A stale claim (its process gone on this host, or no heartbeat
         for ``stale_after`` seconds) is taken over."""
         now, host = time.time(), socket.gethostname()
-        self._claims_table(create=True)
-        db = self._db
-        db.execute("BEGIN IMMEDIATE")
-        try:
-            row = db.execute("SELECT owner, host, pid, heartbeat FROM claims WHERE key = ?",
-                             (key,)).fetchone()
-            ours = row is None or row[0] == owner or _stale(row[1:], host, now, stale_after)
-            if ours:
-                db.execute("INSERT OR REPLACE INTO claims(key, owner, host, pid, heartbeat) "
-                           "VALUES (?, ?, ?, ?, ?)", (key, owner, host, os.getpid(), now))
-            db.execute("COMMIT")
-        except BaseException:
-            if db.in_transaction:
-                db.execute("ROLLBACK")
-            raise
+        with self._writing():
+            self._claims_table(create=True)
+            db = self._db
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                row = db.execute("SELECT owner, host, pid, heartbeat FROM claims WHERE key = ?",
+                                 (key,)).fetchone()
+                ours = row is None or row[0] == owner or _stale(row[1:], host, now, stale_after)
+                if ours:
+                    db.execute("INSERT OR REPLACE INTO claims(key, owner, host, pid, heartbeat) "
+                               "VALUES (?, ?, ?, ?, ?)", (key, owner, host, os.getpid(), now))
+                db.execute("COMMIT")
+            except BaseException:
+                _rollback(db)
+                raise
         return ours
 
     def release(self, owner: str, keys: Iterable[str] | None = None) -> None:
@@ -721,12 +879,28 @@ class ResultStore:
             self._write(("DELETE FROM claims WHERE key = ? AND owner = ?", (k, owner))
                         for k in keys)
 
-    def claims(self) -> dict[str, dict[str, Any]]:
-        """``key -> {owner, host, pid, heartbeat}`` of every claim held now (live or stale)."""
+    def claims(self, stale_after: float = 60.0) -> dict[str, dict[str, Any]]:
+        """Every claim held now, live or stale.
+
+        Parameters
+        ----------
+        stale_after : float, optional
+            Seconds without a heartbeat after which a claim is stale (as :meth:`claim`).
+
+        Returns
+        -------
+        dict
+            ``key -> {owner, host, pid, heartbeat, stale}``; ``stale``: its process is gone
+            (known on its own host only) or silent for ``stale_after`` s, so the next
+            claim of the key takes it over.
+        """
         if not self._claims_table():  # no process has claimed anything in it yet
             return {}
         rows = self._db.execute("SELECT key, owner, host, pid, heartbeat FROM claims").fetchall()
-        return {k: dict(owner=o, host=h, pid=p, heartbeat=t) for k, o, h, p, t in rows}
+        now, host = time.time(), socket.gethostname()
+        return {k: dict(owner=o, host=h, pid=p, heartbeat=t,
+                        stale=_stale((h, p, t), host, now, stale_after))
+                for k, o, h, p, t in rows}
 
     # -- identity ------------------------------------------------------------
     def identities(self) -> dict[str, tuple[str | None, str | None]]:
@@ -735,7 +909,10 @@ class ResultStore:
         if self._version() < 2:
             return {k: (None, None) for k in self.keys()}
         rows = self._db.execute("SELECT key, input_hash, config_hash FROM runs")
-        return {k: (h, c) for k, h, c in rows}
+        out = {k: (h, c) for k, h, c in rows}
+        for key in self.damaged_keys() if self.readonly else ():  # as keys(): not done
+            out.pop(key, None)
+        return out
 
     def inputs(self, config_hash: str) -> dict[str, Any] | None:
         """The inputs document stored under ``config_hash`` (None if unknown)."""
@@ -819,13 +996,180 @@ def _meta(meta_json: str) -> dict[str, Any]:
     return meta
 
 
-def _readonly_connection(path: Path, timeout: float) -> sqlite3.Connection:
-    """A connection that cannot write. With no ``-wal`` file next to the store, nobody has
-    it open for writing and every commit is in the main file: ``immutable=1`` reads it
-    without making the ``-shm``/``-wal`` side files (a read-only folder works too).
-    Otherwise (a run is writing) ``mode=ro``, which shares the writer's WAL index."""
+def _readonly_connection(path: Path, timeout: float) -> tuple[sqlite3.Connection, bool]:
+    """A connection that cannot write, and whether it reads the file as immutable. With no
+    ``-wal`` file next to the store, nobody has it open for writing and every commit is in
+    the main file: ``immutable=1`` reads it without making the ``-shm``/``-wal`` side files
+    (a read-only folder works too). Otherwise (a run is writing) ``mode=ro``, which shares
+    the writer's WAL index."""
     uri = path.resolve().as_uri()
-    if not path.with_name(path.name + "-wal").exists():
+    if not _side(path, "-wal").exists():
         return sqlite3.connect(f"{uri}?immutable=1", uri=True, timeout=timeout,
-                               isolation_level=None)
-    return sqlite3.connect(f"{uri}?mode=ro", uri=True, timeout=timeout, isolation_level=None)
+                               isolation_level=None), True
+    return sqlite3.connect(f"{uri}?mode=ro", uri=True, timeout=timeout,
+                           isolation_level=None), False
+
+
+def _side(path: Path, suffix: str) -> Path:
+    """SQLite's side file ``-wal`` or ``-shm`` of the store at ``path``."""
+    return path.with_name(path.name + suffix)
+
+
+def _rollback(db: sqlite3.Connection) -> None:
+    """Roll back what is left of a failed transaction (SQLite may have done it already,
+    e.g. on a full disk); a failure here must not hide the one that got us here."""
+    if db.in_transaction:
+        with contextlib.suppress(sqlite3.Error):
+            db.execute("ROLLBACK")
+
+
+def _recorded_study(conn: sqlite3.Connection, tables: set[str]) -> str | None:
+    """The study recorded in a store: its environment's ``study``, else its runs' one."""
+    if "environment" in tables:
+        row = conn.execute("SELECT value FROM environment WHERE key = 'study'").fetchone()
+        with contextlib.suppress(ValueError, TypeError):
+            if row is not None and isinstance(name := json.loads(row[0]), str):
+                return name
+    if "runs" in tables:
+        names = conn.execute("SELECT DISTINCT study FROM runs WHERE study IS NOT NULL "
+                             "LIMIT 2").fetchall()
+        if len(names) == 1:
+            return str(names[0][0])
+    return None
+
+
+def _is_corrupt(exc: BaseException) -> bool:
+    """Whether SQLite found the store's content corrupt (the only case called damaged)."""
+    if isinstance(exc, _Corrupt):
+        return True
+    name = getattr(exc, "sqlite_errorname", None) or ""
+    return isinstance(exc, sqlite3.DatabaseError) and name.startswith(_CORRUPT_CODES)
+
+
+def _is_environment(exc: BaseException) -> bool:
+    """Whether a SQLite error says the store cannot be written or read now (a read-only
+    file or folder, a full disk, an I/O error, a lock), not that its content is bad."""
+    name = getattr(exc, "sqlite_errorname", None) or ""
+    return isinstance(exc, sqlite3.DatabaseError) and name.startswith(_ENVIRONMENT_CODES)
+
+
+_ELSEWHERE = "or give --results a folder you can write"
+
+
+def _no_space(folder: Path, free: int | None = None) -> tuple[str, str]:
+    if free is None:
+        free = _free_space(folder)
+    room = "" if free is None else f" ({free // 1024} KiB free)"
+    return ("no space left on device", f"free space on the disk of {folder}{room}, then run "
+            "again: the runs stored so far are kept")
+
+
+def _free_space(folder: Path) -> int | None:
+    """Bytes this process may still write on the disk of ``folder`` (None: unknown)."""
+    try:
+        st = os.statvfs(folder)
+    except OSError:
+        return None
+    if not st.f_blocks:  # a file system that does not report its size
+        return None
+    return (st.f_bfree if os.geteuid() == 0 else st.f_bavail) * st.f_frsize
+
+
+def _fs_problem(path: Path) -> tuple[str, str] | None:
+    """Why the store at ``path`` cannot be written, as the file system says now:
+    ``(cause, fix)``, or None. It asks ``os.access`` rather than trying an open: closing a
+    descriptor of a file SQLite has locked drops every lock this process holds on it."""
+    folder = path.parent
+    if path.is_dir():
+        return "is a folder", "move it away, or give another --results folder"
+    try:
+        read_only_fs = bool(os.statvfs(folder).f_flag & os.ST_RDONLY)
+    except OSError:
+        read_only_fs = False
+    if read_only_fs:
+        return "read-only file system", f"remount it read-write, {_ELSEWHERE}"
+    if path.exists() and not os.access(path, os.W_OK):
+        return ("permission denied (read-only file)",
+                f"make it writable (chmod u+w {path}), {_ELSEWHERE}")
+    for suffix in ("-wal", "-shm"):
+        side = _side(path, suffix)
+        if side.exists() and not os.access(side, os.W_OK):
+            return (f"permission denied (read-only {side.name})",
+                    f"make it writable too (chmod u+w {side}); do not delete it, it may "
+                    "hold stored runs")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        return ("permission denied (read-only folder)",
+                f"make {folder} writable (SQLite keeps the -wal and -shm files of the store "
+                f"next to it), {_ELSEWHERE}")
+    free = _free_space(folder)
+    if free is not None and free < MIN_FREE:
+        return _no_space(folder, free)
+    return None
+
+
+def _cause(exc: BaseException, folder: Path, timeout: float) -> tuple[str, str]:
+    """``(cause, fix)`` of a failure to write (in the store's ``folder``) that the file
+    system does not show."""
+    again = "then run again: the runs stored so far are kept"
+    if isinstance(exc, OSError):
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+            return _no_space(folder)
+        if exc.errno == errno.EROFS:
+            return "read-only file system", f"remount it read-write, {_ELSEWHERE}"
+        if exc.errno in (errno.EACCES, errno.EPERM):
+            what = "folder" if exc.filename and Path(exc.filename).is_dir() else "file"
+            return (f"permission denied (read-only {what})",
+                    f"make {exc.filename or folder} writable, {_ELSEWHERE}")
+        if exc.errno == errno.EISDIR:
+            return "is a folder", "move it away, or give another --results folder"
+        if exc.errno == errno.ENOTDIR:
+            return (f"{exc.filename} is on a path through a file",
+                    "give --results a folder you can write")
+        return f"{exc.strerror or exc}", f"check the disk and the folder, {again}"
+    name = getattr(exc, "sqlite_errorname", None) or ""
+    free = _free_space(folder)
+    if name.startswith("SQLITE_FULL") or (name.startswith("SQLITE_IOERR") and free is not None
+                                          and free < _IO_ROOM):
+        return _no_space(folder, free)
+    if name.startswith(("SQLITE_BUSY", "SQLITE_LOCKED")):
+        return (f"locked by another process for over {timeout:g} s ({exc})",
+                f"let that process finish or stop it, {again}")
+    if name.startswith("SQLITE_READONLY"):
+        return (f"read-only ({exc})", f"make the store and its folder writable, {again}")
+    return f"{exc}", f"check the disk and the folder, {again}"
+
+
+def _write_line(path: Path, cause: str, fix: str) -> str:
+    return f"{path}: cannot write the result store: {cause} -- fix: {fix}"
+
+
+#: The byte of the ``-shm`` file every SQLite connection holds a shared lock on while it
+#: has the store open ("DMS", os_unix.c: ``UNIX_SHM_BASE + SQLITE_SHM_NLOCK``).
+_SHM_DMS_BYTE = 128
+
+
+def _drop_new_side_files(path: Path, before: set[str]) -> None:
+    """Remove the ``-wal``/``-shm`` files a failed open made (absent before it) when they
+    hold nothing: a ``-wal`` without a frame, and no connection left on the ``-shm`` (the
+    test SQLite makes itself before it deletes them). A ``-wal`` with frames is kept: it
+    may hold committed runs."""
+    wal, shm = _side(path, "-wal"), _side(path, "-shm")
+    if before or _inode(path) in _OPEN:  # not ours, or this process uses the store
+        return
+    with contextlib.suppress(OSError):
+        if wal.exists() and wal.stat().st_size > 32:  # 32: the header, no frame
+            return
+        if shm.exists():
+            fd = os.open(shm, os.O_RDWR)
+            try:
+                fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB, 1, _SHM_DMS_BYTE)
+            except OSError:  # another process has the store open: it needs them
+                os.close(fd)
+                return
+            try:
+                wal.unlink(missing_ok=True)
+                shm.unlink()
+            finally:
+                os.close(fd)  # also drops the lock
+        else:
+            wal.unlink(missing_ok=True)

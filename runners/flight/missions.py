@@ -168,6 +168,18 @@ class MissionStudy:
     def preset_of(self, entry: str) -> Preset:
         return self.presets[self.baseline_planner if entry in BASELINES else entry]
 
+    @property
+    def n_missions(self) -> int:
+        """How many missions :func:`make_missions` draws, winds counted, without drawing them."""
+        return (int(self.spec.hidden_mission) + self.spec.random) * self.spec.wind_seeds
+
+    @property
+    def n_flights(self) -> int:
+        """How many tasks :func:`tasks` makes of the whole study, counted from its fields:
+        the missions x (the entries + the sweep's entries x ranges)."""
+        runs = len(self.entries) + len(self.sweep_entries) * len(self.sweep_ranges)
+        return self.n_missions * runs
+
 
 def make_missions(problem: Problem, spec: MissionSpec) -> list[Mission]:
     """The study's missions, in order (mission-major: each mission's winds together), from

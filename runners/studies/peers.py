@@ -336,9 +336,11 @@ def run_peers(study: PeersStudy, store: ResultStore, *, starts: int | None = Non
     return run.summary
 
 
-def peers_status(study: PeersStudy, store: ResultStore | None) -> list[str]:
-    """One line per experiment and row: stored of planned, and how many are stale."""
-    tasks = peer_tasks(study)
+def peers_status(study: PeersStudy, store: ResultStore | None,
+                 starts: int | None = None) -> list[str]:
+    """One line per experiment and row: stored of planned (the first ``starts``), and how
+    many are stale."""
+    tasks = peer_tasks(study, starts)
     stored = store.identities() if store is not None else {}
     groups: dict[tuple[str, str], list[Task]] = {}
     for t in tasks:

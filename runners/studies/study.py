@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import itertools
-import re
+import math
 from dataclasses import asdict, dataclass, field
 from dataclasses import replace as dc_replace
 from pathlib import Path
@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from scipy.stats import qmc
 
-from formulations.fields import Field, fail, integer, text
+from formulations.fields import Field, integer, text
 from formulations.problem import MAX_NODES, ConfigError, ModelOptions, Problem, ProblemFile
 from runners.backends.base import get_backend
 from runners.backends.preset import FOLDED, Preset, fold_model_options
@@ -26,6 +26,7 @@ from runners.engine.codec import dumps, to_jsonable
 from runners.engine.executors import Task
 from runners.engine.keys import ablation_hash, run_key
 from runners.engine.store import ResultStore
+from runners.studies.names import MAX_STARTS, check_name
 
 #: Ablation keys that are model options; any other key must be ``settings.<name>`` or
 #: one of :data:`PRESET_KEYS`.
@@ -50,6 +51,11 @@ class Screen:
     base: dict[str, Any]
     factors: dict[str, dict[str, dict[str, Any]]]
     crossed: dict[str, list[Any]] = field(default_factory=dict)
+
+    def n_points(self) -> int:
+        """How many points :meth:`points` gives, counted without listing them."""
+        crossed = math.prod(len(v) for v in self.crossed.values())
+        return crossed * (1 + sum(len(levels) for levels in self.factors.values()))
 
     def points(self) -> list[tuple[dict[str, Any], str, str, str]]:
         """(point, factor, level, context) of every run point; the base is factor
@@ -76,22 +82,10 @@ class Experiment:
     starts_from: tuple[str, str] | None = None
 
 
-#: Largest LHS size (the design of 100,000 starts is already 5.6 MB of starts).
-MAX_STARTS = 100_000
-_FOLDER_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
-
-
-def folder_name(value: Any, where: str, name: str) -> str:
-    """A study name: it names the results folder, so letters, digits, '.', '_', '-'."""
-    if not isinstance(value, str) or not _FOLDER_NAME.fullmatch(value) or ".." in value:
-        raise fail(where, name, f"{value!r} is not a folder name",
-                   "use letters, digits, '.', '_' and '-' (it names the results folder)")
-    return value
-
 
 #: The rules of a study file's ``[study]`` scalars (a mission study shares ``name``).
 STUDY_FIELDS: dict[str, Field] = {
-    "name": Field(folder_name),
+    "name": Field(check_name),
     "starts": Field(integer, lambda v: 1 <= v <= MAX_STARTS, f"must be an integer in "
                     f"1..{MAX_STARTS}", "use 100 (the paper's LHS size) or fewer"),
     "lhs_seed": Field(integer, lambda v: 0 <= v < 2**63, "must be an integer in 0..2**63-1 "
@@ -180,6 +174,20 @@ class Study:
     def effective(self, configuration: str, point: dict[str, Any]) -> dict[str, Any]:
         """The part of a point that applies to a configuration."""
         return {k: v for k, v in point.items() if self.applies(configuration, k)}
+
+    def n_points(self) -> int:
+        """How many points :meth:`ablation_points` gives, counted without listing them."""
+        if self.screen is not None:
+            return self.screen.n_points()
+        return math.prod(len(v) for v in self.ablation.values())
+
+    def planned_tasks(self) -> int:
+        """The most tasks :func:`expand` can make of the whole study, counted from its
+        fields: each experiment's configurations x design points x starts (fewer run when
+        a point repeats for a configuration, or a replanning experiment's source has
+        fewer successes)."""
+        n_confs = sum(len(e.configurations) for e in self.experiments)
+        return n_confs * self.n_points() * self.starts
 
     def ablation_points(self) -> list[dict[str, Any]]:
         """The points of the screen or of the ablation grid ([{}] when there is none)."""
