@@ -97,8 +97,9 @@ def main() -> None:
         out.append(row)
         print(json.dumps(row), flush=True)
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump({"starts": args.starts, "experiment": "exp3", "cases": out}, fh, indent=1)
+        from guard import write_result  # benchmarks/guard.py: outputs
+        write_result(args.json, json.dumps({"starts": args.starts, "experiment": "exp3",
+                                            "cases": out}, indent=1))
 
 
 if __name__ == "__main__":

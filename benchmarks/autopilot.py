@@ -106,8 +106,8 @@ def main() -> None:
           f"{np.median(cost['fast']):.1f} ms, drake {np.median(cost['drake']):.0f} ms "
           f"(ratio {np.median(ratio):.0f}x)")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=1)
+        from guard import write_result  # benchmarks/guard.py: outputs
+        write_result(args.json, json.dumps(out, indent=1))
 
 
 if __name__ == "__main__":

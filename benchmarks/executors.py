@@ -94,7 +94,8 @@ def main() -> None:
     print(f"dask / pool total time: median {result['total_ratio_dask_over_pool']:.3f} "
           f"(rounds {min(ratios):.3f}-{max(ratios):.3f}); identical designs: {same}")
     if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+        from guard import write_result  # benchmarks/guard.py: outputs
+        write_result(args.json, json.dumps(result, indent=2))
 
 
 if __name__ == "__main__":

@@ -78,7 +78,8 @@ def main() -> None:
         print(f"{c:18s} median {1e3 * q[10]:8.1f} ms  p95 {1e3 * q[19]:8.1f} ms  "
               f"on time {np.mean(np.asarray(lat) <= st.flight.period):.0%}")
         lines += ["", f"[{c}]", "quantiles = [" + ", ".join(f"{v:.6f}" for v in q) + "]"]
-    Path(args.out).write_text("\n".join(lines) + "\n")
+    from guard import write_result  # benchmarks/guard.py: outputs
+    write_result(args.out, "\n".join(lines) + "\n")
     print(f"written: {args.out}")
 
 

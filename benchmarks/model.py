@@ -132,10 +132,12 @@ def main() -> None:
         ap.error("--nodes must be >= 8, --repeat >= 20 and --solves >= 0")
     out = run_bench(n_nodes=args.nodes, repeat=args.repeat, solves=args.solves)
     if args.json:
-        from guard import machine  # benchmarks/guard.py
-        with open(args.json, "w") as fh:
-            json.dump(dict(machine=machine(), repeat=args.repeat, solves=args.solves, **out),
-                      fh, indent=1)
+        from guard import (
+            machine,  # benchmarks/guard.py
+            write_result,  # benchmarks/guard.py: outputs
+        )
+        write_result(args.json, json.dumps(dict(machine=machine(), repeat=args.repeat,
+                                                solves=args.solves, **out), indent=1))
 
 
 if __name__ == "__main__":

@@ -79,8 +79,9 @@ def main() -> None:
         out[c] = dict(summary=summary, flights=rows)
         print(c, json.dumps(summary))
     if args.json:
-        Path(args.json).write_text(json.dumps(dict(missions=len(missions), closed_store=args.closed,
-                                                   configurations=out), indent=1))
+        from guard import write_result  # benchmarks/guard.py: outputs
+        write_result(args.json, json.dumps(dict(missions=len(missions), closed_store=args.closed,
+                                                configurations=out), indent=1))
 
 
 if __name__ == "__main__":

@@ -222,9 +222,10 @@ def main() -> None:
               f"{r['t_calc_p95_ms']:8.2f} ms  nFval {r['nfval_median']:6.0f}  stages "
               + ", ".join(f"{k} {v['median_ms']:.2f} ms" for k, v in r["stages_ms"].items()))
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(dict(machine=machine(), starts=args.starts, table=table, rows=rows,
-                           held_out=held, layout_starts=args.layout_starts), fh, indent=1)
+        from guard import write_result  # benchmarks/guard.py: outputs
+        write_result(args.json, json.dumps(dict(machine=machine(), starts=args.starts,
+                                                table=table, rows=rows, held_out=held,
+                                                layout_starts=args.layout_starts), indent=1))
 
 
 if __name__ == "__main__":

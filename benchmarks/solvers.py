@@ -69,8 +69,8 @@ def main() -> None:
                   f"{row['within_1pct_pct']:.0f} %  paper mean {ref_t:.2f} s  "
                   f"speed-up (means, successful) {row['speedup_vs_paper_mean'] or float('nan'):.0f}x")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=2)
+        from guard import write_result  # benchmarks/guard.py: outputs
+        write_result(args.json, json.dumps(out, indent=2))
 
 
 if __name__ == "__main__":

@@ -72,8 +72,8 @@ def main() -> None:
         if k != "rows":
             print(f"{k:32s} {v}")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=1)
+        from guard import write_result  # benchmarks/guard.py: outputs
+        write_result(args.json, json.dumps(out, indent=1))
 
 
 if __name__ == "__main__":

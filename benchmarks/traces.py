@@ -66,8 +66,8 @@ def main() -> None:
               f"{row['trace_entries_median']:.0f} (max {row['trace_entries_max']}); designs "
               f"identical: {same}")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=2)
+        from guard import write_result  # benchmarks/guard.py: outputs
+        write_result(args.json, json.dumps(out, indent=2))
 
 
 if __name__ == "__main__":

@@ -91,7 +91,8 @@ def main() -> None:
     print(f"total wall time 1 worker / 2 workers: {result['wall_speedup_two_workers']:.2f}; "
           f"identical designs: {same}")
     if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+        from guard import write_result  # benchmarks/guard.py: outputs
+        write_result(args.json, json.dumps(result, indent=2))
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -92,7 +93,13 @@ class ReferenceOptima:
                          "problems; written by 'idto-study optima', read by the runner "
                          "and the report. See docs in runners/studies/optimum_search.py.",
                 "optima": [asdict(o) for o in items]}
-        out.write_text(json.dumps(data, indent=1) + "\n")
+        # Whole or not at all: an interrupted or failed write leaves the previous file.
+        tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+        try:
+            tmp.write_text(json.dumps(data, indent=1) + "\n")
+            os.replace(tmp, out)
+        finally:
+            tmp.unlink(missing_ok=True)
         return out
 
     def describe(self, problem: Problem) -> str:

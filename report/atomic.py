@@ -214,14 +214,15 @@ def _is_store(path: Path) -> bool:
 
 
 def check_output(path: str | Path, *, force: bool = False,
-                 reading: Iterable[str | Path] = ()) -> Path:
+                 reading: Iterable[str | Path] = (), hint: str = "--force to replace it") -> Path:
     """Refuse ``path`` as an output before any work (see the module doc); returns it.
 
     Raises
     ------
     OutputError
         ``path`` is a file this command reads, a result store, a folder, or an existing
-        file the tool did not write (or that changed since) and ``force`` is false.
+        file the tool did not write (or that changed since) and ``force`` is false
+        (``hint`` says how to override).
     """
     out = Path(path)
     real = Path(os.path.realpath(out))
@@ -241,8 +242,8 @@ def check_output(path: str | Path, *, force: bool = False,
         ours = _ledger(real.parent).get(real.name)
         if not force and ours != _sha256(real):
             raise OutputError(f"{out}: exists and was not written by idto-study (or was "
-                              "changed since); not overwriting it -- fix: give another --out, "
-                              "or --force to replace it")
+                              f"changed since); not overwriting it -- fix: give another path, "
+                              f"or {hint}")
     return out
 
 
@@ -261,11 +262,11 @@ def _record(real: Path) -> None:
 
 
 def write_file(path: str | Path, write: Callable[[Path], None], *, force: bool = False,
-               reading: Iterable[str | Path] = ()) -> Path:
+               reading: Iterable[str | Path] = (), hint: str = "--force to replace it") -> Path:
     """Write one output file whole: ``write(tmp)`` fills a temporary sibling, which then
     replaces ``path`` (after :func:`check_output`); the folder's :data:`LEDGER` records
     it. Any failure is an :class:`OutputError` of one line, and no partial file stays."""
-    out = check_output(path, force=force, reading=reading)
+    out = check_output(path, force=force, reading=reading, hint=hint)
     real = Path(os.path.realpath(out))
     tmp: Path | None = None
     try:
@@ -275,7 +276,7 @@ def write_file(path: str | Path, write: Callable[[Path], None], *, force: bool =
         tmp = Path(name)
         write(tmp)
         os.chmod(tmp, 0o644)  # mkstemp makes it 0600; an output is for reading
-        check_output(out, force=force, reading=reading)  # changed while we wrote?
+        check_output(out, force=force, reading=reading, hint=hint)  # changed while we wrote?
         os.replace(tmp, real)
         tmp = None
         _record(real)

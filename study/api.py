@@ -28,8 +28,8 @@ from formulations.fields import Field, check_value, integer, number
 from formulations.model import DesignError, TrajectoryModel
 from formulations.objectives import objective_names
 from formulations.problem import DESIGN_NAMES, MAX_NODES, ConfigError, Problem
-from formulations.quality import quality
-from report.atomic import check_output, check_report_folder, write_file
+from formulations.quality import ReferenceOptima, quality
+from report.atomic import check_output, check_report_folder, write_failure, write_file
 from report.build import build_report
 from report.compare import build_comparison
 from report.export import export_runs
@@ -737,8 +737,17 @@ def optima(problems: list[Problem], *, check: bool = False, adopt: str | None = 
     if starts is not None and starts < 0:
         raise UsageError(f"--starts must be >= 0; got {starts}")
     path = Path(out) if out else DEFAULT_OPTIMA_FILE
-    ref = packaged_optima(path)
+    ref = packaged_optima(path)  # an --out that is not an optima file is refused here
     warm_up(problems[0])
+    try:
+        return _optima(problems, ref, path, check, adopt, starts, results, options, say, warn)
+    except OSError as exc:  # the optima file could not be written
+        raise UsageError(write_failure(path, exc)) from None
+
+
+def _optima(problems: list[Problem], ref: ReferenceOptima, path: Path, check: bool,
+            adopt: str | None, starts: int | None, results: str | Path | None,
+            options: RunOptions, say: Say, warn: Say) -> bool:
     if check:
         return optimum_search.check_all(problems, ref, say)
     if adopt:

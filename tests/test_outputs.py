@@ -193,3 +193,27 @@ def test_stored_designs_read_back_and_other_records_are_named(tmp_path):
         pkey = next(iter(s.keys()))
     p = cli(tmp_path, "trajectory", "--study", "peers", "--results", str(REFERENCE), "--key", pkey)
     assert_user_error(p, "not an IDTO run")
+
+
+def test_benchmarks_and_optima_never_overwrite_a_users_file(tmp_path):
+    """A benchmark refuses its result target before it starts; ``optima --out`` refuses
+    a file that is not an optima file; the committed result files are the tool's own
+    (the ledger holds their hashes, so a benchmark may replace them)."""
+    mine = tmp_path / "mine.json"
+    mine.write_text("mine\n")
+    p = subprocess.run([sys.executable, str(REPO / "benchmarks" / "solvers.py"), "--starts", "1",
+                        "--json", str(mine)], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and "mine.json" in p.stderr
+    assert mine.read_text() == "mine\n"
+    csv = tmp_path / "data.csv"
+    csv.write_text("a,b\n1,2\n")
+    assert_user_error(cli(tmp_path, "optima", "--check", "-e", "3", "--objectives", "fuel",
+                          "--out", str(csv)), "data.csv")
+    assert csv.read_text() == "a,b\n1,2\n"
+    import json
+    ledger = json.loads((REPO / "benchmarks" / LEDGER).read_text())
+    results = sorted(p.name for p in (REPO / "benchmarks").glob("*-result*.json"))
+    assert sorted(ledger) == results
+    assert all(ledger[n] == digest(REPO / "benchmarks" / n) for n in results)
