@@ -217,3 +217,35 @@ def test_benchmarks_and_optima_never_overwrite_a_users_file(tmp_path):
     results = sorted(p.name for p in (REPO / "benchmarks").glob("*-result*.json"))
     assert sorted(ledger) == results
     assert all(ledger[n] == digest(REPO / "benchmarks" / n) for n in results)
+
+
+@contextlib.contextmanager
+def read_only_folder(where: Path) -> Iterator[Path]:
+    """``where`` as a read-only bind mount of itself (root ignores permission bits; skips
+    where this process may not mount)."""
+    where.mkdir()
+    steps = (["mount", "--bind", str(where), str(where)],
+             ["mount", "-o", "remount,bind,ro", str(where)])
+    mounted = 0
+    try:
+        for step in steps:
+            r = subprocess.run(step, capture_output=True, text=True)
+            if r.returncode != 0:
+                pytest.skip(f"cannot make a read-only mount here ({r.stderr.strip()})")
+            mounted = 1
+        yield where
+    finally:
+        if mounted:
+            subprocess.run(["umount", str(where)], capture_output=True)
+
+
+def test_a_read_only_folder_is_one_line(tmp_path, results):
+    with read_only_folder(tmp_path / "ro") as ro:
+        assert_user_error(cli(tmp_path, "export", "paper", "--results", str(results),
+                              "--out", str(ro / "x.csv")), "read-only file system")
+        assert_user_error(cli(tmp_path, "report", "paper", "--results", str(results),
+                              "--out", str(ro / "rep")), "read-only file system")
+        assert_user_error(cli(tmp_path, "trajectory", "-e", "3", "--design",
+                              "1,2,-1,0.5,2,-3,14", "--samples", "50", "--out",
+                              str(ro / "t.csv")), "read-only file system")
+        assert list(ro.iterdir()) == []
