@@ -188,7 +188,9 @@ class Problem:
             b = doc["bounds"]
             model = dict(doc["model"])
             # The store's codec keeps a non-finite float as the string "nan" and reads that
-            # string back as a float, so the option value "nan" returns as NaN.
+            # string back as a float, so the option value "nan" returns as NaN. Mended here,
+            # where a document becomes a problem, not in the codec: another encoding would
+            # change the identity hash of every stored run with a non-finite value.
             if isinstance(model.get("log_domain"), float) and math.isnan(model["log_domain"]):
                 model["log_domain"] = "nan"
             out = cls(Aircraft(**doc["aircraft"]), Limits(**doc["limits"]),

@@ -18,6 +18,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from mounts import fill, read_only_folder, small_disk
 from test_cli import assert_user_error
 
 from report.atomic import LEDGER, REPORT_MARK
@@ -53,29 +54,16 @@ def results(tmp_path) -> Path:
 
 
 @contextlib.contextmanager
-def full_disk(where: Path, size: str = "64k") -> Iterator[Path]:
-    """A tiny tmpfs at ``where`` (skips where this process may not mount one)."""
-    where.mkdir()
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
-                       capture_output=True, text=True)
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here to fill a disk ({r.stderr.strip()})")
-    try:
-        with contextlib.suppress(OSError), open(where / FILLER, "wb") as fh:
-            while True:  # fill it: no output fits, however small
-                fh.write(b"\0" * 4096)
-                fh.flush()
-        yield where
-    finally:
-        subprocess.run(["umount", str(where)], capture_output=True)
-
-
-FILLER = "filler"
+def full_disk(where: Path) -> Iterator[Path]:
+    """A tiny tmpfs at ``where``, filled: no output fits, however small."""
+    with small_disk(where, "64k") as disk:
+        fill(disk, 0)
+        yield disk
 
 
 def left(folder: Path) -> list[str]:
     """What a failed command left in a filled disk (the filler aside)."""
-    return sorted(p.name for p in folder.iterdir() if p.name != FILLER)
+    return sorted(p.name for p in folder.iterdir() if p.name != "filler")
 
 
 def test_export_never_overwrites_the_store_it_reads_or_a_users_file(tmp_path, results):
@@ -217,26 +205,6 @@ def test_benchmarks_and_optima_never_overwrite_a_users_file(tmp_path):
     results = sorted(p.name for p in (REPO / "benchmarks").glob("*-result*.json"))
     assert sorted(ledger) == results
     assert all(ledger[n] == digest(REPO / "benchmarks" / n) for n in results)
-
-
-@contextlib.contextmanager
-def read_only_folder(where: Path) -> Iterator[Path]:
-    """``where`` as a read-only bind mount of itself (root ignores permission bits; skips
-    where this process may not mount)."""
-    where.mkdir()
-    steps = (["mount", "--bind", str(where), str(where)],
-             ["mount", "-o", "remount,bind,ro", str(where)])
-    mounted = 0
-    try:
-        for step in steps:
-            r = subprocess.run(step, capture_output=True, text=True)
-            if r.returncode != 0:
-                pytest.skip(f"cannot make a read-only mount here ({r.stderr.strip()})")
-            mounted = 1
-        yield where
-    finally:
-        if mounted:
-            subprocess.run(["umount", str(where)], capture_output=True)
 
 
 def test_a_read_only_folder_is_one_line(tmp_path, results):

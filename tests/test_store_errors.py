@@ -33,6 +33,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+from mounts import fill, read_only_folder, small_disk
 from test_cli import assert_user_error
 from test_reliability import cli, rows, write
 
@@ -119,47 +120,6 @@ def read_only() -> Iterator[Callable[[Path], None]]:
         step()
 
 
-@contextlib.contextmanager
-def mounted(where: Path, *steps: list[str]) -> Iterator[Path]:
-    """Run the ``mount`` commands ``steps`` on ``where`` (skip if mounting is not
-    allowed here), and unmount it at the end."""
-    where.mkdir(parents=True, exist_ok=True)
-    done = 0
-    try:
-        for step in steps:
-            p = subprocess.run(["mount", *step, str(where)], capture_output=True, text=True)
-            if p.returncode:
-                pytest.skip(f"cannot mount here (mount {' '.join(step)}: {p.stderr.strip()}): "
-                            "the probe needs root and the right to mount")
-            done = 1
-        yield where
-    finally:
-        if done:
-            if subprocess.run(["umount", str(where)], capture_output=True).returncode:
-                subprocess.run(["umount", "-l", str(where)], capture_output=True)
-
-
-def fill(folder: Path, leave: int) -> Path:
-    """Fill the disk of ``folder`` until ``leave`` bytes are free."""
-    filler = folder / "filler"
-    st = os.statvfs(folder)
-    todo = st.f_bavail * st.f_frsize - leave
-    with open(filler, "wb") as fh:
-        chunk = b"\0" * 4096
-        while todo > 0:
-            try:
-                fh.write(chunk[: min(todo, len(chunk))])
-                fh.flush()
-            except OSError:
-                break
-            todo -= len(chunk)
-    return filler
-
-
-def small_disk(where: Path, size: str = "8M") -> contextlib.AbstractContextManager[Path]:
-    return mounted(where, ["-t", "tmpfs", "-o", f"size={size}", "tmpfs"])
-
-
 # --------------------------------------------------- 1. a store that cannot be written
 def test_a_read_only_store_file_is_one_line_and_leaves_nothing(tmp_path, template, read_only):
     study, _ = template
@@ -205,7 +165,7 @@ def test_a_read_only_file_system_is_one_line(tmp_path, template):
     study, _ = template
     db = place(template, tmp_path / "results")
     before = sha(db)
-    with mounted(db.parent, ["--bind", str(db.parent)], ["-o", "remount,bind,ro"]):
+    with read_only_folder(db.parent):
         p = run(tmp_path, study, tmp_path / "results")
         assert_write_error(p, db, "read-only file system")
         assert not side_files(db)
