@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from report.atomic import building, relocate
+from report.atomic import NothingToReport, building, relocate
 from report.layout import TextTable
 from report.metrics import bootstrap_mean_ci, wilson_interval
 from report.page import Figure, Page, Section, sibling_links
@@ -241,12 +241,14 @@ def verdict(t: pd.DataFrame, d: pd.DataFrame) -> list[str]:
 
 def build_peers_report(store_path: str | Path, out_dir: str | Path, *, study_name: str = "peers",
                        optima: Any = None, skip_damaged: bool = False,
-                       force: bool = False) -> dict[str, Any]:
-    """Write the peers report from its store; returns the files written and counts."""
+                       force: bool = False, planned: int | None = None) -> dict[str, Any]:
+    """Write the peers report from its store; returns the files written and counts.
+    ``planned``: the solves the study plans; a store holding fewer says so first."""
     t0 = time.perf_counter()
     df, damaged, envs = _frame(Path(store_path), skip_damaged)
     if df.empty:
-        raise ValueError(f"{store_path}: no solves stored")
+        raise NothingToReport(f"{store_path}: no solves stored: nothing to report; run the "
+                              "peers study first")
     reference = {}
     if optima is not None:
         for o in optima.entries.values():
@@ -270,6 +272,10 @@ def build_peers_report(store_path: str | Path, out_dir: str | Path, *, study_nam
         figs = _pareto(t, tmp)
         files += figs
         summary = verdict(t, d)
+        if planned is not None and len(df) < planned:  # the answers rest on part of the study
+            summary = [f"Partial store: {len(df)} of the study's {planned} solves are stored; "
+                       "every row, figure and answer below covers only those (run the study "
+                       "again to complete it)."] + summary
         page = Page("peers", f"Peers: {study_name}",
                     "The same mission (start and end states, aircraft, limits, spheres, fuel) "
                     "solved by the paper's 7-variable Bezier (IDTO), a B-spline with more "

@@ -53,7 +53,7 @@ from runners.engine.store import ResultStore, StoreError
 from runners.flight.closed_loop import FLIGHT_FIELDS, fly
 from runners.flight.missions import MissionStudy, make_missions, mission_status, run_missions
 from runners.studies import optimum_search
-from runners.studies.peers import PeersStudy, peers_status, run_peers
+from runners.studies.peers import PeersStudy, peer_tasks, peers_status, run_peers
 from runners.studies.runs import StudyStatus, run_study, study_status
 from runners.studies.study import Study, expand
 from study.mission_file import is_mission_study, load_mission_study
@@ -503,7 +503,8 @@ def report(name: str, *, results: str | Path | None = None, out: str | Path | No
     if isinstance(st, PeersStudy):
         out = report_dir(st.name, out)
         info = build_peers_report(path, out, study_name=st.name, optima=packaged_optima(),
-                                  skip_damaged=skip_damaged, force=force)
+                                  skip_damaged=skip_damaged, force=force,
+                                  planned=len(peer_tasks(st)))
         return {**info, "out": out, "store": path}
     if isinstance(st, MissionStudy):
         out = report_dir(st.name, out)

@@ -136,6 +136,30 @@ def test_the_report_counts_what_the_store_holds(tiny, tmp_path):
     assert {p.name for p in info["files"]} >= {"peers.csv", "best.csv", "index.html"}
 
 
+def test_a_partial_or_empty_peers_store_says_so(tiny, tmp_path):
+    """A store holding fewer solves than the study plans says so before its answers; an
+    empty one is nothing to report (one line, not a bare ValueError)."""
+    from report.atomic import NothingToReport
+    from report.peers_report import build_peers_report
+    from runners.engine.store import ResultStore
+    from runners.studies.peers import peer_tasks
+
+    study, store, _, _ = tiny
+    planned = len(peer_tasks(study))
+    whole = build_peers_report(store.path, tmp_path / "whole", study_name="tiny", planned=planned)
+    assert "Partial store" not in whole["markdown"].read_text()
+    part = build_peers_report(store.path, tmp_path / "part", study_name="tiny",
+                              planned=planned + 3)
+    md = part["markdown"].read_text()
+    assert f"{planned} of the study's {planned + 3} solves" in md
+    first = md.index("## ")  # the verdict: the sentence stands in it, before the rows
+    assert first < md.index("Partial store") < md.index("## ", first + 3)
+    with ResultStore(tmp_path / "empty.sqlite"):
+        pass
+    with pytest.raises(NothingToReport, match="no solves stored"):
+        build_peers_report(tmp_path / "empty.sqlite", tmp_path / "e", study_name="tiny")
+
+
 def test_a_crashing_peer_is_a_failed_record_not_a_crashed_study(tmp_path, monkeypatch):
     import runners.studies.peers as peers
 
