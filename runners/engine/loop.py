@@ -226,7 +226,7 @@ def run_tasks(kind: TaskKind, tasks: Iterable[Task], store: ResultStore, executo
     """
     pending = _pending(kind, tasks, store, rerun, summary, claims, bar, executor.workers)
     for out in executor.map_unordered(kind.execute, pending):
-        _store(kind, out, store, identities, rerun, summary)
+        _store(kind, out, store, identities, rerun, summary, batch=claims.owner)
         if postfix is not None:
             bar.set_postfix_str(postfix(summary))
         bar.update(1)
@@ -252,10 +252,13 @@ def _pending(kind: TaskKind, tasks: Iterable[Task], store: ResultStore, rerun: s
 
 def _store(kind: TaskKind, out: dict[str, Any], store: ResultStore,
            identities: dict[str, tuple[str, str, dict[str, Any]]], rerun: set[str],
-           s: RunSummary) -> None:
+           s: RunSummary, *, batch: str) -> None:
     t, key = out["task"], out["key"]
     rec = kind.finish(out) if kind.finish is not None else out["record"]
     rec["runner_pid"] = os.getpid()  # the process that ran the study (its workers: "pid")
+    # The batch that timed the run (one per session: host, pid and a random part): a
+    # t_calc comparison uses only runs of one batch (docs/results.md#verdicts).
+    rec["batch"] = batch
     input_hash, config_hash, doc = identities[key]
     meta = dict(kind.meta(t), input_hash=input_hash, config_hash=config_hash)
     try:

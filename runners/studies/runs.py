@@ -17,7 +17,7 @@ import platform
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import replace
 from functools import partial
 from importlib.metadata import version
@@ -321,27 +321,58 @@ def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None
                  total=sum(len(v) for v in plan.values()), progress=progress, grace=grace,
                  plugins=study.plugins, scheduler=scheduler) as run:
         s, bar = run.summary, run.bar
-        for exp in study.experiments:
-            if exp.name not in plan:
-                continue
-            tasks = plan[exp.name]
-            if exp.starts_from is not None:  # its starts are runs just made
-                sub = expand(study, store, **{**sl, "experiments": [exp.name]})
-                more_ids, more = check_inputs(study, store, sub, rerun_changed=rerun_changed,
-                                              stamp=stamp, configurations=configurations,
-                                              starts=starts)
-                identities.update(_triples(more_ids))
-                rerun |= more
-                tasks = sub[exp.name]
-                bar.total = bar.total - len(plan[exp.name]) + len(tasks)
-                if not tasks:
-                    bar.write(f"{exp.name}: no successful {exp.starts_from[1]} designs of "
-                              f"{exp.starts_from[0]} in the store yet; run it first")
-            run_tasks(kind, tasks, store, run.executor, identities=identities, rerun=rerun,
-                      summary=s, claims=run.claims, bar=bar,
-                      postfix=lambda s, e=exp.name: f"{e} successes {s.successes}/{s.done}")
+        for phase in execution_phases(study.experiments):
+            batch: list[list[Task]] = []
+            for exp in phase:
+                if exp.name not in plan:
+                    continue
+                tasks = plan[exp.name]
+                if exp.starts_from is not None:  # its starts are runs just made
+                    sub = expand(study, store, **{**sl, "experiments": [exp.name]})
+                    more_ids, more = check_inputs(study, store, sub, rerun_changed=rerun_changed,
+                                                  stamp=stamp, configurations=configurations,
+                                                  starts=starts)
+                    identities.update(_triples(more_ids))
+                    rerun |= more
+                    tasks = sub[exp.name]
+                    bar.total = bar.total - len(plan[exp.name]) + len(tasks)
+                    if not tasks:
+                        bar.write(f"{exp.name}: no successful {exp.starts_from[1]} designs of "
+                                  f"{exp.starts_from[0]} in the store yet; run it first")
+                batch.append(tasks)
+            names = "+".join(e.name for e in phase if e.name in plan)
+            run_tasks(kind, interleaved(batch), store, run.executor, identities=identities,
+                      rerun=rerun, summary=s, claims=run.claims, bar=bar,
+                      postfix=lambda s, e=names: f"{e} successes {s.successes}/{s.done}")
     s.wall_time = time.perf_counter() - t0
     return s
+
+
+def execution_phases(experiments: Sequence[Any]) -> list[list[Any]]:
+    """The experiments in the order they run, as phases: an experiment another starts
+    from (``starts_from``) runs in a phase before its dependants; every other one runs in
+    the last phase, beside the replanning experiments, so that Exp 3 and Exp 4 are timed
+    together (docs/results.md#verdicts)."""
+    by_name = {e.name: e for e in experiments}
+    sources = {e.starts_from[0] for e in experiments if e.starts_from is not None}
+
+    def level(e: Any, seen: frozenset[str] = frozenset()) -> int:
+        src = e.starts_from[0] if e.starts_from is not None else None
+        if src is None or src not in by_name or e.name in seen:
+            return 0
+        return level(by_name[src], seen | {e.name}) + 1
+
+    levels = {e.name: level(e) for e in experiments}
+    last = max(levels.values(), default=0)  # a source always has a deeper dependant
+    phase = {e.name: levels[e.name] if e.name in sources else last for e in experiments}
+    return [[e for e in experiments if phase[e.name] == k] for k in sorted(set(phase.values()))]
+
+
+def interleaved(task_lists: Sequence[Sequence[Task]]) -> list[Task]:
+    """The tasks of one phase start by start: every configuration (and experiment) of
+    start 0, then of start 1, ...: rivals run side by side, so that load on the machine
+    falls on all of them alike (stable: the study's order within a start)."""
+    return sorted((t for ts in task_lists for t in ts), key=lambda t: t["start_index"])
 
 
 def judge_stored(store: ResultStore, plan: dict[str, list[Task]], keys: set[str]) -> int:
