@@ -30,8 +30,6 @@ from report.layout import (
     fingerprint_text_table,
     format_number,
     ranking_text_table,
-    verdict_summary,
-    verdict_text_table,
 )
 from report.page import Figure, Page, Section, sibling_links
 from report.paper import PAPER_CITATION
@@ -52,7 +50,7 @@ from report.runs import (
     prepare_runs,
 )
 from report.site import write_site
-from report.statements import beside_paper, change_claim, order_claim, sig3, verdict_claim
+from report.statements import beside_paper, change_claim, order_claim, sig3
 from report.tables import (
     MIN_INTERVAL_RUNS,
     REFERENCE_GROUP,
@@ -63,7 +61,8 @@ from report.tables import (
     table3,
 )
 from report.themes import table_name, themed_tables
-from report.verdicts import verdict_counts, verdict_table
+from report.verdict_text import causes_text_table, verdict_headline, verdict_text_table
+from report.verdicts import verdict_table
 from report.writers import write_table
 from runners.engine.store import ResultStore
 
@@ -219,13 +218,12 @@ def paper_summary(verdicts: pd.DataFrame, t2: pd.DataFrame, rank: pd.DataFrame |
     :mod:`report.statements` from a table on the page."""
     out = []
     if not verdicts.empty:
-        out.append(verdict_claim(verdict_counts(verdicts))[:-1]
-                   + " (section \"Verdicts, claim by claim\").")
+        out += verdict_headline(verdicts)[:2]
         v = verdicts.set_index("claim_id")
         for cid, words in (("t3_replan_ip_nfval", "Replanning (Exp 4 against Exp 3), IP's "
                                                   "mean nFval"),
                            ("t3_replan_hybrid_nfval", "Replanning, the hybrid's mean nFval")):
-            if cid in v.index and v.loc[cid, "verdict"] != "not testable":
+            if cid in v.index and v.loc[cid, "verdict"] != "not testable" and len(out) < 4:
                 r = v.loc[cid]
                 text = change_claim(words, (r["our_value"], r["our_ci_low"], r["our_ci_high"]))
                 out.append(f"{text[:-1]}; the paper: {sig3(r['paper_value'])} %, "
@@ -320,7 +318,8 @@ def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str
                  optima: ReferenceOptima | None = None, seed: int = 0, n_resamples: int = 2000,
                  make_figures: bool = True, skip_damaged: bool = False,
                  force: bool = False,
-                 experiments: Sequence[str] | None = None) -> dict[str, Any]:
+                 experiments: Sequence[str] | None = None,
+                 heldout_store: str | Path | None = None) -> dict[str, Any]:
     """Write the whole report of a results store into ``out_dir`` (``force``: replace a
     folder that is not a report this tool built, :func:`report.atomic.building`).
 
@@ -351,6 +350,9 @@ def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str
         The study's experiment names in study order: tables and figures follow it, and
         an experiment of it without runs is named in "About the data" (see
         :func:`load_runs`). Default: the experiments the store holds, ordered by name.
+    heldout_store : str or Path, optional
+        The store of the same configurations on held-out starts: each verdict is judged
+        there too (``verdict_heldout``, ``stable``).
 
     Returns
     -------
@@ -370,10 +372,11 @@ def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str
     runs, env = load_runs(store_path, study_name, optima, skip_damaged=skip_damaged,
                           experiments=experiments)
     damaged = runs.attrs["damaged"]
+    heldout = load_runs(heldout_store, None, optima)[0] if heldout_store is not None else None
     with building(out, keep=[store_path], force=force) as tmp:
         info = _write_report(runs, env, store_path, tmp, study_name=study_name,
                              problem_file=problem_file, seed=seed, n_resamples=n_resamples,
-                             make_figures=make_figures, started=started)
+                             make_figures=make_figures, started=started, heldout=heldout)
     info = dict(relocate(info, tmp, out), damaged=damaged)
     write_site(out.parent)
     return info
@@ -406,7 +409,8 @@ def _figures(paths: list[Path]) -> list[Figure]:
 
 def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Path, out: Path, *,
                   study_name: str | None, problem_file: ProblemFile | None, seed: int,
-                  n_resamples: int, make_figures: bool, started: float) -> dict[str, Any]:
+                  n_resamples: int, make_figures: bool, started: float,
+                  heldout: pd.DataFrame | None = None) -> dict[str, Any]:
     """The body of :func:`build_report`: every file written into ``out``."""
     objective = problem_file.model.objective if problem_file is not None else None
     t2 = table2(runs, n_resamples=n_resamples, seed=seed)
@@ -425,10 +429,12 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
         abl_block = ablation_text_table(abl)
         tables["ablation"] = write_table(abl, [abl_block], out, "ablation",
                                          title="Ablation runs")
-    verdicts = verdict_table(runs, objective=objective, n_resamples=n_resamples, seed=seed)
-    verdict_block = None
+    verdicts = verdict_table(runs, objective=objective, heldout=heldout, n_resamples=n_resamples,
+                             seed=seed)
+    verdict_block = cause_block = None
     if not verdicts.empty:
         verdict_block = verdict_text_table(verdicts)
+        cause_block = causes_text_table(verdicts)
         tables["verdict"] = write_table(verdicts, [verdict_block], out, "verdict",
                                         title="Verdicts: what this study reproduced")
     fp = fingerprint_ranking(runs)
@@ -465,8 +471,8 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
                        f"{_quality_text(refs)}").strip(),
                 summary=_summary(kind, verdicts, t2, rank, fp, found))
     page.sections += [
-        Section("Verdicts, claim by claim", tables=[verdict_block] if verdict_block else [],
-                paragraphs=[verdict_summary(verdict_counts(verdicts))] if verdict_block else []),
+        Section("Verdicts, claim by claim", tables=[b for b in (verdict_block, cause_block) if b],
+                paragraphs=verdict_headline(verdicts)),
         Section("The fingerprint", tables=([fp_beside] if fp_beside else []) + fp_blocks),
         Section(f"Ranked by time to quality ({span})",
                 tables=[quality_block] if quality_block else []),

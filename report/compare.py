@@ -22,7 +22,6 @@ from report.layout import (
     format_number,
     group_title,
     ranking_text_table,
-    verdict_summary,
 )
 from report.page import Page, Section, sibling_links
 from report.paper import PAPER_CITATION
@@ -30,10 +29,11 @@ from report.provenance import report_provenance
 from report.quality import has_quality, quality_ranking
 from report.runs import PAPER_CONFIGURATIONS, experiment_label, experiments_title, missing
 from report.site import write_site
-from report.statements import change_claim, interval, sig3, verdict_claim
+from report.statements import change_claim, interval, sig3
 from report.tables import table2, table2_runs, table3
 from report.themes import CELLS, HEADERS, cell
-from report.verdicts import COLUMNS, NOTE_SEP, verdict_counts, verdict_table
+from report.verdict_text import causes_text_table, verdict_changes, verdict_headline
+from report.verdicts import COLUMNS, NOTE_SEP, verdict_table
 from report.writers import write_table
 
 __all__ = ["side_by_side", "verdicts_side_by_side", "build_comparison"]
@@ -95,8 +95,10 @@ def verdicts_side_by_side(tables: dict[str, pd.DataFrame]) -> TextTable:
         row = [f"{r['claim']} ({r['claim_id']})", format_number(r["paper_value"])]
         for t in tables.values():
             o = t.iloc[i]
+            held = str(o.get("verdict_heldout", ""))
             row += [f"{sig3(o['our_value'])} {interval(o['our_ci_low'], o['our_ci_high'])}"
-                    .strip(), str(o["verdict"])]
+                    .strip(), str(o["verdict"]) + (f" (held out: {held})" if held
+                                                   and held != o["verdict"] else "")]
         rows.append(row)
     # a sentence every study's notes share is said once; the others are named by study
     said = {k: list(dict.fromkeys(p.strip() for n in t["note"] if n
@@ -152,12 +154,16 @@ def agreement_lines(a: pd.DataFrame) -> list[str]:
 def build_comparison(stores: dict[str, Path], reports: dict[str, Path], out_dir: Path, *,
                      objectives: dict[str, str] | None = None,
                      references: dict[str, Path] | None = None, n_resamples: int = 2000,
-                     seed: int = 0, force: bool = False) -> dict[str, Any]:
+                     seed: int = 0, force: bool = False,
+                     heldouts: dict[str, Path] | None = None,
+                     reference_heldouts: dict[str, Path] | None = None) -> dict[str, Any]:
     """Write ``report.md``, ``index.html`` and ``verdict.{csv,md,tex}`` setting the studies
     of ``stores`` side by side (labels are the dict keys); ``reports`` are the full
     reports to link; ``objectives`` (label -> the study's objective) adds the Eq. 2 note
     to the verdicts of a study of Eq. 2 as printed; ``references`` (label -> committed
-    reference store) adds ``agreement.csv`` and its section (:mod:`report.agreement`).
+    reference store) adds ``agreement.csv`` and its section (:mod:`report.agreement`), and
+    the claims whose verdict differs from the reference's; ``heldouts`` and
+    ``reference_heldouts`` (label -> a held-out store) judge each verdict there too.
 
     Built in a temporary folder that replaces ``out_dir`` whole when complete
     (:func:`report.atomic.building`); the links to ``reports`` are relative to ``out_dir``.
@@ -165,11 +171,21 @@ def build_comparison(stores: dict[str, Path], reports: dict[str, Path], out_dir:
     out_dir = Path(out_dir)
     started = time.perf_counter()
     runs = {k: load_runs(p, None)[0] for k, p in stores.items()}
+    held = {k: load_runs(p, None)[0] for k, p in (heldouts or {}).items()}
     agree = agreement_with_references(stores, runs, references or {})
+    objectives = objectives or {}
+    ref_verdicts = {}
+    for k, ref in (references or {}).items():
+        if k in stores and Path(ref).resolve() != Path(stores[k]).resolve():
+            rh = (reference_heldouts or {}).get(k)
+            ref_verdicts[k] = verdict_table(
+                load_runs(ref, None)[0], objective=objectives.get(k),
+                heldout=load_runs(rh, None)[0] if rh is not None else None,
+                n_resamples=n_resamples, seed=seed)
     with building(out_dir, keep=list(stores.values()), force=force) as tmp:
-        info = _write_comparison(runs, reports, tmp, out_dir, objectives=objectives or {},
+        info = _write_comparison(runs, reports, tmp, out_dir, objectives=objectives,
                                  agree=agree, n_resamples=n_resamples, seed=seed,
-                                 started=started)
+                                 started=started, heldouts=held, ref_verdicts=ref_verdicts)
     info = relocate(info, tmp, out_dir)
     write_site(out_dir.parent)
     return info
@@ -177,11 +193,13 @@ def build_comparison(stores: dict[str, Path], reports: dict[str, Path], out_dir:
 
 def _write_comparison(runs: dict[str, pd.DataFrame], reports: dict[str, Path], tmp: Path,
                       out_dir: Path, *, objectives: dict[str, str], agree: pd.DataFrame,
-                      n_resamples: int, seed: int, started: float) -> dict[str, Any]:
+                      n_resamples: int, seed: int, started: float,
+                      heldouts: dict[str, pd.DataFrame],
+                      ref_verdicts: dict[str, pd.DataFrame]) -> dict[str, Any]:
     """The body of :func:`build_comparison`: files written into ``tmp``, links relative to
     ``out_dir`` (where ``tmp`` is moved)."""
-    verdicts = {k: verdict_table(r, objective=objectives.get(k), n_resamples=n_resamples,
-                                 seed=seed) for k, r in runs.items()}
+    verdicts = {k: verdict_table(r, objective=objectives.get(k), heldout=heldouts.get(k),
+                                 n_resamples=n_resamples, seed=seed) for k, r in runs.items()}
     verdicts = {k: v for k, v in verdicts.items() if not v.empty}
     v_block, v_lines = None, []
     if verdicts:
@@ -189,7 +207,15 @@ def _write_comparison(runs: dict[str, pd.DataFrame], reports: dict[str, Path], t
         v_long = pd.concat([v.assign(study=k) for k, v in verdicts.items()], ignore_index=True)
         write_table(v_long[["study", *COLUMNS]], [v_block], tmp, "verdict",
                     title="Verdicts: what each study reproduced")
-        v_lines = [f"{k}: {verdict_summary(verdict_counts(v))}" for k, v in verdicts.items()]
+        v_lines = [f"{k}: " + " ".join(verdict_headline(v)) for k, v in verdicts.items()]
+    c_blocks = []
+    for k, v in verdicts.items():
+        block = causes_text_table(v)
+        if block is not None:
+            block.title = f"Causes: {k}"
+            c_blocks.append(block)
+    vd_lines = [f"{k}: " + line for k, v in verdicts.items() if k in ref_verdicts
+                and not ref_verdicts[k].empty for line in verdict_changes(v, ref_verdicts[k])]
     a_block, a_lines = None, []
     if not agree.empty:
         a_block, a_lines = agreement_text_table(agree), agreement_lines(agree)
@@ -221,6 +247,8 @@ def _write_comparison(runs: dict[str, pd.DataFrame], reports: dict[str, Path], t
     page.sections += [
         Section("Verdicts, claim by claim", tables=[v_block] if v_block else [],
                 bullets=v_lines),
+        Section("Causes", tables=c_blocks),
+        Section("Verdicts against the committed reference", bullets=vd_lines),
         Section("Agreement with the committed reference", tables=[a_block] if a_block else [],
                 bullets=a_lines, paragraphs=["Rule: docs/results.md, \"Agreement across "
                                              "CPUs\"."] if a_block else []),
@@ -246,7 +274,7 @@ def _summary(verdicts: dict[str, pd.DataFrame], agree: pd.DataFrame) -> list[str
     for IP, and the agreement with the committed reference."""
     out = []
     for k, v in verdicts.items():
-        text = verdict_claim(verdict_counts(v))
+        text = verdict_headline(v)[0]
         out.append(f"{k}: {text[:1].lower()}{text[1:]}")
     for k, v in verdicts.items():
         r = v.set_index("claim_id")

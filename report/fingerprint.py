@@ -24,12 +24,11 @@ import math
 import numpy as np
 import pandas as pd
 
-from report.paper import paper_table2
+from report.paper import paper_replanning, paper_table2
 from report.runs import prepare_runs
 from report.statements import sig3
-from report.verdicts import paper_replanning
 
-__all__ = ["TERMS", "paper_ip_figures", "fingerprint_ranking", "fingerprint_findings"]
+__all__ = ["TERMS", "TERM_CLAIMS", "paper_ip_figures", "fingerprint_ranking", "fingerprint_findings"]
 
 CONFIGURATION = "paper-ip"
 #: The terms, in order: (name, kind) with kind "log" or "rate".
@@ -37,6 +36,13 @@ TERMS: tuple[tuple[str, str], ...] = tuple(
     (f"exp{k}_{m}", kind) for k in (1, 2, 3)
     for m, kind in (("t_f", "log"), ("nfval", "log"), ("success", "rate"))
 ) + (("replan_nfval_ratio", "log"), ("replan_tcalc_ratio", "log"))
+
+#: The verdict claim (``report/verdicts.py``) each term measures: the claims the paper
+#: presets were chosen by, so ``fitted`` (calibration, not evidence).
+TERM_CLAIMS: dict[str, str] = {
+    **{f"exp{k}_{m}": f"t2_exp{k}_ip_{c}" for k in (1, 2, 3)
+       for m, c in (("t_f", "tf"), ("nfval", "nfval"), ("success", "success"))},
+    "replan_nfval_ratio": "t3_replan_ip_nfval", "replan_tcalc_ratio": "t3_replan_ip_tcalc"}
 
 
 def paper_ip_figures() -> dict[str, float]:

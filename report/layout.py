@@ -10,7 +10,7 @@ from typing import Any
 
 import pandas as pd
 
-from report.runs import experiment_label, missing
+from report.runs import experiment_label
 from report.statements import as_printed, interval, sig3, tied_ranks
 from report.tables import MIN_INTERVAL_RUNS, REFERENCE_GROUP
 
@@ -22,8 +22,6 @@ __all__ = [
     "short_labels",
     "ablation_text_table",
     "ranking_text_table",
-    "verdict_text_table",
-    "verdict_summary",
     "fingerprint_text_table",
     "fingerprint_beside_paper",
 ]
@@ -157,24 +155,6 @@ def ranking_text_table(rank: pd.DataFrame, title: str = "") -> TextTable:
                              "feasible runs. Feasible: at the 400 nodes, as the solver was "
                              "judged; dense-feasible: on 2000 points of the path, at 1e-3 "
                              "(strict) and 1e-2 (engineering). Terms: glossary.")
-
-
-def verdict_text_table(verdicts: pd.DataFrame, title: str = "") -> TextTable:
-    """A formatted block of :func:`report.verdicts.verdict_table` output: one row a claim."""
-    header = ["Claim", "Paper", "Ours [95 % CI]", "Unit", "Verdict"]
-    rows = [[f"{r['claim']} ({r['claim_id']})", format_number(r["paper_value"]),
-             (f"{sig3(r['our_value'])} {interval(r['our_ci_low'], r['our_ci_high'])}").strip(),
-             str(r["unit"]), str(r["verdict"])] for _, r in verdicts.iterrows()]
-    notes = sorted({str(n) for n in verdicts.get("note", []) if not missing(n)})
-    return TextTable(title=title, header=header, rows=rows, short_header=list(header),
-                     caption=("Note: " + " ".join(notes)) if notes else "")
-
-
-def verdict_summary(counts: dict[str, int]) -> str:
-    """"6 reproduced, 27 not reproduced, ... of 40 claims" with the rule's home."""
-    total = sum(counts.values())
-    return (", ".join(f"{n} {v}" for v, n in counts.items()) + f" of {total} claims of the "
-            "paper's Tables 2 and 3 (rule: docs/results.md, \"Verdicts\").")
 
 
 def fingerprint_text_table(rank: pd.DataFrame, top: int | None = None) -> list[TextTable]:

@@ -10,13 +10,17 @@ from importlib import resources
 
 import pandas as pd
 
-__all__ = ["PAPER_CITATION", "paper_table2", "paper_table3"]
+__all__ = ["PAPER_CITATION", "PAPER_CONFIGURATION_NAMES", "paper_table2", "paper_table3",
+           "paper_replanning"]
 
 PAPER_CITATION = (
     "Theron J-P, Dala L, Wilke D N and Barrier P. Practical implementation of a "
     "trajectory planning algorithm for an autonomous UAV. ICAS 2018, Belo Horizonte, "
     "Brazil. (MATLAB fmincon and Buehren's DE on an Intel Core i7-5600U laptop.)"
 )
+
+#: Our configuration name -> the paper's column name (as report.runs.PAPER_CONFIGURATIONS).
+PAPER_CONFIGURATION_NAMES = {"paper-hybrid": "Hybrid", "paper-de": "DE", "paper-ip": "IP"}
 
 _TABLE2_FILE = "paper_table2.csv"
 _TABLE3_FILE = "paper_table3.csv"
@@ -70,3 +74,19 @@ def paper_table3() -> pd.DataFrame:
         ``suitability_pct``, as published.
     """
     return _read_csv(_TABLE3_FILE, {"group": str, "configuration": str})
+
+
+def paper_replanning() -> dict[tuple[str, str], float]:
+    """The paper's replanning changes in % (Exp 4, all groups weighted by size, against
+    Exp 3 of the same configuration): ``{(configuration, "nfval" | "t_calc"): %}``."""
+    t2, t3 = paper_table2(), paper_table3()
+    out = {}
+    for c in ("paper-ip", "paper-hybrid"):
+        p = PAPER_CONFIGURATION_NAMES[c]
+        g = t3[(t3["configuration"] == p) & (t3["group"] != "Exp3")]
+        ref = t2[(t2["experiment"] == 3) & (t2["configuration"] == p)].iloc[0]
+        w = g["n_trajectories"].to_numpy(float)
+        for what, col in (("nfval", "nfval_mean"), ("t_calc", "t_calc_mean_s")):
+            mean4 = float((g[col].to_numpy(float) * w).sum() / w.sum())
+            out[(c, what)] = 100.0 * (mean4 / float(ref[col]) - 1.0)
+    return out

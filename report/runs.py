@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from report.paper import PAPER_CONFIGURATION_NAMES
+
 __all__ = [
     "PAPER_CONFIGURATIONS",
     "PAPER_TABLE2_EXPERIMENTS",
@@ -34,11 +36,7 @@ __all__ = [
 ]
 
 #: Our configuration name -> the paper's column name.
-PAPER_CONFIGURATIONS: dict[str, str] = {
-    "paper-hybrid": "Hybrid",
-    "paper-de": "DE",
-    "paper-ip": "IP",
-}
+PAPER_CONFIGURATIONS: dict[str, str] = PAPER_CONFIGURATION_NAMES
 
 #: The paper's experiments, by name: Exp 1-3 make its Table 2; Exp 4 replans in Exp 3's
 #: scenario and makes its Table 3. Any other experiment is reported under its own name,

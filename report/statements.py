@@ -12,7 +12,7 @@ import math
 from collections.abc import Mapping, Sequence
 
 __all__ = ["sig3", "as_printed", "interval", "Estimate", "tied_ranks", "order_claim", "beside_paper",
-           "change_claim", "rate_claim", "verdict_claim", "holm", "difference_claim"]
+           "change_claim", "rate_claim", "holm", "difference_claim"]
 
 _DASH = "–"
 
@@ -158,21 +158,6 @@ def rate_claim(what: str, k: int, n: int, lo: float, hi: float) -> str:
     if n <= 0:
         return f"{what}: no runs."
     return f"{what} on {k} of {n} runs ({sig3(100.0 * k / n)} % {interval(100 * lo, 100 * hi)})."
-
-
-def verdict_claim(counts: Mapping[str, int], order: Sequence[str] = (
-        "reproduced", "not reproduced", "reversed", "not testable")) -> str:
-    """The verdict counts as one sentence: how many claims could be tested, and their
-    verdicts, the largest share first."""
-    total = sum(counts.get(v, 0) for v in order)
-    if not total:
-        return ""
-    tested = [v for v in order if v != "not testable"]
-    n_tested = sum(counts.get(v, 0) for v in tested)
-    parts = [f"{counts[v]} {v}" for v in sorted(tested, key=lambda v: -counts.get(v, 0))
-             if counts.get(v)]
-    return (f"Of the paper's {total} claims, {n_tested} could be tested here: "
-            + (", ".join(parts) if parts else "none") + ".")
 
 
 def holm(pvalues: Sequence[float]) -> list[float]:

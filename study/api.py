@@ -172,6 +172,16 @@ def store_path(study_name: str, results: str | Path | None) -> Path:
     return results_root(results) / study_name / "runs.sqlite"
 
 
+def heldout_store(st: Any, results: str | Path | None) -> Path | None:
+    """The store of a study's held-out starts (its ``heldout`` study, same results root),
+    where it exists: the report judges each verdict there too."""
+    name = getattr(st, "heldout", None)
+    if not name:
+        return None
+    path = store_path(name, results)
+    return path if path.is_file() else None
+
+
 def report_dir(study_name: str, out: str | Path | None) -> Path:
     return Path(out) if out else Path.cwd() / "report" / study_name
 
@@ -519,7 +529,8 @@ def report(name: str, *, results: str | Path | None = None, out: str | Path | No
         raise UsageError(f"{path} holds no runs: nothing to report; run "
                          f"'idto-study run {name}' first")
     info = build_report(path, out, study_name=st.name, problem_file=st.problem_file,
-                        optima=packaged_optima(), skip_damaged=skip_damaged, force=force)
+                        optima=packaged_optima(), skip_damaged=skip_damaged, force=force,
+                        heldout_store=heldout_store(st, results))
     return {**info, "out": out, "store": path}
 
 
@@ -557,8 +568,16 @@ def reproduce(starts: int | None = None, options: RunOptions = RunOptions(), *,
     out_root = Path(out) if out else Path.cwd() / "report"
     for name in (*REPRODUCE_STUDIES.values(), "reproduce"):  # refused before any run
         check_report_folder(out_root / name, force)
-    stores, reports, objectives = {}, {}, {}
+    stores, reports, objectives, heldouts, ref_heldouts = {}, {}, {}, {}, {}
     for label, name in REPRODUCE_STUDIES.items():
+        st = load_study(name)
+        if st.heldout:  # its held-out starts first: the study's verdicts are judged there too
+            say(f"== {st.heldout} (held-out starts of {name}) ==")
+            run(st.heldout, Slice(starts=starts), options, results=results, progress=progress,
+                say=say, warn=warn)
+            heldouts[label] = store_path(st.heldout, results)
+            if (REFERENCE_RESULTS / st.heldout / "runs.sqlite").is_file():
+                ref_heldouts[label] = REFERENCE_RESULTS / st.heldout / "runs.sqlite"
         say(f"== {name} ({label}) ==")
         r = run(name, Slice(starts=starts), options, results=results, progress=progress,
                 say=say, warn=warn)
@@ -566,12 +585,13 @@ def reproduce(starts: int | None = None, options: RunOptions = RunOptions(), *,
         if done is not None:
             done(r, info)
         stores[label], reports[label] = r.store, out_root / name
-        objectives[label] = load_study(name).problem_file.model.objective
+        objectives[label] = st.problem_file.model.objective
     references = {label: REFERENCE_RESULTS / name / "runs.sqlite"
                   for label, name in REPRODUCE_STUDIES.items()
                   if (REFERENCE_RESULTS / name / "runs.sqlite").is_file()}
     return build_comparison(stores, reports, out_root / "reproduce", objectives=objectives,
-                            references=references, force=force)
+                            references=references, force=force, heldouts=heldouts,
+                            reference_heldouts=ref_heldouts)
 
 
 # ------------------------------------------------------------------ closed-loop flight

@@ -30,7 +30,7 @@ from study.problem_file import data_file, load_problem, read_toml
 
 STUDY_DIR = Path(__file__).parent
 _STUDY_KEYS = {"name", "problem", "presets", "starts", "lhs_seed", "description", "plugins",
-               "judge_nodes"}
+               "judge_nodes", "heldout"}
 # A study file may also hold [model] (study-wide model options), [presets.*] (added to or
 # replacing the preset file's) and [ablation] (a grid of values, run as the product).
 _EXP_KEYS = {"name", "scenario", "configurations", "starts_from"}
@@ -78,7 +78,8 @@ def load_study(name_or_path: str | Path) -> Study:
         raise ConfigError(f"{where}: study: unknown key(s) {bad}; valid: {sorted(_STUDY_KEYS)}")
     given = {k: st[k] for k in STUDY_FIELDS if k in st}
     head = parse_table(given, STUDY_FIELDS, where, "study",
-                    defaults=dict(problem="problem.toml", description="", judge_nodes=None))
+                    defaults=dict(problem="problem.toml", description="", judge_nodes=None,
+                                  heldout=None))
     base = path.parent
     plugins = import_plugins(st.get("plugins", []), where)
     problem_file = load_problem(data_file(base, head["problem"]))
@@ -155,7 +156,7 @@ def load_study(name_or_path: str | Path) -> Study:
     screen = _screen(data.get("screen"), where, probe) if "screen" in data else None
     study = Study(path, head["name"], problem_file, presets, head["starts"], head["lhs_seed"],
                   experiments, {k: list(vals) for k, vals in ablation.items()},
-                  head["description"], plugins, screen, head["judge_nodes"])
+                  head["description"], plugins, screen, head["judge_nodes"], head["heldout"])
     _check_size(study, where)  # before the checks below list the design's points
     _check_settings(study, where)
     _check_applies(study, where)

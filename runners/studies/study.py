@@ -94,6 +94,8 @@ STUDY_FIELDS: dict[str, Field] = {
     "description": Field(text),
     "judge_nodes": Field(integer, lambda v: 8 <= v <= MAX_NODES, f"must be an integer in "
                          f"8..{MAX_NODES}", "e.g. 2000 (re-judge each design on a finer grid)"),
+    # a study of the same configurations on other starts: the verdicts are judged there too
+    "heldout": Field(check_name),
 }
 
 
@@ -116,6 +118,9 @@ class Study:
     screen: Screen | None = None
     #: Re-judge every returned design on this many nodes (None: not done).
     judge_nodes: int | None = None
+    #: The study whose runs are this one's held-out starts (its report judges each verdict
+    #: there too; docs/results.md#verdicts).
+    heldout: str | None = None
 
     @property
     def file_hash(self) -> str:
