@@ -22,13 +22,19 @@ from report import figures as _fig
 from report.atomic import building, relocate
 from report.captions import CAPTIONS, caption
 from report.findings_report import headline_findings, write_findings
-from report.fingerprint import fingerprint_findings, fingerprint_ranking, paper_ip_figures
+from report.fingerprint import (
+    fingerprint_findings,
+    fingerprint_ranking,
+    leave_one_term_out,
+    paper_ip_figures,
+)
 from report.layout import (
     TextTable,
     ablation_text_table,
     fingerprint_beside_paper,
     fingerprint_text_table,
     format_number,
+    leave_one_out_text_table,
     ranking_text_table,
 )
 from report.page import Figure, Page, Section, sibling_links
@@ -444,6 +450,9 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
         fp_blocks = fingerprint_text_table(fp)
         fp_beside = fingerprint_beside_paper(fp, paper_ip_figures())
         fp_beside.title = "The best three beside the paper (Tables 2 and 3, IP)"
+        loo = leave_one_term_out(fp)
+        if not loo.empty:
+            fp_blocks.append(leave_one_out_text_table(loo))
         tables["ranking"] = write_table(fp, fp_blocks, out, "ranking",
                                         title="Combinations ranked by distance to the paper's IP")
     q_runs = table2_runs(runs)

@@ -28,7 +28,8 @@ from report.paper import paper_replanning, paper_table2
 from report.runs import prepare_runs
 from report.statements import sig3
 
-__all__ = ["TERMS", "TERM_CLAIMS", "paper_ip_figures", "fingerprint_ranking", "fingerprint_findings"]
+__all__ = ["TERMS", "TERM_CLAIMS", "leave_one_term_out", "paper_ip_figures", "fingerprint_ranking",
+           "fingerprint_findings"]
 
 CONFIGURATION = "paper-ip"
 #: The terms, in order: (name, kind) with kind "log" or "rate".
@@ -114,6 +115,33 @@ def fingerprint_ranking(runs: pd.DataFrame) -> pd.DataFrame:
     out = pd.DataFrame(rows).sort_values(["distance", "combination"], na_position="last")
     out.insert(0, "rank", np.arange(1, len(out) + 1))
     return out.reset_index(drop=True)
+
+
+def leave_one_term_out(rank: pd.DataFrame) -> pd.DataFrame:
+    """An honest restatement of the choice: for each term, the combination the distance
+    over the *other* terms ranks first, and its z on the held-out term, beside the z of the
+    combination the full distance chose. A choice that holds its held-out terms near 0
+    predicts figures it was not fitted to; one that does not was fitted term by term.
+
+    Returns one row per term with runs: ``term, chosen, same_as_full, distance_others,
+    z_held_out, z_full_choice`` (empty without a ranking)."""
+    ranked = rank.dropna(subset=["distance"]) if len(rank) else rank
+    if ranked.empty:
+        return pd.DataFrame()
+    terms = [t for t, _ in TERMS if f"z_{t}" in ranked and ranked[f"z_{t}"].notna().any()]
+    full = ranked.iloc[0]
+    rows = []
+    for t in terms:
+        others = ranked[[f"z_{o}" for o in terms if o != t]].to_numpy(float)
+        with np.errstate(all="ignore"):
+            d = np.sqrt(np.nanmean(others ** 2, axis=1))
+        order = np.lexsort((ranked["combination"].to_numpy(str), np.where(np.isfinite(d), d, np.inf)))
+        pick = ranked.iloc[int(order[0])]
+        rows.append(dict(term=t, chosen=pick["combination"],
+                         same_as_full=pick["combination"] == full["combination"],
+                         distance_others=float(d[order[0]]), z_held_out=float(pick[f"z_{t}"]),
+                         z_full_choice=float(full[f"z_{t}"])))
+    return pd.DataFrame(rows)
 
 
 #: The presets' earlier mapping of fmincon (kept as a named preset): its combination.

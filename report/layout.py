@@ -23,6 +23,7 @@ __all__ = [
     "ablation_text_table",
     "ranking_text_table",
     "fingerprint_text_table",
+    "leave_one_out_text_table",
     "fingerprint_beside_paper",
 ]
 
@@ -155,6 +156,20 @@ def ranking_text_table(rank: pd.DataFrame, title: str = "") -> TextTable:
                              "feasible runs. Feasible: at the 400 nodes, as the solver was "
                              "judged; dense-feasible: on 2000 points of the path, at 1e-3 "
                              "(strict) and 1e-2 (engineering). Terms: glossary.")
+
+
+def leave_one_out_text_table(loo: pd.DataFrame) -> TextTable:
+    """:func:`report.fingerprint.leave_one_term_out` as a table: one row a held-out term."""
+    rows = [[str(r["term"]), str(r["chosen"]), "yes" if r["same_as_full"] else "no",
+             sig3(r["distance_others"]), sig3(r["z_held_out"]), sig3(r["z_full_choice"])]
+            for _, r in loo.iterrows()]
+    header = ["Held-out term", "Chosen on the other terms", "Same as the full choice",
+              "Distance (others)", "z held out", "z of the full choice"]
+    return TextTable(title="Leave one term out", header=header, rows=rows,
+                     short_header=["Term", "Chosen", "Same", "Distance", "z out", "z full"],
+                     caption="Each term held out in turn: the combination ranked first on the "
+                             "others, and its z on the held-out one (0 is the paper's figure). "
+                             "Near 0 where the term was held out means the choice predicts it.")
 
 
 def fingerprint_text_table(rank: pd.DataFrame, top: int | None = None) -> list[TextTable]:

@@ -475,7 +475,9 @@ def independent(table: pd.DataFrame) -> pd.DataFrame:
     """The claims that are evidence: neither fitted nor preliminary."""
     if table.empty:
         return table
-    return table[~table["fitted"].astype(bool) & ~table["preliminary"].astype(bool)]
+    as_bool = lambda v: v is True or str(v).strip().lower() == "true"  # noqa: E731 - CSV text too
+    keep = ~table["fitted"].map(as_bool) & ~table["preliminary"].map(as_bool)
+    return table[keep.astype(bool)]
 
 
 def verdict_counts(table: pd.DataFrame) -> dict[str, int]:

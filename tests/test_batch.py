@@ -500,3 +500,26 @@ def test_expand_rejects_unknown_names(tmp_path):
     assert list(plan) == ["exp3"]
     assert [(t["configuration"], t["start_index"]) for t in plan["exp3"]] == [
         ("fast-ip", 0), ("fast-ip", 1)]
+
+
+def test_a_run_is_one_batch_and_interleaves_its_configurations(small):
+    """Every run of one invocation records the same batch, and the runs were handed out
+    start by start: each start's configurations and experiments side by side."""
+    _, store, _ = small
+    recs = store.records()  # in the order stored (inline: the order handed out)
+    assert len({r["batch"] for r in recs}) == 1
+    starts = [r["start_index"] for r in recs]
+    assert starts == sorted(starts)
+    assert len({(r["experiment"], r["configuration"]) for r in recs if r["start_index"] == 0}) == 4
+
+
+def test_execution_phases_put_sources_first_and_the_rest_together():
+    from types import SimpleNamespace as NS
+
+    from runners.studies.runs import execution_phases
+    exps = [NS(name="exp1", starts_from=None), NS(name="exp2", starts_from=None),
+            NS(name="exp3", starts_from=None), NS(name="exp4", starts_from=("exp2", "h")),
+            NS(name="exp5", starts_from=("exp4", "h"))]
+    got = [[e.name for e in p] for p in execution_phases(exps)]
+    assert got == [["exp2"], ["exp4"], ["exp1", "exp3", "exp5"]]
+    assert [[e.name for e in p] for p in execution_phases(exps[:3])] == [["exp1", "exp2", "exp3"]]

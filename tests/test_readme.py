@@ -73,3 +73,17 @@ def test_every_long_readme_command_parses():
             r = subprocess.run([sys.executable, str(REPO / words[1]), "--help"],
                                capture_output=True, text=True, timeout=120, cwd=REPO)
             assert r.returncode == 0, f"{command}: {r.stderr[-1000:]}"
+
+
+def test_the_readme_verdicts_are_the_committed_verdict_tables():
+    """The README's verdict block is generated from the committed verdict.csv files (the
+    command is in report/verdict_text.py): a re-run reference or a changed rule that is
+    not carried into the README fails here."""
+    from report.verdict_text import README_END, README_START, readme_text
+    text = (REPO / "README.md").read_text(encoding="utf-8")
+    assert readme_text(str(REPO / "report" / "reference")) in text
+    # no verdict count or share of the paper's effect typed by hand elsewhere
+    outside = text[:text.index(README_START)] + text[text.index(README_END):]
+    typed = re.findall(r"\b\d+ (?:reproduced|not reproduced|reversed|inconclusive)\b|"
+                       r"(?:fifths|half|third) of (?:its|the) size", outside)
+    assert not typed, typed

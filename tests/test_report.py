@@ -507,7 +507,8 @@ def test_the_report_opens_with_its_verdicts(built) -> None:
     out = Path(built["out_dir"])
     v = pd.read_csv(out / "verdict.csv")
     assert list(v.columns) == list(COLUMNS) and len(v) == len(built["verdicts"]) > 30
-    assert set(v["verdict"]) <= {"reproduced", "not reproduced", "reversed", "not testable"}
+    from report.equivalence import VERDICTS
+    assert set(v["verdict"]) <= set(VERDICTS)
     assert (v.loc[v["claim_id"].str.contains("_de_"), "verdict"] == "not testable").all()
     ip = v.set_index("claim_id").loc["t3_replan_ip_nfval"]
     assert ip["paper_value"] == pytest.approx(-88.35, abs=0.01)

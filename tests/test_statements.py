@@ -15,7 +15,6 @@ from report.statements import (
     rate_claim,
     sig3,
     tied_ranks,
-    verdict_claim,
 )
 
 NAN = math.nan
@@ -78,15 +77,24 @@ def test_rate_claim_counts_and_interval() -> None:
     assert rate_claim("within 1 %", 0, 0, NAN, NAN) == "within 1 %: no runs."
 
 
-def test_verdict_claim_orders_by_count_and_omits_zero() -> None:
-    text = verdict_claim({"reproduced": 6, "not reproduced": 27, "reversed": 7,
-                          "not testable": 0})
-    assert text == ("Of the paper's 40 claims, 40 could be tested here: 27 not reproduced, "
-                    "7 reversed, 6 reproduced.")
-    # untestable claims are not counted as tested
-    assert verdict_claim({"reproduced": 6, "not reproduced": 9, "not testable": 25}) == (
-        "Of the paper's 40 claims, 15 could be tested here: 9 not reproduced, 6 reproduced.")
-    assert verdict_claim({}) == ""
+def test_verdict_counts_in_words_and_the_headline_leads_with_independent_stable_claims() -> None:
+    import pandas as pd
+
+    from report.verdict_text import counts_text, verdict_headline
+    assert counts_text({"reproduced": 6, "inconclusive": 0, "not reproduced": 27}) == \
+        "6 reproduced, 27 not reproduced"
+    assert counts_text({}) == "none"
+    t = pd.DataFrame(dict(
+        claim_id=["a", "b", "c", "d"], verdict=["reproduced", "reproduced", "reversed", "inconclusive"],
+        verdict_heldout=["reproduced", "inconclusive", "reversed", "inconclusive"],
+        stable=[True, False, True, True], fitted=[False, False, False, True],
+        preliminary=[False] * 4, cause_result=["", "", "unexplained", ""]))
+    lines = verdict_headline(t)
+    assert lines[0] == ("Of 3 independent claims (neither fitted nor preliminary), 2 keep their "
+                        "verdict on the held-out starts: 1 reproduced, 1 reversed.")
+    assert lines[1] == "Unstable (1, the verdict here / held out): b reproduced / inconclusive."
+    assert lines[2].startswith("Fitted (the paper presets were chosen by them")
+    assert "0 have a cause whose test explains them and 1 remain unexplained" in lines[3]
 
 
 def test_holm_adjustment_by_hand() -> None:
