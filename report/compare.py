@@ -84,25 +84,32 @@ def side_by_side(longs: dict[str, pd.DataFrame], *, paper: bool = True) -> list[
 
 
 def verdicts_side_by_side(tables: dict[str, pd.DataFrame]) -> TextTable:
-    """One row a claim: the paper's figure, then ours [95 % CI] and the verdict of each
-    study."""
+    """One row a claim: each study's paper figure (an order claim's rival is the study's
+    own closest one), ours [95 % CI] and verdict (with the held-out verdict where it
+    differs)."""
     first = next(iter(tables.values()))
-    header = ["Claim", "Paper"]
+    header = ["Claim"]
     for k in tables:
-        header += [f"{k}: ours [95 % CI]", f"{k}: verdict"]
+        header += [f"{k}: paper", f"{k}: ours [95 % CI]", f"{k}: verdict"]
+    by = {k: t.set_index("claim_id") for k, t in tables.items()}
     rows = []
-    for i, r in first.iterrows():
-        row = [f"{r['claim']} ({r['claim_id']})", format_number(r["paper_value"])]
-        for t in tables.values():
-            o = t.iloc[i]
+    for _, r in first.iterrows():
+        row = [f"{r['claim']} ({r['claim_id']})"]
+        for k in tables:
+            if r["claim_id"] not in by[k].index:
+                row += ["", "", ""]
+                continue
+            o = by[k].loc[r["claim_id"]]
             held = str(o.get("verdict_heldout", ""))
-            row += [f"{sig3(o['our_value'])} {interval(o['our_ci_low'], o['our_ci_high'])}"
-                    .strip(), str(o["verdict"]) + (f" (held out: {held})" if held
-                                                   and held != o["verdict"] else "")]
+            row += [format_number(o["paper_value"]),
+                    f"{sig3(o['our_value'])} {interval(o['our_ci_low'], o['our_ci_high'])}".strip(),
+                    str(o["verdict"]) + (f" (held out: {held})" if held and held != o["verdict"]
+                                         else "")]
         rows.append(row)
     # a sentence every study's notes share is said once; the others are named by study
     said = {k: list(dict.fromkeys(p.strip() for n in t["note"] if n
-                                  for p in n.split(NOTE_SEP) if p.strip()))
+                                  for p in n.split(NOTE_SEP)
+                                  if p.strip() and not p.strip().startswith("closest rival")))
             for k, t in tables.items()}
     common = set.intersection(*(set(v) for v in said.values())) if said else set()
     parts = [p for p in next(iter(said.values()), []) if p in common]

@@ -118,7 +118,7 @@ def verdict_text_table(verdicts: pd.DataFrame, title: str = "") -> TextTable:
                     for p in str(n).split(" · ") if p.strip() and not p.startswith("closest")})
     caption = ("Margins: points for rates, a factor for means, ratios and replanning changes "
                f"(rates {margin('rate').margin:g} pt; docs/results.md, \"Verdicts\"). "
-               + ("Note: " + " ".join(notes) if notes else ""))
+               + ("Note: " + "; ".join(notes) + "." if notes else ""))
     return TextTable(title=title, header=header, rows=rows, short_header=list(header),
                      caption=caption.strip())
 
@@ -158,12 +158,15 @@ def _families(table: pd.DataFrame) -> dict[str, list[str]]:
     return fam
 
 
-def readme_block(tables: dict[str, pd.DataFrame]) -> str:
-    """The README's verdict block: each study's headline, then one row a claim family with
-    its verdict letters per study (Exp 1 / 2 / 3; ``*`` fitted, ``~`` unstable)."""
+def readme_block(tables: dict[str, pd.DataFrame], letters: bool = True) -> str:
+    """The README's verdict block: each study's headline, then (``letters``) one row a
+    claim family with its verdict letters per study (Exp 1 / 2 / 3; ``*`` fitted, ``~``
+    unstable)."""
     lines = [README_START, ""]
     for label, t in tables.items():
         lines.append(f"- **{label}**: " + " ".join(verdict_headline(t)[:2]))
+    if not letters:
+        return "\n".join(lines + ["", README_END])
     lines += ["", "Letters: " + ", ".join(f"{s} {v}" for v, s in SHORT.items())
               + "; per experiment (Exp 1 / 2 / 3); `*` fitted, `~` unstable on the held-out "
               "starts.", ""]
@@ -192,13 +195,15 @@ def readme_block(tables: dict[str, pd.DataFrame]) -> str:
 
 
 #: The README's verdict block: label -> the committed study whose verdict.csv it shows.
-README_STUDIES = {"fuel (`paper-fuel`)": "paper-fuel", "Eq. 2 as printed (`paper`)": "paper"}
+README_STUDIES = {"fuel (`paper-fuel`)": "paper-fuel", "Eq. 2 as printed (`paper`)": "paper",
+                  "Eq. 2, its own reading (`paper-eq2`)": "paper-eq2"}
 
 
-def readme_text(reference_reports: str) -> str:
-    """The README's verdict block from the committed reports' ``verdict.csv`` (run
+def readme_text(reference_reports: str, letters: bool = False) -> str:
+    """The verdict block of README.md (headlines) or, with ``letters``, of docs/results.md,
+    from the committed reports' ``verdict.csv``; regenerate it in the clone with
     ``python -c "from report.verdict_text import readme_text; print(readme_text('report/reference'))"``
-    in the clone to regenerate it)."""
+    (``letters=True`` for the docs)."""
     from pathlib import Path
     return readme_block({label: read_verdicts(str(Path(reference_reports) / name / "verdict.csv"))
-                         for label, name in README_STUDIES.items()})
+                         for label, name in README_STUDIES.items()}, letters)

@@ -82,8 +82,30 @@ def test_the_readme_verdicts_are_the_committed_verdict_tables():
     from report.verdict_text import README_END, README_START, readme_text
     text = (REPO / "README.md").read_text(encoding="utf-8")
     assert readme_text(str(REPO / "report" / "reference")) in text
+    docs = (REPO / "docs" / "results.md").read_text(encoding="utf-8")
+    assert readme_text(str(REPO / "report" / "reference"), letters=True) in docs
     # no verdict count or share of the paper's effect typed by hand elsewhere
     outside = text[:text.index(README_START)] + text[text.index(README_END):]
     typed = re.findall(r"\b\d+ (?:reproduced|not reproduced|reversed|inconclusive)\b|"
                        r"(?:fifths|half|third) of (?:its|the) size", outside)
     assert not typed, typed
+
+
+def test_every_claim_the_docs_quote_has_its_committed_verdict():
+    """A sentence of README.md or docs/ that quotes a claim as "`claim_id`: verdict" (and
+    "explained" or "unexplained") says what the committed paper-fuel verdict.csv says."""
+    from report.verdict_text import read_verdicts
+    v = read_verdicts(str(REPO / "report" / "reference" / "paper-fuel" / "verdict.csv"))
+    v = v.set_index("claim_id")
+    pattern = re.compile(r"`(t[23]_\w+)`: (reproduced|inconclusive|direction only|not "
+                         r"reproduced|reversed|not testable|not comparable)(?:, (explained|"
+                         r"unexplained))?")
+    quoted = []
+    for path in [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]:
+        for cid, verdict, cause in pattern.findall(" ".join(path.read_text(encoding="utf-8").split())):
+            quoted.append(cid)
+            assert cid in v.index, (path.name, cid)
+            assert v.loc[cid, "verdict"] == verdict, (path.name, cid, v.loc[cid, "verdict"])
+            if cause:
+                assert v.loc[cid, "cause_result"] == cause, (path.name, cid)
+    assert len(quoted) >= 8

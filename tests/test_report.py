@@ -524,8 +524,10 @@ def test_side_by_side_report_has_both_studies_verdicts(store_path, tmp_path) -> 
     v = pd.read_csv(tmp_path / "both" / "verdict.csv", keep_default_na=False)
     assert list(v["study"].unique()) == ["A", "B"] and list(v.columns)[0] == "study"
     from report.verdicts import EQ2_NOTE, NODES_NOTE, NOTE_SEP
-    assert (v.loc[v["study"] == "A", "note"] == NODES_NOTE + NOTE_SEP + EQ2_NOTE).all()
-    assert (v.loc[v["study"] == "B", "note"] == NODES_NOTE).all()
+    # every row's note opens with the study's notes; a row may add its own (its rival)
+    assert v.loc[v["study"] == "A", "note"].str.startswith(NODES_NOTE + NOTE_SEP + EQ2_NOTE).all()
+    b_notes = v.loc[v["study"] == "B", "note"]
+    assert b_notes.str.startswith(NODES_NOTE).all() and not b_notes.str.contains(EQ2_NOTE).any()
     a, b = (v[v["study"] == s].reset_index(drop=True) for s in ("A", "B"))
     assert a["verdict"].tolist() == b["verdict"].tolist()  # the same store twice
     assert "## Verdicts" in Path(info["markdown"]).read_text(encoding="utf-8")

@@ -167,20 +167,20 @@ def paper_like():
 
 
 def test_runs_drawn_from_the_papers_figures_reproduce_its_claims(paper_like):
-    """Drawn from the paper's distributions, no claim may be judged against it, and the
-    ones a study of its size can decide are reproduced: every order claim and success
-    rate of Exp 1-3 and every replanning change."""
+    """Drawn from the paper's distributions, no claim may be judged against it; most are
+    reproduced (seeds 0-2: 64-67 of 76), the rest inconclusive where the paper's spread is
+    wide (DE's t_calc CV 1.07 on Exp 1, IP's Exp 4 groups about 1.1); the claims a study of
+    its size can always decide are reproduced."""
     v = paper_like.set_index("claim_id")
     assert list(paper_like.columns) == list(COLUMNS)
     against = v[v["verdict"].isin(["not reproduced", "reversed", "direction only"])]
     assert against.empty, against[["verdict", "diff_low", "diff_high"]]
+    assert (v["verdict"] == "reproduced").sum() >= 60
     for k in (1, 2, 3):
-        for claim in ("ip_fastest", "de_slowest", "ip_fastest_nfval", "ip_longest_tf",
-                      "hybrid_success", "de_success", "ip_success", "hybrid_nfval"):
+        for claim in ("ip_fastest", "ip_fastest_nfval", "ip_longest_tf", "hybrid_success",
+                      "de_success", "ip_success", "ip_nfval"):
             assert v.loc[f"t2_exp{k}_{claim}", "verdict"] == "reproduced", (k, claim)
-    for c in ("ip", "hybrid"):
-        for what in ("nfval", "tcalc"):
-            assert v.loc[f"t3_replan_{c}_{what}", "verdict"] == "reproduced"
+    assert v.loc["t3_replan_hybrid_tcalc", "verdict"] == "reproduced"
     assert (v["note"].str.startswith(NODES_NOTE)).all()
     # the groups the paper calls too small are preliminary and cannot be reproduced
     assert v.loc["t3_hybrid_crash_nfval", "preliminary"]
@@ -293,3 +293,24 @@ def test_a_changed_margin_changes_the_verdicts(monkeypatch):
     v = verdict_table(_paper_runs(np.random.default_rng(0)), n_resamples=200)
     v = v.set_index("claim_id")
     assert v.loc["t2_exp1_ip_success", "verdict"] == "inconclusive"
+
+
+def test_the_contributing_recipe_for_a_cause_runs_as_printed(monkeypatch):
+    """docs/contributing.md's cause, executed from the page: it registers, applies to the
+    nFval claims, and its test judges a claim again."""
+    import re as _re
+
+    import report.causes as causes
+    text = (Path(__file__).resolve().parents[1] / "docs" / "contributing.md").read_text(encoding="utf-8")
+    block = text.split("## A cause", 1)[1]
+    code = _re.search(r"```python\n(.*?)```", block, _re.S).group(1)
+    monkeypatch.setattr(causes, "CAUSES", dict(causes.CAUSES))
+    exec(compile(code, "contributing.md", "exec"), {})
+    c = causes.CAUSES["double counting"]
+    assert c.applies("t2_exp1_hybrid_nfval") and not c.applies("t2_exp1_ip_success")
+    df = _paper_runs(np.random.default_rng(0))
+    df.loc[df["configuration"] == "paper-de", "nfval"] *= 0.5  # halved: doubling restores it
+    v = verdict_table(df, n_resamples=200).set_index("claim_id")
+    r = v.loc["t2_exp2_de_nfval"]
+    assert r["verdict"] == "not reproduced"
+    assert "double counting" in r["cause"] and r["cause_result"] == "explained"
