@@ -172,12 +172,12 @@ def verdict(kind: str, *, ours: tuple[float, float, float], paper: float,
     if not np.isfinite([v, lo, hi, paper, *diff]).all() or n_min < 2:
         return "not testable"
     _, dlo, dhi = diff
-    enough = n_min >= rule().min_runs
+    if n_min < rule().min_runs:  # a handful of runs decides nothing, either way
+        return "inconclusive"
     inside = -m <= dlo and dhi <= m and lo - m <= paper <= hi + m
     outside = dlo > m or dhi < -m
     if kind == "value":
-        return ("reproduced" if inside and enough else "not reproduced" if outside
-                else "inconclusive")
+        return "reproduced" if inside else "not reproduced" if outside else "inconclusive"
     if kind != "order":
         raise ValueError(f"unknown claim kind {kind!r}: use value or order")
     side = 1.0 if paper >= tie else -1.0
@@ -185,6 +185,5 @@ def verdict(kind: str, *, ours: tuple[float, float, float], paper: float,
         return "reversed"
     shown = lo > tie if side > 0 else hi < tie
     if shown:
-        return ("reproduced" if inside and enough else "direction only" if outside
-                else "inconclusive")
+        return "reproduced" if inside else "direction only" if outside else "inconclusive"
     return "not reproduced" if outside else "inconclusive"

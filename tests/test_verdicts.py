@@ -52,8 +52,10 @@ def test_the_margins_are_the_files():
 @pytest.mark.parametrize("kind, ours, paper, diff, n, expected", [
     # inside the margin (0.405 on the log scale), enough runs
     ("value", (0.0, -0.1, 0.1), 0.05, (-0.05, -0.3, 0.3), 100, "reproduced"),
-    # the same from 9 runs: never reproduced
+    # the same from 9 runs: never reproduced; nor is anything else decided from 9 runs
     ("value", (0.0, -0.1, 0.1), 0.05, (-0.05, -0.3, 0.3), 9, "inconclusive"),
+    ("value", (2.0, 1.9, 2.1), 0.3, (1.7, 1.5, 1.9), 9, "inconclusive"),
+    ("order", (-0.5, -0.7, -0.3), 2.2, (-2.7, -3.0, -2.4), 9, "inconclusive"),
     # straddles the margin: cannot tell
     ("value", (0.0, -0.5, 0.5), 0.3, (-0.3, -0.7, 0.1), 100, "inconclusive"),
     # wholly outside
