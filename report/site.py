@@ -52,16 +52,28 @@ GLOSSARY: dict[str, str] = {
                   "the headline measure of quality.",
     "time to 1 %": "The first time a run's anytime trace (best feasible objective so far) "
                    "is within 1 % of F*; ∞ for a run that never gets there.",
-    "interval": "Every [low, high] is a 95 % interval: Wilson for rates, BCa bootstrap for "
-                "means and medians, the distribution-free order-statistic interval for a "
-                "median time to 1 %. Not printed for fewer than 10 runs.",
+    "interval": "Every [low, high] of a table is a 95 % interval: Wilson for rates, BCa "
+                "bootstrap for means and medians, the distribution-free order-statistic "
+                "interval for a median time to 1 %. Not printed for fewer than 10 runs. A "
+                "verdict's difference to the paper has a 90 % interval (two one-sided tests).",
     "rank": "One more than the number of configurations whose 95 % interval lies wholly "
             "on the better side of this one's: configurations that no interval separates "
             "share a rank (marked \"=\"), so a rank is a claim the data can back.",
-    "verdict": "reproduced: the paper's figure lies in our interval (a value), or our "
-               "interval lies wholly on the paper's side (an order or a direction); "
-               "reversed: wholly on the other side; not reproduced: neither; not testable: "
-               "too few runs (docs/results.md, \"Verdicts\").",
+    "verdict": "A claim's judgement against the paper's figure, with a margin fixed before "
+               "the runs (report/data/margins.toml): reproduced when the 90 % interval of "
+               "ours minus the paper's lies inside it, from 10 runs a side or more; "
+               "inconclusive when the interval is too wide to tell (or fewer than 10 runs); "
+               "direction only: an ordering that holds at another size; not reproduced: "
+               "wholly outside the margin; reversed: an ordering on the other side; not "
+               "testable: too few runs; not comparable: a time claim from runs of more than "
+               "one batch (docs/results.md, \"Verdicts\").",
+    "fitted": "A claim the paper presets were chosen by (the fingerprint's terms: IP's "
+              "figures): calibration, not evidence, counted apart.",
+    "stable": "A verdict that is the same on the held-out starts (another LHS seed); the "
+              "headline counts are of stable, independent claims.",
+    "cause": "A named reason a claim is not reproduced, with a test that judges it again "
+             "with its correction applied: explained when that makes it reproduced or "
+             "inconclusive (report/causes.py).",
     "distance": "Fingerprint distance to the paper's IP: sqrt(mean z²) over the terms with "
                 "runs; z = ln(ours / paper) for t_f, nFval and the replanning ratios, "
                 "Cohen's h for success rates.",
