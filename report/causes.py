@@ -87,9 +87,6 @@ def _exp(cid: str) -> str:
 class _AssumedSpread(Evidence):
     """The paper's t_f with a spread: its CV taken equal to ours, over its count."""
 
-    def __init__(self, base: Evidence) -> None:
-        self.__dict__.update(base.__dict__)
-
     def paper_mean(self, exp: str, conf: str, col: str) -> LogTerm:
         p = super().paper_mean(exp, conf, col)
         if col != "t_f":
@@ -100,7 +97,7 @@ class _AssumedSpread(Evidence):
 
 
 def _spread(cid: str, table: pd.DataFrame, ev: Evidence) -> tuple[str, str]:
-    j = rejudge(cid, _AssumedSpread(ev))
+    j = rejudge(cid, _AssumedSpread.like(ev))
     return (f"two-sample, the paper's t_f CV taken as ours: difference "
             f"[{sig3(j.diff[1])}, {sig3(j.diff[2])}] on the log scale, {j.verdict}", j.verdict)
 
@@ -142,9 +139,6 @@ def _cap(cid: str, table: pd.DataFrame, ev: Evidence) -> tuple[str, str]:
 class _PaperStage(Evidence):
     """Our hybrid's DE stage replaced by the paper's mean DE stage (Exp 1-3)."""
 
-    def __init__(self, base: Evidence) -> None:
-        self.__dict__.update(base.__dict__)
-
     def nfval(self, g: pd.DataFrame, exp: str, conf: str) -> np.ndarray:
         v = super().nfval(g, exp, conf)
         if conf != _HYBRID or exp not in ("exp1", "exp2", "exp3"):
@@ -153,7 +147,7 @@ class _PaperStage(Evidence):
 
 
 def _length(cid: str, table: pd.DataFrame, ev: Evidence) -> tuple[str, str]:
-    j = rejudge(cid, _PaperStage(ev))
+    j = rejudge(cid, _PaperStage.like(ev))
     return (f"our hybrid's DE-stage evaluations replaced by the paper's mean (its hybrid's "
             f"nFval less its IP's): {sig3(j.ours[0])} against {sig3(j.paper)}, {j.verdict}",
             j.verdict)

@@ -4,15 +4,18 @@ block (``README.md`` between its verdict markers is this module's output, checke
 test: no verdict count is typed by hand)."""
 from __future__ import annotations
 
+import math
+from pathlib import Path
+
 import pandas as pd
 
 from report.equivalence import VERDICTS, margin
 from report.layout import TextTable, format_number
 from report.runs import missing
 from report.statements import interval, sig3
-from report.verdicts import independent
+from report.verdicts import flag, independent, is_true
 
-__all__ = ["README_STUDIES", "readme_text", "flag", "read_verdicts", "counts_text",
+__all__ = ["README_STUDIES", "readme_text", "read_verdicts", "counts_text",
            "verdict_headline", "verdict_text_table",
            "causes_text_table", "verdict_changes", "readme_block", "README_START", "README_END", "SHORT"]
 
@@ -21,11 +24,6 @@ README_END = "<!-- /verdicts -->"
 #: One letter a verdict, for the README's compact table.
 SHORT = {"reproduced": "R", "inconclusive": "I", "direction only": "D", "not reproduced": "N",
          "reversed": "X", "not testable": "T", "not comparable": "C"}
-
-
-def flag(values: pd.Series) -> pd.Series:
-    """A boolean column as stored (True, or the text "True" of a CSV read back)."""
-    return values.map(lambda v: v is True or str(v).strip().lower() == "true").astype(bool)
 
 
 def read_verdicts(path: str) -> pd.DataFrame:
@@ -94,7 +92,7 @@ def verdict_headline(table: pd.DataFrame) -> list[str]:
 
 def _margin_text(r: pd.Series) -> str:
     if r["margin_scale"] == "log":
-        return f"x{sig3(2.718281828459045 ** float(r['margin']))}"
+        return f"x{sig3(math.exp(float(r['margin'])))}"
     return f"{format_number(r['margin'])} pt"
 
 
@@ -106,7 +104,7 @@ def verdict_text_table(verdicts: pd.DataFrame, title: str = "") -> TextTable:
         + (["Held out"] if held else []) + ["Cause"]
     rows = []
     for _, r in verdicts.iterrows():
-        flags = "".join(f" [{c}]" for c in ("fitted", "preliminary") if flag(pd.Series([r[c]]))[0])
+        flags = "".join(f" [{c}]" for c in ("fitted", "preliminary") if is_true(r[c]))
         row = [f"{r['claim']} ({r['claim_id']}){flags}", format_number(r["paper_value"]),
                f"{sig3(r['our_value'])} {interval(r['our_ci_low'], r['our_ci_high'])}".strip()
                + (f" {r['unit']}" if str(r["unit"]) not in ("", "nan") else ""),
@@ -184,9 +182,8 @@ def readme_block(tables: dict[str, pd.DataFrame], letters: bool = True) -> str:
                     letters.append("-")
                     continue
                 r = by[k].loc[cid]
-                fitted, stable = flag(pd.Series([r["fitted"], r["stable"]]))
-                mark = ("*" if fitted else "") + (
-                    "~" if str(r["verdict_heldout"]) != "" and not stable else "")
+                mark = ("*" if is_true(r["fitted"]) else "") + (
+                    "~" if str(r["verdict_heldout"]) != "" and not is_true(r["stable"]) else "")
                 letters.append(SHORT[str(r["verdict"])] + mark)
             cells.append(" ".join(letters))
         lines.append(f"| {fam} | " + " | ".join(cells) + " |")
@@ -204,6 +201,5 @@ def readme_text(reference_reports: str, letters: bool = False) -> str:
     from the committed reports' ``verdict.csv``; regenerate it in the clone with
     ``python -c "from report.verdict_text import readme_text; print(readme_text('report/reference'))"``
     (``letters=True`` for the docs)."""
-    from pathlib import Path
     return readme_block({label: read_verdicts(str(Path(reference_reports) / name / "verdict.csv"))
                          for label, name in README_STUDIES.items()}, letters)

@@ -53,7 +53,7 @@ from report.runs import (
 
 __all__ = ["COLUMNS", "VERDICTS", "EQ2_NOTE", "NODES_NOTE", "NOTE_SEP", "Evidence", "Judged",
            "FITTED", "GROUPS", "claim_specs", "verdict_table", "verdict_counts", "independent",
-           "paper_evidence", "rejudge", "decided"]
+           "paper_evidence", "rejudge", "decided", "is_true", "flag"]
 
 COLUMNS = ("claim_id", "claim", "paper_value", "our_value", "our_ci_low", "our_ci_high",
            "unit", "verdict", "note", "quantity", "margin", "margin_scale", "diff", "diff_low",
@@ -89,6 +89,13 @@ class Evidence:
     def __init__(self, runs: pd.DataFrame, n_resamples: int = 2000, seed: int = 0) -> None:
         self.runs, self.n_resamples, self.seed = runs, n_resamples, seed
         self.t2, self.t3 = paper_table2(), paper_table3()
+
+    @classmethod
+    def like(cls, base: Evidence) -> Evidence:
+        """The same runs and paper figures as ``base``, read through ``cls`` (a correction)."""
+        out = cls.__new__(cls)
+        out.__dict__.update(base.__dict__)
+        return out
 
     def group(self, exp: str, conf: str, ok: bool = False) -> pd.DataFrame:
         r = self.runs
@@ -134,12 +141,10 @@ class Evidence:
         """The batches that timed these runs (an older store's: its runner process)."""
         out: set[str] = set()
         for g in frames:
-            for _, r in g.iterrows():
-                b = r.get("batch")
-                if missing(b):
-                    pid = r.get("runner_pid")
-                    b = "unrecorded" if missing(pid) else f"pid:{int(pid)}"
-                out.add(str(b))
+            batch = g["batch"] if "batch" in g else pd.Series(None, index=g.index, dtype=object)
+            pid = g["runner_pid"] if "runner_pid" in g else pd.Series(None, index=g.index)
+            older = pid.map(lambda v: "unrecorded" if missing(v) else f"pid:{int(v)}")
+            out |= set(batch.where(~batch.map(missing), older).astype(str))
         return out
 
 
@@ -226,11 +231,8 @@ def _rate_claim(ev: Evidence, exp: str, conf: str, what: str) -> Judged:
                 "suitability at the paper's cost per evaluation (nFval x its t_calc / nFval < t_f)")
     lo, hi = wilson_interval(hits, n) if n else (math.nan, math.nan)
     ours = (100.0 * hits / n if n >= 2 else math.nan, 100.0 * lo, 100.0 * hi)
-    conf_name = _CODES[conf]
-    suffix = {"success": "success", "suitability": "suitability",
-              "suitability_papercost": "suitability_papercost"}[what]
     diff = rate_vs_paper(hits, n, paper, paper_n, rule().difference_confidence) if n else _nan3()
-    return Judged(f"t2_exp{k}_{conf_name}_{suffix}", f"Exp {k}: {_NAMES[conf]} {text}", "rate",
+    return Judged(f"t2_exp{k}_{_CODES[conf]}_{what}", f"Exp {k}: {_NAMES[conf]} {text}", "rate",
                   "value", paper, ours, "%", diff, min(n, paper_n), "two-sample",
                   time_claim=what == "suitability",
                   batches=len(ev.batches([ev.group(exp, conf)])))
@@ -471,13 +473,21 @@ def verdict_table(runs: pd.DataFrame, *, objective: str | None = None,
     return attach_causes(table, ev)
 
 
+def is_true(value: object) -> bool:
+    """A flag as stored: True, or the text "True" of a CSV read back."""
+    return value is True or str(value).strip().lower() == "true"
+
+
+def flag(values: pd.Series) -> pd.Series:
+    """A boolean column as stored (:func:`is_true` of each cell)."""
+    return values.map(is_true).astype(bool)
+
+
 def independent(table: pd.DataFrame) -> pd.DataFrame:
     """The claims that are evidence: neither fitted nor preliminary."""
     if table.empty:
         return table
-    as_bool = lambda v: v is True or str(v).strip().lower() == "true"  # noqa: E731 - CSV text too
-    keep = ~table["fitted"].map(as_bool) & ~table["preliminary"].map(as_bool)
-    return table[keep.astype(bool)]
+    return table[~flag(table["fitted"]) & ~flag(table["preliminary"])]
 
 
 def verdict_counts(table: pd.DataFrame) -> dict[str, int]:

@@ -149,12 +149,17 @@ def test_fly_checks_its_replay_target_first_and_shows_the_result_before_writing_
         assert left(full) == []
 
 
+def _export_and_report_fail(tmp_path: Path, results: Path, folder: Path, cause: str) -> None:
+    """``export`` and ``report`` into ``folder`` each fail with one line naming ``cause``."""
+    assert_user_error(cli(tmp_path, "export", "paper", "--results", str(results),
+                          "--out", str(folder / "x.csv")), cause)
+    assert_user_error(cli(tmp_path, "report", "paper", "--results", str(results),
+                          "--out", str(folder / "rep")), cause)
+
+
 def test_a_full_disk_is_one_line_and_leaves_nothing_behind(tmp_path, results):
     with full_disk(tmp_path / "full") as full:
-        assert_user_error(cli(tmp_path, "export", "paper", "--results", str(results),
-                              "--out", str(full / "x.csv")), "no space left on device")
-        assert_user_error(cli(tmp_path, "report", "paper", "--results", str(results),
-                              "--out", str(full / "rep")), "no space left on device")
+        _export_and_report_fail(tmp_path, results, full, "no space left on device")
         assert left(full) == []
 
 
@@ -209,10 +214,7 @@ def test_benchmarks_and_optima_never_overwrite_a_users_file(tmp_path):
 
 def test_a_read_only_folder_is_one_line(tmp_path, results):
     with read_only_folder(tmp_path / "ro") as ro:
-        assert_user_error(cli(tmp_path, "export", "paper", "--results", str(results),
-                              "--out", str(ro / "x.csv")), "read-only file system")
-        assert_user_error(cli(tmp_path, "report", "paper", "--results", str(results),
-                              "--out", str(ro / "rep")), "read-only file system")
+        _export_and_report_fail(tmp_path, results, ro, "read-only file system")
         assert_user_error(cli(tmp_path, "trajectory", "-e", "3", "--design",
                               "1,2,-1,0.5,2,-3,14", "--samples", "50", "--out",
                               str(ro / "t.csv")), "read-only file system")
