@@ -322,7 +322,7 @@ def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None
                  plugins=study.plugins, scheduler=scheduler) as run:
         s, bar = run.summary, run.bar
         for phase in execution_phases(study.experiments):
-            batch: list[list[Task]] = []
+            phase_tasks: list[list[Task]] = []  # one list an experiment, interleaved below
             for exp in phase:
                 if exp.name not in plan:
                     continue
@@ -339,9 +339,9 @@ def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None
                     if not tasks:
                         bar.write(f"{exp.name}: no successful {exp.starts_from[1]} designs of "
                                   f"{exp.starts_from[0]} in the store yet; run it first")
-                batch.append(tasks)
+                phase_tasks.append(tasks)
             names = "+".join(e.name for e in phase if e.name in plan)
-            run_tasks(kind, interleaved(batch), store, run.executor, identities=identities,
+            run_tasks(kind, interleaved(phase_tasks), store, run.executor, identities=identities,
                       rerun=rerun, summary=s, claims=run.claims, bar=bar,
                       postfix=lambda s, e=names: f"{e} successes {s.successes}/{s.done}")
     s.wall_time = time.perf_counter() - t0
