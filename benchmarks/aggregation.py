@@ -21,12 +21,12 @@ from unittest import mock
 
 import numpy as np
 
-from formulations.model import TrajectoryModel
-from formulations.quality import quality
-from report.metrics import bootstrap_mean_ci
-from runners.backends.solve import solve_preset, warm_up
-from study.optima_file import packaged_optima
-from study.study_file import load_study
+from idto_study.formulations.model import TrajectoryModel
+from idto_study.formulations.quality import quality
+from idto_study.optima_file import packaged_optima
+from idto_study.report.metrics import bootstrap_mean_ci
+from idto_study.runners.backends.solve import solve_preset, warm_up
+from idto_study.study_file import load_study
 
 #: (preset, objective, also the program as built before?)
 CASES = (("paper-ip", "paper", False), ("paper-ip", "fuel", False),

@@ -23,12 +23,12 @@ import numpy as np
 from guard import machine  # benchmarks/guard.py (scripts run from benchmarks/)
 from scipy.stats import beta
 
-from formulations.plant import Gusts
-from runners.backends.solve import warm_up
-from runners.flight.closed_loop import fly
-from runners.flight.missions import MissionSpec, make_missions
-from study.mission_file import load_mission_study
-from study.study_file import resolve_study_path
+from idto_study.formulations.plant import Gusts
+from idto_study.mission_file import load_mission_study
+from idto_study.runners.backends.solve import warm_up
+from idto_study.runners.flight.closed_loop import fly
+from idto_study.runners.flight.missions import MissionSpec, make_missions
+from idto_study.study_file import resolve_study_path
 
 
 def _sim_ms(rec: dict, wall: float) -> float:

@@ -26,10 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from runners.engine.store import ResultStore
-from runners.studies.runs import make_executor, run_study
-from study.optima_file import packaged_optima
-from study.study_file import load_study
+from idto_study.optima_file import packaged_optima
+from idto_study.runners.engine.store import ResultStore
+from idto_study.runners.studies.runs import make_executor, run_study
+from idto_study.study_file import load_study
 
 KINDS = ("process", "dask")
 

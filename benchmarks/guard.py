@@ -19,9 +19,9 @@ import os
 import sys
 from collections.abc import Callable
 
-from report.atomic import OutputError, check_output, write_file
-from runners.engine.executors import in_process_limit
-from runners.studies.runs import machine as _machine
+from idto_study.report.atomic import OutputError, check_output, write_file
+from idto_study.runners.engine.executors import in_process_limit
+from idto_study.runners.studies.runs import machine as _machine
 
 DEFAULT_LIMIT = 7200.0
 

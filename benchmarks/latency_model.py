@@ -25,11 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from runners.backends.solve import warm_up
-from runners.flight.closed_loop import fly, preset_planner
-from runners.flight.missions import make_missions
-from study.mission_file import load_mission_study
-from study.study_file import resolve_study_path
+from idto_study.mission_file import load_mission_study
+from idto_study.runners.backends.solve import warm_up
+from idto_study.runners.flight.closed_loop import fly, preset_planner
+from idto_study.runners.flight.missions import make_missions
+from idto_study.study_file import resolve_study_path
 
 REPO = Path(__file__).resolve().parents[1]
 PROBS = np.linspace(0.0, 1.0, 21)

@@ -21,11 +21,11 @@ import time
 import numpy as np
 from pydrake.autodiffutils import InitializeAutoDiff
 
-from formulations.model import TrajectoryModel
-from formulations.program import build_program
-from runners.backends.solve import solve_preset
-from study.problem_file import load_problem
-from study.study_file import load_study
+from idto_study.formulations.model import TrajectoryModel
+from idto_study.formulations.program import build_program
+from idto_study.problem_file import load_problem
+from idto_study.runners.backends.solve import solve_preset
+from idto_study.study_file import load_study
 
 
 def _times(fn, repeat: int) -> np.ndarray:

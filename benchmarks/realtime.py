@@ -31,12 +31,12 @@ import numpy as np
 from guard import machine  # benchmarks/guard.py (scripts run from benchmarks/)
 from scipy.stats import binomtest, qmc
 
-from formulations.problem import Problem, Sphere
-from formulations.quality import quality
-from runners.backends.solve import solve_preset, warm_up
-from runners.studies.study import solver_seed
-from study.optima_file import packaged_optima
-from study.study_file import load_study
+from idto_study.formulations.problem import Problem, Sphere
+from idto_study.formulations.quality import quality
+from idto_study.optima_file import packaged_optima
+from idto_study.runners.backends.solve import solve_preset, warm_up
+from idto_study.runners.studies.study import solver_seed
+from idto_study.study_file import load_study
 
 TARGETS = {"exp1-3": dict(within_pct=99.0, median_ms=5.0, p95_ms=10.0),
            "exp4": dict(within_pct=99.0, median_ms=1.0, p95_ms=10.0)}

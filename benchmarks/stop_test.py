@@ -19,11 +19,11 @@ from dataclasses import replace
 import numpy as np
 from guard import starts_args  # benchmarks/guard.py (scripts run from benchmarks/)
 
-from formulations.quality import quality
-from runners.backends.solve import solve_preset, warm_up
-from runners.studies.study import solver_seed
-from study.optima_file import packaged_optima
-from study.study_file import load_study
+from idto_study.formulations.quality import quality
+from idto_study.optima_file import packaged_optima
+from idto_study.runners.backends.solve import solve_preset, warm_up
+from idto_study.runners.studies.study import solver_seed
+from idto_study.study_file import load_study
 
 
 def _cpu() -> str:

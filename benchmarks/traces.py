@@ -14,10 +14,10 @@ import json
 
 import numpy as np
 
-from runners.backends.solve import solve_preset, warm_up
-from runners.studies.study import solver_seed
-from study.preset_file import load_presets
-from study.study_file import load_study
+from idto_study.preset_file import load_presets
+from idto_study.runners.backends.solve import solve_preset, warm_up
+from idto_study.runners.studies.study import solver_seed
+from idto_study.study_file import load_study
 
 
 def main() -> None:

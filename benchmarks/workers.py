@@ -23,10 +23,10 @@ import numpy as np
 from guard import machine  # benchmarks/guard.py (scripts run from benchmarks/)
 from scipy.stats import bootstrap
 
-from runners.engine.store import ResultStore
-from runners.studies.runs import make_executor, run_study
-from study.optima_file import packaged_optima
-from study.study_file import load_study
+from idto_study.optima_file import packaged_optima
+from idto_study.runners.engine.store import ResultStore
+from idto_study.runners.studies.runs import make_executor, run_study
+from idto_study.study_file import load_study
 
 
 def one(study, workers: int, starts: int, path: Path) -> tuple[float, dict]:

@@ -14,9 +14,9 @@ import math
 
 import numpy as np
 
-from formulations.model import TrajectoryModel, model_for
-from formulations.path import evaluate_path
-from formulations.problem import Problem
+from idto_study.formulations.model import TrajectoryModel, model_for
+from idto_study.formulations.path import evaluate_path
+from idto_study.formulations.problem import Problem
 
 __all__ = ["DENSE_SAMPLES", "ENGINEERING_TOL", "STATE_COLUMNS", "audit", "dense_judge", "judge_path"]
 

@@ -36,9 +36,9 @@ import numpy as np
 from numba import njit
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from formulations.bezier import control_points
-from formulations.kinematics import end_states
-from formulations.problem import Aircraft, Limits, Problem
+from idto_study.formulations.bezier import control_points
+from idto_study.formulations.kinematics import end_states
+from idto_study.formulations.problem import Aircraft, Limits, Problem
 
 #: Layout of the aircraft vector the compiled law and plant take.
 AC_MASS, AC_S, AC_RHO, AC_G, AC_CD1, AC_CD2, AC_CD3, AC_VSTALL, AC_SFC, AC_ETA, AC_CLMAX = range(11)

@@ -25,8 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from formulations.model import LOG_FLOOR, TrajectoryModel
-from formulations.objectives import get_objective
+from idto_study.formulations.model import LOG_FLOOR, TrajectoryModel
+from idto_study.formulations.objectives import get_objective
 
 __all__ = ["UNIT_ROUNDOFF", "OPERATIONS", "objective_rounding_bound"]
 

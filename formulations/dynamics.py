@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formulations.kernel import LIFT_EPS
+from idto_study.formulations.kernel import LIFT_EPS
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -24,7 +24,7 @@ import math
 import numpy as np
 from numba import njit
 
-from formulations.autopilot import (
+from idto_study.formulations.autopilot import (
     AC_CD1,
     AC_CD2,
     AC_CD3,
@@ -39,7 +39,7 @@ from formulations.autopilot import (
     command,
     reference,
 )
-from formulations.plant import DEPARTURE_SPEED
+from idto_study.formulations.plant import DEPARTURE_SPEED
 
 N_Y = 10
 NONE, DEPARTED, SEEN, TRACKING, STOPPED = 0, 1, 2, 3, 4

@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from formulations.bezier import node_operators
-from formulations.problem import Problem
+from idto_study.formulations.bezier import node_operators
+from idto_study.formulations.problem import Problem
 
 N_DESIGN = 7
 # Columns of H_k (paper Eq. 1 order x0, v0, a0, j0, xf, vf, af, jf).

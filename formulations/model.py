@@ -20,11 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formulations import kernel
-from formulations.dynamics import Attitude, wind_attitude
-from formulations.kinematics import N_DESIGN, CurveData
-from formulations.objectives import get_objective
-from formulations.problem import DESIGN_NAMES, Problem
+from idto_study.formulations import kernel
+from idto_study.formulations.dynamics import Attitude, wind_attitude
+from idto_study.formulations.kinematics import N_DESIGN, CurveData
+from idto_study.formulations.objectives import get_objective
+from idto_study.formulations.problem import DESIGN_NAMES, Problem
 
 #: Version of what the model computes, part of every run's identity: bump it with any
 #: change that alters a value the model returns, so stored runs are re-run, not reused.

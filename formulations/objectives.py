@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from formulations.registry import Registry
+from idto_study.formulations.registry import Registry
 
 __all__ = ["Objective", "ENTRY_POINT_GROUP", "REGISTRY", "register", "get_objective", "objective_names"]
 

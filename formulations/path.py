@@ -18,9 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formulations import kernel
-from formulations.model import TrajectoryModel, model_for
-from formulations.problem import Problem
+from idto_study.formulations import kernel
+from idto_study.formulations.model import TrajectoryModel, model_for
+from idto_study.formulations.problem import Problem
 
 __all__ = ["PathEvaluation", "evaluate_path", "sample_times"]
 

@@ -28,7 +28,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.trajectories import PiecewisePolynomial
 
-from formulations.problem import Aircraft
+from idto_study.formulations.problem import Aircraft
 
 E_Z = np.array([0.0, 0.0, 1.0])
 #: Layout of the command vector: T, L, x_w (3), z_w (3).

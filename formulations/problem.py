@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from formulations.fields import (
+from idto_study.formulations.fields import (
     ConfigError,
     Field,
     choice,
@@ -23,7 +23,7 @@ from formulations.fields import (
     number,
     parse_table,
 )
-from formulations.objectives import objective_names
+from idto_study.formulations.objectives import objective_names
 
 AGGREGATIONS = ("max", "nodes", "ks", "segments")
 GRADIENT_MODES = ("exact", "fd")

@@ -21,9 +21,9 @@ import numpy as np
 from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, InitializeAutoDiff
 from pydrake.solvers import Binding, Constraint, Cost, MathematicalProgram
 
-from formulations.model import Evaluation
-from formulations.problem import GRADIENT_MODES
-from formulations.stop_test import FminconStop, StopTestMet
+from idto_study.formulations.model import Evaluation
+from idto_study.formulations.problem import GRADIENT_MODES
+from idto_study.formulations.stop_test import FminconStop, StopTestMet
 
 FD_STEP = float(np.sqrt(np.finfo(float).eps))  # fmincon's FiniteDifferenceStepSize default
 #: The forward-difference step rule, named in the identity of every run that uses it.

@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from formulations.model import TrajectoryModel
-from formulations.problem import ConfigError, Problem, problem_key
+from idto_study.formulations.model import TrajectoryModel
+from idto_study.formulations.problem import ConfigError, Problem, problem_key
 
 #: Quality targets tau (formulation: success at tau = feasible and gap <= tau).
 TAUS: tuple[float, ...] = (1e-1, 1e-2, 1e-3)

@@ -22,7 +22,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from formulations.problem import Bounds, Problem, Sphere
+from idto_study.formulations.problem import Bounds, Problem, Sphere
 
 #: Design indices of the start accelerations (pinned in a replan) and of the free design.
 START_ACCELERATION = (0, 2, 4)

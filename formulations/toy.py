@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from formulations.model import Evaluation
+from idto_study.formulations.model import Evaluation
 
 
 class ConstrainedRosenbrock:

@@ -35,10 +35,10 @@ import numpy as np
 import pandas as pd
 from scipy.stats import binomtest, wilcoxon
 
-from report.metrics import wilson_interval
-from report.runs import baseline_runs, prepare_runs
-from report.statements import holm
-from runners.engine.store import ResultStore
+from idto_study.report.metrics import wilson_interval
+from idto_study.report.runs import baseline_runs, prepare_runs
+from idto_study.report.statements import holm
+from idto_study.runners.engine.store import ResultStore
 
 __all__ = ["ALPHA", "machines", "store_machines", "same_cpu", "agreement",
            "AGREEMENT_COLUMNS"]

@@ -16,19 +16,19 @@ from typing import Any
 
 import pandas as pd
 
-from formulations.problem import ProblemFile
-from formulations.quality import IMPROVEMENT_TOL, ReferenceOptima
-from report import figures as _fig
-from report.atomic import building, relocate
-from report.captions import CAPTIONS, caption
-from report.findings_report import headline_findings, write_findings
-from report.fingerprint import (
+from idto_study.formulations.problem import ProblemFile
+from idto_study.formulations.quality import IMPROVEMENT_TOL, ReferenceOptima
+from idto_study.report import figures as _fig
+from idto_study.report.atomic import building, relocate
+from idto_study.report.captions import CAPTIONS, caption
+from idto_study.report.findings_report import headline_findings, write_findings
+from idto_study.report.fingerprint import (
     fingerprint_findings,
     fingerprint_ranking,
     leave_one_term_out,
     paper_ip_figures,
 )
-from report.layout import (
+from idto_study.report.layout import (
     TextTable,
     ablation_text_table,
     fingerprint_beside_paper,
@@ -37,12 +37,12 @@ from report.layout import (
     leave_one_out_text_table,
     ranking_text_table,
 )
-from report.page import Figure, Page, Section, sibling_links
-from report.paper import PAPER_CITATION
-from report.provenance import report_provenance
-from report.quality import has_quality, quality_ranking, refresh_quality
-from report.quality_figures import make_quality_figures
-from report.runs import (
+from idto_study.report.page import Figure, Page, Section, sibling_links
+from idto_study.report.paper import PAPER_CITATION
+from idto_study.report.provenance import report_provenance
+from idto_study.report.quality import has_quality, quality_ranking, refresh_quality
+from idto_study.report.quality_figures import make_quality_figures
+from idto_study.report.runs import (
     PAPER_CONFIGURATIONS,
     PAPER_EXPERIMENTS,
     PAPER_TABLE2_EXPERIMENTS,
@@ -55,9 +55,9 @@ from report.runs import (
     missing,
     prepare_runs,
 )
-from report.site import write_site
-from report.statements import beside_paper, change_claim, order_claim, sig3
-from report.tables import (
+from idto_study.report.site import write_site
+from idto_study.report.statements import beside_paper, change_claim, order_claim, sig3
+from idto_study.report.tables import (
     MIN_INTERVAL_RUNS,
     REFERENCE_GROUP,
     RUN_RATE_METRICS,
@@ -66,11 +66,11 @@ from report.tables import (
     table2_runs,
     table3,
 )
-from report.themes import table_name, themed_tables
-from report.verdict_text import causes_text_table, verdict_headline, verdict_text_table
-from report.verdicts import verdict_table
-from report.writers import write_table
-from runners.engine.store import ResultStore
+from idto_study.report.themes import table_name, themed_tables
+from idto_study.report.verdict_text import causes_text_table, verdict_headline, verdict_text_table
+from idto_study.report.verdicts import verdict_table
+from idto_study.report.writers import write_table
+from idto_study.runners.engine.store import ResultStore
 
 __all__ = ["build_report", "load_runs", "differences", "paper_summary", "CAUSES_PARAGRAPH"]
 

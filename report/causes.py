@@ -18,9 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from report.equivalence import INDECISIVE, LogTerm, log_term
-from report.statements import sig3
-from report.verdicts import Evidence, rejudge
+from idto_study.report.equivalence import INDECISIVE, LogTerm, log_term
+from idto_study.report.statements import sig3
+from idto_study.report.verdicts import Evidence, rejudge
 
 __all__ = ["Cause", "CAUSES", "register", "attach_causes", "EXPLAINING", "DE_STAGE_SECONDS"]
 

@@ -14,27 +14,27 @@ from typing import Any
 
 import pandas as pd
 
-from report.agreement import AGREEMENT_COLUMNS, agreement, store_machines
-from report.atomic import building, relocate
-from report.build import load_runs, reference_summary
-from report.layout import (
+from idto_study.report.agreement import AGREEMENT_COLUMNS, agreement, store_machines
+from idto_study.report.atomic import building, relocate
+from idto_study.report.build import load_runs, reference_summary
+from idto_study.report.layout import (
     TextTable,
     format_number,
     group_title,
     ranking_text_table,
 )
-from report.page import Page, Section, sibling_links
-from report.paper import PAPER_CITATION
-from report.provenance import report_provenance
-from report.quality import has_quality, quality_ranking
-from report.runs import PAPER_CONFIGURATIONS, experiment_label, experiments_title, missing
-from report.site import write_site
-from report.statements import change_claim, interval, sig3
-from report.tables import table2, table2_runs, table3
-from report.themes import CELLS, HEADERS, cell
-from report.verdict_text import causes_text_table, verdict_changes, verdict_headline
-from report.verdicts import COLUMNS, NOTE_SEP, verdict_table
-from report.writers import write_table
+from idto_study.report.page import Page, Section, sibling_links
+from idto_study.report.paper import PAPER_CITATION
+from idto_study.report.provenance import report_provenance
+from idto_study.report.quality import has_quality, quality_ranking
+from idto_study.report.runs import PAPER_CONFIGURATIONS, experiment_label, experiments_title, missing
+from idto_study.report.site import write_site
+from idto_study.report.statements import change_claim, interval, sig3
+from idto_study.report.tables import table2, table2_runs, table3
+from idto_study.report.themes import CELLS, HEADERS, cell
+from idto_study.report.verdict_text import causes_text_table, verdict_changes, verdict_headline
+from idto_study.report.verdicts import COLUMNS, NOTE_SEP, verdict_table
+from idto_study.report.writers import write_table
 
 __all__ = ["side_by_side", "verdicts_side_by_side", "build_comparison"]
 

@@ -28,7 +28,7 @@ from importlib import resources
 import numpy as np
 from scipy import stats
 
-from report.metrics import rate_difference_ci
+from idto_study.report.metrics import rate_difference_ci
 
 __all__ = ["VERDICTS", "INDECISIVE", "Rule", "Margin", "LogTerm", "rule", "margin",
            "log_term", "paper_log_term", "log_difference", "rate_vs_paper", "gap_difference",

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from formulations.problem import DESIGN_NAMES
-from report.atomic import check_output, write_file
-from runners.engine.store import ResultStore
+from idto_study.formulations.problem import DESIGN_NAMES
+from idto_study.report.atomic import check_output, write_file
+from idto_study.runners.engine.store import ResultStore
 
 FORMATS = ("csv", "parquet")
 

@@ -23,14 +23,14 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from formulations.model import TrajectoryModel
-from formulations.problem import ProblemFile
-from formulations.registry import Registry
-from report import palette
-from report.metrics import wilson_interval
-from report.paper import paper_table2
-from report.quality import HEADLINE_TAU, tau_column
-from report.runs import (
+from idto_study.formulations.model import TrajectoryModel
+from idto_study.formulations.problem import ProblemFile
+from idto_study.formulations.registry import Registry
+from idto_study.report import palette
+from idto_study.report.metrics import wilson_interval
+from idto_study.report.paper import paper_table2
+from idto_study.report.quality import HEADLINE_TAU, tau_column
+from idto_study.report.runs import (
     PAPER_CONFIGURATIONS,
     baseline_runs,
     experiment_label,

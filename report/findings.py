@@ -24,8 +24,8 @@ import numpy as np
 import pandas as pd
 from scipy.stats import bootstrap
 
-from report.metrics import bootstrap_mean_ci, wilson_interval
-from report.quality import add_targets
+from idto_study.report.metrics import bootstrap_mean_ci, wilson_interval
+from idto_study.report.quality import add_targets
 
 __all__ = ["MEASURES", "PAPER_RANGES", "screen_runs", "effects", "interactions", "findings",
            "Finding"]

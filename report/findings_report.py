@@ -11,10 +11,10 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from report import palette
-from report.findings import RATES, effects, factors_of, findings, interactions, screen_runs
-from report.layout import TextTable
-from report.writers import md_row, md_text
+from idto_study.report import palette
+from idto_study.report.findings import RATES, effects, factors_of, findings, interactions, screen_runs
+from idto_study.report.layout import TextTable
+from idto_study.report.writers import md_row, md_text
 
 __all__ = ["write_findings", "factor_text_tables", "headline_findings"]
 

@@ -24,9 +24,9 @@ import math
 import numpy as np
 import pandas as pd
 
-from report.paper import paper_replanning, paper_table2
-from report.runs import prepare_runs
-from report.statements import sig3
+from idto_study.report.paper import paper_replanning, paper_table2
+from idto_study.report.runs import prepare_runs
+from idto_study.report.statements import sig3
 
 __all__ = ["TERMS", "TERM_CLAIMS", "leave_one_term_out", "paper_ip_figures", "fingerprint_ranking",
            "fingerprint_findings"]

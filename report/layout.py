@@ -10,9 +10,9 @@ from typing import Any
 
 import pandas as pd
 
-from report.runs import experiment_label
-from report.statements import as_printed, interval, sig3, tied_ranks
-from report.tables import MIN_INTERVAL_RUNS, REFERENCE_GROUP
+from idto_study.report.runs import experiment_label
+from idto_study.report.statements import as_printed, interval, sig3, tied_ranks
+from idto_study.report.tables import MIN_INTERVAL_RUNS, REFERENCE_GROUP
 
 __all__ = [
     "TextTable",

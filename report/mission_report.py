@@ -63,24 +63,24 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from scipy.stats import bootstrap, permutation_test  # noqa: E402
 
-from formulations.problem import Problem  # noqa: E402
-from report import palette  # noqa: E402
-from report.atomic import NothingToReport, building, relocate  # noqa: E402
-from report.captions import caption  # noqa: E402
-from report.figures import (  # noqa: E402
+from idto_study.formulations.problem import Problem  # noqa: E402
+from idto_study.report import palette  # noqa: E402
+from idto_study.report.atomic import NothingToReport, building, relocate  # noqa: E402
+from idto_study.report.captions import caption  # noqa: E402
+from idto_study.report.figures import (  # noqa: E402
     configuration_colours,
     equal_3d,
     legend_outside,
     save,
     sphere_wire,
 )
-from report.layout import TextTable  # noqa: E402
-from report.page import Figure, Page, Section, sibling_links  # noqa: E402
-from report.provenance import report_provenance  # noqa: E402
-from report.replay import replay_page  # noqa: E402
-from report.site import write_site  # noqa: E402
-from report.statements import Estimate, difference_claim, holm, interval, order_claim, sig3  # noqa: E402
-from runners.engine.store import ResultStore  # noqa: E402
+from idto_study.report.layout import TextTable  # noqa: E402
+from idto_study.report.page import Figure, Page, Section, sibling_links  # noqa: E402
+from idto_study.report.provenance import report_provenance  # noqa: E402
+from idto_study.report.replay import replay_page  # noqa: E402
+from idto_study.report.site import write_site  # noqa: E402
+from idto_study.report.statements import Estimate, difference_claim, holm, interval, order_claim, sig3  # noqa: E402
+from idto_study.runners.engine.store import ResultStore  # noqa: E402
 
 __all__ = ["HIDDEN", "BASE", "BASELINES", "Rate", "PairedTest", "Analysis", "flight_frame",
            "rate", "winnable_cases", "success_rates", "paired_tests", "case_routes",

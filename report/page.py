@@ -15,8 +15,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from report.layout import TextTable
-from report.writers import md_row, md_text, to_html, to_markdown
+from idto_study.report.layout import TextTable
+from idto_study.report.writers import md_row, md_text, to_html, to_markdown
 
 __all__ = ["KINDS", "Figure", "Section", "Page", "sibling_links", "CSS"]
 

@@ -22,15 +22,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from report.atomic import NothingToReport, building, relocate
-from report.layout import TextTable
-from report.metrics import bootstrap_mean_ci, wilson_interval
-from report.page import Figure, Page, Section, sibling_links
-from report.provenance import report_provenance
-from report.statements import sig3
-from report.writers import write_table
-from runners.engine.store import ResultStore
-from runners.studies.peers import FREE
+from idto_study.report.atomic import NothingToReport, building, relocate
+from idto_study.report.layout import TextTable
+from idto_study.report.metrics import bootstrap_mean_ci, wilson_interval
+from idto_study.report.page import Figure, Page, Section, sibling_links
+from idto_study.report.provenance import report_provenance
+from idto_study.report.statements import sig3
+from idto_study.report.writers import write_table
+from idto_study.runners.engine.store import ResultStore
+from idto_study.runners.studies.peers import FREE
 
 __all__ = ["GAP_TARGETS", "build_peers_report", "peers_overview", "peers_table"]
 

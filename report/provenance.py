@@ -11,7 +11,7 @@ from typing import Any
 
 import pandas as pd
 
-from runners.studies.runs import machine
+from idto_study.runners.studies.runs import machine
 
 __all__ = ["report_provenance"]
 

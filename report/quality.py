@@ -24,9 +24,9 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from formulations.quality import quality
-from report.metrics import bootstrap_mean_ci, wilson_interval
-from report.statements import tied_ranks
+from idto_study.formulations.quality import quality
+from idto_study.report.metrics import bootstrap_mean_ci, wilson_interval
+from idto_study.report.statements import tied_ranks
 
 __all__ = ["N_DESIGN", "TAUS", "HEADLINE_TAU", "tau_column", "has_quality", "to_target",
            "refresh_quality",

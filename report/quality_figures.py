@@ -12,15 +12,15 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from report.figures import (
+from idto_study.report.figures import (
     configuration_colours,
     legend_outside,
     no_data,
     prepared_runs,
     save,
 )
-from report.palette import GREY, GREY_LABEL
-from report.quality import (
+from idto_study.report.palette import GREY, GREY_LABEL
+from idto_study.report.quality import (
     HEADLINE_TAU,
     N_DESIGN,
     TAUS,
@@ -30,7 +30,7 @@ from report.quality import (
     has_quality,
     performance_profile,
 )
-from report.runs import experiment_label, experiment_order, order_configurations
+from idto_study.report.runs import experiment_label, experiment_order, order_configurations
 
 __all__ = ["QUALITY_FIGURES", "fig_data_profiles", "fig_performance_profiles",
            "fig_convergence", "make_quality_figures"]

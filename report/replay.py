@@ -31,9 +31,9 @@ from pydrake.common.eigen_geometry import Quaternion
 from pydrake.geometry import Box, Meshcat, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 
-from formulations.problem import Problem
-from report import palette
-from report.atomic import write_file
+from idto_study.formulations.problem import Problem
+from idto_study.report import palette
+from idto_study.report.atomic import write_file
 
 FPS = 25
 #: Size [Meshcat units] the start-to-goal distance is drawn at.

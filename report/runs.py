@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from report.paper import PAPER_CONFIGURATION_NAMES
+from idto_study.report.paper import PAPER_CONFIGURATION_NAMES
 
 __all__ = [
     "PAPER_CONFIGURATIONS",

@@ -12,7 +12,7 @@ import html
 import re
 from pathlib import Path
 
-from report.writers import md_cell
+from idto_study.report.writers import md_cell
 
 __all__ = ["GLOSSARY", "MARK_MD", "write_site"]
 

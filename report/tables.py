@@ -23,16 +23,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from formulations.quality import EXP4_GROUPS
-from report.metrics import (
+from idto_study.formulations.quality import EXP4_GROUPS
+from idto_study.report.metrics import (
     bootstrap_mean_ci,
     relative_difference_pct,
     summarise_group,
     wilson_interval,
 )
-from report.paper import paper_table2, paper_table3
-from report.quality import HEADLINE_TAU, tau_column
-from report.runs import (
+from idto_study.report.paper import paper_table2, paper_table3
+from idto_study.report.quality import HEADLINE_TAU, tau_column
+from idto_study.report.runs import (
     REPLANNING_EXPERIMENT,
     baseline_runs,
     experiment_number,

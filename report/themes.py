@@ -12,16 +12,16 @@ from collections.abc import Sequence
 
 import pandas as pd
 
-from report.layout import TextTable, format_number
-from report.runs import (
+from idto_study.report.layout import TextTable, format_number
+from idto_study.report.runs import (
     PAPER_TABLE2_EXPERIMENTS,
     experiment_label,
     experiments_title,
     missing,
     paper_name,
 )
-from report.statements import interval, sig3
-from report.tables import MIN_INTERVAL_RUNS, REFERENCE_GROUP, RUN_RATE_METRICS
+from idto_study.report.statements import interval, sig3
+from idto_study.report.tables import MIN_INTERVAL_RUNS, REFERENCE_GROUP, RUN_RATE_METRICS
 
 __all__ = ["HEADERS", "THEMES_2", "THEMES_3", "themed_tables", "table_name", "cell",
            "CELLS"]

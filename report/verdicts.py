@@ -24,7 +24,7 @@ from functools import partial
 import numpy as np
 import pandas as pd
 
-from report.equivalence import (
+from idto_study.report.equivalence import (
     INDECISIVE,
     VERDICTS,
     LogTerm,
@@ -37,10 +37,15 @@ from report.equivalence import (
     rule,
     verdict,
 )
-from report.fingerprint import TERM_CLAIMS
-from report.metrics import bootstrap_mean_ci, bootstrap_ratio_ci, rate_difference_ci, wilson_interval
-from report.paper import paper_table2, paper_table3
-from report.runs import (
+from idto_study.report.fingerprint import TERM_CLAIMS
+from idto_study.report.metrics import (
+    bootstrap_mean_ci,
+    bootstrap_ratio_ci,
+    rate_difference_ci,
+    wilson_interval,
+)
+from idto_study.report.paper import paper_table2, paper_table3
+from idto_study.report.runs import (
     PAPER_CONFIGURATIONS,
     PAPER_EXPERIMENTS,
     PAPER_TABLE2_EXPERIMENTS,
@@ -459,7 +464,7 @@ def verdict_table(runs: pd.DataFrame, *, objective: str | None = None,
         paper's configurations on the paper's experiments. Claims that are neither
         reproduced nor indecisive carry a cause and its test (:mod:`report.causes`).
     """
-    from report.causes import attach_causes  # the causes judge claims again: one floor up
+    from idto_study.report.causes import attach_causes  # the causes judge claims again: one floor up
     ev = paper_evidence(runs, n_resamples, seed)
     if ev is None:
         return pd.DataFrame(columns=list(COLUMNS))

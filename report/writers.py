@@ -16,7 +16,7 @@ from typing import Any
 
 import pandas as pd
 
-from report.layout import TextTable, latex_escape
+from idto_study.report.layout import TextTable, latex_escape
 
 __all__ = ["md_text", "md_cell", "md_row", "to_markdown", "to_latex", "to_html", "write_table"]
 

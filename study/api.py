@@ -23,45 +23,45 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from formulations.audit import audit
-from formulations.fields import Field, check_value, integer, number
-from formulations.model import DesignError, TrajectoryModel
-from formulations.objectives import objective_names
-from formulations.problem import DESIGN_NAMES, MAX_NODES, ConfigError, Problem
-from formulations.quality import ReferenceOptima, quality
-from report.atomic import check_output, check_report_folder, write_failure, write_file
-from report.build import build_report
-from report.compare import build_comparison
-from report.export import export_runs
-from report.mission_report import build_mission_report, flight_summary
-from report.peers_report import build_peers_report, peers_overview
-from report.replay import write_replay
-from report.runs import overview
-from runners.backends.base import backend_names, get_backend
-from runners.backends.preset import PRESET_FIELDS, Preset
-from runners.backends.solve import solve_preset, warm_up
-from runners.engine.codec import to_jsonable
-from runners.engine.executors import (
+from idto_study.formulations.audit import audit
+from idto_study.formulations.fields import Field, check_value, integer, number
+from idto_study.formulations.model import DesignError, TrajectoryModel
+from idto_study.formulations.objectives import objective_names
+from idto_study.formulations.problem import DESIGN_NAMES, MAX_NODES, ConfigError, Problem
+from idto_study.formulations.quality import ReferenceOptima, quality
+from idto_study.mission_file import is_mission_study, load_mission_study
+from idto_study.optima_file import DEFAULT_OPTIMA_FILE, packaged_optima
+from idto_study.peers_file import is_peers_study, load_peers_study
+from idto_study.preset_file import get_preset, load_presets
+from idto_study.problem_file import load_problem
+from idto_study.report.atomic import check_output, check_report_folder, write_failure, write_file
+from idto_study.report.build import build_report
+from idto_study.report.compare import build_comparison
+from idto_study.report.export import export_runs
+from idto_study.report.mission_report import build_mission_report, flight_summary
+from idto_study.report.peers_report import build_peers_report, peers_overview
+from idto_study.report.replay import write_replay
+from idto_study.report.runs import overview
+from idto_study.runners.backends.base import backend_names, get_backend
+from idto_study.runners.backends.preset import PRESET_FIELDS, Preset
+from idto_study.runners.backends.solve import solve_preset, warm_up
+from idto_study.runners.engine.codec import to_jsonable
+from idto_study.runners.engine.executors import (
     DEFAULT_GRACE,
     MAX_GRACE,
     deferred_interrupt,
     hard_limit,
     in_process_limit,
 )
-from runners.engine.loop import InputsChanged, RunSummary
-from runners.engine.store import ResultStore, StoreError
-from runners.flight.closed_loop import FLIGHT_FIELDS, fly
-from runners.flight.missions import MissionStudy, make_missions, mission_status, run_missions
-from runners.studies import optimum_search
-from runners.studies.peers import PeersStudy, peer_tasks, peers_status, run_peers
-from runners.studies.runs import StudyStatus, run_study, study_status
-from runners.studies.study import Study, expand
-from study.mission_file import is_mission_study, load_mission_study
-from study.optima_file import DEFAULT_OPTIMA_FILE, packaged_optima
-from study.peers_file import is_peers_study, load_peers_study
-from study.preset_file import get_preset, load_presets
-from study.problem_file import load_problem
-from study.study_file import load_study, resolve_study_path
+from idto_study.runners.engine.loop import InputsChanged, RunSummary
+from idto_study.runners.engine.store import ResultStore, StoreError
+from idto_study.runners.flight.closed_loop import FLIGHT_FIELDS, fly
+from idto_study.runners.flight.missions import MissionStudy, make_missions, mission_status, run_missions
+from idto_study.runners.studies import optimum_search
+from idto_study.runners.studies.peers import PeersStudy, peer_tasks, peers_status, run_peers
+from idto_study.runners.studies.runs import StudyStatus, run_study, study_status
+from idto_study.runners.studies.study import Study, expand
+from idto_study.study_file import load_study, resolve_study_path
 
 Say = Callable[[str], None]
 

@@ -15,16 +15,16 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from formulations.problem import ConfigError
-from report.atomic import ReportError
-from runners.engine.codec import to_jsonable
-from runners.engine.executors import INTERRUPTED, Terminated, note_interrupt, note_terminate
-from runners.engine.loop import ExecutorError
-from runners.engine.store import StoreError
-from runners.flight.closed_loop import flight_line
-from study import api
-from study.api import RunOptions, Slice, UsageError
-from study.cli_args import build_parser, join_vector_options
+from idto_study import api
+from idto_study.api import RunOptions, Slice, UsageError
+from idto_study.cli_args import build_parser, join_vector_options
+from idto_study.formulations.problem import ConfigError
+from idto_study.report.atomic import ReportError
+from idto_study.runners.engine.codec import to_jsonable
+from idto_study.runners.engine.executors import INTERRUPTED, Terminated, note_interrupt, note_terminate
+from idto_study.runners.engine.loop import ExecutorError
+from idto_study.runners.engine.store import StoreError
+from idto_study.runners.flight.closed_loop import flight_line
 
 __all__ = ["COMMANDS", "build_parser", "join_vector_options", "main"]
 

@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import argparse
 
-from formulations.objectives import objective_names
-from report.export import FORMATS
-from runners.engine.executors import DEFAULT_GRACE
-from runners.engine.loop import EXECUTORS
+from idto_study.formulations.objectives import objective_names
+from idto_study.report.export import FORMATS
+from idto_study.runners.engine.executors import DEFAULT_GRACE
+from idto_study.runners.engine.loop import EXECUTORS
 
 __all__ = ["build_parser", "join_vector_options"]
 

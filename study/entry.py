@@ -10,10 +10,10 @@ import sys
 
 
 def main() -> int:
-    from runners.engine.threads import pin_threads
+    from idto_study.runners.engine.threads import pin_threads
     pin_threads()  # before numpy loads: this process plans as its workers do
     try:
-        from study.cli import main as cli_main
+        from idto_study.cli import main as cli_main
     except KeyboardInterrupt:
         print("idto-study: interrupted while starting; nothing was run", file=sys.stderr)
         return 130

@@ -22,11 +22,13 @@ from dataclasses import replace as dc_replace
 from pathlib import Path
 from typing import Any
 
-from formulations.fields import ConfigError, Field, parse_table
-from formulations.problem import check_model, scenario_name
-from runners.backends.base import get_backend
-from runners.flight.closed_loop import FLIGHT_FIELDS, FlightSettings
-from runners.flight.missions import (
+from idto_study.formulations.fields import ConfigError, Field, parse_table
+from idto_study.formulations.problem import check_model, scenario_name
+from idto_study.preset_file import parse_presets, study_presets
+from idto_study.problem_file import data_file, load_problem, read_toml
+from idto_study.runners.backends.base import get_backend
+from idto_study.runners.flight.closed_loop import FLIGHT_FIELDS, FlightSettings
+from idto_study.runners.flight.missions import (
     BASELINES,
     DISTURBANCE_FIELDS,
     FLIGHT_LIMIT,
@@ -34,11 +36,9 @@ from runners.flight.missions import (
     MissionSpec,
     MissionStudy,
 )
-from runners.studies.names import check_task_count
-from runners.studies.study import STUDY_FIELDS
-from study.preset_file import parse_presets, study_presets
-from study.problem_file import data_file, load_problem, read_toml
-from study.study_file import import_plugins
+from idto_study.runners.studies.names import check_task_count
+from idto_study.runners.studies.study import STUDY_FIELDS
+from idto_study.study_file import import_plugins
 
 _TABLES = {"study", "model", "presets", "flight", "missions", "disturbance", "baselines", "sweep"}
 _STUDY_KEYS = {"name", "kind", "problem", "presets", "configurations", "description", "flight_limit",

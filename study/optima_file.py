@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from formulations.quality import ReferenceOptima, load_optima
+from idto_study.formulations.quality import ReferenceOptima, load_optima
 
 DEFAULT_OPTIMA_FILE = Path(__file__).with_name("optima.json")
 

@@ -12,13 +12,21 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from formulations.fields import ConfigError, Field, choice, integer, number, parse_table, refuse_unknown
-from formulations.problem import PADDINGS, scenario_name
-from runners.studies.names import check_task_count
-from runners.studies.peers import FORMULATIONS, PeersStudy, Row
-from runners.studies.study import STUDY_FIELDS
-from study.preset_file import study_presets
-from study.problem_file import data_file, load_problem, read_toml
+from idto_study.formulations.fields import (
+    ConfigError,
+    Field,
+    choice,
+    integer,
+    number,
+    parse_table,
+    refuse_unknown,
+)
+from idto_study.formulations.problem import PADDINGS, scenario_name
+from idto_study.preset_file import study_presets
+from idto_study.problem_file import data_file, load_problem, read_toml
+from idto_study.runners.studies.names import check_task_count
+from idto_study.runners.studies.peers import FORMULATIONS, PeersStudy, Row
+from idto_study.runners.studies.study import STUDY_FIELDS
 
 __all__ = ["is_peers_study", "load_peers_study"]
 

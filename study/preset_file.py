@@ -4,11 +4,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from formulations.fields import parse_table
-from formulations.problem import ConfigError
-from runners.backends.preset import PRESET_FIELDS, Preset
-from runners.studies.names import check_name
-from study.problem_file import data_file, read_toml
+from idto_study.formulations.fields import parse_table
+from idto_study.formulations.problem import ConfigError
+from idto_study.problem_file import data_file, read_toml
+from idto_study.runners.backends.preset import PRESET_FIELDS, Preset
+from idto_study.runners.studies.names import check_name
 
 DEFAULT_PRESET_FILE = Path(__file__).with_name("presets.toml")
 _KEYS = {"backend", "settings", "max_evaluations", "max_time", "returned", "gradient", "padding"}

@@ -11,8 +11,8 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from formulations.problem import ConfigError, ProblemFile
-from study.validation import validate_problem_dict
+from idto_study.formulations.problem import ConfigError, ProblemFile
+from idto_study.validation import validate_problem_dict
 
 DEFAULT_PROBLEM_FILE = Path(__file__).with_name("problem.toml")
 

@@ -12,12 +12,14 @@ from dataclasses import replace as dc_replace
 from pathlib import Path
 from typing import Any
 
-from formulations.fields import check_value, parse_table
-from formulations.problem import ConfigError, Problem, check_model, scenario_name
-from runners.backends.base import get_backend, load_plugins
-from runners.backends.preset import PRESET_FIELDS
-from runners.studies.names import check_name, check_task_count
-from runners.studies.study import (
+from idto_study.formulations.fields import check_value, parse_table
+from idto_study.formulations.problem import ConfigError, Problem, check_model, scenario_name
+from idto_study.preset_file import parse_presets, study_presets
+from idto_study.problem_file import data_file, load_problem, read_toml
+from idto_study.runners.backends.base import get_backend, load_plugins
+from idto_study.runners.backends.preset import PRESET_FIELDS
+from idto_study.runners.studies.names import check_name, check_task_count
+from idto_study.runners.studies.study import (
     MODEL_KEYS,
     PRESET_KEYS,
     STUDY_FIELDS,
@@ -25,8 +27,6 @@ from runners.studies.study import (
     Screen,
     Study,
 )
-from study.preset_file import parse_presets, study_presets
-from study.problem_file import data_file, load_problem, read_toml
 
 STUDY_DIR = Path(__file__).parent
 _STUDY_KEYS = {"name", "problem", "presets", "starts", "lhs_seed", "description", "plugins",

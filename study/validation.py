@@ -13,7 +13,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from formulations.fields import (
+from idto_study.formulations.fields import (
     NONNEGATIVE,
     NUMBER,
     POSITIVE,
@@ -25,7 +25,7 @@ from formulations.fields import (
     parse_table,
     vector,
 )
-from formulations.problem import (
+from idto_study.formulations.problem import (
     ADDED_OPTIONS,
     DESIGN_NAMES,
     MODEL,
@@ -40,7 +40,7 @@ from formulations.problem import (
     check_model,
     scenario_name,
 )
-from runners.studies.names import check_name
+from idto_study.runners.studies.names import check_name
 
 __all__ = ["validate_problem_dict"]
 

@@ -6,7 +6,7 @@ read from ``study/problem.toml``, so a drift of the problem file shows up as a f
 """
 from __future__ import annotations
 
-from runners.engine.threads import pin_threads
+from idto_study.runners.engine.threads import pin_threads
 
 pin_threads()  # before numpy loads: the tests plan as the study's workers do
 
@@ -15,9 +15,9 @@ from functools import cache  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from formulations.model import TrajectoryModel  # noqa: E402
-from formulations.problem import Problem  # noqa: E402
-from study.problem_file import load_problem  # noqa: E402
+from idto_study.formulations.model import TrajectoryModel  # noqa: E402
+from idto_study.formulations.problem import Problem  # noqa: E402
+from idto_study.problem_file import load_problem  # noqa: E402
 
 #: The formulation page, by hand (SI units, NED).
 FORMULATION = {

@@ -16,10 +16,10 @@ from functools import cache
 
 import numpy as np
 
-from formulations.model import Evaluation, TrajectoryModel
-from formulations.problem import Problem
-from formulations.toy import ConstrainedRosenbrock
-from study.problem_file import load_problem
+from idto_study.formulations.model import Evaluation, TrajectoryModel
+from idto_study.formulations.problem import Problem
+from idto_study.formulations.toy import ConstrainedRosenbrock
+from idto_study.problem_file import load_problem
 
 #: The Rosenbrock start of the backend tests (the classic one) and its optimum.
 ROSEN_X0 = np.array([-1.2, 1.0])
@@ -107,7 +107,7 @@ def feasible_exp3_fuel_design() -> tuple[float, ...]:
 
     Exactly zero (not just within zeta_C) because the hybrid's DE stage stops on F_p == 0.
     """
-    from runners.backends.solve import solve
+    from idto_study.runners.backends.solve import solve
     problem = exp3(objective="fuel")
     model = exp3_model(objective="fuel")
     for seed in (2, 4, 5, 3, 0):  # seeds that converge quickly, fastest first

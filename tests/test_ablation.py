@@ -17,19 +17,19 @@ import pytest
 from conftest_solvers import exp3
 from test_reliability import cli as run_cli
 
-from formulations.model import TrajectoryModel
-from formulations.program import build_program
-from formulations.toy import ConstrainedRosenbrock
-from report.findings import effects, findings, interactions, screen_runs
-from runners.backends.differential_evolution import DEOptions, differential_evolution
-from runners.backends.drake_solvers import DrakeBackend, Ipopt
-from runners.backends.solve import solve
-from runners.engine.store import ResultStore
-from runners.studies.identity import changes, digest, identity
-from runners.studies.runs import with_quality
-from runners.studies.study import expand, task_key
-from study.optima_file import packaged_optima
-from study.study_file import ConfigError, load_study
+from idto_study.formulations.model import TrajectoryModel
+from idto_study.formulations.program import build_program
+from idto_study.formulations.toy import ConstrainedRosenbrock
+from idto_study.optima_file import packaged_optima
+from idto_study.report.findings import effects, findings, interactions, screen_runs
+from idto_study.runners.backends.differential_evolution import DEOptions, differential_evolution
+from idto_study.runners.backends.drake_solvers import DrakeBackend, Ipopt
+from idto_study.runners.backends.solve import solve
+from idto_study.runners.engine.store import ResultStore
+from idto_study.runners.studies.identity import changes, digest, identity
+from idto_study.runners.studies.runs import with_quality
+from idto_study.runners.studies.study import expand, task_key
+from idto_study.study_file import ConfigError, load_study
 
 REFERENCE = Path(__file__).parents[1] / "results" / "reference"
 

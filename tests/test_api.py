@@ -10,8 +10,8 @@ import json
 import numpy as np
 import pytest
 
-from study import api
-from study.cli import main
+from idto_study import api
+from idto_study.cli import main
 
 DESIGN = "1,2,-1,0.5,2,-3,14"
 

@@ -16,9 +16,38 @@ def _run(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run(args, cwd=cwd, capture_output=True, text=True, timeout=300)
 
 
-def test_the_layer_contracts_hold():
-    r = _run([str(BIN / "lint-imports")], REPO)
+#: The repository's part that each subpackage of ``idto_study`` is installed from
+#: (pyproject's package-dir): ``study/`` is the package itself.
+PARTS = {"": "study", "formulations": "formulations", "runners": "runners", "report": "report"}
+
+
+def wheel_layout(root: Path) -> Path:
+    """The package as a wheel installs it (``root/idto_study/...``), copied from the parts.
+
+    import-linter finds a package's modules by walking its one folder, and the editable
+    install maps ``idto_study.report`` to ``report/`` beside ``study/``: it would see only
+    the study floor. A copy in the installed shape lets it see every module."""
+    import shutil
+    for sub, part in PARTS.items():
+        dest = root / "idto_study" / sub
+        for src in (REPO / part).rglob("*.py"):
+            rel = src.relative_to(REPO / part)
+            if sub == "" and len(rel.parts) > 1 and rel.parts[0] in PARTS:
+                continue
+            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / rel)
+    return root
+
+
+def test_the_layer_contracts_hold(tmp_path):
+    import os
+    env = {**os.environ, "PYTHONPATH": str(wheel_layout(tmp_path))}
+    r = subprocess.run([str(BIN / "lint-imports"), str(REPO / "pyproject.toml"), "--no-cache"],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
+    import re
+    analysed = int(re.search(r"Analyzed (\d+) files", r.stdout).group(1))
+    assert analysed >= 90 and "0 broken" in r.stdout, r.stdout  # every module, not one floor
     assert "broken" not in r.stdout.lower().replace("0 broken", "")
 
 
@@ -67,7 +96,7 @@ def private_imports(files: list[Path]) -> list[str]:
     for p in files:
         for node in ast.walk(ast.parse(p.read_text())):
             if isinstance(node, ast.ImportFrom) and node.module \
-                    and node.module.split(".")[0] in PACKAGES:
+                    and node.module.split(".")[0] == "idto_study":
                 bad += [f"{p.name}:{node.lineno} {node.module}.{a.name}" for a in node.names
                         if a.name.startswith("_") and not a.name.startswith("__")]
     return bad
@@ -77,8 +106,8 @@ def test_no_module_imports_another_modules_private_name(tmp_path):
     files = _modules((*PACKAGES, "tests", "benchmarks"))
     assert private_imports(files) == []
     bad = tmp_path / "bad.py"
-    bad.write_text("from report.figures import _hidden\n")
-    assert private_imports([bad]) == ["bad.py:1 report.figures._hidden"]
+    bad.write_text("from idto_study.report.figures import _hidden\n")
+    assert private_imports([bad]) == ["bad.py:1 idto_study.report.figures._hidden"]
 
 
 def test_every_module_says_what_its_room_is_for():

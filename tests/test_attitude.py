@@ -12,9 +12,9 @@ import pytest
 from conftest import FORMULATION, assert_close_rel, model, random_designs, steady_level_problem
 from pydrake.math import RollPitchYaw, RotationMatrix
 
-from formulations.dynamics import rotation_to_quaternion, wind_attitude
-from formulations.kernel import LIFT_EPS
-from formulations.model import TrajectoryModel
+from idto_study.formulations.dynamics import rotation_to_quaternion, wind_attitude
+from idto_study.formulations.kernel import LIFT_EPS
+from idto_study.formulations.model import TrajectoryModel
 
 E_Z = np.array([0.0, 0.0, 1.0])
 

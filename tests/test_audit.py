@@ -12,12 +12,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from formulations.audit import STATE_COLUMNS, audit
-from formulations.model import TrajectoryModel
-from formulations.problem import Problem
-from runners.engine.store import ResultStore
-from study.cli import main
-from study.problem_file import load_problem
+from idto_study.cli import main
+from idto_study.formulations.audit import STATE_COLUMNS, audit
+from idto_study.formulations.model import TrajectoryModel
+from idto_study.formulations.problem import Problem
+from idto_study.problem_file import load_problem
+from idto_study.runners.engine.store import ResultStore
 
 REPO = Path(__file__).resolve().parent.parent
 #: A fuel-objective design of Exp 3 that passes the node judge.

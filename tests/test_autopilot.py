@@ -19,12 +19,18 @@ from scipy.interpolate import BPoly
 from test_flight import PRESETS, SMOOTH, problem
 from test_replan import v_boundary
 
-from formulations import fastsim
-from formulations.autopilot import Gains, aircraft_vector, command, limits_vector, reference_coefficients
-from formulations.model import TrajectoryModel
-from formulations.plant import Gusts
-from runners.flight.closed_loop import FlightSettings, fly
-from runners.flight.missions import MissionSpec, make_missions
+from idto_study.formulations import fastsim
+from idto_study.formulations.autopilot import (
+    Gains,
+    aircraft_vector,
+    command,
+    limits_vector,
+    reference_coefficients,
+)
+from idto_study.formulations.model import TrajectoryModel
+from idto_study.formulations.plant import Gusts
+from idto_study.runners.flight.closed_loop import FlightSettings, fly
+from idto_study.runners.flight.missions import MissionSpec, make_missions
 
 
 def test_reference_is_the_bezier_curve():
@@ -97,7 +103,7 @@ def test_nominal_missions_do_not_depart():
 
 
 def _fly_cli(*args):
-    out = subprocess.run([sys.executable, "-m", "study.cli", "fly", "--preset", "realtime",
+    out = subprocess.run([sys.executable, "-m", "idto_study.cli", "fly", "--preset", "realtime",
                           "--mission", "0", "--no-replan", "--json", *args],
                          capture_output=True, text=True, timeout=600)
     assert out.returncode in (0, 1), out.stderr
@@ -123,7 +129,7 @@ def test_the_issue_targets_from_the_command_line():
     (["--wind", "1,2"], "WX,WY,WZ"), (["--gust-sigma", "inf"], "--gust-sigma"),
     (["--latency", "fixed:-1"], "--latency"), (["--latency", "soon"], "--latency")])
 def test_bad_flight_values_exit_2_with_one_line(args, words):
-    out = subprocess.run([sys.executable, "-m", "study.cli", "fly", *args], capture_output=True,
+    out = subprocess.run([sys.executable, "-m", "idto_study.cli", "fly", *args], capture_output=True,
                          text=True, timeout=300)
     assert out.returncode == 2 and out.stdout == ""
     lines = out.stderr.strip().splitlines()

@@ -20,16 +20,16 @@ import numpy as np
 import pytest
 from conftest import IPOPT_1E3, TEST_PRESETS
 
-from formulations.model import TrajectoryModel
-from formulations.problem import ConfigError
-from formulations.quality import EXP4_GROUPS, exp4_group
-from runners.engine.executors import InlineExecutor, WorkerPool
-from runners.engine.store import ResultStore
-from runners.studies.runs import InputsChanged, make_executor, run_study, run_task, study_status
-from runners.studies.study import expand, solver_seed, task_key
-from study.preset_file import DEFAULT_PRESET_FILE
-from study.problem_file import DEFAULT_PROBLEM_FILE, load_problem
-from study.study_file import load_study
+from idto_study.formulations.model import TrajectoryModel
+from idto_study.formulations.problem import ConfigError
+from idto_study.formulations.quality import EXP4_GROUPS, exp4_group
+from idto_study.preset_file import DEFAULT_PRESET_FILE
+from idto_study.problem_file import DEFAULT_PROBLEM_FILE, load_problem
+from idto_study.runners.engine.executors import InlineExecutor, WorkerPool
+from idto_study.runners.engine.store import ResultStore
+from idto_study.runners.studies.runs import InputsChanged, make_executor, run_study, run_task, study_status
+from idto_study.runners.studies.study import expand, solver_seed, task_key
+from idto_study.study_file import load_study
 
 PRESETS = TEST_PRESETS + f"""
 [presets.frozen-ip]          # one evaluation: the solver cannot move the start
@@ -170,7 +170,7 @@ def test_stored_runs_get_the_dense_judge_without_a_rerun(small, tmp_path):
     gets it from its design on the next run, and is not re-run."""
     import sqlite3
 
-    from formulations.audit import audit
+    from idto_study.formulations.audit import audit
 
     study, store, _ = small
     recs = by_key(store)
@@ -270,7 +270,7 @@ def test_resume_after_sigkill(tmp_path):
     assert len(keys) == 48
     results = tmp_path / "results"
     db = results / "resume" / "runs.sqlite"
-    cmd = [sys.executable, "-m", "study.cli", "run", str(path), "--results", str(results),
+    cmd = [sys.executable, "-m", "idto_study.cli", "run", str(path), "--results", str(results),
            "--quiet"]
     proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
@@ -516,7 +516,7 @@ def test_a_run_is_one_batch_and_interleaves_its_configurations(small):
 def test_execution_phases_put_sources_first_and_the_rest_together():
     from types import SimpleNamespace as NS
 
-    from runners.studies.runs import execution_phases
+    from idto_study.runners.studies.runs import execution_phases
     exps = [NS(name="exp1", starts_from=None), NS(name="exp2", starts_from=None),
             NS(name="exp3", starts_from=None), NS(name="exp4", starts_from=("exp2", "h")),
             NS(name="exp5", starts_from=("exp4", "h"))]

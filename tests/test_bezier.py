@@ -13,8 +13,8 @@ import pytest
 from conftest import END, FORMULATION, START, assert_close_rel, model, random_designs
 from scipy.interpolate import BPoly
 
-from formulations import bezier
-from formulations.kinematics import boundary_velocity
+from idto_study.formulations import bezier
+from idto_study.formulations.kinematics import boundary_velocity
 
 RTOL = 1e-9
 

@@ -17,9 +17,9 @@ from pathlib import Path
 import pytest
 from conftest import TEST_PRESETS
 
-from study.cli import main
-from study.preset_file import DEFAULT_PRESET_FILE
-from study.problem_file import DEFAULT_PROBLEM_FILE
+from idto_study.cli import main
+from idto_study.preset_file import DEFAULT_PRESET_FILE
+from idto_study.problem_file import DEFAULT_PROBLEM_FILE
 
 REPO = Path(__file__).resolve().parent.parent
 CONSTRAINTS = ["z_min", "z_max", "T_min", "T_max", "V_min", "V_max", "M_min", "M_max",
@@ -35,7 +35,7 @@ INFEASIBLE = "0,0,0,0,0,0,20"
 
 
 def cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "study.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "idto_study.cli", *args], capture_output=True,
                           text=True, timeout=timeout)
 
 
@@ -321,9 +321,9 @@ def test_plan_reports_the_gap_to_the_reference(capsys):
 def test_optima_adopt_replaces_a_worse_reference(study_file, tmp_path, capsys):
     import dataclasses
 
-    from formulations.quality import load_optima
-    from runners.engine.store import ResultStore
-    from study.optima_file import DEFAULT_OPTIMA_FILE
+    from idto_study.formulations.quality import load_optima
+    from idto_study.optima_file import DEFAULT_OPTIMA_FILE
+    from idto_study.runners.engine.store import ResultStore
     real = next(o for o in load_optima(DEFAULT_OPTIMA_FILE).entries.values()
                 if o.scenario == "exp1" and o.objective_name == "fuel")
     worse = dataclasses.replace(real, objective=real.objective * 1.01, found_by="a worse one")
@@ -345,7 +345,7 @@ def test_optima_adopt_replaces_a_worse_reference(study_file, tmp_path, capsys):
 
 def test_a_closed_pipe_is_not_an_error(tmp_path):
     """`idto-study presets -v | head -1`: the reader goes away; no traceback, status 0."""
-    proc = subprocess.Popen([sys.executable, "-m", "study.cli", "presets", "-v"], cwd=tmp_path,
+    proc = subprocess.Popen([sys.executable, "-m", "idto_study.cli", "presets", "-v"], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     proc.stdout.close()  # closed before the command writes: every write is a broken pipe
     _, err = proc.communicate(timeout=120)
@@ -359,19 +359,19 @@ def test_run_and_report_write_only_under_the_current_folder(tmp_path):
     def snapshot():
         return {p: p.stat().st_mtime_ns for d in ("results", "report") for p in (REPO / d).rglob("*")}
     before = snapshot()
-    run = subprocess.run([sys.executable, "-m", "study.cli", "run", "paper", "-e", "3",
+    run = subprocess.run([sys.executable, "-m", "idto_study.cli", "run", "paper", "-e", "3",
                           "--starts", "1", "-c", "paper-ip", "--quiet"], cwd=tmp_path,
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr
     store = tmp_path / "results" / "paper" / "runs.sqlite"
     assert store.exists() and str(store) in run.stdout
-    st = subprocess.run([sys.executable, "-m", "study.cli", "status", "paper", "-e", "3",
+    st = subprocess.run([sys.executable, "-m", "idto_study.cli", "status", "paper", "-e", "3",
                          "--starts", "1", "-c", "paper-ip"], cwd=tmp_path, capture_output=True,
                         text=True, timeout=300)
     assert st.returncode == 0, st.stderr
     rows = [ln.split() for ln in st.stdout.splitlines() if ln.startswith("  exp")]
     assert rows == [["exp3", "paper-ip", "1/1", "complete"]]  # the slice asked for, only
-    rep = subprocess.run([sys.executable, "-m", "study.cli", "report", "paper"], cwd=tmp_path,
+    rep = subprocess.run([sys.executable, "-m", "idto_study.cli", "report", "paper"], cwd=tmp_path,
                          capture_output=True, text=True, timeout=600)
     assert rep.returncode == 0, rep.stderr
     out = tmp_path / "report" / "paper"

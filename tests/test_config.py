@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from formulations.problem import (
+from idto_study import validation
+from idto_study.formulations.problem import (
     MODEL,
     Aircraft,
     BoundaryState,
@@ -26,8 +27,7 @@ from formulations.problem import (
     Scenario,
     Sphere,
 )
-from study import validation
-from study.problem_file import DEFAULT_PROBLEM_FILE, load_problem
+from idto_study.problem_file import DEFAULT_PROBLEM_FILE, load_problem
 
 DELETE = object()  # sentinel: remove the key instead of setting it
 

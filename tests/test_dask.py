@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 from test_reliability import ENV, alive, n_rows, popen, rows, wait_for, write
 
-from runners.engine.store import ResultStore
-from runners.studies.runs import make_executor, run_study
-from study.study_file import load_study
+from idto_study.runners.engine.store import ResultStore
+from idto_study.runners.studies.runs import make_executor, run_study
+from idto_study.study_file import load_study
 
 distributed = pytest.importorskip("distributed")
 
@@ -105,7 +105,7 @@ def test_resume_after_the_client_is_killed(small, tmp_path):
     assert 1 <= n_killed < 9
     # the cluster's worker processes went with their client
     wait_for(lambda: not any(alive(w) for w in workers), timeout=20, what="dask workers to die")
-    again = subprocess.run([sys.executable, "-m", "study.cli", *args], cwd=tmp_path, env=ENV,
+    again = subprocess.run([sys.executable, "-m", "idto_study.cli", *args], cwd=tmp_path, env=ENV,
                            capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
     assert f"{9 - n_killed} runs done, {n_killed} already stored" in again.stdout
@@ -131,7 +131,7 @@ def test_scheduler_and_worker_processes(small, tmp_path):
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         with distributed.Client(address, timeout=30) as c:
             c.wait_for_workers(2, timeout=60)
-        p = subprocess.run([sys.executable, "-m", "study.cli", "run", str(path), "--quiet",
+        p = subprocess.run([sys.executable, "-m", "idto_study.cli", "run", str(path), "--quiet",
                             "--executor", "dask", "--scheduler", address, "--results",
                             str(tmp_path / "results")], cwd=tmp_path, env=ENV,
                            capture_output=True, text=True, timeout=300)

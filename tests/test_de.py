@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy.optimize import differential_evolution as scipy_de
 
-from formulations.program import Budget
-from runners.backends.differential_evolution import (
+from idto_study.formulations.program import Budget
+from idto_study.runners.backends.differential_evolution import (
     DEOptions,
     best_worst,
     differential_evolution,
@@ -436,7 +436,7 @@ def _numpy_trials(rng, pop, lower, upper, G, CR):
 def test_the_compiled_trial_step_draws_what_numpy_draws():
     """Same seed, same trials and the same generator state after, bit for bit: numba draws
     from a numpy Generator in numpy's order (oracle: the step in numpy calls)."""
-    from runners.backends.differential_evolution import trials
+    from idto_study.runners.backends.differential_evolution import trials
     for seed in range(60):
         rng = np.random.default_rng(seed)
         H, D = int(rng.integers(4, 80)), int(rng.integers(2, 9))

@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import pytest
 
-from formulations.problem import ConfigError
-from runners.studies.study import solver_seed
-from study.preset_file import DEFAULT_PRESET_FILE
-from study.problem_file import DEFAULT_PROBLEM_FILE
-from study.study_file import load_study
+from idto_study.formulations.problem import ConfigError
+from idto_study.preset_file import DEFAULT_PRESET_FILE
+from idto_study.problem_file import DEFAULT_PROBLEM_FILE
+from idto_study.runners.studies.study import solver_seed
+from idto_study.study_file import load_study
 
 
 @pytest.mark.parametrize("name", ["paper", "paper-fuel", "backends", "backends-fuel", "ablation"])

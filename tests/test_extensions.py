@@ -22,10 +22,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formulations.model import TrajectoryModel
-from formulations.objectives import REGISTRY as OBJECTIVES
-from formulations.objectives import Objective
-from study.problem_file import load_problem
+from idto_study.formulations.model import TrajectoryModel
+from idto_study.formulations.objectives import REGISTRY as OBJECTIVES
+from idto_study.formulations.objectives import Objective
+from idto_study.problem_file import load_problem
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("formulations", "runners", "report", "study")
@@ -36,8 +36,8 @@ RECIPES = {
         """A backend: uniform random search (seeded, counted and judged by the solve)."""
         import numpy as np
 
-        from runners.backends.base import Backend, Outcome, Param, register
-        from runners.backends.result import Status
+        from idto_study.runners.backends.base import Backend, Outcome, Param, register
+        from idto_study.runners.backends.result import Status
 
 
         @register
@@ -55,7 +55,7 @@ RECIPES = {
     ''',
     "ext_objective": '''
         """An objective: the integral of the squared fuel flow (penalises bursts of thrust)."""
-        from formulations.objectives import Objective, register
+        from idto_study.formulations.objectives import Objective, register
 
 
         class SquaredFuelFlow(Objective):
@@ -77,7 +77,7 @@ RECIPES = {
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        from report.figures import FIGURES, ReportFigure, save
+        from idto_study.report.figures import FIGURES, ReportFigure, save
 
 
         class NfvalHistogram(ReportFigure):
@@ -100,8 +100,8 @@ RECIPES = {
         plan's commands unchanged: its flights must equal the built-in feedforward's."""
         from pydrake.systems.framework import BasicVector, LeafSystem
 
-        from formulations.plant import PlanCommands
-        from runners.flight.controllers import Controller, register
+        from idto_study.formulations.plant import PlanCommands
+        from idto_study.runners.flight.controllers import Controller, register
 
 
         class StateReadingFeedforward(LeafSystem):
@@ -162,7 +162,7 @@ def extensions(tmp_path):
 
 def _cli(args: list[str], cwd: Path, pythonpath: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": pythonpath, "PYTHONDONTWRITEBYTECODE": "1"}
-    return subprocess.run([sys.executable, "-m", "study.cli", *args], cwd=cwd, env=env,
+    return subprocess.run([sys.executable, "-m", "idto_study.cli", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=600)
 
 

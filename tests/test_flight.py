@@ -15,10 +15,10 @@ from conftest import END, FORMULATION, model
 from scipy.interpolate import BPoly
 from test_replan import v_boundary
 
-from formulations.plant import Gusts, Mismatch, gust_series, gust_table
-from runners.flight.closed_loop import FlightSettings, Mission, fly, preset_planner
-from runners.flight.missions import MissionSpec, make_missions
-from study.preset_file import load_presets
+from idto_study.formulations.plant import Gusts, Mismatch, gust_series, gust_table
+from idto_study.preset_file import load_presets
+from idto_study.runners.flight.closed_loop import FlightSettings, Mission, fly, preset_planner
+from idto_study.runners.flight.missions import MissionSpec, make_missions
 
 PRESETS = load_presets()
 #: A feasible Exp 3 design (tests/test_inverse_dynamics.py, SMOOTH).

@@ -21,8 +21,8 @@ from test_cli import assert_user_error
 from test_missions import small_study
 from test_reliability import ENV, cli, n_rows, popen, rows, wait_for, write
 
-from runners.engine.executors import DEFAULT_RUN_LIMIT, MAX_RUN_LIMIT, hard_limit
-from runners.engine.store import ResultStore, StoreError
+from idto_study.runners.engine.executors import DEFAULT_RUN_LIMIT, MAX_RUN_LIMIT, hard_limit
+from idto_study.runners.engine.store import ResultStore, StoreError
 
 REPO = Path(__file__).resolve().parent.parent
 DESIGN = "1,2,-1,0.5,2,-3,14"
@@ -121,10 +121,10 @@ def test_an_unreachable_dask_scheduler_is_one_line_and_quick(tmp_path):
 
 def test_a_dask_cluster_that_fails_to_start_is_one_error(monkeypatch):
     pytest.importorskip("distributed")
-    import runners.engine.dask_cluster as de
-    from runners.engine.executors import ExecutorError
-    from runners.studies.runs import make_executor
-    from study.problem_file import load_problem
+    import idto_study.runners.engine.dask_cluster as de
+    from idto_study.problem_file import load_problem
+    from idto_study.runners.engine.executors import ExecutorError
+    from idto_study.runners.studies.runs import make_executor
 
     def broken(*a, **k):
         raise RuntimeError("Nanny failed to start.\nmore lines")

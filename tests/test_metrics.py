@@ -7,8 +7,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from formulations.quality import exp4_group
-from report.metrics import (
+from idto_study.formulations.quality import exp4_group
+from idto_study.report.metrics import (
     SUMMARY_COLUMNS,
     bootstrap_mean_ci,
     coefficient_of_variation,
@@ -20,7 +20,7 @@ from report.metrics import (
     summarise_group,
     wilson_interval,
 )
-from report.paper import paper_table2, paper_table3
+from idto_study.report.paper import paper_table2, paper_table3
 
 PAPER_SHARED_COLUMNS = [
     "success_rate_pct",

@@ -15,7 +15,8 @@ import pandas as pd
 import pytest
 from scipy.stats import binomtest
 
-from report.mission_report import (
+from idto_study.mission_file import load_mission_study
+from idto_study.report.mission_report import (
     BASELINES,
     analyse,
     build_mission_report,
@@ -26,9 +27,8 @@ from report.mission_report import (
     rate,
     winnable_cases,
 )
-from runners.engine.store import ResultStore
-from runners.flight.missions import BASELINES as FLOWN_BASELINES
-from study.mission_file import load_mission_study
+from idto_study.runners.engine.store import ResultStore
+from idto_study.runners.flight.missions import BASELINES as FLOWN_BASELINES
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = Path("/tmp/s23/sample/mission/runs.sqlite")

@@ -17,12 +17,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from formulations.problem import ConfigError
-from report.mission_report import build_mission_report
-from runners.engine.store import ResultStore
-from runners.flight.missions import InputsChanged, flight_hash, run_missions, tasks
-from study.cli import main
-from study.mission_file import load_mission_study
+from idto_study.cli import main
+from idto_study.formulations.problem import ConfigError
+from idto_study.mission_file import load_mission_study
+from idto_study.report.mission_report import build_mission_report
+from idto_study.runners.engine.store import ResultStore
+from idto_study.runners.flight.missions import InputsChanged, flight_hash, run_missions, tasks
 
 MISSION_TOML = Path(__file__).parents[1] / "study" / "mission.toml"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -94,7 +94,7 @@ def test_a_crashing_flight_is_a_failed_record_not_a_crashed_batch(tmp_path, monk
 
     def broken(*args, **kwargs):
         raise RuntimeError("simulated fault")
-    monkeypatch.setattr("runners.flight.missions.fly", broken)
+    monkeypatch.setattr("idto_study.runners.flight.missions.fly", broken)
     with ResultStore(tmp_path / "runs.sqlite") as store:
         s = run_missions(st, store, configurations=["fast-ip"], missions=2, executor="inline",
                          progress=False)

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from conftest import DESIGN_NAMES, FORMULATION, SPHERES, model, problem, random_designs
 
-from formulations.model import DesignError, TrajectoryModel
-from study.optima_file import packaged_optima
+from idto_study.formulations.model import DesignError, TrajectoryModel
+from idto_study.optima_file import packaged_optima
 
 EPS = np.finfo(float).eps
 OBJECTIVES = ("paper", "fuel")

@@ -22,15 +22,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_cli import assert_user_error
 
-from formulations.fields import ConfigError
-from runners.engine.keys import run_key
-from runners.flight.missions import tasks as mission_tasks
-from runners.studies.names import MAX_NAME, MAX_TASKS, check_name
-from runners.studies.study import expand
-from study.mission_file import load_mission_study
-from study.preset_file import DEFAULT_PRESET_FILE
-from study.problem_file import DEFAULT_PROBLEM_FILE
-from study.study_file import load_study
+from idto_study.formulations.fields import ConfigError
+from idto_study.mission_file import load_mission_study
+from idto_study.preset_file import DEFAULT_PRESET_FILE
+from idto_study.problem_file import DEFAULT_PROBLEM_FILE
+from idto_study.runners.engine.keys import run_key
+from idto_study.runners.flight.missions import tasks as mission_tasks
+from idto_study.runners.studies.names import MAX_NAME, MAX_TASKS, check_name
+from idto_study.runners.studies.study import expand
+from idto_study.study_file import load_study
 
 REPO = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
@@ -40,7 +40,7 @@ FIX = "use letters, digits, '.', '_' or '-'"
 def cli(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
     """The CLI run in ``tmp_path`` (its default store is ``tmp_path/results``); a refusal
     must come from the file's fields, quickly: a hang fails on the timeout."""
-    return subprocess.run([sys.executable, "-m", "study.cli", *args], cwd=tmp_path, env=ENV,
+    return subprocess.run([sys.executable, "-m", "idto_study.cli", *args], cwd=tmp_path, env=ENV,
                           capture_output=True, text=True, timeout=120)
 
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from formulations.model import TrajectoryModel
-from runners.engine.store import ResultStore
-from runners.studies import optimum_search as search
-from study.problem_file import load_problem
+from idto_study.formulations.model import TrajectoryModel
+from idto_study.problem_file import load_problem
+from idto_study.runners.engine.store import ResultStore
+from idto_study.runners.studies import optimum_search as search
 
 
 def _problem():
@@ -56,8 +56,8 @@ def test_a_search_resumes_from_its_store(tmp_path):
 def test_a_killed_search_solve_is_a_stored_record_not_a_crash():
     """The engine stores what a task kind's ``timed_out`` / ``lost`` return as any task's
     output (key, task, record): a search solve killed by its limit is no candidate."""
-    from runners.studies.optimum_search import SEARCH, search_key, search_tasks
-    from study.problem_file import load_problem
+    from idto_study.problem_file import load_problem
+    from idto_study.runners.studies.optimum_search import SEARCH, search_key, search_tasks
 
     task = search_tasks(load_problem().problem(1).with_model(objective="fuel"), 1, 0)[0]
     for out in (SEARCH.timed_out(task, None, 301.0), SEARCH.lost(task, "worker died")):

@@ -21,14 +21,14 @@ import pytest
 from mounts import fill, read_only_folder, small_disk
 from test_cli import assert_user_error
 
-from report.atomic import LEDGER, REPORT_MARK
+from idto_study.report.atomic import LEDGER, REPORT_MARK
 
 REPO = Path(__file__).resolve().parent.parent
 REFERENCE = REPO / "results" / "reference"
 
 
 def cli(cwd: Path, *args: str, timeout: float = 600) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "study.cli", *args], cwd=cwd,
+    return subprocess.run([sys.executable, "-m", "idto_study.cli", *args], cwd=cwd,
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -45,7 +45,7 @@ def results(tmp_path) -> Path:
     (tmp_path / "res" / "paper").mkdir(parents=True)
     copy = tmp_path / "res" / "paper" / "runs.sqlite"
     shutil.copy(src, copy)
-    from runners.engine.store import ResultStore
+    from idto_study.runners.engine.store import ResultStore
     with ResultStore(copy) as store:  # a few runs: the commands' behaviour, not their speed
         keys = sorted(store.keys())
         store.delete([k for k in keys if not ("experiment=exp3" in k and "paper-ip" in k
@@ -166,8 +166,8 @@ def test_a_full_disk_is_one_line_and_leaves_nothing_behind(tmp_path, results):
 def test_stored_designs_read_back_and_other_records_are_named(tmp_path):
     """An ablation run with ``log_domain = "nan"`` reads back (the codec turns the string
     "nan" into a float); a peers row is no IDTO run: one line, not ``KeyError: 'x'``."""
-    from runners.engine.store import ResultStore
-    from study.api import stored_design
+    from idto_study.api import stored_design
+    from idto_study.runners.engine.store import ResultStore
     abl = REFERENCE / "ablation-fidelity" / "runs.sqlite"
     peers = REFERENCE / "peers" / "runs.sqlite"
     if not (abl.is_file() and peers.is_file()):

@@ -11,12 +11,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from formulations.audit import audit
-from formulations.model import TrajectoryModel, pad_between_nodes
-from runners.backends.preset import fold_model_options
-from runners.backends.solve import solve_preset
-from study.mission_file import load_mission_study
-from study.preset_file import DEFAULT_PRESET_FILE, load_presets
+from idto_study.formulations.audit import audit
+from idto_study.formulations.model import TrajectoryModel, pad_between_nodes
+from idto_study.mission_file import load_mission_study
+from idto_study.preset_file import DEFAULT_PRESET_FILE, load_presets
+from idto_study.runners.backends.preset import fold_model_options
+from idto_study.runners.backends.solve import solve_preset
 from tests.conftest import problem
 
 #: A fuel design of Exp 3 feasible at its 400 nodes that cuts into sphere 1 between them
@@ -29,7 +29,7 @@ def test_the_padded_max_is_numpys_max_and_argmax_of_the_padded_table():
     """Oracle: the rule written out in numpy (c_n - min(0, d_m) / 8, m = n clipped to
     1..N-2), then numpy's max and its argmax (the first NaN wins); the kernel's fused
     reduction must give the same figures bit for bit, NaNs and ties included."""
-    from formulations import kernel
+    from idto_study.formulations import kernel
     rng = np.random.default_rng(5)
     b, n, j, w = 6, 40, 5, 7
     c = rng.normal(size=(b, n, j))
@@ -114,8 +114,8 @@ def test_the_planners_are_padded_and_the_paper_presets_are_not():
 
 def test_every_packaged_reference_holds_between_the_nodes():
     """The reference optima are feasible at 1e-3 on 2000 points of their paths."""
-    from formulations.quality import load_optima
-    from study.optima_file import DEFAULT_OPTIMA_FILE
+    from idto_study.formulations.quality import load_optima
+    from idto_study.optima_file import DEFAULT_OPTIMA_FILE
 
     ref = load_optima(DEFAULT_OPTIMA_FILE)
     checked = 0
@@ -131,7 +131,7 @@ def test_every_packaged_reference_holds_between_the_nodes():
 
 
 def test_a_preset_padding_is_a_preset_field(tmp_path):
-    from study.preset_file import load_presets as read
+    from idto_study.preset_file import load_presets as read
 
     f = tmp_path / "p.toml"
     f.write_text('[presets.x]\nbackend = "ipopt"\npadding = "sideways"\n')

@@ -10,10 +10,10 @@ from pathlib import Path
 
 import pytest
 
-from report.layout import TextTable, short_labels
-from report.page import Page, Section
-from report.site import GLOSSARY, write_site
-from runners.studies.runs import git_state
+from idto_study.report.layout import TextTable, short_labels
+from idto_study.report.page import Page, Section
+from idto_study.report.site import GLOSSARY, write_site
+from idto_study.runners.studies.runs import git_state
 
 REFERENCE = Path(__file__).resolve().parents[1] / "report" / "reference"
 PAGES = sorted(REFERENCE.glob("*/index.html"))
@@ -104,7 +104,7 @@ def test_ablation_labels_keep_what_differs_from_the_common_setting() -> None:
 def test_the_committed_site_index_is_ours_and_lists_every_committed_report() -> None:
     """The committed index carries the marker (without it write_site never refreshes it,
     which once left a retired study listed) and lists exactly the report folders."""
-    from report.site import MARK_MD
+    from idto_study.report.site import MARK_MD
     index = (REFERENCE / "index.md").read_text(encoding="utf-8")
     assert index.startswith(MARK_MD)
     listed = set(re.findall(r"\| \[([\w-]+)\]\(\1/report\.md\)", index))

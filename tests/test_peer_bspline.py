@@ -9,9 +9,9 @@ import pytest
 from pydrake.math import BsplineBasis, KnotVectorType
 from pydrake.trajectories import BsplineTrajectory
 
-from formulations.audit import audit, judge_path
-from formulations.peers.bspline import DEGREE, IPOPT_OPTIONS, basis_matrices, build, clamped_knots
-from study.problem_file import load_problem
+from idto_study.formulations.audit import audit, judge_path
+from idto_study.formulations.peers.bspline import DEGREE, IPOPT_OPTIONS, basis_matrices, build, clamped_knots
+from idto_study.problem_file import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 

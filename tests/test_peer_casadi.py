@@ -15,10 +15,10 @@ from scipy.stats import qmc
 
 pytest.importorskip("casadi", reason='CasADi peers need the peers extra: pip install -e ".[peers]"')
 
-from formulations.audit import audit, judge_path  # noqa: E402
-from formulations.model import TrajectoryModel  # noqa: E402
-from formulations.peers.casadi_peers import casadi_collocation, casadi_idto  # noqa: E402
-from study.problem_file import load_problem  # noqa: E402
+from idto_study.formulations.audit import audit, judge_path  # noqa: E402
+from idto_study.formulations.model import TrajectoryModel  # noqa: E402
+from idto_study.formulations.peers.casadi_peers import casadi_collocation, casadi_idto  # noqa: E402
+from idto_study.problem_file import load_problem  # noqa: E402
 
 OPTIMA = Path(__file__).resolve().parents[1] / "study" / "optima.json"
 

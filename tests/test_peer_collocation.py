@@ -15,11 +15,11 @@ import pytest
 from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
 from pydrake.solvers import IpoptSolver, SolverOptions
 
-from formulations.audit import audit, judge_path
-from formulations.kinematics import CurveData
-from formulations.model import pad_between_nodes
-from formulations.peers.base import PathSamples, PeerProgram
-from formulations.peers.collocation import (
+from idto_study.formulations.audit import audit, judge_path
+from idto_study.formulations.kinematics import CurveData
+from idto_study.formulations.model import pad_between_nodes
+from idto_study.formulations.peers.base import PathSamples, PeerProgram
+from idto_study.formulations.peers.collocation import (
     COST_SCALE,
     DEFAULT_CHECK_POINTS,
     DEFAULT_SMOOTHING,
@@ -27,7 +27,7 @@ from formulations.peers.collocation import (
     build,
     pad_stencil,
 )
-from study.problem_file import load_problem
+from idto_study.problem_file import load_problem
 
 OPTIMA = Path(__file__).resolve().parents[1] / "study" / "optima.json"
 

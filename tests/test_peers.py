@@ -13,12 +13,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from formulations.audit import audit, judge_path
-from formulations.fields import ConfigError
-from runners.engine.store import ResultStore
-from runners.studies.peers import peer_tasks, run_peers
-from study.cli import main
-from study.peers_file import load_peers_study
+from idto_study.cli import main
+from idto_study.formulations.audit import audit, judge_path
+from idto_study.formulations.fields import ConfigError
+from idto_study.peers_file import load_peers_study
+from idto_study.runners.engine.store import ResultStore
+from idto_study.runners.studies.peers import peer_tasks, run_peers
 
 REPO = Path(__file__).resolve().parent.parent
 HEAD = f"""[study]
@@ -77,7 +77,7 @@ def test_the_cli_refuses_a_bad_peers_file_with_exit_2(tmp_path, capsys):
 
 
 def test_the_idto_rows_start_where_the_paper_fuel_study_starts(tmp_path):
-    from study.study_file import load_study
+    from idto_study.study_file import load_study
 
     study = load_peers_study(_write(tmp_path, ROWS, HEAD.replace(
         "starts = 2", "starts = 2\nlhs_seed = 20180909\nlhs_size = 100")))
@@ -107,7 +107,7 @@ def test_every_solve_is_stored_once_with_the_dense_judge(tiny):
         if r["formulation"] == "idto":
             dense = audit(problem, r["z"], 2000)
         else:
-            from formulations.peers.bspline import build
+            from idto_study.formulations.peers.bspline import build
             peer = build(problem.with_model(padding=r["padding"]), r["size"])
             p = peer.path(np.asarray(r["z"]), 2000)
             dense = judge_path(problem, p.t_f, p.r, p.v, p.a)
@@ -120,7 +120,7 @@ def test_every_solve_is_stored_once_with_the_dense_judge(tiny):
 
 
 def test_the_report_counts_what_the_store_holds(tiny, tmp_path):
-    from report.peers_report import build_peers_report
+    from idto_study.report.peers_report import build_peers_report
 
     study, store, _, _ = tiny
     info = build_peers_report(store.path, tmp_path / "out", study_name="tiny")
@@ -139,10 +139,10 @@ def test_the_report_counts_what_the_store_holds(tiny, tmp_path):
 def test_a_partial_or_empty_peers_store_says_so(tiny, tmp_path):
     """A store holding fewer solves than the study plans says so before its answers; an
     empty one is nothing to report (one line, not a bare ValueError)."""
-    from report.atomic import NothingToReport
-    from report.peers_report import build_peers_report
-    from runners.engine.store import ResultStore
-    from runners.studies.peers import peer_tasks
+    from idto_study.report.atomic import NothingToReport
+    from idto_study.report.peers_report import build_peers_report
+    from idto_study.runners.engine.store import ResultStore
+    from idto_study.runners.studies.peers import peer_tasks
 
     study, store, _, _ = tiny
     planned = len(peer_tasks(study))
@@ -161,7 +161,7 @@ def test_a_partial_or_empty_peers_store_says_so(tiny, tmp_path):
 
 
 def test_a_crashing_peer_is_a_failed_record_not_a_crashed_study(tmp_path, monkeypatch):
-    import runners.studies.peers as peers
+    import idto_study.runners.studies.peers as peers
 
     def boom(*a, **k):
         raise RuntimeError("solver exploded")
@@ -203,7 +203,7 @@ def test_a_solve_past_its_limit_is_killed_into_a_failed_record(tmp_path):
 
 
 def test_status_counts_each_row_of_each_experiment(tiny):
-    from runners.studies.peers import peers_status
+    from idto_study.runners.studies.peers import peers_status
 
     study, store, _, _ = tiny
     lines = peers_status(study, store)

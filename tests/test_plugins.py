@@ -19,20 +19,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from formulations.problem import ConfigError
-from runners.backends import base as backend_mod
-from runners.backends.base import Backend, Param, register
-from runners.backends.solve import solve
-from study.problem_file import load_problem
-from study.study_file import load_study
+from idto_study.formulations.problem import ConfigError
+from idto_study.problem_file import load_problem
+from idto_study.runners.backends import base as backend_mod
+from idto_study.runners.backends.base import Backend, Param, register
+from idto_study.runners.backends.solve import solve
+from idto_study.study_file import load_study
 
 #: A random-search backend: the smallest honest optimiser (seeded, counted, judged).
 TOY_SOURCE = textwrap.dedent('''
     """A toy random-search backend, packaged outside idto-study."""
     import numpy as np
 
-    from runners.backends.base import Backend, Outcome, Param
-    from runners.backends.result import Status
+    from idto_study.runners.backends.base import Backend, Outcome, Param
+    from idto_study.runners.backends.result import Status
 
 
     class RandomSearch(Backend):
@@ -89,7 +89,7 @@ def _study(folder: Path, backend: str = "toy-random-search", plugins: str = "") 
 
 def _cli(args: list[str], cwd: Path, pythonpath: Path) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(pythonpath), "PYTHONDONTWRITEBYTECODE": "1"}
-    return subprocess.run([sys.executable, "-m", "study.cli", *args], cwd=cwd, env=env,
+    return subprocess.run([sys.executable, "-m", "idto_study.cli", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=300)
 
 

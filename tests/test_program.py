@@ -13,9 +13,9 @@ import pytest
 from conftest_solvers import SMOOTH_DESIGN, SpyModel, exp3_model
 from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
 
-from formulations.model import Evaluation
-from formulations.program import FD_STEP, Budget, BudgetExceeded, CountingEvaluator, build_program
-from formulations.toy import ConstrainedRosenbrock
+from idto_study.formulations.model import Evaluation
+from idto_study.formulations.program import FD_STEP, Budget, BudgetExceeded, CountingEvaluator, build_program
+from idto_study.formulations.toy import ConstrainedRosenbrock
 
 OBJECTIVES = ("paper", "fuel")
 AGGREGATIONS = ("max", "ks", "nodes", "segments")
@@ -324,7 +324,7 @@ def test_best_point_feasible_beats_infeasible():
 
 
 def test_best_point_ignores_non_finite_values():
-    from formulations.program import BestPoint
+    from idto_study.formulations.program import BestPoint
     best = BestPoint()
     best.offer(np.array([0.0, 0.0]), np.nan, 0.0, True)
     best.offer(np.array([0.0, 0.0]), 1.0, np.inf, False)
@@ -365,7 +365,7 @@ def test_after_a_first_gradient_values_come_with_their_gradients():
 
 def test_a_batch_keeps_what_offering_it_member_by_member_keeps():
     """Oracle: :meth:`BestPoint.offer` called on each design of the batch in turn."""
-    from formulations.program import BestPoint, batch_candidate
+    from idto_study.formulations.program import BestPoint, batch_candidate
     rng = np.random.default_rng(4)
     for _ in range(300):
         n = int(rng.integers(1, 9))

@@ -14,10 +14,10 @@ import pandas as pd
 import pytest
 from conftest_solvers import SMOOTH_DESIGN, SpyModel, exp3, exp3_model
 
-from formulations.problem import problem_key
-from formulations.program import Trace, build_program
-from formulations.quality import TAUS, Optimum, gap, quality, tau_label
-from report.quality import (
+from idto_study.formulations.problem import problem_key
+from idto_study.formulations.program import Trace, build_program
+from idto_study.formulations.quality import TAUS, Optimum, gap, quality, tau_label
+from idto_study.report.quality import (
     add_targets,
     data_profile,
     gap_curve,
@@ -25,8 +25,8 @@ from report.quality import (
     quality_ranking,
     to_target,
 )
-from runners.backends.drake_solvers import relative_optimality
-from runners.backends.solve import solve
+from idto_study.runners.backends.drake_solvers import relative_optimality
+from idto_study.runners.backends.solve import solve
 
 IPOPT_PAPER = dict(tol=1e-3, dual_inf_tol=1e-3, constr_viol_tol=1e-3, compl_inf_tol=1e-3,
                    max_iter=300)
@@ -189,8 +189,8 @@ def test_quality_ranking_orders_by_time_to_target():
 
 
 def test_refresh_quality_rederives_gaps_from_logged_objectives():
-    from formulations.quality import ReferenceOptima
-    from report.quality import refresh_quality
+    from idto_study.formulations.quality import ReferenceOptima
+    from idto_study.report.quality import refresh_quality
     ref = Optimum("k", "exp3", "fuel", 400, 1.9, [0.0] * 6 + [10.0], 0.0, {}, "adopted")
     opt = ReferenceOptima(path=None, entries={"k": ref})
     runs = pd.DataFrame([{"reference_key": "k", "reference_objective": 2.0, "objective": 2.0,
@@ -207,8 +207,8 @@ def test_refresh_quality_rederives_gaps_from_logged_objectives():
 
 
 def test_a_malformed_optima_file_is_a_config_error(tmp_path):
-    from formulations.problem import ConfigError
-    from formulations.quality import load_optima
+    from idto_study.formulations.problem import ConfigError
+    from idto_study.formulations.quality import load_optima
     bad = tmp_path / "optima.json"
     bad.write_text("{not json")
     with pytest.raises(ConfigError, match="optima.json: optima: not a valid"):

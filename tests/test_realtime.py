@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from conftest_solvers import exp3, exp3_model
 
-from formulations.program import build_program
-from runners.backends.realtime import coarse_model
-from runners.backends.solve import solve
+from idto_study.formulations.program import build_program
+from idto_study.runners.backends.realtime import coarse_model
+from idto_study.runners.backends.solve import solve
 
 #: A feasible Exp 3 design (fuel objective) away from the optimum: t_f 2 s too long.
 FEASIBLE_START = np.array([-6.760507042734963, 3.066415522551358, 3.1621740686359514,
@@ -97,7 +97,7 @@ def test_the_slsqp_driver_takes_scipys_iterates():
     inequality constraints and bounds gives the same x, iterations and status, bit for bit."""
     from scipy.optimize import Bounds, minimize
 
-    from runners.backends.slsqp_core import slsqp
+    from idto_study.runners.backends.slsqp_core import slsqp
     rng = np.random.default_rng(0)
     for _ in range(40):
         n, m = 7, int(rng.integers(1, 15))
@@ -131,7 +131,7 @@ def test_bounds_scaling_keeps_a_fixed_component_fixed(fuel):
     constraints NaN: 'Inequality constraints incompatible')."""
     import dataclasses
 
-    from formulations.problem import Bounds
+    from idto_study.formulations.problem import Bounds
     lo, hi = list(fuel.bounds.lower), list(fuel.bounds.upper)
     lo[0] = hi[0] = float(FEASIBLE_START[0])
     fixed = dataclasses.replace(fuel, bounds=Bounds(tuple(lo), tuple(hi)))

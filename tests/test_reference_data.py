@@ -18,20 +18,20 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from formulations.audit import audit
-from formulations.conditioning import objective_rounding_bound
-from formulations.model import TrajectoryModel
-from formulations.problem import problem_key
-from formulations.quality import IMPROVEMENT_TOL, load_optima
-from report.quality import refresh_quality
-from report.tables import table2
-from runners.backends.preset import fold_model_options
-from runners.engine.store import ResultStore
-from runners.studies.optimum_search import certify, judged
-from runners.studies.study import expand, task_key
-from study.optima_file import DEFAULT_OPTIMA_FILE
-from study.problem_file import load_problem
-from study.study_file import load_study
+from idto_study.formulations.audit import audit
+from idto_study.formulations.conditioning import objective_rounding_bound
+from idto_study.formulations.model import TrajectoryModel
+from idto_study.formulations.problem import problem_key
+from idto_study.formulations.quality import IMPROVEMENT_TOL, load_optima
+from idto_study.optima_file import DEFAULT_OPTIMA_FILE
+from idto_study.problem_file import load_problem
+from idto_study.report.quality import refresh_quality
+from idto_study.report.tables import table2
+from idto_study.runners.backends.preset import fold_model_options
+from idto_study.runners.engine.store import ResultStore
+from idto_study.runners.studies.optimum_search import certify, judged
+from idto_study.runners.studies.study import expand, task_key
+from idto_study.study_file import load_study
 
 ROOT = Path(__file__).resolve().parent.parent
 REFERENCE_STUDIES = ("paper", "paper-fuel", "backends", "backends-fuel")

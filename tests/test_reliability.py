@@ -22,14 +22,14 @@ import pytest
 from conftest import TEST_PRESETS
 from test_cli import assert_user_error
 
-from runners.engine.executors import SCRATCH_PREFIX, sweep_scratch
-from runners.engine.store import ResultStore, StoreError
-from runners.studies.identity import differences
-from runners.studies.runs import InputsChanged, run_study
-from study.api import worker_count
-from study.preset_file import DEFAULT_PRESET_FILE
-from study.problem_file import DEFAULT_PROBLEM_FILE
-from study.study_file import load_study
+from idto_study.api import worker_count
+from idto_study.preset_file import DEFAULT_PRESET_FILE
+from idto_study.problem_file import DEFAULT_PROBLEM_FILE
+from idto_study.runners.engine.executors import SCRATCH_PREFIX, sweep_scratch
+from idto_study.runners.engine.store import ResultStore, StoreError
+from idto_study.runners.studies.identity import differences
+from idto_study.runners.studies.runs import InputsChanged, run_study
+from idto_study.study_file import load_study
 
 REPO = Path(__file__).resolve().parent.parent
 FAULTKIT = Path(__file__).resolve().parent / "faultkit"
@@ -73,12 +73,12 @@ def write(tmp_path: Path, configurations: list[str], *, name: str = "rel", start
 
 
 def cli(tmp_path: Path, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "study.cli", *args], cwd=tmp_path, env=ENV,
+    return subprocess.run([sys.executable, "-m", "idto_study.cli", *args], cwd=tmp_path, env=ENV,
                           capture_output=True, text=True, timeout=timeout)
 
 
 def popen(tmp_path: Path, *args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "study.cli", *args], cwd=tmp_path, env=ENV,
+    return subprocess.Popen([sys.executable, "-m", "idto_study.cli", *args], cwd=tmp_path, env=ENV,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
 
@@ -382,7 +382,7 @@ def test_a_worker_starts_deaf_to_ctrl_c_and_the_parent_never_is(tmp_path, monkey
     takes seconds on a busy machine)."""
     import multiprocessing as mp
 
-    from runners.engine.executors import deaf_python, started_through
+    from idto_study.runners.engine.executors import deaf_python, started_through
     calls = []
     real = signal.signal
     monkeypatch.setattr(signal, "signal", lambda s, h: (calls.append((s, h)), real(s, h))[1])
@@ -404,7 +404,7 @@ def test_a_worker_starts_deaf_to_ctrl_c_and_the_parent_never_is(tmp_path, monkey
         # setting kept: the variables as the worker's kernel sees them
         env = dict(e.split("=", 1) for e in
                    Path(f"/proc/{p.pid}/environ").read_text().split("\0") if "=" in e)
-        from runners.engine.threads import THREAD_VARIABLES
+        from idto_study.runners.engine.threads import THREAD_VARIABLES
         for v in THREAD_VARIABLES:
             assert env[v] == os.environ.get(v, "1"), (v, env.get(v))
         import multiprocessing.spawn as mp_spawn
@@ -531,7 +531,7 @@ def test_report_of_an_empty_store_is_refused(tmp_path):
 def test_export_csv_and_parquet(tmp_path, monkeypatch):
     import pandas as pd
 
-    from report.export import COLUMNS, export_runs
+    from idto_study.report.export import COLUMNS, export_runs
 
     path = write(tmp_path, ["fast-ip"], starts=2, name="exp")
     assert cli(tmp_path, "run", str(path), "--quiet").returncode == 0
@@ -568,8 +568,8 @@ def test_export_csv_and_parquet(tmp_path, monkeypatch):
 
 
 def test_report_draws_the_spheres_of_the_studys_own_problem_file(tmp_path, monkeypatch):
-    import report.figures as figures
-    from study.cli import main
+    import idto_study.report.figures as figures
+    from idto_study.cli import main
 
     problem = tmp_path / "problem.toml"
     text = Path(DEFAULT_PROBLEM_FILE).read_text()
@@ -591,10 +591,10 @@ def test_report_draws_the_spheres_of_the_studys_own_problem_file(tmp_path, monke
 def test_an_unconverged_infeasible_design_is_infeasible_not_feasible_not_optimal():
     """Found with the fault kit: a backend's "did not converge" hint on a design that
     fails the judge was stored as feasible_not_optimal."""
-    from runners.backends.base import load_plugins
-    from runners.backends.preset import Preset
-    from runners.backends.solve import solve_preset
-    from study.problem_file import load_problem
+    from idto_study.problem_file import load_problem
+    from idto_study.runners.backends.base import load_plugins
+    from idto_study.runners.backends.preset import Preset
+    from idto_study.runners.backends.solve import solve_preset
 
     load_plugins(["fault_backends"])
     prob = load_problem().problem("exp1")

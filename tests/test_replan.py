@@ -13,8 +13,8 @@ from conftest import END, FORMULATION, assert_close_rel, model
 from scipy.interpolate import BPoly
 from test_inverse_dynamics import numpy_inverse_dynamics
 
-from formulations.model import TrajectoryModel
-from formulations.replan import FREE, START_ACCELERATION, replan_guess, replanning_problem
+from idto_study.formulations.model import TrajectoryModel
+from idto_study.formulations.replan import FREE, START_ACCELERATION, replan_guess, replanning_problem
 
 R_S = np.array([61.3, 48.2, -70.4])
 V_S = np.array([14.1, 20.9, -13.7])  # not the boundary speed or direction
@@ -100,7 +100,7 @@ def test_exp_identities_unchanged_by_the_new_field():
     """start_velocity = None (Exp 1-4) leaves the problem key as it was."""
     from dataclasses import replace
 
-    from formulations.problem import problem_key
+    from idto_study.formulations.problem import problem_key
     base = model(3).problem
     assert problem_key(base) != problem_key(replan_problem())
     moved = replace(base, scenario=replace(base.scenario, start_velocity=tuple(v_boundary())))

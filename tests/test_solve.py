@@ -18,14 +18,14 @@ from conftest_solvers import (
     feasible_exp3_fuel_design,
 )
 
-import runners.backends.de_hybrid as evolution
-from formulations.toy import ConstrainedRosenbrock
-from runners.backends import base as backend_mod
-from runners.backends.base import Backend, Outcome, backend_names, get_backend, register
-from runners.backends.result import STATUSES, SolveResult
-from runners.backends.solve import solve
-from study.preset_file import DEFAULT_PRESET_FILE, load_presets
-from study.problem_file import DEFAULT_PROBLEM_FILE
+import idto_study.runners.backends.de_hybrid as evolution
+from idto_study.formulations.toy import ConstrainedRosenbrock
+from idto_study.preset_file import DEFAULT_PRESET_FILE, load_presets
+from idto_study.problem_file import DEFAULT_PROBLEM_FILE
+from idto_study.runners.backends import base as backend_mod
+from idto_study.runners.backends.base import Backend, Outcome, backend_names, get_backend, register
+from idto_study.runners.backends.result import STATUSES, SolveResult
+from idto_study.runners.backends.solve import solve
 
 ALL_BACKENDS = ("de", "hybrid", "ipopt", "nlopt-auglag", "nlopt-ccsaq", "nlopt-cobyla",
                 "nlopt-isres", "nlopt-mma", "nlopt-slsqp", "realtime", "scipy-slsqp",
@@ -348,11 +348,11 @@ def test_a_preset_gradient_mode_is_the_problem_model_option(fuel_problem, tmp_pa
     ``gradient`` wins."""
     import dataclasses
 
-    from runners.backends.preset import fold_model_options
-    from runners.backends.solve import solve_preset
-    from runners.studies.identity import identity
-    from runners.studies.study import expand
-    from study.study_file import load_study
+    from idto_study.runners.backends.preset import fold_model_options
+    from idto_study.runners.backends.solve import solve_preset
+    from idto_study.runners.studies.identity import identity
+    from idto_study.runners.studies.study import expand
+    from idto_study.study_file import load_study
 
     presets = load_presets()
     ip = presets["paper-ip"]
@@ -419,7 +419,7 @@ def test_the_verdict_says_what_ended_the_solve(success, status, verdict):
 
 
 def test_every_status_has_one_message():
-    from runners.backends.result import STATUS_MESSAGES, STATUSES, Status
+    from idto_study.runners.backends.result import STATUS_MESSAGES, STATUSES, Status
     assert set(STATUS_MESSAGES) == set(Status) and len(STATUSES) == len(set(STATUSES))
     assert Status.for_budget("time") == "time_limit"
     assert Status.for_budget("evaluations") == "evaluation_limit"

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from report.statements import (
+from idto_study.report.statements import (
     beside_paper,
     change_claim,
     difference_claim,
@@ -80,7 +80,7 @@ def test_rate_claim_counts_and_interval() -> None:
 def test_verdict_counts_in_words_and_the_headline_leads_with_independent_stable_claims() -> None:
     import pandas as pd
 
-    from report.verdict_text import counts_text, verdict_headline
+    from idto_study.report.verdict_text import counts_text, verdict_headline
     assert counts_text({"reproduced": 6, "inconclusive": 0, "not reproduced": 27}) == \
         "6 reproduced, 27 not reproduced"
     assert counts_text({}) == "none"

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formulations.program import build_program
-from formulations.stop_test import FminconStop, first_order_optimality
-from formulations.toy import ConstrainedRosenbrock
-from runners.backends.solve import solve
+from idto_study.formulations.program import build_program
+from idto_study.formulations.stop_test import FminconStop, first_order_optimality
+from idto_study.formulations.toy import ConstrainedRosenbrock
+from idto_study.runners.backends.solve import solve
 
 BOX = (np.full(2, -5.0), np.full(2, 5.0))
 

@@ -17,9 +17,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from runners.engine.codec import from_jsonable, to_jsonable
-from runners.engine.keys import ablation_hash, run_key
-from runners.engine.store import ResultStore
+from idto_study.runners.engine.codec import from_jsonable, to_jsonable
+from idto_study.runners.engine.keys import ablation_hash, run_key
+from idto_study.runners.engine.store import ResultStore
 
 SPAWN = mp.get_context("spawn")
 

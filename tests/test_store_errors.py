@@ -37,8 +37,8 @@ from mounts import fill, read_only_folder, small_disk
 from test_cli import assert_user_error
 from test_reliability import cli, rows, write
 
-import runners.engine.store as store_module
-from runners.engine.store import ResultStore, StoreError, StoreWriteError
+import idto_study.runners.engine.store as store_module
+from idto_study.runners.engine.store import ResultStore, StoreError, StoreWriteError
 
 NAME = "se"
 #: The study's starts; the template store holds the first one, so a ``run`` has work.

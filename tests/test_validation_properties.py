@@ -18,17 +18,17 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from test_missions import small_study
 
-from formulations.problem import MAX_NODES, ConfigError
-from runners.backends.base import MAX_INT, backend_names, get_backend
-from runners.backends.preset import MAX_EVALUATIONS, MAX_TIME, PRESET_FIELDS
-from runners.engine.executors import MAX_RUN_LIMIT, hard_limit
-from runners.flight.closed_loop import FLIGHT_FIELDS, MAX_SAMPLES
-from runners.flight.missions import DISTURBANCE_FIELDS, MISSION_FIELDS
-from study.cli import main
-from study.mission_file import load_mission_study
-from study.preset_file import DEFAULT_PRESET_FILE, load_presets
-from study.problem_file import DEFAULT_PROBLEM_FILE
-from study.study_file import load_study
+from idto_study.cli import main
+from idto_study.formulations.problem import MAX_NODES, ConfigError
+from idto_study.mission_file import load_mission_study
+from idto_study.preset_file import DEFAULT_PRESET_FILE, load_presets
+from idto_study.problem_file import DEFAULT_PROBLEM_FILE
+from idto_study.runners.backends.base import MAX_INT, backend_names, get_backend
+from idto_study.runners.backends.preset import MAX_EVALUATIONS, MAX_TIME, PRESET_FIELDS
+from idto_study.runners.engine.executors import MAX_RUN_LIMIT, hard_limit
+from idto_study.runners.flight.closed_loop import FLIGHT_FIELDS, MAX_SAMPLES
+from idto_study.runners.flight.missions import DISTURBANCE_FIELDS, MISSION_FIELDS
+from idto_study.study_file import load_study
 
 SETTINGS = settings(max_examples=30, deadline=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture,

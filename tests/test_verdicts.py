@@ -10,13 +10,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import report.equivalence as eq
-from report.causes import CAUSES
-from report.equivalence import LogTerm, gap_difference, log_difference, margin, verdict
-from report.fingerprint import TERM_CLAIMS
-from report.metrics import bootstrap_ratio_ci, rate_difference_ci
-from report.paper import paper_replanning, paper_table2, paper_table3
-from report.verdicts import (
+import idto_study.report.equivalence as eq
+from idto_study.report.causes import CAUSES
+from idto_study.report.equivalence import LogTerm, gap_difference, log_difference, margin, verdict
+from idto_study.report.fingerprint import TERM_CLAIMS
+from idto_study.report.metrics import bootstrap_ratio_ci, rate_difference_ci
+from idto_study.report.paper import paper_replanning, paper_table2, paper_table3
+from idto_study.report.verdicts import (
     COLUMNS,
     EQ2_NOTE,
     NODES_NOTE,
@@ -302,7 +302,7 @@ def test_the_contributing_recipe_for_a_cause_runs_as_printed(monkeypatch):
     nFval claims, and its test judges a claim again."""
     import re as _re
 
-    import report.causes as causes
+    import idto_study.report.causes as causes
     text = (Path(__file__).resolve().parents[1] / "docs" / "contributing.md").read_text(encoding="utf-8")
     block = text.split("## A cause", 1)[1]
     code = _re.search(r"```python\n(.*?)```", block, _re.S).group(1)

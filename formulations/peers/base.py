@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.solvers import MathematicalProgram
 
-from formulations.problem import Problem
+from idto_study.formulations.problem import Problem
 
 __all__ = ["BOUNDARY_CONDITIONS", "PathSamples", "PeerProgram"]
 

@@ -35,11 +35,11 @@ from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, Ini
 from pydrake.solvers import IpoptSolver, MathematicalProgram
 from scipy.interpolate import BSpline
 
-from formulations.kinematics import CurveData
-from formulations.model import TrajectoryModel, pad_between_nodes
-from formulations.path import PathEvaluation, evaluate_path
-from formulations.peers.base import BOUNDARY_CONDITIONS, PathSamples, PeerProgram
-from formulations.problem import Problem
+from idto_study.formulations.kinematics import CurveData
+from idto_study.formulations.model import TrajectoryModel, pad_between_nodes
+from idto_study.formulations.path import PathEvaluation, evaluate_path
+from idto_study.formulations.peers.base import BOUNDARY_CONDITIONS, PathSamples, PeerProgram
+from idto_study.formulations.problem import Problem
 
 __all__ = ["AGGREGATIONS", "DEGREE", "IPOPT_OPTIONS", "Bspline", "basis_matrices", "build", "clamped_knots"]
 

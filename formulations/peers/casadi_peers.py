@@ -35,11 +35,11 @@ from typing import Any
 
 import numpy as np
 
-from formulations import kernel
-from formulations.kinematics import N_DESIGN, CurveData
-from formulations.model import PERFORMANCE_NAMES
-from formulations.peers.base import PathSamples
-from formulations.problem import Problem
+from idto_study.formulations import kernel
+from idto_study.formulations.kinematics import N_DESIGN, CurveData
+from idto_study.formulations.model import PERFORMANCE_NAMES
+from idto_study.formulations.peers.base import PathSamples
+from idto_study.formulations.problem import Problem
 
 __all__ = ["AGGREGATIONS", "CasadiCollocation", "CasadiIdto", "PHASES", "casadi_collocation",
            "casadi_idto", "casadi_version"]

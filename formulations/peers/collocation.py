@@ -131,11 +131,11 @@ from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoD
 from pydrake.solvers import MathematicalProgram
 from scipy.integrate import solve_ivp
 
-from formulations.kinematics import CurveData
-from formulations.model import TrajectoryModel, pad_between_nodes
-from formulations.path import evaluate_path
-from formulations.peers.base import BOUNDARY_CONDITIONS, PathSamples, PeerProgram
-from formulations.problem import Problem
+from idto_study.formulations.kinematics import CurveData
+from idto_study.formulations.model import TrajectoryModel, pad_between_nodes
+from idto_study.formulations.path import evaluate_path
+from idto_study.formulations.peers.base import BOUNDARY_CONDITIONS, PathSamples, PeerProgram
+from idto_study.formulations.problem import Problem
 
 __all__ = ["COST_SCALE", "DEFAULT_CHECK_POINTS", "DEFAULT_SMOOTHING", "PAD_SCOPES", "THRUST_SCALE",
            "Collocation", "build", "pad_stencil"]

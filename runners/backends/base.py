@@ -16,8 +16,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from formulations.program import Budget, PlanningProgram
-from runners.backends.result import StageRecord
+from idto_study.formulations.program import Budget, PlanningProgram
+from idto_study.runners.backends.result import StageRecord
 
 #: The largest integer setting (a C ``int``: Ipopt, SNOPT and NLopt take their counts so).
 MAX_INT = 2**31 - 1
@@ -157,8 +157,8 @@ class Backend:
 _REGISTRY: dict[str, type[Backend]] = {}
 #: The entry-point group a package declares its backends in.
 ENTRY_POINT_GROUP = "idto_study.backends"
-_BUILTIN = ("runners.backends.drake_solvers", "runners.backends.de_hybrid",
-            "runners.backends.scipy_methods", "runners.backends.realtime")
+_BUILTIN = ("idto_study.runners.backends.drake_solvers", "idto_study.runners.backends.de_hybrid",
+            "idto_study.runners.backends.scipy_methods", "idto_study.runners.backends.realtime")
 _loaded = False
 
 

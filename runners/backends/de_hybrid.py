@@ -10,10 +10,10 @@ from typing import Any
 
 import numpy as np
 
-from formulations.program import Budget, BudgetExceeded, PlanningProgram
-from runners.backends.base import MAX_POPULATION, Backend, Outcome, Param, get_backend, register
-from runners.backends.differential_evolution import DEOptions, differential_evolution
-from runners.backends.result import StageRecord, Status
+from idto_study.formulations.program import Budget, BudgetExceeded, PlanningProgram
+from idto_study.runners.backends.base import MAX_POPULATION, Backend, Outcome, Param, get_backend, register
+from idto_study.runners.backends.differential_evolution import DEOptions, differential_evolution
+from idto_study.runners.backends.result import StageRecord, Status
 
 DE_PARAMS = {  # shared by every DE-based backend
     "weight": Param(1.5, "differential weight G", high=2.0),

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from formulations.program import Budget
+from idto_study.formulations.program import Budget
 
 __all__ = ["DEOptions", "DEResult", "differential_evolution", "MODES", "STOP_REASONS"]
 

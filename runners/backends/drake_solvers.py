@@ -16,10 +16,10 @@ from typing import Any
 import numpy as np
 from pydrake.solvers import IpoptSolver, NloptSolver, SnoptSolver, SolutionResult, SolverOptions
 
-from formulations.program import Budget, PlanningProgram
-from formulations.stop_test import FminconStop
-from runners.backends.base import Backend, Outcome, Param, register
-from runners.backends.result import Status
+from idto_study.formulations.program import Budget, PlanningProgram
+from idto_study.formulations.stop_test import FminconStop
+from idto_study.runners.backends.base import Backend, Outcome, Param, register
+from idto_study.runners.backends.result import Status
 
 _HINTS = {
     SolutionResult.kSolutionFound: Status.SOLVED,

@@ -8,9 +8,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
-from formulations.fields import Field, choice, integer, number
-from formulations.problem import GRADIENT_MODES, PADDINGS, Problem
-from formulations.program import RETURNED
+from idto_study.formulations.fields import Field, choice, integer, number
+from idto_study.formulations.problem import GRADIENT_MODES, PADDINGS, Problem
+from idto_study.formulations.program import RETURNED
 
 __all__ = ["FOLDED", "MAX_EVALUATIONS", "MAX_TIME", "PRESET_FIELDS", "RETURNED", "Preset",
            "fold_model_options"]

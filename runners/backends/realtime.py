@@ -49,14 +49,14 @@ from typing import Any
 
 import numpy as np
 
-from formulations.model import TrajectoryModel, model_for
-from formulations.problem import MAX_NODES
-from formulations.program import Budget, BudgetExceeded, PlanningProgram
-from runners.backends.base import Backend, Outcome, Param, register
-from runners.backends.de_hybrid import DE_PARAMS
-from runners.backends.differential_evolution import DEOptions, differential_evolution
-from runners.backends.result import StageRecord, Status
-from runners.backends.slsqp_core import SlsqpResult, slsqp
+from idto_study.formulations.model import TrajectoryModel, model_for
+from idto_study.formulations.problem import MAX_NODES
+from idto_study.formulations.program import Budget, BudgetExceeded, PlanningProgram
+from idto_study.runners.backends.base import Backend, Outcome, Param, register
+from idto_study.runners.backends.de_hybrid import DE_PARAMS
+from idto_study.runners.backends.differential_evolution import DEOptions, differential_evolution
+from idto_study.runners.backends.result import StageRecord, Status
+from idto_study.runners.backends.slsqp_core import SlsqpResult, slsqp
 
 
 def coarse_model(pp: PlanningProgram, nodes: int) -> TrajectoryModel | None:

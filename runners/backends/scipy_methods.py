@@ -11,9 +11,9 @@ import numpy as np
 from pydrake.autodiffutils import ExtractGradient, ExtractValue, InitializeAutoDiff
 from scipy.optimize import BFGS, Bounds, NonlinearConstraint, minimize
 
-from formulations.program import PlanningProgram
-from runners.backends.base import Backend, Outcome, Param, register
-from runners.backends.result import Status
+from idto_study.formulations.program import PlanningProgram
+from idto_study.runners.backends.base import Backend, Outcome, Param, register
+from idto_study.runners.backends.result import Status
 
 
 class ProgramFunctions:

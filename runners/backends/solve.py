@@ -20,10 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from formulations.model import model_for
-from formulations.model import warm_up as warm_up_model
-from formulations.problem import Problem
-from formulations.program import (
+from idto_study.formulations.model import model_for
+from idto_study.formulations.model import warm_up as warm_up_model
+from idto_study.formulations.problem import Problem
+from idto_study.formulations.program import (
     Budget,
     BudgetExceeded,
     CountingEvaluator,
@@ -32,10 +32,10 @@ from formulations.program import (
     Trace,
     build_program,
 )
-from runners.backends import differential_evolution as de
-from runners.backends.base import Outcome, get_backend
-from runners.backends.preset import FOLDED, Preset, fold_model_options
-from runners.backends.result import SolveResult, Status
+from idto_study.runners.backends import differential_evolution as de
+from idto_study.runners.backends.base import Outcome, get_backend
+from idto_study.runners.backends.preset import FOLDED, Preset, fold_model_options
+from idto_study.runners.backends.result import SolveResult, Status
 
 
 @contextlib.contextmanager

@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from formulations.problem import Problem
-from runners.engine.executors import (
+from idto_study.formulations.problem import Problem
+from idto_study.runners.engine.executors import (
     ATTEMPTS,
     ExecutorError,
     Progress,

@@ -36,10 +36,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from formulations.problem import Problem
-from runners.backends.base import load_plugins
-from runners.backends.solve import warm_up
-from runners.engine.threads import THREAD_VARIABLES
+from idto_study.formulations.problem import Problem
+from idto_study.runners.backends.base import load_plugins
+from idto_study.runners.backends.solve import warm_up
+from idto_study.runners.engine.threads import THREAD_VARIABLES
 
 #: Time a run may take beyond its preset's ``max_time`` before its worker is killed.
 DEFAULT_GRACE = 10.0

@@ -5,7 +5,7 @@ import hashlib
 from collections.abc import Mapping
 from typing import Any
 
-from runners.engine.codec import dumps, to_jsonable
+from idto_study.runners.engine.codec import dumps, to_jsonable
 
 __all__ = ["ablation_hash", "run_key"]
 

@@ -32,8 +32,8 @@ from typing import Any
 
 from tqdm import tqdm
 
-from formulations.problem import Problem
-from runners.engine.executors import (
+from idto_study.formulations.problem import Problem
+from idto_study.runners.engine.executors import (
     DEFAULT_GRACE,
     Executor,
     ExecutorError,
@@ -45,7 +45,7 @@ from runners.engine.executors import (
     check_interrupt,
     hard_limit,
 )
-from runners.engine.store import ResultStore, beat_claims
+from idto_study.runners.engine.store import ResultStore, beat_claims
 
 Task = dict[str, Any]
 __all__ = ["EXECUTORS", "Claims", "ExecutorError", "InputsChanged", "RunSummary", "Session", "StudyStatus",
@@ -180,7 +180,7 @@ def make_executor(workers: int, warm_up_problem: Problem, kind: str = "process",
         return WorkerPool(workers, warm_up_problem, supervision, plugins)
     if kind == "dask":
         # imported on demand: dask is an optional extra, and heavy to import
-        from runners.engine.dask_cluster import DaskExecutor
+        from idto_study.runners.engine.dask_cluster import DaskExecutor
         return DaskExecutor(workers, warm_up_problem, supervision, plugins, scheduler=scheduler)
     raise ValueError(f"unknown executor {kind!r}; valid: {list(EXECUTORS)}")
 

@@ -102,7 +102,7 @@ from typing import Any
 
 import pandas as pd
 
-from runners.engine.codec import dumps, flatten, loads, to_jsonable
+from idto_study.runners.engine.codec import dumps, flatten, loads, to_jsonable
 
 __all__ = ["DamagedRecord", "ResultStore", "StoreError", "StoreWriteError"]
 

@@ -52,21 +52,21 @@ from typing import Any
 
 import numpy as np
 
-from formulations import fastsim
-from formulations.autopilot import reference_coefficients
-from formulations.dynamics import rotation_to_quaternion
-from formulations.fields import Field, boolean, choice, fail, number, text
-from formulations.kinematics import end_states
-from formulations.model import PERFORMANCE_NAMES, TrajectoryModel
-from formulations.plant import Gusts, Mismatch, plan_commands
-from formulations.problem import Problem, Scenario, Sphere
-from formulations.replan import replan_guess, replanning_problem
-from runners.backends.preset import Preset
-from runners.backends.result import SolveResult
-from runners.backends.solve import solve_preset
-from runners.flight.controllers import COMPILED, controller_names
-from runners.flight.controllers import DEFAULT as DEFAULT_CONTROLLER
-from runners.flight.simulators import Sensors, make_flight
+from idto_study.formulations import fastsim
+from idto_study.formulations.autopilot import reference_coefficients
+from idto_study.formulations.dynamics import rotation_to_quaternion
+from idto_study.formulations.fields import Field, boolean, choice, fail, number, text
+from idto_study.formulations.kinematics import end_states
+from idto_study.formulations.model import PERFORMANCE_NAMES, TrajectoryModel
+from idto_study.formulations.plant import Gusts, Mismatch, plan_commands
+from idto_study.formulations.problem import Problem, Scenario, Sphere
+from idto_study.formulations.replan import replan_guess, replanning_problem
+from idto_study.runners.backends.preset import Preset
+from idto_study.runners.backends.result import SolveResult
+from idto_study.runners.backends.solve import solve_preset
+from idto_study.runners.flight.controllers import COMPILED, controller_names
+from idto_study.runners.flight.controllers import DEFAULT as DEFAULT_CONTROLLER
+from idto_study.runners.flight.simulators import Sensors, make_flight
 
 #: Version of what a flight computes: part of every mission record's identity.
 FLIGHT_VERSION = "4"

@@ -21,10 +21,10 @@ from __future__ import annotations
 
 from pydrake.systems.framework import LeafSystem
 
-from formulations.autopilot import Autopilot
-from formulations.plant import PlanCommands
-from formulations.problem import Aircraft, Limits
-from formulations.registry import Registry
+from idto_study.formulations.autopilot import Autopilot
+from idto_study.formulations.plant import PlanCommands
+from idto_study.formulations.problem import Aircraft, Limits
+from idto_study.formulations.registry import Registry
 
 __all__ = ["Controller", "DEFAULT", "COMPILED", "ENTRY_POINT_GROUP", "REGISTRY", "register",
            "get_controller", "controller_names"]

@@ -22,12 +22,12 @@ from typing import Any
 
 import numpy as np
 
-from formulations.fields import Field, boolean, integer, number, text, vector
-from formulations.plant import Gusts, Mismatch
-from formulations.problem import Problem, Sphere
-from runners.backends.preset import Preset
-from runners.engine.executors import DEFAULT_GRACE
-from runners.engine.loop import (
+from idto_study.formulations.fields import Field, boolean, integer, number, text, vector
+from idto_study.formulations.plant import Gusts, Mismatch
+from idto_study.formulations.problem import Problem, Sphere
+from idto_study.runners.backends.preset import Preset
+from idto_study.runners.engine.executors import DEFAULT_GRACE
+from idto_study.runners.engine.loop import (
     Executor,
     InputsChanged,
     RunSummary,
@@ -36,10 +36,10 @@ from runners.engine.loop import (
     run_tasks,
     session,
 )
-from runners.engine.store import ResultStore
-from runners.flight.closed_loop import FlightSettings, Mission, fly, mission_document
-from runners.studies.identity import config_document, digest
-from runners.studies.runs import environment
+from idto_study.runners.engine.store import ResultStore
+from idto_study.runners.flight.closed_loop import FlightSettings, Mission, fly, mission_document
+from idto_study.runners.studies.identity import config_document, digest
+from idto_study.runners.studies.runs import environment
 
 Task = dict[str, Any]
 HIDDEN_MISSION = "exp3-hidden"

@@ -23,11 +23,11 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-from formulations import fastsim
-from formulations.autopilot import Gains, aircraft_vector, limits_vector
-from formulations.plant import Mismatch, PointMass, gust_table
-from formulations.problem import Problem
-from runners.flight.controllers import get_controller
+from idto_study.formulations import fastsim
+from idto_study.formulations.autopilot import Gains, aircraft_vector, limits_vector
+from idto_study.formulations.plant import Mismatch, PointMass, gust_table
+from idto_study.formulations.problem import Problem
+from idto_study.runners.flight.controllers import get_controller
 
 #: RK4 steps per sensor tick of the compiled simulator (0.01 s at the default tick).
 SUBSTEPS = 2

@@ -19,15 +19,15 @@ from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from formulations.kernel import LOG_NAN_RULE
-from formulations.model import MODEL_VERSION
-from formulations.problem import ADDED_OPTIONS, ModelOptions
-from formulations.program import FD_STEP_RULE
-from runners.backends.base import Backend, get_backend
-from runners.backends.preset import Preset
-from runners.engine.codec import dumps, to_jsonable
-from runners.engine.store import ResultStore
-from runners.studies.study import Task, task_key
+from idto_study.formulations.kernel import LOG_NAN_RULE
+from idto_study.formulations.model import MODEL_VERSION
+from idto_study.formulations.problem import ADDED_OPTIONS, ModelOptions
+from idto_study.formulations.program import FD_STEP_RULE
+from idto_study.runners.backends.base import Backend, get_backend
+from idto_study.runners.backends.preset import Preset
+from idto_study.runners.engine.codec import dumps, to_jsonable
+from idto_study.runners.engine.store import ResultStore
+from idto_study.runners.studies.study import Task, task_key
 
 __all__ = ["Identity", "Changes", "identity", "changes", "differences"]
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import re
 from typing import Any
 
-from formulations.fields import fail
+from idto_study.formulations.fields import fail
 
 __all__ = ["MAX_STARTS", "MAX_TASKS", "MAX_NAME", "NAME_FIX", "check_name", "check_task_count"]
 

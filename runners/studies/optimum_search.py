@@ -50,18 +50,18 @@ import numpy as np
 import pandas as pd
 from scipy.stats import qmc
 
-from formulations.audit import DENSE_SAMPLES, audit
-from formulations.conditioning import objective_rounding_bound
-from formulations.model import Evaluation, TrajectoryModel
-from formulations.problem import Problem, ProblemFile, problem_key
-from formulations.quality import IMPROVEMENT_TOL, Optimum, ReferenceOptima, gap
-from runners.backends.base import get_backend
-from runners.backends.solve import program_for, solve
-from runners.engine.codec import to_jsonable
-from runners.engine.executors import Task
-from runners.engine.loop import TaskKind, run_tasks, session
-from runners.engine.store import ResultStore
-from runners.studies.identity import digest
+from idto_study.formulations.audit import DENSE_SAMPLES, audit
+from idto_study.formulations.conditioning import objective_rounding_bound
+from idto_study.formulations.model import Evaluation, TrajectoryModel
+from idto_study.formulations.problem import Problem, ProblemFile, problem_key
+from idto_study.formulations.quality import IMPROVEMENT_TOL, Optimum, ReferenceOptima, gap
+from idto_study.runners.backends.base import get_backend
+from idto_study.runners.backends.solve import program_for, solve
+from idto_study.runners.engine.codec import to_jsonable
+from idto_study.runners.engine.executors import Task
+from idto_study.runners.engine.loop import TaskKind, run_tasks, session
+from idto_study.runners.engine.store import ResultStore
+from idto_study.runners.studies.identity import digest
 
 OPTIMA_LHS_SEED = 1
 #: Margin below zeta_C of the shifted constraints (keeps tight-solver round-off inside the judge).

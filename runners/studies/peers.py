@@ -30,16 +30,16 @@ from typing import Any
 import numpy as np
 from scipy.stats import qmc
 
-from formulations.audit import DENSE_SAMPLES, dense_judge, judge_path
-from formulations.peers.base import PathSamples
-from formulations.problem import Problem, ProblemFile
-from runners.backends.preset import Preset
-from runners.backends.solve import solve_preset
-from runners.engine.codec import to_jsonable
-from runners.engine.executors import DEFAULT_GRACE, Task
-from runners.engine.loop import InputsChanged, RunSummary, TaskKind, run_tasks, session
-from runners.engine.store import ResultStore
-from runners.studies.identity import digest
+from idto_study.formulations.audit import DENSE_SAMPLES, dense_judge, judge_path
+from idto_study.formulations.peers.base import PathSamples
+from idto_study.formulations.problem import Problem, ProblemFile
+from idto_study.runners.backends.preset import Preset
+from idto_study.runners.backends.solve import solve_preset
+from idto_study.runners.engine.codec import to_jsonable
+from idto_study.runners.engine.executors import DEFAULT_GRACE, Task
+from idto_study.runners.engine.loop import InputsChanged, RunSummary, TaskKind, run_tasks, session
+from idto_study.runners.engine.store import ResultStore
+from idto_study.runners.studies.identity import digest
 
 __all__ = ["FORMULATIONS", "PEERS", "PEERS_VERSION", "PeersStudy", "Row", "peer_identity",
            "peer_key", "peer_task", "peer_tasks", "peers_status", "run_peers"]
@@ -90,15 +90,15 @@ def peer_key(task: Task) -> str:
 @functools.lru_cache(maxsize=32)
 def _drake_peer(problem: Problem, formulation: str, size: int, variant: str):
     if formulation == "bspline":
-        from formulations.peers.bspline import build
+        from idto_study.formulations.peers.bspline import build
     else:
-        from formulations.peers.collocation import build
+        from idto_study.formulations.peers.collocation import build
     return build(problem, size, boundary=variant or "pv")
 
 
 @functools.lru_cache(maxsize=8)
 def _casadi_program(problem: Problem, formulation: str, size: int, variant: str):
-    from formulations.peers import casadi_peers as cp
+    from idto_study.formulations.peers import casadi_peers as cp
     if formulation == "casadi-idto":
         return cp.casadi_idto(problem, aggregation=variant or "ks")
     return cp.casadi_collocation(problem, size)
@@ -226,10 +226,10 @@ PEERS = TaskKind("solve", peer_task, peer_key, lambda t: float(t["max_time"]),
 
 def _solver_version(row: Row, preset: Preset | None) -> str:
     if row.formulation.startswith("casadi"):
-        from formulations.peers.casadi_peers import casadi_version
+        from idto_study.formulations.peers.casadi_peers import casadi_version
         return f"casadi {casadi_version()}"
     if preset is not None:
-        from runners.backends.base import get_backend
+        from idto_study.runners.backends.base import get_backend
         return get_backend(preset.backend).solver_version(preset.settings)
     from importlib.metadata import version
     return f"drake {version('drake')}"

@@ -28,16 +28,16 @@ import numba
 import numpy as np
 import scipy
 
-from formulations.audit import dense_judge
-from formulations.model import TrajectoryModel
-from formulations.problem import Problem, problem_key
-from formulations.quality import ReferenceOptima, exp4_group, judge_on, quality
-from runners.backends.base import load_plugins
-from runners.backends.result import Status
-from runners.backends.solve import solve_preset
-from runners.engine.executors import DEFAULT_GRACE, Progress
-from runners.engine.keys import ablation_hash
-from runners.engine.loop import (
+from idto_study.formulations.audit import dense_judge
+from idto_study.formulations.model import TrajectoryModel
+from idto_study.formulations.problem import Problem, problem_key
+from idto_study.formulations.quality import ReferenceOptima, exp4_group, judge_on, quality
+from idto_study.runners.backends.base import load_plugins
+from idto_study.runners.backends.result import Status
+from idto_study.runners.backends.solve import solve_preset
+from idto_study.runners.engine.executors import DEFAULT_GRACE, Progress
+from idto_study.runners.engine.keys import ablation_hash
+from idto_study.runners.engine.loop import (
     EXECUTORS,
     Executor,
     InputsChanged,
@@ -47,10 +47,10 @@ from runners.engine.loop import (
     run_tasks,
     session,
 )
-from runners.engine.loop import make_executor as _make_executor
-from runners.engine.store import ResultStore
-from runners.studies.identity import Identity, changes, identity
-from runners.studies.study import Study, Task, expand, task_key, withdrawn
+from idto_study.runners.engine.loop import make_executor as _make_executor
+from idto_study.runners.engine.store import ResultStore
+from idto_study.runners.studies.identity import Identity, changes, identity
+from idto_study.runners.studies.study import Study, Task, expand, task_key, withdrawn
 
 __all__ = ["EXECUTORS", "InputsChanged", "RunSummary", "StudyStatus", "make_executor", "run_study",
            "run_task", "study_status"]

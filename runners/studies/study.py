@@ -18,15 +18,15 @@ from typing import Any
 import numpy as np
 from scipy.stats import qmc
 
-from formulations.fields import Field, integer, text
-from formulations.problem import MAX_NODES, ConfigError, ModelOptions, Problem, ProblemFile
-from runners.backends.base import get_backend
-from runners.backends.preset import FOLDED, Preset, fold_model_options
-from runners.engine.codec import dumps, to_jsonable
-from runners.engine.executors import Task
-from runners.engine.keys import ablation_hash, run_key
-from runners.engine.store import ResultStore
-from runners.studies.names import MAX_STARTS, check_name
+from idto_study.formulations.fields import Field, integer, text
+from idto_study.formulations.problem import MAX_NODES, ConfigError, ModelOptions, Problem, ProblemFile
+from idto_study.runners.backends.base import get_backend
+from idto_study.runners.backends.preset import FOLDED, Preset, fold_model_options
+from idto_study.runners.engine.codec import dumps, to_jsonable
+from idto_study.runners.engine.executors import Task
+from idto_study.runners.engine.keys import ablation_hash, run_key
+from idto_study.runners.engine.store import ResultStore
+from idto_study.runners.studies.names import MAX_STARTS, check_name
 
 #: Ablation keys that are model options; any other key must be ``settings.<name>`` or
 #: one of :data:`PRESET_KEYS`.

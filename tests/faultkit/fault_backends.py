@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 
-from runners.backends.base import Backend, Outcome, Param, register
-from runners.backends.result import Status
+from idto_study.runners.backends.base import Backend, Outcome, Param, register
+from idto_study.runners.backends.result import Status
 
 
 @register
