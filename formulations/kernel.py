@@ -6,7 +6,10 @@ values and the objective integrand, and, on request, their exact derivatives wit
 respect to the 7 design variables (hand-written forward mode: every quantity carries a
 7-vector tangent). It is compiled with numba because the problem is many tiny
 per-node formulas: numpy's per-call overhead dominated (about 260 us per value
-evaluation at N = 400 against about 15 us compiled).
+evaluation at N = 400 against about 15 us compiled). numba keeps the compiled code on
+disk (``cache=True``): in ``__pycache__`` beside this file, or in the user's cache folder
+where the install is read-only; an edit to this file (or a renamed package: the cache
+names the module) recompiles it.
 
 Kinematics at node n, axis i (H_k the Bezier operators, P_k/V_k their fixed parts):
     r = P_0 + t_f V_0 + t_f^2 A_0,   rdot = P_1/t_f + V_1 + t_f A_1,

@@ -14,9 +14,8 @@ import pandas as pd
 
 from idto_study.formulations.problem import DESIGN_NAMES
 from idto_study.report.atomic import check_output, write_file
+from idto_study.report.formats import FORMATS
 from idto_study.runners.engine.store import ResultStore
-
-FORMATS = ("csv", "parquet")
 
 #: Columns in order (those a store lacks, e.g. gaps before quality was logged, are NaN).
 COLUMNS = ("key", "study", "experiment", "scenario", "configuration", "ablation_label",

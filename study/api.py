@@ -18,10 +18,9 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from dataclasses import replace as dc_replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from idto_study.formulations.audit import audit
 from idto_study.formulations.fields import Field, check_value, integer, number
@@ -29,19 +28,9 @@ from idto_study.formulations.model import DesignError, TrajectoryModel
 from idto_study.formulations.objectives import objective_names
 from idto_study.formulations.problem import DESIGN_NAMES, MAX_NODES, ConfigError, Problem
 from idto_study.formulations.quality import ReferenceOptima, quality
-from idto_study.mission_file import is_mission_study, load_mission_study
 from idto_study.optima_file import DEFAULT_OPTIMA_FILE, packaged_optima
-from idto_study.peers_file import is_peers_study, load_peers_study
 from idto_study.preset_file import get_preset, load_presets
 from idto_study.problem_file import load_problem
-from idto_study.report.atomic import check_output, check_report_folder, write_failure, write_file
-from idto_study.report.build import build_report
-from idto_study.report.compare import build_comparison
-from idto_study.report.export import export_runs
-from idto_study.report.mission_report import build_mission_report, flight_summary
-from idto_study.report.peers_report import build_peers_report, peers_overview
-from idto_study.report.replay import write_replay
-from idto_study.report.runs import overview
 from idto_study.runners.backends.base import backend_names, get_backend
 from idto_study.runners.backends.preset import PRESET_FIELDS, Preset
 from idto_study.runners.backends.solve import solve_preset, warm_up
@@ -53,15 +42,16 @@ from idto_study.runners.engine.executors import (
     hard_limit,
     in_process_limit,
 )
-from idto_study.runners.engine.loop import InputsChanged, RunSummary
-from idto_study.runners.engine.store import ResultStore, StoreError
-from idto_study.runners.flight.closed_loop import FLIGHT_FIELDS, fly
-from idto_study.runners.flight.missions import MissionStudy, make_missions, mission_status, run_missions
-from idto_study.runners.studies import optimum_search
-from idto_study.runners.studies.peers import PeersStudy, peer_tasks, peers_status, run_peers
-from idto_study.runners.studies.runs import StudyStatus, run_study, study_status
-from idto_study.runners.studies.study import Study, expand
-from idto_study.study_file import load_study, resolve_study_path
+
+if TYPE_CHECKING:  # types only: importing them costs seconds (pandas, the report, the engine)
+    import pandas as pd
+
+    from idto_study.runners.engine.loop import RunSummary
+    from idto_study.runners.engine.store import ResultStore
+    from idto_study.runners.flight.missions import MissionStudy
+    from idto_study.runners.studies.peers import PeersStudy
+    from idto_study.runners.studies.runs import StudyStatus
+    from idto_study.runners.studies.study import Study
 
 Say = Callable[[str], None]
 
@@ -187,6 +177,7 @@ def report_dir(study_name: str, out: str | Path | None) -> Path:
 
 
 def open_store(path: Path, readonly: bool = False) -> ResultStore:
+    from idto_study.runners.engine.store import ResultStore, StoreError
     try:
         return ResultStore(path, readonly=readonly)
     except StoreError as exc:
@@ -195,18 +186,23 @@ def open_store(path: Path, readonly: bool = False) -> ResultStore:
 
 def mission_study(name: str) -> MissionStudy | None:
     """The mission study a name or path gives, or None for an optimisation study."""
+    from idto_study.mission_file import is_mission_study, load_mission_study
+    from idto_study.study_file import resolve_study_path
     path = resolve_study_path(name)
     return load_mission_study(path) if path.exists() and is_mission_study(path) else None
 
 
 def peers_study(name: str) -> PeersStudy | None:
     """The peers study a name or path gives, or None for another kind."""
+    from idto_study.peers_file import is_peers_study, load_peers_study
+    from idto_study.study_file import resolve_study_path
     path = resolve_study_path(name)
     return load_peers_study(path) if path.exists() and is_peers_study(path) else None
 
 
 def load(name: str) -> Study | MissionStudy | PeersStudy:
     """A study by name or path: a mission study, a peers study or an optimisation study."""
+    from idto_study.study_file import load_study
     return mission_study(name) or peers_study(name) or load_study(name)
 
 
@@ -277,6 +273,7 @@ def trajectory(prob: Problem, x: np.ndarray, samples: int) -> dict[str, Any]:
 def trajectory_text(info: dict[str, Any], fmt: str = "summary") -> str:
     """An audit table as ``csv`` (a header, one row per sample), ``json`` (the summary and
     the columns) or a ``summary`` (the least margin of each constraint)."""
+    import pandas as pd
     cols = info["columns"]
     if fmt == "csv":
         frame = pd.DataFrame(cols)
@@ -295,6 +292,7 @@ def trajectory_text(info: dict[str, Any], fmt: str = "summary") -> str:
 def write_text_file(path: str | Path, text: str, force: bool = False) -> None:
     """Write an output file the user named, whole (:func:`report.atomic.write_file`:
     never over a file the tool did not write unless ``force``; a failure is one line)."""
+    from idto_study.report.atomic import write_file
     write_file(path, lambda tmp: tmp.write_text(text, encoding="utf-8"), force=force)
 
 
@@ -382,6 +380,7 @@ class Slice:
 
     def of(self, study: Study) -> dict[str, Any]:
         """The slice as ``expand`` keywords, checked against the study."""
+        from idto_study.runners.studies.study import expand
         sl = asdict(self)
         try:
             expand(study, None, **sl)
@@ -418,6 +417,12 @@ def run(name: str, part: Slice = Slice(), options: RunOptions = RunOptions(), *,
         results: str | Path | None = None, fresh: bool = False, progress: bool = False,
         say: Say = _quiet, warn: Say = _quiet) -> RunDone:
     """Run (or resume) a study or a mission study slice: every task kind on one engine."""
+    from idto_study.report.mission_report import flight_summary
+    from idto_study.report.runs import overview
+    from idto_study.runners.engine.loop import InputsChanged
+    from idto_study.runners.flight.missions import MissionStudy, run_missions
+    from idto_study.runners.studies.peers import PeersStudy
+    from idto_study.runners.studies.runs import run_study
     st = load(name)
     if isinstance(st, PeersStudy):
         return _run_peers(st, part, options, results, progress, say, warn)
@@ -455,6 +460,9 @@ def _peers_starts(st: PeersStudy, part: Slice) -> int | None:
 
 def _run_peers(st: PeersStudy, part: Slice, options: RunOptions, results: str | Path | None,
                progress: bool, say: Say, warn: Say) -> RunDone:
+    from idto_study.report.peers_report import peers_overview
+    from idto_study.runners.engine.loop import InputsChanged
+    from idto_study.runners.studies.peers import run_peers
     _peers_starts(st, part)
     opts = options.checked(warn)
     store = open_store(store_path(st.name, results))
@@ -471,6 +479,9 @@ def _run_peers(st: PeersStudy, part: Slice, options: RunOptions, results: str | 
 def status(name: str, part: Slice = Slice(), *,
            results: str | Path | None = None) -> StudyStatus:
     """What is stored, missing, stale and claimed of a study slice (read-only)."""
+    from idto_study.runners.flight.missions import MissionStudy, mission_status
+    from idto_study.runners.studies.peers import PeersStudy, peers_status
+    from idto_study.runners.studies.runs import StudyStatus, study_status
     st = load(name)
     path = store_path(st.name, results)
     if isinstance(st, PeersStudy):
@@ -488,6 +499,7 @@ def status(name: str, part: Slice = Slice(), *,
 
 def _stored(name: str, results: str | Path | None) -> tuple[Study | MissionStudy, Path]:
     """The study (loaded once) and the path of its store, which must exist."""
+    from idto_study.runners.flight.missions import MissionStudy
     st = load(name)
     path = store_path(st.name, results)
     if not path.exists():
@@ -509,6 +521,11 @@ def report(name: str, *, results: str | Path | None = None, out: str | Path | No
            skip_damaged: bool = False, force: bool = False) -> dict[str, Any]:
     """Write a study's report from its store (logged data only); returns what was written
     (``files``, ``markdown``, ``html``, ``damaged``, ``n_runs`` or ``n_flights``, ``out``)."""
+    from idto_study.report.build import build_report
+    from idto_study.report.mission_report import build_mission_report
+    from idto_study.report.peers_report import build_peers_report
+    from idto_study.runners.flight.missions import MissionStudy
+    from idto_study.runners.studies.peers import PeersStudy, peer_tasks
     st, path = _stored(name, results)
     if isinstance(st, PeersStudy):
         out = report_dir(st.name, out)
@@ -538,6 +555,7 @@ def export(name: str, fmt: str = "csv", *, results: str | Path | None = None,
            out: str | Path | None = None, skip_damaged: bool = False,
            force: bool = False) -> dict[str, Any]:
     """One flat row per run, as CSV or Parquet: ``{n, out, store, damaged}``."""
+    from idto_study.report.export import export_runs
     st, path = _stored(name, results)
     out = Path(out) if out else path.with_name(f"runs.{fmt}")
     with open_store(path, readonly=True) as store:
@@ -565,6 +583,9 @@ def reproduce(starts: int | None = None, options: RunOptions = RunOptions(), *,
     """The main job: the paper study with both objectives, each reported, then side by
     side. ``done(run, report)`` is called after each study; ``force`` replaces report
     folders this tool did not build."""
+    from idto_study.report.atomic import check_report_folder
+    from idto_study.report.compare import build_comparison
+    from idto_study.study_file import load_study
     out_root = Path(out) if out else Path.cwd() / "report"
     for name in (*REPRODUCE_STUDIES.values(), "reproduce"):  # refused before any run
         check_report_folder(out_root / name, force)
@@ -627,6 +648,7 @@ def parse_wind(text: str) -> tuple[float, float, float]:
 
 def _fly_settings(st: MissionStudy, m: Any, opts: FlyOptions, preset: str) -> tuple[Any, Any]:
     """The mission and flight settings with ``opts`` applied, checked (exit 2 on a bad one)."""
+    from idto_study.runners.flight.closed_loop import FLIGHT_FIELDS
     flight = st.flight
     for name in ("replan", "simulator", "latency"):
         value = getattr(opts, name)
@@ -662,6 +684,9 @@ def fly_one(name: str = "mission", preset: str = "realtime", mission: str = "0",
     ``(mission, record)``. With ``html`` the flight keeps its whole history for a replay
     (written by :func:`write_fly_replay`, after the result is shown: a replay that
     cannot be written loses nothing); the target is checked before the flight."""
+    from idto_study.report.atomic import check_output
+    from idto_study.runners.flight.closed_loop import fly
+    from idto_study.runners.flight.missions import make_missions
     if html:
         check_output(html, force=force)
     st = mission_study(name)
@@ -699,6 +724,7 @@ def fly_one(name: str = "mission", preset: str = "realtime", mission: str = "0",
 def write_fly_replay(mission: Any, preset: str, record: dict[str, Any], html: str | Path,
                      name: str = "mission", force: bool = False) -> Path:
     """The 3D replay of one flight of :func:`fly_one` (``mission``, ``record``)."""
+    from idto_study.report.replay import write_replay
     st = mission_study(name)
     spheres = ([asdict(s) for s in mission.scenario.spheres], [asdict(s) for s in mission.hidden])
     return write_replay({preset: record}, st.problem, Path(html), spheres=spheres, force=force)
@@ -720,6 +746,7 @@ def backend_table(verbose: bool = False) -> list[str]:
 
 def preset_table(study: str | None = None, verbose: bool = False) -> list[str]:
     """One line per preset (backend, budgets), with every resolved setting."""
+    from idto_study.study_file import load_study
     presets = load_study(study).presets if study else load_presets()
     lines = []
     for name, p in presets.items():
@@ -755,6 +782,7 @@ def optima(problems: list[Problem], *, check: bool = False, adopt: str | None = 
            say: Say = _quiet, warn: Say = _quiet) -> bool:
     """Check, adopt or search the reference optima of ``problems``; False if a check failed.
     A search keeps its multistart solves in ``RESULTS/optima/runs.sqlite`` (it resumes)."""
+    from idto_study.report.atomic import write_failure
     if starts is not None and starts < 0:
         raise UsageError(f"--starts must be >= 0; got {starts}")
     path = Path(out) if out else DEFAULT_OPTIMA_FILE
@@ -769,6 +797,7 @@ def optima(problems: list[Problem], *, check: bool = False, adopt: str | None = 
 def _optima(problems: list[Problem], ref: ReferenceOptima, path: Path, check: bool,
             adopt: str | None, starts: int | None, results: str | Path | None,
             options: RunOptions, say: Say, warn: Say) -> bool:
+    from idto_study.runners.studies import optimum_search
     if check:
         return optimum_search.check_all(problems, ref, say)
     if adopt:

@@ -1,30 +1,50 @@
-"""The arguments of every ``idto-study`` command (:mod:`study.cli` runs them).
+"""The arguments of every ``idto-study`` command (:mod:`idto_study.cli` runs them).
 
 Kept apart from the commands so that each stays small: this module only declares flags,
-their defaults and help texts.
+their defaults and help texts. It imports nothing heavy (a test checks): ``--help``,
+``--version`` and a bad flag answer before numpy, Drake or the report load.
 """
 from __future__ import annotations
 
 import argparse
+from typing import NoReturn
 
-from idto_study.formulations.objectives import objective_names
-from idto_study.report.export import FORMATS
-from idto_study.runners.engine.executors import DEFAULT_GRACE
-from idto_study.runners.engine.loop import EXECUTORS
+from idto_study.report.formats import FORMATS
+from idto_study.runners.engine.names import DEFAULT_GRACE, EXECUTORS
 
-__all__ = ["build_parser", "join_vector_options"]
+__all__ = ["OneLineParser", "build_parser", "join_vector_options", "package_version"]
+
+#: The objective flag's help (the names are checked when the problem is built, against the
+#: registry, which plugins extend: the parser does not load it).
+OBJECTIVE_HELP = "override the problem file's objective: paper (Eq. 2), fuel, or a registered one"
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """A parser whose errors are the CLI's one line (exit 2); the usage block is for ``--help``."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} -- fix: see '{self.prog} --help'\n")
+
+
+def package_version() -> str:
+    """The installed distribution's version (its metadata: no package import)."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("idto-study")
+    except PackageNotFoundError:  # run from a source tree that was never installed
+        return "unknown (not installed)"
 
 
 def build_parser(description: str = "idto-study") -> argparse.ArgumentParser:
     """The parser of every command (the command's name is ``args.command``)."""
-    p = argparse.ArgumentParser(prog="idto-study", description=description)
+    p = OneLineParser(prog="idto-study", description=description)
+    p.add_argument("--version", action="version", version=f"idto-study {package_version()}")
     sub = p.add_subparsers(dest="command", required=True)
 
     def problem_args(sp):
         sp.add_argument("--experiment", "-e", required=True, help="scenario: 1, 2, 3 or exp1..exp3")
         sp.add_argument("--problem", help="problem TOML (default: the packaged problem.toml)")
-        sp.add_argument("--objective", choices=objective_names(),
-                        help="override the problem file's objective")
+        sp.add_argument("--objective", metavar="NAME", help=OBJECTIVE_HELP)
 
     def study_arg(sp):
         sp.add_argument("study", help="study name (a NAME.toml here, else a packaged "
@@ -66,7 +86,7 @@ def build_parser(description: str = "idto-study") -> argparse.ArgumentParser:
                         "controls and every constraint's margin (an audit table)")
     sp.add_argument("--experiment", "-e", help="scenario of --design: 1, 2, 3 or exp1..exp3")
     sp.add_argument("--problem", help="problem TOML (default: the packaged problem.toml)")
-    sp.add_argument("--objective", choices=objective_names(), help="override the objective")
+    sp.add_argument("--objective", metavar="NAME", help=OBJECTIVE_HELP)
     sp.add_argument("--design", help="a_x0,a_xf,a_y0,a_yf,a_z0,a_zf,t_f")
     sp.add_argument("--study", help="with --key: the study whose store holds the run")
     sp.add_argument("--results", help="with --key: results root (default: ./results)")

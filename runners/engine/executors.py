@@ -39,10 +39,9 @@ import numpy as np
 from idto_study.formulations.problem import Problem
 from idto_study.runners.backends.base import load_plugins
 from idto_study.runners.backends.solve import warm_up
+from idto_study.runners.engine.names import DEFAULT_GRACE
 from idto_study.runners.engine.threads import THREAD_VARIABLES
 
-#: Time a run may take beyond its preset's ``max_time`` before its worker is killed.
-DEFAULT_GRACE = 10.0
 #: The largest grace a user may give [s].
 MAX_GRACE = 3600.0
 #: The hard limit of a run whose preset sets no ``max_time`` [s].

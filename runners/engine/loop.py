@@ -45,14 +45,13 @@ from idto_study.runners.engine.executors import (
     check_interrupt,
     hard_limit,
 )
+from idto_study.runners.engine.names import EXECUTORS
 from idto_study.runners.engine.store import ResultStore, beat_claims
 
 Task = dict[str, Any]
 __all__ = ["EXECUTORS", "Claims", "ExecutorError", "InputsChanged", "RunSummary", "Session", "StudyStatus",
            "TaskKind", "make_executor", "run_tasks", "session", "start_executor"]
 
-#: The executors of :func:`make_executor`.
-EXECUTORS = ("process", "inline", "dask")
 #: Seconds between two heartbeats of a process's claims.
 HEARTBEAT = 5.0
 #: A claim whose heartbeat is older than this is stale [s] (its process is hung or on

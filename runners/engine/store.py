@@ -98,11 +98,12 @@ import time
 import warnings
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
-from typing import Any
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any
 
 from idto_study.runners.engine.codec import dumps, flatten, loads, to_jsonable
+
+if TYPE_CHECKING:
+    pass
 
 __all__ = ["DamagedRecord", "ResultStore", "StoreError", "StoreWriteError"]
 
@@ -803,6 +804,7 @@ class ResultStore:
             dicts flattened with ``'.'`` (``{"a": {"b": 1}}`` -> ``a.b``);
             lists are kept as Python lists.  Rows are in insertion order.
         """
+        import pandas as pd  # here, not at import: opening a store for a plan needs no pandas
         flat = []
         for key, meta, record in self._rows():
             row: dict[str, Any] = {"key": key}
