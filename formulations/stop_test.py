@@ -84,6 +84,11 @@ class FminconStop:
                 return f"first-order optimality {err:.3g} (iterate-floored)"
         if self.step_tol > 0 and last is not None:
             step = float(np.linalg.norm(x - last))
-            if step < self.step_tol * (1.0 + float(np.linalg.norm(last))):
-                return f"relative step {step:.3g} below StepTolerance {self.step_tol:g}"
+            size = float(np.linalg.norm(last))
+            bound = self.step_tol * (1.0 + size)
+            if step < bound:
+                # say both sides: the step is absolute, the bound is StepTolerance scaled by
+                # the design's size, so the tolerance alone would not explain the stop
+                return (f"step ||x_k - x_k-1|| = {step:.3g} below StepTolerance x (1 + "
+                        f"||x_k-1||) = {self.step_tol:g} x (1 + {size:.3g}) = {bound:.3g}")
         return None

@@ -1,7 +1,7 @@
 """Data out: one flat row per run (inputs, outcome, quality, design) as CSV or Parquet.
 
 For pandas, R or a spreadsheet. Parquet goes through pyarrow, an optional extra
-(``pip install "idto-study[parquet]"``); without it :func:`export_runs` raises an
+(``pip install -e ".[parquet]"`` in the clone); without it :func:`export_runs` raises an
 ImportError that says so.
 """
 from __future__ import annotations
@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from idto_study.formulations.extras import install_hint
 from idto_study.formulations.problem import DESIGN_NAMES
 from idto_study.report.atomic import check_output, write_file
 from idto_study.report.formats import FORMATS
@@ -65,8 +66,8 @@ def export_runs(store: ResultStore, out: str | Path, fmt: str = "csv",
     if fmt not in FORMATS:
         raise ValueError(f"format {fmt!r}: use one of {list(FORMATS)}")
     if fmt == "parquet" and importlib.util.find_spec("pyarrow") is None:
-        raise ImportError("--format parquet needs pyarrow -- fix: pip install "
-                          "'idto-study[parquet]' (or use --format csv)")
+        raise ImportError(f"--format parquet needs pyarrow -- fix: {install_hint('parquet')} "
+                          "(or use --format csv)")
     reading = [store.path, Path(f"{store.path}-wal"), Path(f"{store.path}-shm")]
     check_output(out, force=force, reading=reading)  # before the table is built
     table = runs_table(store, study_name)

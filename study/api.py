@@ -215,7 +215,19 @@ def problem(experiment: str, problem_file: str | None = None,
 
 
 def evaluate(prob: Problem, x: np.ndarray) -> dict[str, Any]:
-    """Objective, constraints, feasibility and end rolls of one design."""
+    """Objective, constraint margins, feasibility and end rolls of one design.
+
+    Returns
+    -------
+    dict
+        ``objective`` and ``objective_name``; ``margins``: each constraint's least margin
+        over the problem's nodes, ``-C_j`` in its own unit (negative: violated; the judge
+        accepts down to ``-tolerance``); ``max_violation`` (``max_j C_j`` floored at 0, the
+        judge's number, in the unit of the constraint with the least margin) and
+        ``feasible`` at ``tolerance`` (zeta_C, in each constraint's own unit); the rolls at
+        the ends [deg]; ``units``, the unit of each field that has one.
+    """
+    from idto_study.formulations import units as u  # what a user reads (margins, units)
     model = TrajectoryModel(prob)
     try:
         model.check_design(x)
@@ -223,13 +235,37 @@ def evaluate(prob: Problem, x: np.ndarray) -> dict[str, Any]:
         raise UsageError(f"--design: {exc}") from None
     ev = model.evaluate(x)
     c = dict(zip(model.constraint_names, map(float, ev.c_max[0])))
+    margin = u.margins(c)
+    worst = u.constraint_unit(u.least_margin(margin)[0])  # the max violation's constraint
     att = model.trajectory(x).attitude
-    return dict(objective=float(ev.objective[0]), constraints=c,
+    return dict(objective=float(ev.objective[0]), margins=margin,
                 max_violation=max(0.0, max(c.values())),
                 feasible=bool(model.feasible(x, ev.c_max)[0]),
+                tolerance=prob.model.feasibility_tol,
                 objective_name=prob.model.objective,
                 roll_start_deg=math.degrees(att.roll[0]), roll_end_deg=math.degrees(att.roll[-1]),
-                roll_table1_deg=prob.boundary.phi_deg)  # Table 1's roll: not imposed
+                roll_table1_deg=prob.boundary.phi_deg,  # Table 1's roll: not imposed
+                units=dict(objective=u.objective_unit(prob.model.objective),
+                           margins=u.margin_units(margin), max_violation=worst,
+                           roll_start_deg="deg", roll_end_deg="deg",
+                           roll_table1_deg="deg"))
+
+
+def evaluate_text(prob: Problem, ev: dict[str, Any]) -> str:
+    """What ``evaluate`` prints: F with its unit, one margin line per constraint (ok or
+    VIOLATED), the least margin and the verdict, the end rolls."""
+    from idto_study.formulations import units as u
+    tol = ev["tolerance"]
+    name, least = u.least_margin(ev["margins"])
+    lines = [f"experiment {prob.scenario.name}, objective {ev['objective_name']}: "
+             f"F = {ev['objective']:.6g} {u.bracket(ev['units']['objective'])}",
+             f"margins (-C_j; negative is violated, the judge accepts down to -{tol:g}):",
+             *u.margin_lines(ev["margins"], tol),
+             f"least margin {least:.5g} {u.bracket(u.constraint_unit(name))} ({name}) -> "
+             f"{'feasible' if ev['feasible'] else 'infeasible'} (tolerance {tol:g})",
+             f"roll at start {ev['roll_start_deg']:.3f} deg, at end {ev['roll_end_deg']:.3f} deg "
+             f"(Table 1 states {ev['roll_table1_deg']:g} deg; the formulation does not impose it)"]
+    return "\n".join(lines) + "\n"
 
 
 def stored_design(name: str, key: str, results: str | Path | None = None) -> tuple[Problem, np.ndarray]:
@@ -265,27 +301,43 @@ def trajectory(prob: Problem, x: np.ndarray, samples: int) -> dict[str, Any]:
                                            f"must be an integer in 8..{MAX_NODES}",
                                            "give a sample count, e.g. 2000"))
     try:
-        return audit(prob, x, samples)
+        info = audit(prob, x, samples)
     except DesignError as exc:
         raise UsageError(f"--design: {exc}") from None
+    from idto_study.formulations import units as u  # what a user reads (units, tolerance)
+    worst = u.constraint_unit(u.least_margin(info["least_margin"])[0])
+    return {**info, "tolerance": prob.model.feasibility_tol,
+            "units": dict(objective=u.objective_unit(prob.model.objective),
+                          least_margin=u.margin_units(info["least_margin"]),
+                          max_violation=worst,
+                          columns={name: u.AUDIT_UNITS.get(name) or
+                                   u.constraint_unit(name.removeprefix("margin_"))
+                                   for name in info["columns"]})}
 
 
 def trajectory_text(info: dict[str, Any], fmt: str = "summary") -> str:
-    """An audit table as ``csv`` (a header, one row per sample), ``json`` (the summary and
-    the columns) or a ``summary`` (the least margin of each constraint)."""
-    import pandas as pd
+    """The audit table of :func:`trajectory` as ``csv`` (a header, one row per sample),
+    ``json`` (the summary, the columns and their ``units``) or a ``summary`` (the least
+    margin of each constraint over the samples, negative: violated)."""
+    from idto_study.formulations import units as u
+    from idto_study.formulations.audit import ENGINEERING_TOL
     cols = info["columns"]
     if fmt == "csv":
+        import pandas as pd  # only the CSV needs it (a summary starts without pandas)
         frame = pd.DataFrame(cols)
         return frame.to_csv(index=False, float_format="%.10g")
     head = {k: v for k, v in info.items() if k != "columns"}
     if fmt == "json":
         return json.dumps(to_jsonable({**head, "columns": cols})) + "\n"
-    lines = [f"{info['samples']} samples: F = {info['objective']:.7g}; max violation "
-             f"{info['max_violation']:.4g}: {'feasible' if info['feasible'] else 'INFEASIBLE'} "
-             f"(strict, zeta_C), {'feasible' if info['feasible_engineering'] else 'INFEASIBLE'} "
-             "(engineering, 1e-2)"]
-    lines += [f"  least margin {name:<10s} {m:12.5g}" for name, m in info["least_margin"].items()]
+    tol = info["tolerance"]
+    name, least = u.least_margin(info["least_margin"])
+    lines = [f"{info['samples']} samples: F = {info['objective']:.7g} "
+             f"{u.bracket(info['units']['objective'])}; least margin {least:.5g} "
+             f"{u.bracket(u.constraint_unit(name))} ({name}): "
+             f"{'feasible' if info['feasible'] else 'INFEASIBLE'} (strict: every margin >= "
+             f"-{tol:g}), {'feasible' if info['feasible_engineering'] else 'INFEASIBLE'} "
+             f"(engineering: >= -{ENGINEERING_TOL:g})",
+             *u.margin_lines(info["least_margin"], tol, "least margin")]
     return "\n".join(lines) + "\n"
 
 
@@ -359,15 +411,41 @@ def plan(prob: Problem, preset: Preset, *, x0: np.ndarray | None = None, seed: i
     return res, quality(res.objective, res.success, ref), ref
 
 
-def plan_document(res: Any, q: dict[str, Any]) -> dict[str, Any]:
-    """The JSON of ``plan --json``: the record's outcome and its gap to the reference."""
+def plan_document(prob: Problem, res: Any, q: dict[str, Any]) -> dict[str, Any]:
+    """The JSON of ``plan --json``: the problem it solved (experiment, objective, nodes),
+    how (backend, preset, settings, seed, start ``x0``), the record's outcome with each
+    constraint's margin (negative: violated), its gap to the reference, and ``units``."""
+    from idto_study.formulations import units as u  # what a user reads (margins, units)
+    margin = u.margins(res.constraints)
+    unit = u.objective_unit(prob.model.objective)
     return to_jsonable(dict(
+        experiment=prob.scenario.name, objective_name=prob.model.objective,
+        n_nodes=prob.model.n_nodes, backend=res.backend, preset=res.preset,
+        settings=res.settings, seed=res.seed, x0=res.x0,
         design=res.x, success=res.success, verdict=res.verdict, t_calc=res.t_calc,
-        nfval=res.nfval, t_f=res.t_f, objective=res.objective,
+        nfval=res.nfval, t_f=res.t_f, objective=res.objective, margins=margin,
         max_violation=res.max_violation, status=res.status,
-        native_status=res.native_status, backend=res.backend, preset=res.preset,
+        native_status=res.native_status,
         ngrad=res.ngrad, iterations=res.iterations, stages=res.to_dict()["stages"],
-        gap=q["gap"], reference_objective=q["reference_objective"]))
+        gap=q["gap"], reference_objective=q["reference_objective"],
+        units=dict(objective=unit, reference_objective=unit, t_calc="s", t_f="s",
+                   design=list(u.DESIGN_UNITS), x0=list(u.DESIGN_UNITS),
+                   margins=u.margin_units(margin),
+                   max_violation=u.constraint_unit(u.least_margin(margin)[0]),
+                   gap="-", stages=dict(time="s"))))
+
+
+def plan_text(prob: Problem, res: Any, q: dict[str, Any], ref: Any) -> str:
+    """What ``plan`` prints: the problem, the record's summary with units, and the gap to
+    the reference optimum (when there is one)."""
+    from idto_study.formulations import units as u
+    unit = u.objective_unit(prob.model.objective)
+    lines = [f"experiment {prob.scenario.name}, objective {prob.model.objective}, seed "
+             f"{res.seed if res.seed is not None else '-'}", res.summary(unit)]
+    if ref is not None:
+        lines.append(f"  gap to the reference optimum F* = {ref.objective:.6g} {u.bracket(unit)} "
+                     f"(t_f {ref.t_f:.4g} s): {100 * q['gap']:+.3g} %")
+    return "\n".join(lines) + "\n"
 
 
 # ------------------------------------------------------------------ studies
@@ -719,6 +797,29 @@ def fly_one(name: str = "mission", preset: str = "realtime", mission: str = "0",
                                  "study.flight_limit in the mission study"):
         record = fly(st.problem, m, chosen, flight, latency_model=st.latency_model.get(preset))
     return m, record
+
+
+def fly_document(record: dict[str, Any], name: str = "mission") -> dict[str, Any]:
+    """The JSON of ``fly --json``: the flight record without its history, path and plans,
+    its performance limits as ``limit_margins`` (``-C_j``, negative: violated, in place of
+    the record's ``worst_limits``), and ``units``. ``name``: the mission study flown (its
+    problem's objective is the planner's, that of ``preflight`` and each replan)."""
+    from idto_study.formulations import units as u  # what a user reads (margins, units)
+    st = mission_study(name)
+    unit = u.objective_unit(st.problem.model.objective) if st is not None else ""
+    doc = {k: v for k, v in record.items()
+           if k not in ("history", "plans", "path", "worst_limits")}
+    doc["limit_margins"] = u.margins(record["worst_limits"])
+    doc["units"] = dict(
+        limit_margins=u.margin_units(doc["limit_margins"]), goal_miss="m", min_clearance="m",
+        min_clearance_known="m", min_clearance_hidden="m", fuel="kg", path_length="m",
+        time_to_goal="s", flight_time="s",
+        preflight=dict(t_calc="s", objective=unit, x=list(u.DESIGN_UNITS)),
+        replans=dict(t="s", horizon="s", takeover="s", latency="s", measured="s", t_calc="s",
+                     objective=unit, t_f="s", prediction_error="m",
+                     start=dict(r="m", v="m/s", a="m/s^2")),
+        revealed=["-", "s"])  # (sphere index, time it was sensed)
+    return to_jsonable(doc)
 
 
 def write_fly_replay(mission: Any, preset: str, record: dict[str, Any], html: str | Path,

@@ -20,7 +20,6 @@ from idto_study.api import RunOptions, Slice, UsageError
 from idto_study.cli_args import build_parser, join_vector_options
 from idto_study.formulations.problem import ConfigError
 from idto_study.report.atomic import ReportError
-from idto_study.runners.engine.codec import to_jsonable
 from idto_study.runners.engine.executors import INTERRUPTED, Terminated, note_interrupt, note_terminate
 from idto_study.runners.engine.loop import ExecutorError
 from idto_study.runners.engine.store import StoreError
@@ -42,16 +41,8 @@ def cmd_evaluate(args) -> int:
     ev = api.evaluate(prob, api.design_from_text(args.design, "--design"))
     if args.json:
         print(json.dumps(ev))
-        return 0
-    tol = prob.model.feasibility_tol
-    print(f"experiment {prob.scenario.name}, objective {ev['objective_name']}: "
-          f"F = {ev['objective']:.6g}")
-    for name, val in ev["constraints"].items():
-        print(f"  C {name:<10s} {val:12.5g}  {'ok' if val <= tol else 'VIOLATED'}")
-    print(f"max violation {ev['max_violation']:.4g} -> "
-          f"{'feasible' if ev['feasible'] else 'infeasible'} (tolerance {tol:g})")
-    print(f"roll at start {ev['roll_start_deg']:.3f} deg, at end {ev['roll_end_deg']:.3f} deg "
-          f"(Table 1 states {ev['roll_table1_deg']:g} deg; the formulation does not impose it)")
+    else:
+        print(api.evaluate_text(prob, ev), end="")
     return 0
 
 
@@ -82,12 +73,9 @@ def cmd_plan(args) -> int:
     x0 = api.design_from_text(args.x0, "--x0") if args.x0 is not None else None
     res, q, ref = api.plan(prob, preset, x0=x0, seed=args.seed, max_time=args.max_time)
     if args.json:
-        print(json.dumps(api.plan_document(res, q)))
+        print(json.dumps(api.plan_document(prob, res, q)))
     else:
-        print(res.summary())
-        if ref is not None:
-            print(f"  gap to the reference optimum F* = {ref.objective:.6g} "
-                  f"(t_f {ref.t_f:.4g} s): {100 * q['gap']:+.3g} %")
+        print(api.plan_text(prob, res, q, ref), end="")
     return 0 if res.success else 1
 
 
@@ -121,8 +109,7 @@ def cmd_fly(args) -> int:
     mission, r = api.fly_one(args.study, args.preset, args.mission, args.html, opts,
                              force=args.force)
     if args.json:
-        print(json.dumps(to_jsonable({k: v for k, v in r.items()
-                                      if k not in ("history", "plans", "path")})), flush=True)
+        print(json.dumps(api.fly_document(r, args.study)), flush=True)
     else:
         print(flight_line(mission.name, args.preset, r), flush=True)
     if args.html:  # after the result: a replay that cannot be written loses nothing

@@ -70,8 +70,8 @@ def test_the_cli_writes_csv_json_and_a_summary_as_printed(tmp_path, capsys):
     capsys.readouterr()
     assert main(["evaluate", "-e", "3", "--objective", "fuel", "--design", design, "--json"]) == 0
     ev = json.loads(capsys.readouterr().out)
-    for name, value in ev["constraints"].items():  # the audit at N = 400 agrees with evaluate
-        assert doc["least_margin"][name] == pytest.approx(-value, rel=0, abs=1e-12), name
+    for name, value in ev["margins"].items():  # the audit at N = 400 agrees with evaluate
+        assert doc["least_margin"][name] == pytest.approx(value, rel=0, abs=1e-12), name
 
 
 def test_a_stored_run_is_audited_on_the_problem_stored_with_it(tmp_path, capsys):

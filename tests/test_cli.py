@@ -94,15 +94,16 @@ def test_evaluate_json(capsys, design, feasible, subproc):
     lines = p.stdout.strip().splitlines()
     assert len(lines) == 1
     out = json.loads(lines[0])
-    assert {"objective", "constraints", "max_violation", "feasible"} <= set(out)
-    assert list(out["constraints"]) == CONSTRAINTS
-    c = out["constraints"]
+    assert {"objective", "margins", "max_violation", "feasible", "units"} <= set(out)
+    assert "constraints" not in out  # renamed with the sign: an old reader fails, not flips
+    assert list(out["margins"]) == CONSTRAINTS
+    m = out["margins"]  # -C_j: negative is violated
     assert math.isfinite(out["objective"])
-    assert out["max_violation"] == pytest.approx(max(0.0, max(c.values())))
+    assert out["max_violation"] == pytest.approx(max(0.0, -min(m.values())))
     assert out["feasible"] is feasible
     assert (out["max_violation"] <= 1e-3) is feasible
     if not feasible:
-        assert c["T_max"] > 0 and c["V_min"] > 0 and c["sphere_1"] > 0 and c["sphere_2"] > 0
+        assert m["T_max"] < 0 and m["V_min"] < 0 and m["sphere_1"] < 0 and m["sphere_2"] < 0
 
 
 def test_evaluate_objective_override(capsys):
@@ -112,7 +113,7 @@ def test_evaluate_objective_override(capsys):
                                  "--json", "--objective", "fuel").stdout)
     assert fuel["objective_name"] == "fuel" and paper["objective_name"] == "paper"
     assert fuel["objective"] != paper["objective"]
-    assert fuel["constraints"] == paper["constraints"]
+    assert fuel["margins"] == paper["margins"]
 
 
 @pytest.mark.parametrize("design, verdict", [(INFEASIBLE, "infeasible"),
@@ -121,7 +122,7 @@ def test_evaluate_text(capsys, design, verdict):
     p = cli_inproc(capsys, "evaluate", "-e", "3", f"--design={design}")
     assert p.returncode == 0, p.stderr
     for name in CONSTRAINTS:
-        assert re.search(rf"^\s+C {name}\s", p.stdout, re.M), name
+        assert re.search(rf"^\s+margin {name}\s", p.stdout, re.M), name
     assert f"-> {verdict} (tolerance 0.001)" in p.stdout
     assert ("VIOLATED" in p.stdout) is (verdict == "infeasible")
     m = re.search(r"roll at start (\S+) deg, at end (\S+) deg", p.stdout)
@@ -196,7 +197,8 @@ def test_plan_preset(capsys):
     t = cli_inproc(capsys, "plan", "-e", "3", "--preset", "paper-hybrid", "--objective", "fuel",
                    "--seed", "2")
     assert t.returncode == 0, t.stderr
-    assert t.stdout.startswith("hybrid [paper-hybrid]:") and "nFval" in t.stdout
+    assert t.stdout.startswith("experiment exp3, objective fuel, seed 2\nhybrid [paper-hybrid]:")
+    assert "nFval" in t.stdout
 
 
 def test_plan_unknown_backend():

@@ -563,7 +563,7 @@ def test_export_csv_and_parquet(tmp_path, monkeypatch):
     monkeypatch.setattr("importlib.util.find_spec",
                         lambda name: None if name == "pyarrow" else object())
     with ResultStore(tmp_path / "results" / "exp" / "runs.sqlite", readonly=True) as s:
-        with pytest.raises(ImportError, match=r"idto-study\[parquet\]"):
+        with pytest.raises(ImportError, match=r"pip install -e \"\.\[parquet\]\""):
             export_runs(s, out, "parquet")
 
 

@@ -67,7 +67,8 @@ def _case(name):
 
 def test_every_backend_is_registered_and_has_a_case():
     # the package's own (a test may have registered fault-injection backends too)
-    own = tuple(n for n in backend_names() if type(get_backend(n)).__module__.startswith("runners."))
+    own = tuple(n for n in backend_names()
+                if type(get_backend(n)).__module__.startswith("idto_study.runners."))
     assert own == ALL_BACKENDS
     assert set(ROSENBROCK_CASES) == set(ALL_BACKENDS)
 
@@ -403,7 +404,7 @@ gradient = ["exact"]
     (True, "evaluation_limit", "feasible, evaluation budget exhausted"),
     (True, "iteration_limit", "feasible, solver's own iteration limit reached"),
     (True, "feasible_not_optimal", "feasible, solver did not report convergence"),
-    (False, "infeasible", "FAILED (design violates a constraint (max C_j > zeta_C))"),
+    (False, "infeasible", "FAILED (design violates a constraint (a margin below -zeta_C))"),
     (False, "iteration_limit", "FAILED (infeasible design; solver's own iteration limit "
                                "reached)"),
     (False, "unsupported", "FAILED (the backend cannot serve this program (reason in the "

@@ -49,7 +49,13 @@ def test_the_floor_and_the_step_test():
     step = FminconStop(None, 1e-3, step_tol=1e-3)
     assert step(np.array([1.0, 1.0]), g, jac, c, *BOX) is None  # no previous design
     assert step(np.array([1.5, 1.0]), g, jac, c, *BOX) is None  # a long step
-    assert "StepTolerance" in step(np.array([1.5005, 1.0]), g, jac, c, *BOX)
+    said = step(np.array([1.5005, 1.0]), g, jac, c, *BOX)
+    # the message says what was compared: the absolute step against StepTolerance scaled
+    # by 1 + the previous design's norm (||(1.5, 1)|| = 1.80), not against 0.001 itself
+    assert said == ("step ||x_k - x_k-1|| = 0.0005 below StepTolerance x (1 + ||x_k-1||) = "
+                    "0.001 x (1 + 1.8) = 0.0028"), said
+    # a step twice StepTolerance still stops: it is compared with 0.001 x (1 + 1.80)
+    assert "= 0.002 below" in step(np.array([1.5025, 1.0]), g, jac, c, *BOX)
 
 
 def test_ipopt_ends_where_the_emulated_test_is_met():

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from idto_study.formulations import kernel
+from idto_study.formulations.extras import install_hint
 from idto_study.formulations.kinematics import N_DESIGN, CurveData
 from idto_study.formulations.model import PERFORMANCE_NAMES
 from idto_study.formulations.peers.base import PathSamples
@@ -61,7 +62,7 @@ def _casadi():
     try:
         import casadi
     except ImportError:
-        raise ImportError('CasADi peers need CasADi: pip install -e ".[peers]"') from None
+        raise ImportError(f"CasADi peers need CasADi -- fix: {install_hint('peers')}") from None
     return casadi
 
 

@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from idto_study.formulations.units import bracket, constraint_unit, least_margin, margins
+
 
 class Status(enum.StrEnum):
     """How a solve ended, after our judgement of the returned design (cf. scipy's
@@ -40,7 +42,7 @@ STATUS_MESSAGES: dict[Status, str] = {
     Status.ITERATION_LIMIT: "solver's own iteration limit reached",
     Status.EVALUATION_LIMIT: "evaluation budget exhausted",
     Status.TIME_LIMIT: "time budget exhausted",
-    Status.INFEASIBLE: "design violates a constraint (max C_j > zeta_C)",
+    Status.INFEASIBLE: "design violates a constraint (a margin below -zeta_C)",
     Status.NUMERICAL_ERROR: "numerical failure reported by the solver, or a non-finite or "
                             "out-of-bounds design",
     Status.CRASHED: "solver or model raised, or backend unavailable",
@@ -125,15 +127,21 @@ class SolveResult:
             return f"FAILED ({status.message})"
         return f"FAILED (infeasible design; {status.message})"  # a limit ended it
 
-    def summary(self) -> str:
-        """A few readable lines for the terminal."""
+    def summary(self, objective_unit: str = "") -> str:
+        """A few readable lines for the terminal; ``objective_unit`` is the objective's
+        (:func:`~idto_study.formulations.units.objective_unit`; the record does not know
+        which objective it minimised). Constraints show as the least margin (negative:
+        violated), in its constraint's unit."""
+        name, least = least_margin(margins(self.constraints))
         lines = [f"{self.backend}{f' [{self.preset}]' if self.preset else ''}: {self.verdict} "
                  f"(status {self.status}; solver said {self.native_status})",
                  f"  t_calc {self.t_calc * 1e3:.1f} ms, nFval {self.nfval}, gradients "
                  f"{self.ngrad}, iterations {self.iterations if self.iterations is not None else '-'}",
-                 f"  objective {self.objective:.6g}, max violation {self.max_violation:.3g}, "
+                 f"  objective {self.objective:.6g} {bracket(objective_unit)}, least margin "
+                 f"{least:.3g} {bracket(constraint_unit(name))} ({name or 'none'}), "
                  f"t_f {self.t_f:.4g} s",
-                 "  design " + np.array2string(np.asarray(self.x), precision=4, separator=", ")]
+                 "  design " + np.array2string(np.asarray(self.x), precision=4, separator=", ")
+                 + " [m/s^2 x 6, s]"]
         for s in self.stages:
             lines.append(f"  stage {s.name}: {s.time * 1e3:.1f} ms, nFval {s.nfval}"
                          + (f", generations {s.generations}" if s.generations is not None else "")

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from idto_study.formulations.extras import install_hint
 from idto_study.formulations.problem import Problem
 from idto_study.runners.engine.executors import (
     ATTEMPTS,
@@ -37,7 +38,7 @@ from idto_study.runners.engine.executors import (
     setup_worker,
 )
 
-try:  # optional: pip install "idto-study[dask]"
+try:  # optional: the dask extra (formulations.extras)
     import dask
     import distributed
     import threadpoolctl
@@ -108,7 +109,7 @@ class DaskExecutor:
                  poll: float = 0.2) -> None:
         if distributed is None:
             raise ExecutorError("the dask executor needs dask.distributed -- fix: "
-                                "pip install 'idto-study[dask]'")
+                                + install_hint("dask"))
         self.supervision, self._poll = supervision, poll
         self._cluster = None
         self.client = None

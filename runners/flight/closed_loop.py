@@ -61,6 +61,7 @@ from idto_study.formulations.model import PERFORMANCE_NAMES, TrajectoryModel
 from idto_study.formulations.plant import Gusts, Mismatch, plan_commands
 from idto_study.formulations.problem import Problem, Scenario, Sphere
 from idto_study.formulations.replan import replan_guess, replanning_problem
+from idto_study.formulations.units import bracket, constraint_unit, least_margin, margins
 from idto_study.runners.backends.preset import Preset
 from idto_study.runners.backends.result import SolveResult
 from idto_study.runners.backends.solve import solve_preset
@@ -493,11 +494,14 @@ def mission_document(mission: Mission, settings: FlightSettings,
 
 
 def flight_line(name: str, configuration: str, r: dict[str, Any]) -> str:
-    """The one-line account of a flown mission (what ``fly`` prints)."""
+    """The one-line account of a flown mission (what ``fly`` prints): every figure with
+    its unit, the performance limits as their least margin (negative: violated)."""
+    limit, least = least_margin(margins(r["worst_limits"]))
     return (f"{name} flown with {configuration}: "
             f"{'SUCCESS' if r['success'] else 'FAILED'} (goal missed by {r['goal_miss']:.2f} m, "
             f"{'a sphere entered' if r['entered_sphere'] else 'no sphere entered'}, limits "
-            f"{'held' if r['limits_held'] else 'not held'}); min clearance "
+            f"{'held' if r['limits_held'] else 'not held'}: least margin {least:.3g} "
+            f"{bracket(constraint_unit(limit))} ({limit})); min clearance "
             f"{r['min_clearance']:.2f} m; replans on time {r['on_time']}/{r['n_replans']} "
             f"(late {r['late']}, failed {r['failed']}); fuel {1e3 * r['fuel']:.2f} g; "
             f"path {r['path_length']:.1f} m; flight {r['flight_time']:.2f} s")
