@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from dataclasses import replace as dc_replace
 from pathlib import Path
@@ -493,15 +493,17 @@ class RunDone:
 
 def run(name: str, part: Slice = Slice(), options: RunOptions = RunOptions(), *,
         results: str | Path | None = None, fresh: bool = False, progress: bool = False,
-        say: Say = _quiet, warn: Say = _quiet) -> RunDone:
-    """Run (or resume) a study or a mission study slice: every task kind on one engine."""
+        say: Say = _quiet, warn: Say = _quiet, plugins: Plugins = None) -> RunDone:
+    """Run (or resume) a study or a mission study slice: every task kind on one engine.
+    ``plugins`` (``--plugins``, :func:`use_plugins`) join the study's own, in every worker."""
     from idto_study.report.mission_report import flight_summary
     from idto_study.report.runs import overview
     from idto_study.runners.engine.loop import InputsChanged
     from idto_study.runners.flight.missions import MissionStudy, run_missions
     from idto_study.runners.studies.peers import PeersStudy
     from idto_study.runners.studies.runs import run_study
-    st = load(name)
+    refs = use_plugins(plugins)  # before the study, whose presets may name its backends
+    st = with_plugins(load(name), refs)
     if isinstance(st, PeersStudy):
         return _run_peers(st, part, options, results, progress, say, warn)
     if isinstance(st, MissionStudy):
@@ -520,7 +522,8 @@ def run(name: str, part: Slice = Slice(), options: RunOptions = RunOptions(), *,
         if sl is None:
             summary = run_missions(st, store, configurations=confs, missions=n, **kw)
             return RunDone(st, summary, store.path, flight_summary(store.to_dataframe()), "flight")
-        summary = run_study(st, store, **sl, **kw, stamp=opts.stamp, optima=packaged_optima())
+        summary = run_study(st, store, **sl, **kw, stamp=opts.stamp, optima=packaged_optima(),
+                            warn=warn)
     except InputsChanged as exc:
         raise UsageError(str(exc)) from None
     return RunDone(st, summary, store.path, overview(store.to_dataframe()))
@@ -554,13 +557,15 @@ def _run_peers(st: PeersStudy, part: Slice, options: RunOptions, results: str | 
     return RunDone(st, summary, store.path, peers_overview(store.to_dataframe()), "solve")
 
 
-def status(name: str, part: Slice = Slice(), *,
-           results: str | Path | None = None) -> StudyStatus:
-    """What is stored, missing, stale and claimed of a study slice (read-only)."""
+def status(name: str, part: Slice = Slice(), *, results: str | Path | None = None,
+           plugins: Plugins = None) -> StudyStatus:
+    """What is stored, missing, stale and claimed of a study slice (read-only); ``plugins``
+    as :func:`run`'s (a run's identity names its backend)."""
     from idto_study.runners.flight.missions import MissionStudy, mission_status
     from idto_study.runners.studies.peers import PeersStudy, peers_status
     from idto_study.runners.studies.runs import StudyStatus, study_status
-    st = load(name)
+    refs = use_plugins(plugins)  # before the study, whose presets may name its backends
+    st = with_plugins(load(name), refs)
     path = store_path(st.name, results)
     if isinstance(st, PeersStudy):
         starts = _peers_starts(st, part)
@@ -831,6 +836,61 @@ def write_fly_replay(mission: Any, preset: str, record: dict[str, Any], html: st
     return write_replay({preset: record}, st.problem, Path(html), spheres=spheres, force=force)
 
 
+# ------------------------------------------------------------------ plugins
+#: Plugin entries: a comma list (``--plugins a.py,pkg.mod``) or a list of entries.
+Plugins = str | Sequence[str] | None
+
+
+def use_plugins(entries: Plugins = None) -> tuple[str, ...]:
+    """Import the plugins of ``--plugins`` and of ``IDTO_STUDY_PLUGINS``, each a module
+    name importable from the current folder or the path of a ``.py`` file; returns their
+    references (absolute paths or module names), which a study's workers import too.
+    A plugin that cannot be found or imported is one :class:`UsageError` line."""
+    from idto_study.runners.backends.base import load_plugins
+    from idto_study.runners.backends.plugins import PluginError, env_plugins, resolve_all, split
+    items = split(entries) if entries is None or isinstance(entries, str) else list(entries)
+    try:
+        refs = tuple(dict.fromkeys((*env_plugins(), *resolve_all(items, Path.cwd(), "--plugins"))))
+        load_plugins(refs, "--plugins")
+    except PluginError as exc:
+        raise UsageError(str(exc)) from None
+    return refs
+
+
+def with_plugins(st: Any, refs: tuple[str, ...]) -> Any:
+    """The study with ``refs`` before its own plugins (imported by each of its workers);
+    a peers study, which runs no plugin, as it is."""
+    if not refs or not hasattr(st, "plugins"):
+        return st
+    return dc_replace(st, plugins=tuple(dict.fromkeys((*refs, *st.plugins))))
+
+
+#: The hard limit of ``check-backend``'s solves together: every solve has a budget of at
+#: most 30 s, so only a backend that ignores its budget reaches it.
+CHECK_LIMIT = 600.0
+
+
+def check_backend(name: str, plugins: Plugins = None, experiment: str = "1",
+                  say: Callable[[Any], None] | None = None) -> list[Any]:
+    """The extension checks of backend ``name`` (:mod:`runners.backends.conformance`) on
+    Exp ``experiment`` of the packaged problem: one ``Check`` each, told to ``say`` as it
+    ends. An unknown backend or a plugin that cannot be imported is a :class:`UsageError`."""
+    from idto_study.runners.backends import conformance
+    use_plugins(plugins)
+    try:
+        get_backend(name)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    prob = problem(experiment)
+    with deferred_interrupt():  # the kernel's load is no solve's time
+        warm_up(prob)
+    with in_process_limit(CHECK_LIMIT, f"idto-study check-backend: error: the checks of {name} "
+                                       f"overran {CHECK_LIMIT:g} s and were stopped: a solve "
+                                       "ignores its budget -- fix: evaluate through pp.evaluator, "
+                                       "whose BudgetExceeded ends the solve"):
+        return conformance.check_backend(name, prob, say)
+
+
 # ------------------------------------------------------------------ registries
 def backend_table(verbose: bool = False) -> list[str]:
     """One line per backend (available or why not), with its declared settings."""
@@ -840,8 +900,9 @@ def backend_table(verbose: bool = False) -> list[str]:
         ok, why = be.available()
         lines.append(f"{name:20s} {'available' if ok else 'UNAVAILABLE: ' + why:12s}  "
                      f"{be.description}")
-        if verbose:
-            lines += [f"    {k:24s} = {p.default!r:12}  {p.doc}" for k, p in be.parameters.items()]
+        if verbose:  # the type and range (or choices) each setting takes, from its Param
+            lines += [f"    {k:24s} = {p.default!r:12}  {p.describe():26s}  {p.doc}"
+                      for k, p in be.parameters.items()]
     return lines
 
 

@@ -68,6 +68,7 @@ def cmd_trajectory(args) -> int:
 
 
 def cmd_plan(args) -> int:
+    api.use_plugins(args.plugins)
     prob = api.problem(args.experiment, args.problem, args.objective)
     preset = api.plan_preset(args.backend, args.preset, api.settings_from_text(args.set))
     x0 = api.design_from_text(args.x0, "--x0") if args.x0 is not None else None
@@ -98,7 +99,8 @@ def _print_run(r: api.RunDone) -> None:
 
 def cmd_run(args) -> int:
     _print_run(api.run(args.study, _slice(args), _options(args), results=args.results,
-                       fresh=args.fresh, progress=not args.quiet, say=_say, warn=_warn))
+                       fresh=args.fresh, progress=not args.quiet, say=_say, warn=_warn,
+                       plugins=args.plugins))
     return 0
 
 
@@ -120,7 +122,8 @@ def cmd_fly(args) -> int:
 
 
 def cmd_status(args) -> int:
-    print(api.status(args.study, _slice(args), results=args.results).text())
+    print(api.status(args.study, _slice(args), results=args.results,
+                     plugins=args.plugins).text())
     return 0
 
 
@@ -164,13 +167,24 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_backends(args) -> int:
+    api.use_plugins(args.plugins)
     print("\n".join(api.backend_table(args.verbose)))
     return 0
 
 
 def cmd_presets(args) -> int:
+    api.use_plugins(args.plugins)
     print("\n".join(api.preset_table(args.study, args.verbose)))
     return 0
+
+
+def cmd_check_backend(args) -> int:
+    checks = api.check_backend(args.name, args.plugins, args.experiment,
+                               say=lambda c: _say(c.line()))
+    failed = [c.name for c in checks if c.failed]
+    print(f"{args.name}: {len(checks) - len(failed)} of {len(checks)} checks passed or skipped"
+          + (f"; failed: {', '.join(failed)}" if failed else ""))
+    return 1 if failed else 0
 
 
 def cmd_optima(args) -> int:
@@ -186,7 +200,7 @@ COMMANDS = {"evaluate": cmd_evaluate, "trajectory": cmd_trajectory, "plan": cmd_
             "fly": cmd_fly, "run": cmd_run, "reproduce": cmd_reproduce, "status": cmd_status,
             "report": cmd_report,
             "export": cmd_export, "optima": cmd_optima, "backends": cmd_backends,
-            "presets": cmd_presets}
+            "presets": cmd_presets, "check-backend": cmd_check_backend}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -73,6 +73,12 @@ def build_parser(description: str = "idto-study") -> argparse.ArgumentParser:
         sp.add_argument("--rerun-changed", action="store_true",
                         help="re-run stored runs whose inputs changed (the rest are kept)")
 
+    def plugins_arg(sp):
+        sp.add_argument("--plugins", metavar="MODULE_OR_FILE[,...]",
+                        help="modules or .py files of yours that register backends (a module "
+                             "importable from the current folder, or a path); also read from "
+                             "the IDTO_STUDY_PLUGINS environment variable")
+
     def damaged_arg(sp):
         sp.add_argument("--skip-damaged", action="store_true",
                         help="leave out stored records that cannot be read (named on stderr)")
@@ -110,6 +116,7 @@ def build_parser(description: str = "idto-study") -> argparse.ArgumentParser:
                     help="override a setting (repeatable; nested: local_settings.tol=1e-6)")
     sp.add_argument("--max-time", type=float, help="wall-clock budget [s]")
     sp.add_argument("--json", action="store_true")
+    plugins_arg(sp)
 
     sp = sub.add_parser("fly", help="one mission flown in closed loop (exit 1 if it fails)")
     sp.add_argument("study", nargs="?", default="mission", help="mission study (default: mission)")
@@ -138,6 +145,7 @@ def build_parser(description: str = "idto-study") -> argparse.ArgumentParser:
                    help="delete the stored runs of the selected slice first")
     sp.add_argument("--stamp-inputs", action="store_true",
                     help="record today's inputs on runs stored without any (an older store)")
+    plugins_arg(sp)
 
     sp = sub.add_parser("reproduce", help="the main job: the paper studies, their reports and verdicts")
     sp.add_argument("--starts", type=int, help="use the first N of the studies' LHS starts")
@@ -150,6 +158,7 @@ def build_parser(description: str = "idto-study") -> argparse.ArgumentParser:
 
     sp = sub.add_parser("status", help="what is done and missing of a study (or a slice)")
     slice_args(sp)
+    plugins_arg(sp)
 
     sp = sub.add_parser("report", help="tables and figures of a study's results")
     study_arg(sp)
@@ -180,11 +189,22 @@ def build_parser(description: str = "idto-study") -> argparse.ArgumentParser:
     sp.add_argument("--workers", type=int, default=1, help="worker processes of the search")
 
     sp = sub.add_parser("backends", help="list the solver backends")
-    sp.add_argument("--verbose", "-v", action="store_true", help="with their settings")
+    sp.add_argument("--verbose", "-v", action="store_true",
+                    help="with their settings (default, type and range, meaning)")
+    plugins_arg(sp)
 
     sp = sub.add_parser("presets", help="list the presets (named solver configurations)")
     sp.add_argument("--study", help="the presets a study sees (default: the packaged presets.toml)")
     sp.add_argument("--verbose", "-v", action="store_true", help="with every setting")
+    plugins_arg(sp)
+
+    sp = sub.add_parser("check-backend", help="the extension checks of one backend (a plugin's): "
+                        "settings, a tiny solve, budgets, seeds, the dense judge, faults "
+                        "(exit 1 if one fails)")
+    sp.add_argument("name", help="backend name (see 'idto-study backends')")
+    sp.add_argument("--experiment", "-e", default="1",
+                    help="scenario of the solves: 1, 2, 3 or exp1..exp3 (default 1)")
+    plugins_arg(sp)
     return p
 
 

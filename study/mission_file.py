@@ -25,7 +25,7 @@ from typing import Any
 from idto_study.formulations.fields import ConfigError, Field, parse_table
 from idto_study.formulations.problem import check_model, scenario_name
 from idto_study.preset_file import parse_presets, study_presets
-from idto_study.problem_file import data_file, load_problem, read_toml
+from idto_study.problem_file import data_file, load_problem, read_toml, study_problem
 from idto_study.runners.backends.base import get_backend
 from idto_study.runners.flight.closed_loop import FLIGHT_FIELDS, FlightSettings
 from idto_study.runners.flight.missions import (
@@ -66,8 +66,8 @@ def load_mission_study(path: Path) -> MissionStudy:
                     where, "study", defaults=dict(problem="problem.toml", description=""))
     name = head["name"]
     base = path.parent
-    plugins = import_plugins(st.get("plugins", []), where)
-    problem_file = load_problem(data_file(base, head["problem"]))
+    plugins = import_plugins(st.get("plugins", []), where, base)
+    problem_file = load_problem(study_problem(base, head["problem"] if "problem" in st else None, where))
     model = problem_file.model
     if data.get("model"):
         model = check_model(dc_replace(model, **_known(data["model"], model, where, "model")), where)

@@ -23,7 +23,7 @@ from idto_study.formulations.fields import (
 )
 from idto_study.formulations.problem import PADDINGS, scenario_name
 from idto_study.preset_file import study_presets
-from idto_study.problem_file import data_file, load_problem, read_toml
+from idto_study.problem_file import load_problem, read_toml, study_problem
 from idto_study.runners.studies.names import check_task_count
 from idto_study.runners.studies.peers import FORMULATIONS, PeersStudy, Row
 from idto_study.runners.studies.study import STUDY_FIELDS
@@ -66,7 +66,7 @@ def load_peers_study(path: Path) -> PeersStudy:
     max_time = parse_table({"max_time": st.get("max_time", 120.0)}, {"max_time": _MAX_TIME},
                            where, "study")["max_time"]
     base = path.parent
-    problem_file = load_problem(data_file(base, head["problem"]))
+    problem_file = load_problem(study_problem(base, head["problem"] if "problem" in st else None, where))
     exps = [scenario_name(e) for e in _list(st.get("experiments", ["exp3"]), where,
                                              "study.experiments", (str, int), '["exp3"]')]
     for e in exps:

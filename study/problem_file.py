@@ -18,9 +18,35 @@ DEFAULT_PROBLEM_FILE = Path(__file__).with_name("problem.toml")
 
 
 def data_file(base: Path, name: str) -> Path:
-    """A problem or preset file named by a study: next to the study file, else packaged."""
+    """A preset (or latency) file named by a study: next to the study file, else packaged
+    (:func:`study_problem` is the stricter rule of its problem file)."""
     local = base / name
     return local if local.exists() or Path(name).is_absolute() else Path(__file__).parent / name
+
+
+def study_problem(base: Path, name: str | None, where: str) -> Path:
+    """The problem file of a study file in ``base`` (its ``study.problem``).
+
+    Not given: ``problem.toml`` beside the study file, else the packaged one (the
+    default). Given: that file, relative to the study file's folder (or absolute); one
+    that does not exist is refused, not replaced by the packaged file (a study that
+    names its problem must get that problem). A packaged study naming
+    ``"problem.toml"`` finds the packaged file beside it.
+
+    Raises
+    ------
+    ConfigError
+        The named file does not exist: the study file, the field and the fix.
+    """
+    if name is None:
+        return data_file(base, DEFAULT_PROBLEM_FILE.name)
+    path = base / name
+    if not path.is_file():
+        raise ConfigError(f"{where}: study.problem: {name!r} names {path}, which does not exist "
+                          f"-- fix: copy or write the problem file there (the packaged one is "
+                          f"{DEFAULT_PROBLEM_FILE}), give its path relative to the study file, or "
+                          "leave study.problem out for the packaged problem")
+    return path
 
 
 def read_toml(path: Path) -> dict[str, Any]:

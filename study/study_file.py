@@ -15,8 +15,9 @@ from typing import Any
 from idto_study.formulations.fields import check_value, parse_table
 from idto_study.formulations.problem import ConfigError, Problem, check_model, scenario_name
 from idto_study.preset_file import parse_presets, study_presets
-from idto_study.problem_file import data_file, load_problem, read_toml
+from idto_study.problem_file import load_problem, read_toml, study_problem
 from idto_study.runners.backends.base import get_backend, load_plugins
+from idto_study.runners.backends.plugins import PluginError, resolve_all
 from idto_study.runners.backends.preset import PRESET_FIELDS
 from idto_study.runners.studies.names import check_name, check_task_count
 from idto_study.runners.studies.study import (
@@ -81,8 +82,8 @@ def load_study(name_or_path: str | Path) -> Study:
                     defaults=dict(problem="problem.toml", description="", judge_nodes=None,
                                   heldout=None))
     base = path.parent
-    plugins = import_plugins(st.get("plugins", []), where)
-    problem_file = load_problem(data_file(base, head["problem"]))
+    plugins = import_plugins(st.get("plugins", []), where, base)
+    problem_file = load_problem(study_problem(base, head["problem"] if "problem" in st else None, where))
     overrides = data.get("model", {})
     if overrides:  # study-wide model options, e.g. the objective
         if not isinstance(overrides, dict):
@@ -241,19 +242,29 @@ def _check_applies(study: Study, where: str) -> None:
                               f"({confs}) -- fix: check its name with 'idto-study backends -v'")
 
 
-def import_plugins(value: object, where: str) -> tuple[str, ...]:
+def import_plugins(value: object, where: str, base: Path) -> tuple[str, ...]:
     """A study's ``plugins``: modules that register backends, objectives, figures or
-    controllers, imported now (before the tables that may name what they register)."""
+    controllers, imported now (before the tables that may name what they register).
+
+    Each entry is a module name, found in the study file's folder ``base`` first (a
+    ``NAME.py`` or package beside the study file), else on the Python path, or the path
+    of a ``.py`` file relative to that folder. Returns their references (absolute paths
+    or module names: :func:`runners.backends.plugins.resolve`), which every worker
+    imports in turn.
+    """
     if not (isinstance(value, list) and all(isinstance(m, str) and m for m in value)):
-        raise ConfigError(f"{where}: study.plugins: give a list of module names, e.g. "
-                          "[\"my_package.backends\"]")
-    for module in value:
-        try:
-            load_plugins([module])
-        except ImportError as exc:
-            raise ConfigError(f"{where}: study.plugins: cannot import {module!r} ({exc}) -- "
-                              "fix: install the package or correct the module name") from None
-    return tuple(value)
+        raise ConfigError(f"{where}: study.plugins: give a list of module names or .py files, "
+                          "e.g. [\"my_backends\"] or [\"my_backends.py\"]")
+    try:
+        origin = f"{where}: study.plugins"
+        refs = resolve_all(value, base, origin)
+        load_plugins(refs, origin)
+    except PluginError:
+        raise  # a ConfigError already: the file, the field, the plugin and the fix
+    except ImportError as exc:  # an installed package's entry point
+        raise ConfigError(f"{where}: study.plugins: {exc} -- fix: install the package or "
+                          "correct its entry point") from None
+    return refs
 
 
 def _check_settings(study: Study, where: str) -> None:
@@ -267,5 +278,6 @@ def _check_settings(study: Study, where: str) -> None:
                 get_backend(preset.backend).settings(preset.settings)
             except ValueError as exc:
                 at = f" at ablation point {point}" if point else ""
-                raise ConfigError(f"{where}: presets.{conf}: {exc}{at} -- fix: correct the "
-                                  "preset (see 'idto-study backends -v')") from None
+                fix = ("" if " -- fix: " in str(exc)  # the backend registry's own fix
+                       else " -- fix: correct the preset (see 'idto-study backends -v')")
+                raise ConfigError(f"{where}: presets.{conf}: {exc}{at}{fix}") from None

@@ -49,9 +49,13 @@ RECIPES = {
 
             def run(self, pp, x0, settings, *, seed, budget):
                 rng = np.random.default_rng(seed)
-                pp.evaluator.batch(rng.uniform(pp.lower, pp.upper, (settings["samples"], 7)))
-                best = pp.evaluator.best.x
-                return Outcome(x0 if best is None else best, "done", Status.FEASIBLE_NOT_OPTIMAL)
+                X = rng.uniform(pp.lower, pp.upper, (settings["samples"], 7))
+                ev = pp.evaluator.batch(X)            # one model call, counted and budgeted
+                strict = (ev.c_max <= 0).all(axis=1)  # every constraint holds, no tolerance used
+                if not strict.any():
+                    return Outcome(x0, "none feasible", Status.INFEASIBLE)
+                i = np.flatnonzero(strict)[np.argmin(ev.objective[strict])]
+                return Outcome(X[i], "done", Status.FEASIBLE_NOT_OPTIMAL)
     ''',
     "ext_objective": '''
         """An objective: the integral of the squared fuel flow (penalises bursts of thrust)."""

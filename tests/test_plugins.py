@@ -130,7 +130,7 @@ def test_a_study_files_plugins_list_imports_the_module(tmp_path):
     mods = tmp_path / "mods"
     mods.mkdir()
     (mods / "toy_listed.py").write_text(TOY_SOURCE.replace("toy-random-search", "toy-listed")
-                                        + "\nfrom runners.backends.base import register\n"
+                                        + "\nfrom idto_study.runners.backends.base import register\n"
                                           "register(RandomSearch)\n")
     work = tmp_path / "work"
     work.mkdir()

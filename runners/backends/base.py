@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from idto_study.formulations.program import Budget, PlanningProgram
+from idto_study.runners.backends.plugins import PLUGINS_ENV, env_plugins, import_plugin
 from idto_study.runners.backends.result import StageRecord
 
 #: The largest integer setting (a C ``int``: Ipopt, SNOPT and NLopt take their counts so).
@@ -67,6 +68,14 @@ class Param:
                 raise ValueError(f"setting {name} = {value!r}: must be in {self.range_text()}")
         return value
 
+    def describe(self) -> str:
+        """Its type and what it takes: ``int in [1, 2147483647]``, ``str, one of [...]``."""
+        if self.choices is not None:
+            return f"{self.type.__name__}, one of {list(self.choices)}"
+        if self.type in (int, float):
+            return f"{self.type.__name__} in {self.range_text()}"
+        return self.type.__name__ + (" or null" if self.default is None else "")
+
     def range_text(self) -> str:
         fmt = "{:d}" if self.type is int else "{:g}"
         lo = "-inf" if self.low is None else fmt.format(int(self.low) if self.type is int else self.low)
@@ -91,8 +100,10 @@ class Backend:
     """Base class. Subclasses set ``name``, ``parameters`` and implement :meth:`run`.
 
     Register a subclass with :func:`register` (the class, not an instance). A backend
-    in another package is found through the ``idto_study.backends`` entry-point group
-    or a study file's ``plugins`` list (see :func:`load_plugins`).
+    in another package is found through the ``idto_study.backends`` entry-point group;
+    one in a file or module of yours through ``--plugins`` (or ``IDTO_STUDY_PLUGINS``) or
+    a study file's ``plugins`` list (see :func:`load_plugins`). What :meth:`run` is given
+    and must return: docs/contributing.md#the-backend-contract.
     """
 
     name: ClassVar[str]
@@ -160,6 +171,7 @@ ENTRY_POINT_GROUP = "idto_study.backends"
 _BUILTIN = ("idto_study.runners.backends.drake_solvers", "idto_study.runners.backends.de_hybrid",
             "idto_study.runners.backends.scipy_methods", "idto_study.runners.backends.realtime")
 _loaded = False
+_env_loaded = False
 
 
 def register(cls: type[Backend]) -> type[Backend]:
@@ -183,9 +195,10 @@ def get_backend(name: str) -> Backend:
     try:
         return _REGISTRY[name]()
     except KeyError:
-        raise ValueError(f"unknown backend {name!r}; valid: {sorted(_REGISTRY)} (a backend "
-                         f"of another package: install it, or list its module in the "
-                         f"study file's plugins)") from None
+        raise ValueError(f"unknown backend {name!r}; valid: {sorted(_REGISTRY)} -- fix: name "
+                         f"one of those; a backend of your own: --plugins FILE.py or MODULE "
+                         f"(or {PLUGINS_ENV}), or the study file's plugins; of another "
+                         f"package: install it") from None
 
 
 def backend_names() -> list[str]:
@@ -193,17 +206,20 @@ def backend_names() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def load_plugins(modules: tuple[str, ...] | list[str] = ()) -> None:
-    """Import the built-in backends, the ``idto_study.backends`` entry points (once), and
-    ``modules`` (a study's ``plugins``). An entry point names a Backend class (registered
-    here) or a module (registering its own on import).
+def load_plugins(modules: tuple[str, ...] | list[str] = (), origin: str = "plugin") -> None:
+    """Import the built-in backends, the ``idto_study.backends`` entry points and the
+    plugins of :data:`~runners.backends.plugins.PLUGINS_ENV` (once), and ``modules``
+    (references, :func:`runners.backends.plugins.resolve`: a study's ``plugins``,
+    ``--plugins``; ``origin`` says where they were given, in messages). An entry point
+    names a Backend class (registered here) or a module (registering its own on import).
 
     Raises
     ------
     ImportError
-        A plugin that cannot be imported, with its name.
+        A plugin that cannot be imported, with its name (a
+        :class:`~runners.backends.plugins.PluginError` for a reference).
     """
-    global _loaded
+    global _loaded, _env_loaded
     if not _loaded:
         _loaded = True
         for module in _BUILTIN:
@@ -215,5 +231,9 @@ def load_plugins(modules: tuple[str, ...] | list[str] = ()) -> None:
                 raise ImportError(f"backend plugin {ep.name} = {ep.value}: {exc}") from exc
             if isinstance(obj, type) and issubclass(obj, Backend):
                 register(obj)
+    if not _env_loaded:  # after the built-ins: a plugin may import them
+        for ref in env_plugins():
+            import_plugin(ref, PLUGINS_ENV)
+        _env_loaded = True
     for module in modules:
-        importlib.import_module(module)
+        import_plugin(module, origin)

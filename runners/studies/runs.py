@@ -50,6 +50,7 @@ from idto_study.runners.engine.loop import (
 from idto_study.runners.engine.loop import make_executor as _make_executor
 from idto_study.runners.engine.store import ResultStore
 from idto_study.runners.studies.identity import Identity, changes, identity
+from idto_study.runners.studies.plugin_source import edited, record_source
 from idto_study.runners.studies.study import Study, Task, expand, task_key, withdrawn
 
 __all__ = ["EXECUTORS", "InputsChanged", "RunSummary", "StudyStatus", "make_executor", "run_study",
@@ -76,8 +77,9 @@ def run_task(task: Task, progress: Callable | None = None) -> dict[str, Any]:
     problem, preset = task["problem"], task["preset"]
     load_plugins(task.get("plugins", ()))  # a spawned worker imports the study's plugins
     try:
-        record = solve_preset(problem, preset, x0=np.asarray(task["x0"]),
-                              seed=task["seed"], progress=progress).to_dict()
+        record = record_source(solve_preset(problem, preset, x0=np.asarray(task["x0"]),
+                                            seed=task["seed"], progress=progress).to_dict(),
+                               preset.backend)
     except Exception as exc:  # a caller-side error (bad setting in an ablation): record it
         record = _failed(task, Status.CRASHED, "runner error", repr(exc), x=task["x0"])
     record.update(group=_exp4_group(task, record["x"]), workers=task["workers"],
@@ -276,7 +278,8 @@ def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None
               workers: int = 1, fresh: bool = False, rerun_changed: bool = False,
               stamp: bool = False, progress: bool = True, executor: Executor | str = "process",
               grace: float = DEFAULT_GRACE, scheduler: str | None = None,
-              optima: ReferenceOptima | None = None) -> RunSummary:
+              optima: ReferenceOptima | None = None,
+              warn: Callable[[str], None] | None = None) -> RunSummary:
     """Run (or resume) a study slice; runs already in ``store`` with the same inputs are
     skipped.
 
@@ -298,6 +301,9 @@ def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None
         The reference optima the gaps are computed against (here, in the parent, after
         each run); without them the gaps are NaN and the report fills them in later.
         Every run, new or stored, gets its ``dense`` judge (:func:`judge_stored`).
+    warn : callable, optional
+        Told of stored runs of a plugin backend whose source was edited without a version
+        bump (:mod:`runners.studies.plugin_source`); ``rerun_changed`` re-runs them.
     """
     t0 = time.perf_counter()
     sl = dict(experiments=experiments, configurations=configurations, starts=starts)
@@ -308,6 +314,11 @@ def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None
     ids, rerun = check_inputs(study, store, plan, rerun_changed=rerun_changed, stamp=stamp,
                               configurations=configurations, starts=starts)
     have = store.keys()
+    for e in edited(store, plan, have - rerun):  # an edit under the same version
+        if rerun_changed:
+            rerun |= set(e.keys)
+        elif warn is not None:
+            warn(e.line())
     judge_stored(store, plan, have - rerun)
     n_todo = sum(task_key(t) not in have or task_key(t) in rerun
                  for ts in plan.values() for t in ts)
