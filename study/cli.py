@@ -204,7 +204,7 @@ COMMANDS = {"evaluate": cmd_evaluate, "trajectory": cmd_trajectory, "plan": cmd_
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser(__doc__.split("\n")[0])
+    parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(join_vector_options(argv))
     logging.getLogger("drake").setLevel(logging.ERROR)

@@ -35,7 +35,11 @@ def package_version() -> str:
         return "unknown (not installed)"
 
 
-def build_parser(description: str = "idto-study") -> argparse.ArgumentParser:
+#: The line ``idto-study --help`` opens with.
+DESCRIPTION = "optimiser comparison for IDTO trajectory planning (Theron et al., ICAS 2018)"
+
+
+def build_parser(description: str = DESCRIPTION) -> argparse.ArgumentParser:
     """The parser of every command (the command's name is ``args.command``)."""
     p = OneLineParser(prog="idto-study", description=description)
     p.add_argument("--version", action="version", version=f"idto-study {package_version()}")
