@@ -143,8 +143,9 @@ def agreement_text_table(a: pd.DataFrame) -> TextTable:
     return TextTable(title="", header=header, rows=rows, short_header=list(header))
 
 
-def agreement_lines(a: pd.DataFrame) -> list[str]:
-    """One line per study: how many of its cells agree with the reference, and how."""
+def agreement_lines(a: pd.DataFrame, against: str = "the committed reference") -> list[str]:
+    """One line per study: how many of its cells agree with the reference (``against``
+    names it), and how."""
     out = []
     for k, g in a.groupby("study", sort=False):
         ok = int(g["verdict"].isin(["bit-identical", "agrees"]).sum())
@@ -153,7 +154,7 @@ def agreement_lines(a: pd.DataFrame) -> list[str]:
                     "that made them)")
         bad = ", ".join(f"{r.experiment} {r.configuration} ({r.differences})"
                         for r in g.itertuples() if r.verdict not in ("bit-identical", "agrees"))
-        out.append(f"{k}: {ok} of {len(g)} cells agree with the committed reference {how}"
+        out.append(f"{k}: {ok} of {len(g)} cells agree with {against} {how}"
                    + (f"; differ: {bad}" if bad else "") + ".")
     return out
 

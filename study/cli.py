@@ -2,7 +2,8 @@
 
 Each command parses its arguments, calls one function of :mod:`study.api` and prints
 what it returns. User errors (bad flags, files, designs) exit with code 2 and a one-line
-message; a plan whose design is infeasible exits with 1.
+message; a plan whose design is infeasible exits with 1, and so does a compare of two
+stores that differ.
 """
 from __future__ import annotations
 
@@ -98,6 +99,10 @@ def _print_run(r: api.RunDone) -> None:
 
 
 def cmd_run(args) -> int:
+    if args.dry_run:
+        print(api.dry_run(args.study, _slice(args), _options(args), results=args.results,
+                          fresh=args.fresh, warn=_warn, plugins=args.plugins).text())
+        return 0
     _print_run(api.run(args.study, _slice(args), _options(args), results=args.results,
                        fresh=args.fresh, progress=not args.quiet, say=_say, warn=_warn,
                        plugins=args.plugins))
@@ -157,6 +162,10 @@ def cmd_export(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
+    if args.dry_run:
+        print(api.reproduce_dry_run(args.starts, _options(args), results=args.results,
+                                    out=args.out, force=args.force, warn=_warn).text())
+        return 0
     info = api.reproduce(args.starts, _options(args), results=args.results, out=args.out,
                          progress=not args.quiet, say=_say, warn=_warn,
                          done=lambda r, rep: (_print_run(r), _print_report(rep)),
@@ -164,6 +173,15 @@ def cmd_reproduce(args) -> int:
     print(f"side-by-side report written to {info['html'].parent}: open {info['html']} or "
           f"read {info['markdown']}")
     return 0
+
+
+def cmd_compare(args) -> int:
+    result = api.compare(args.first, args.second, results=args.results, against=args.against,
+                         out=args.out, force=args.force)
+    print(result.text())
+    if args.out:
+        print(f"comparison page written to {args.out}")
+    return 0 if result.agrees else 1
 
 
 def cmd_backends(args) -> int:
@@ -198,7 +216,7 @@ def cmd_optima(args) -> int:
 #: Each command's function, by the name ``build_parser`` gives it.
 COMMANDS = {"evaluate": cmd_evaluate, "trajectory": cmd_trajectory, "plan": cmd_plan,
             "fly": cmd_fly, "run": cmd_run, "reproduce": cmd_reproduce, "status": cmd_status,
-            "report": cmd_report,
+            "report": cmd_report, "compare": cmd_compare,
             "export": cmd_export, "optima": cmd_optima, "backends": cmd_backends,
             "presets": cmd_presets, "check-backend": cmd_check_backend}
 

@@ -83,6 +83,11 @@ def build_parser(description: str = DESCRIPTION) -> argparse.ArgumentParser:
                              "importable from the current folder, or a path); also read from "
                              "the IDTO_STUDY_PLUGINS environment variable")
 
+    def dry_run_arg(sp):
+        sp.add_argument("--dry-run", action="store_true",
+                        help="print the runs to do and already stored, and the time they "
+                             "should take; run nothing, write nothing")
+
     def damaged_arg(sp):
         sp.add_argument("--skip-damaged", action="store_true",
                         help="leave out stored records that cannot be read (named on stderr)")
@@ -150,6 +155,7 @@ def build_parser(description: str = DESCRIPTION) -> argparse.ArgumentParser:
     sp.add_argument("--stamp-inputs", action="store_true",
                     help="record today's inputs on runs stored without any (an older store)")
     plugins_arg(sp)
+    dry_run_arg(sp)
 
     sp = sub.add_parser("reproduce", help="the main job: the paper studies, their reports and verdicts")
     sp.add_argument("--starts", type=int, help="use the first N of the studies' LHS starts")
@@ -159,6 +165,7 @@ def build_parser(description: str = DESCRIPTION) -> argparse.ArgumentParser:
     sp.add_argument("--force", action="store_true",
                     help="replace report folders even if idto-study did not build them")
     run_args(sp)
+    dry_run_arg(sp)
 
     sp = sub.add_parser("status", help="what is done and missing of a study (or a slice)")
     slice_args(sp)
@@ -178,6 +185,25 @@ def build_parser(description: str = DESCRIPTION) -> argparse.ArgumentParser:
     sp.add_argument("--force", action="store_true",
                     help="replace --out even if idto-study did not write it")
     damaged_arg(sp)
+
+    sp = sub.add_parser("compare", help="two stores of one study: do they agree? (the rule "
+                        "reproduce applies to the committed reference; exit 1: they differ)",
+                        description="compare STUDY sets RESULTS/STUDY against AGAINST/STUDY "
+                        "(default: ./results against the committed results/reference); "
+                        "compare STORE STORE sets two stores by path (a runs.sqlite or its "
+                        "study folder). The first is the new store, the second the reference.")
+    sp.add_argument("first", metavar="STUDY|STORE", help="a study name (or file), or the new "
+                                                         "store's path")
+    sp.add_argument("second", metavar="STORE", nargs="?",
+                    help="the reference store's path (then the first is a store too)")
+    sp.add_argument("--results", help="with a STUDY: the new store's results root (default: "
+                                      "./results)")
+    sp.add_argument("--against", help="with a STUDY: the reference's results root or store "
+                                      "(default: the committed results/reference)")
+    sp.add_argument("--out", help="also write the comparison page (agreement.csv, verdicts, "
+                                  "index.html) to this folder")
+    sp.add_argument("--force", action="store_true",
+                    help="replace --out even if idto-study did not build it")
 
     sp = sub.add_parser("optima", help="find, check or adopt the reference optima")
     sp.add_argument("--problem", help="problem TOML (default: the packaged problem.toml)")

@@ -26,7 +26,6 @@ from typing import Any
 
 import numpy as np
 
-from idto_study.formulations.extras import install_hint
 from idto_study.formulations.problem import Problem
 from idto_study.runners.engine.executors import (
     ATTEMPTS,
@@ -37,6 +36,7 @@ from idto_study.runners.engine.executors import (
     Task,
     setup_worker,
 )
+from idto_study.runners.engine.loop import CONNECT_TIMEOUT, DASK_MISSING, dask_start_error
 
 try:  # optional: the dask extra (formulations.extras)
     import dask
@@ -53,8 +53,6 @@ TOPIC = "idto-study"
 #: malloc after 64 KiB (measured slower here): the workers of our LocalCluster get this
 #: process's environment unchanged instead.
 WORKER_ENVIRON: dict[str, Any] = {}
-#: Seconds to wait for a scheduler before giving up (a wrong address fails in this time).
-CONNECT_TIMEOUT = 10.0
 #: Seconds between two progress events of one run.
 PROGRESS_PERIOD = 0.5
 log = logging.getLogger(__name__)
@@ -108,8 +106,7 @@ class DaskExecutor:
                  plugins: Iterable[str] = (), *, scheduler: str | None = None,
                  poll: float = 0.2) -> None:
         if distributed is None:
-            raise ExecutorError("the dask executor needs dask.distributed -- fix: "
-                                + install_hint("dask"))
+            raise ExecutorError(DASK_MISSING)
         self.supervision, self._poll = supervision, poll
         self._cluster = None
         self.client = None
@@ -117,11 +114,7 @@ class DaskExecutor:
             self._start(workers, warm_up_problem, tuple(plugins), scheduler)
         except Exception as exc:  # noqa: BLE001 - any failure to start is one line, exit 2
             self.close()
-            where = f"the scheduler at {scheduler}" if scheduler else "a local Dask cluster"
-            raise ExecutorError(f"dask: could not start on {where} ({type(exc).__name__}: "
-                                f"{str(exc).splitlines()[0] if str(exc) else ''}) -- fix: "
-                                + ("check the address and that the scheduler runs"
-                                   if scheduler else "run with --executor process")) from None
+            raise dask_start_error(scheduler, exc) from None
         self._lock = threading.Lock()
         self._started: dict[str, tuple[float, str]] = {}
         self._best: dict[str, Progress] = {}

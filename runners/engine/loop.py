@@ -22,6 +22,7 @@ only loop that hands tasks to an executor (:mod:`runners.engine.executors`,
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import os
 import socket
 import threading
@@ -32,6 +33,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from idto_study.formulations.extras import install_hint
 from idto_study.formulations.problem import Problem
 from idto_study.runners.engine.executors import (
     DEFAULT_GRACE,
@@ -50,7 +52,7 @@ from idto_study.runners.engine.store import ResultStore, beat_claims
 
 Task = dict[str, Any]
 __all__ = ["EXECUTORS", "Claims", "ExecutorError", "InputsChanged", "RunSummary", "Session", "StudyStatus",
-           "TaskKind", "make_executor", "run_tasks", "session", "start_executor"]
+           "TaskKind", "check_executor", "make_executor", "run_tasks", "session", "start_executor"]
 
 #: Seconds between two heartbeats of a process's claims.
 HEARTBEAT = 5.0
@@ -163,6 +165,52 @@ class RunSummary:
         return (f"{name}: {self.done} {noun}s done, {self.skipped} already stored, "
                 f"{self.successes} of the new {noun}s succeeded{extra}; {self.workers} "
                 f"worker{'s' if self.workers != 1 else ''}, wall time {self.wall_time:.1f} s")
+
+
+#: The modules each executor needs beyond the package's own dependencies (optional extras).
+EXECUTOR_MODULES = {"dask": ("dask", "distributed", "threadpoolctl")}
+#: What a missing extra says (:func:`check_executor`, and the Dask executor itself).
+DASK_MISSING = "the dask executor needs dask.distributed -- fix: " + install_hint("dask")
+#: Seconds to wait for a scheduler before giving up (a wrong address fails in this time).
+CONNECT_TIMEOUT = 10.0
+#: Dask's scheduler port when an address names none.
+DASK_PORT = 8786
+
+
+def dask_start_error(scheduler: str | None, exc: BaseException) -> ExecutorError:
+    """The one line of a Dask executor that could not start (on ``scheduler``, or a
+    local cluster when None)."""
+    where = f"the scheduler at {scheduler}" if scheduler else "a local Dask cluster"
+    first = str(exc).splitlines()[0] if str(exc) else ""
+    return ExecutorError(f"dask: could not start on {where} ({type(exc).__name__}: {first}) -- "
+                         "fix: " + ("check the address and that the scheduler runs" if scheduler
+                                    else "run with --executor process"))
+
+
+def check_executor(kind: str, scheduler: str | None = None) -> None:
+    """Refuse, cheaply, an executor that cannot start: an optional module not installed
+    (its spec, not an import), or a TCP scheduler that takes no connection (one
+    connection, closed at once). Called before a store is opened, so that a run that
+    cannot start leaves no empty store behind. (A local cluster that fails to start can
+    only be found by starting it.)
+
+    Raises
+    ------
+    ExecutorError
+        ``kind`` needs a module that is not installed (the message names the extra), or
+        ``scheduler`` is unreachable.
+    """
+    if any(importlib.util.find_spec(m) is None for m in EXECUTOR_MODULES.get(kind, ())):
+        raise ExecutorError(DASK_MISSING)
+    if kind != "dask" or not scheduler or not scheduler.startswith(("tcp://", "tls://")):
+        return
+    host, _, port = scheduler.split("://", 1)[1].rpartition(":")
+    if not host or not port.isdigit():  # no port: the whole rest is the host
+        host, port = scheduler.split("://", 1)[1], str(DASK_PORT)
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT).close()
+    except OSError as exc:
+        raise dask_start_error(scheduler, exc) from None
 
 
 def make_executor(workers: int, warm_up_problem: Problem, kind: str = "process", *,

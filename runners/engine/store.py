@@ -916,6 +916,11 @@ class ResultStore:
             out.pop(key, None)
         return out
 
+    def created(self) -> dict[str, float]:
+        """``key -> created`` of every stored run: the Unix time it was stored (the
+        ``runs.created`` column, which :meth:`to_dataframe` leaves out)."""
+        return dict(self._db.execute("SELECT key, created FROM runs").fetchall())
+
     def inputs(self, config_hash: str) -> dict[str, Any] | None:
         """The inputs document stored under ``config_hash`` (None if unknown)."""
         if self._version() < 2:

@@ -1,0 +1,147 @@
+"""Two stores of one study judged by the agreement rule (``idto-study compare``).
+
+The rule is :mod:`report.agreement`'s, applied exactly as ``reproduce`` applies it to a
+new run and the committed reference (:func:`report.compare.agreement_with_references`):
+bit for bit when both stores were made on one machine kind, by paired tests otherwise,
+over the runs both stores hold (the same keys). This module adds what a standalone
+command needs around it: the checks that make a pair comparable, made before any run is
+read (both stores exist, are of one study, hold optimisation runs and share runs), and
+the verdict as lines and an exit status.
+
+Reads the two stores only (read-only: neither file is changed).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from idto_study.report.atomic import ReportError
+from idto_study.report.build import load_runs
+from idto_study.report.compare import agreement_lines, agreement_text_table, agreement_with_references
+from idto_study.runners.engine.store import ResultStore
+
+__all__ = ["AGREE", "Comparison", "PairError", "StorePair", "check_pair", "compare_stores"]
+
+#: The verdicts of a cell that agrees (:func:`report.agreement.agreement`).
+AGREE = ("bit-identical", "agrees")
+
+
+class PairError(ReportError):
+    """Two stores that cannot be compared; one line naming the file, the field and the fix."""
+
+
+@dataclass(frozen=True)
+class StorePair:
+    """Two comparable stores (``new`` set against ``reference``) and what they share."""
+    study: str
+    new: Path
+    reference: Path
+    common: int
+    only_new: int
+    only_reference: int
+    #: Runs both hold whose recorded inputs differ (other code or files made one of them).
+    other_inputs: int
+
+
+def _study_of(store: ResultStore) -> str:
+    study = store.recorded_study()
+    if study is None:
+        raise PairError(f"{store.path}: records no study (an empty store, or one of an older "
+                        "idto-study) -- fix: give a store a run has written runs into")
+    return study
+
+
+def check_pair(new: str | Path, reference: str | Path) -> StorePair:
+    """Check that two stores can be compared, reading their keys and identities only.
+
+    Raises
+    ------
+    PairError
+        A store is missing, both are one file, their recorded studies differ, they share
+        no run, or their runs are not optimisation runs (flights, peer solves).
+    StoreError
+        A file is not a results store.
+    """
+    new, reference = Path(new), Path(reference)
+    for p in (new, reference):
+        if not p.is_file():
+            raise PairError(f"{p}: no such results store -- fix: give a runs.sqlite file or the "
+                            "study folder holding it (RESULTS/STUDY)")
+    if new.resolve() == reference.resolve():
+        raise PairError(f"{new}: the same store twice -- fix: give two stores, e.g. your run "
+                        "and the committed one under results/reference")
+    with ResultStore(new, readonly=True) as a, ResultStore(reference, readonly=True) as b:
+        study, other = _study_of(a), _study_of(b)
+        if study != other:
+            raise PairError(f"{new} holds runs of study {study!r}, {reference} of {other!r} -- "
+                            "fix: compare two stores of one study")
+        ids_a, ids_b = a.identities(), b.identities()
+        common = sorted(ids_a.keys() & ids_b.keys())
+        if not common:
+            raise PairError(f"{new} and {reference} hold no run in common -- fix: run the same "
+                            "slice (experiments, configurations, starts) into both")
+        if "nfval" not in a.get(common[0]):
+            raise PairError(f"{new}: study {study!r} holds no optimisation runs (flights or peer "
+                            "solves) -- fix: compare the stores of a paper or backends "
+                            "study")
+        n_other = sum(ids_a[k][0] != ids_b[k][0] for k in common)
+    return StorePair(study, new, reference, len(common), len(ids_a) - len(common),
+                     len(ids_b) - len(common), n_other)
+
+
+@dataclass
+class Comparison:
+    """The agreement of a :class:`StorePair`: one row a cell
+    (:data:`report.agreement.AGREEMENT_COLUMNS`, with a leading ``study``)."""
+    pair: StorePair
+    table: pd.DataFrame
+
+    @property
+    def agrees(self) -> bool:
+        """Every cell both stores hold agrees (bit-identical, or no test rejects)."""
+        return bool(self.table["verdict"].isin(AGREE).all())
+
+    def lines(self) -> list[str]:
+        """The verdict as ``compare`` prints it: the two stores, the table, the account
+        of the cells and of the runs left out, and the verdict."""
+        p = self.pair
+        block = agreement_text_table(self.table)
+        shown = pd.DataFrame([r[1:] for r in block.rows], columns=block.header[1:])
+        out = [f"compare {p.study}: {p.new} (new) against {p.reference} (reference)",
+               shown.to_string(index=False),
+               *agreement_lines(self.table, against=str(p.reference))]
+        left = [f"{n} only in {what}" for n, what in ((p.only_new, "the new store"),
+                                                        (p.only_reference, "the reference"))
+                if n]
+        out.append(f"{p.common} run{'s' if p.common != 1 else ''} in common"
+                   + (f"; {', '.join(left)} (not compared)" if left else ""))
+        if p.other_inputs:
+            out.append(f"{p.other_inputs} of the common runs were made with other inputs (their "
+                       "recorded input hashes differ): compared all the same")
+        out.append("verdict: the stores agree" if self.agrees
+                   else "verdict: the stores differ (the cells marked 'differs')")
+        return out
+
+    def text(self) -> str:
+        return "\n".join(self.lines())
+
+
+def compare_stores(pair: StorePair) -> Comparison:
+    """The agreement rule over a checked pair (:func:`check_pair`).
+
+    Raises
+    ------
+    PairError
+        The stores share no (experiment, configuration) cell of runs without an
+        ablation point (the rule judges a study's own configurations, not its points).
+    """
+    runs = load_runs(pair.new, None)[0]
+    table = agreement_with_references({pair.study: pair.new}, {pair.study: runs},
+                                      {pair.study: pair.reference})
+    if table.empty:
+        raise PairError(f"{pair.new} and {pair.reference} share no run without an ablation "
+                        "point -- fix: compare the stores of a paper or backends study "
+                        "(the rule does not judge an ablation's points)")
+    return Comparison(pair, table)
