@@ -33,7 +33,7 @@ from idto_study.runners.studies.study import expand
 from idto_study.study_file import load_study
 
 REPO = Path(__file__).resolve().parent.parent
-ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+ENV = dict(os.environ)
 FIX = "use letters, digits, '.', '_' or '-'"
 
 

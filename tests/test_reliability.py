@@ -34,7 +34,7 @@ from idto_study.study_file import load_study
 REPO = Path(__file__).resolve().parent.parent
 FAULTKIT = Path(__file__).resolve().parent / "faultkit"
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join(
-    [str(FAULTKIT), str(REPO), os.environ.get("PYTHONPATH", "")])}
+    [str(FAULTKIT), os.environ.get("PYTHONPATH", "")])}
 # The studies run in this process too (and in its spawned workers and dask workers,
 # which inherit the environment): the fault backends must be importable everywhere.
 sys.path.insert(0, str(FAULTKIT))

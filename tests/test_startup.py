@@ -94,7 +94,10 @@ def test_a_bad_flag_is_one_line_with_the_fix(tmp_path, args, says):
 
 
 def test_one_import_name(tmp_path):
-    """From an empty folder only ``idto_study`` imports; the parts are its subpackages."""
+    """From an empty folder only ``idto_study`` imports; the parts are its subpackages
+    (without PYTHONPATH, which another test module may have set for its fault plugins)."""
+    import os
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     code = ("import importlib, json\n"
             "out = {}\n"
             "for name in ('report', 'study', 'runners', 'formulations', 'idto_study',\n"
@@ -103,7 +106,7 @@ def test_one_import_name(tmp_path):
             "    except ModuleNotFoundError:\n        out[name] = False\n"
             "print(json.dumps(out))")
     r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
-                       text=True, timeout=120)
+                       text=True, timeout=120, env=env)
     found = json.loads(r.stdout)
     assert [n for n, ok in found.items() if ok] == ["idto_study", "idto_study.report",
                                                     "idto_study.runners", "idto_study.formulations"]
