@@ -14,6 +14,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from idto_study.formulations.suggest import did_you_mean
+
 Parser = Callable[[Any, str, str], Any]
 
 
@@ -84,7 +86,8 @@ def choice(options: tuple[str, ...] | Callable[[], tuple[str, ...]]) -> Parser:
             raise fail(where, field, f"must be a string, got {kind(value)}",
                         f"use one of {list(valid)} (quoted)")
         if value not in valid:
-            raise fail(where, field, f"unknown value {value!r}; valid: {list(valid)}",
+            raise fail(where, field, f"unknown value {value!r}{did_you_mean(value, valid)}; "
+                       f"valid: {list(valid)}",
                         f"use one of {list(valid)}")
         return value
     return parse

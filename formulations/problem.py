@@ -24,6 +24,7 @@ from idto_study.formulations.fields import (
     parse_table,
 )
 from idto_study.formulations.objectives import objective_names
+from idto_study.formulations.suggest import did_you_mean
 
 AGGREGATIONS = ("max", "nodes", "ks", "segments")
 GRADIENT_MODES = ("exact", "fd")
@@ -229,7 +230,8 @@ class ProblemFile:
         """The :class:`Problem` of a scenario, by name (``exp3``) or number (``3``)."""
         name = scenario_name(experiment)
         if name not in self.scenarios:
-            raise ConfigError(f"{self.path}: unknown experiment {experiment!r}; "
+            raise ConfigError(f"{self.path}: unknown experiment {experiment!r}"
+                              f"{did_you_mean(name, self.scenarios)}; "
                               f"valid: {sorted(self.scenarios)}")
         return Problem(self.aircraft, self.limits, self.bounds, self.model,
                        self.boundary, self.scenarios[name])

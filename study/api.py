@@ -28,6 +28,7 @@ from idto_study.formulations.model import DesignError, TrajectoryModel
 from idto_study.formulations.objectives import objective_names
 from idto_study.formulations.problem import DESIGN_NAMES, MAX_NODES, ConfigError, Problem
 from idto_study.formulations.quality import ReferenceOptima, quality
+from idto_study.formulations.suggest import did_you_mean
 from idto_study.optima_file import DEFAULT_OPTIMA_FILE, packaged_optima
 from idto_study.preset_file import get_preset, load_presets
 from idto_study.problem_file import load_problem
@@ -207,8 +208,8 @@ def peers_study(name: str) -> PeersStudy | None:
 
 def load(name: str) -> Study | MissionStudy | PeersStudy:
     """A study by name or path: a mission study, a peers study or an optimisation study."""
-    from idto_study.study_file import load_study
-    return mission_study(name) or peers_study(name) or load_study(name)
+    from idto_study import catalogue
+    return catalogue.load_any(name)
 
 
 # ------------------------------------------------------------------ one design, one solve
@@ -216,6 +217,10 @@ def problem(experiment: str, problem_file: str | None = None,
             objective: str | None = None) -> Problem:
     pf = load_problem(problem_file) if problem_file else load_problem()
     prob = pf.problem(experiment)
+    if objective and objective not in objective_names():
+        raise UsageError(f"--objective {objective!r}: unknown objective"
+                         f"{did_you_mean(objective, objective_names())} -- fix: use one of "
+                         f"{list(objective_names())} (idto-study list objectives)")
     return prob.with_model(objective=objective) if objective else prob
 
 
@@ -276,11 +281,9 @@ def evaluate_text(prob: Problem, ev: dict[str, Any]) -> str:
 def stored_design(name: str, key: str, results: str | Path | None = None) -> tuple[Problem, np.ndarray]:
     """The problem and returned design of a stored run, from the run's own record: the
     problem is rebuilt from the inputs the store kept with it, not from today's files."""
-    _, path = _stored(name, results)
+    st, path = _stored(name, results)
     with open_store(path, readonly=True) as store:
-        if key not in store:
-            raise UsageError(f"--key {key!r}: no such run in {path} -- fix: copy a key from "
-                             f"'idto-study export {name}' (its key column)")
+        key = stored_key(store, key, st)
         rec = store.get(key, with_meta=True)
         doc = store.inputs(rec.get("config_hash") or "")
     if "x" not in rec:  # a peers row or a flight: no 7-variable design of the model
@@ -296,6 +299,18 @@ def stored_design(name: str, key: str, results: str | Path | None = None) -> tup
                          "store) -- fix: re-run it, or give the design with -e and --design")
     try:
         return Problem.from_document(doc["problem"], f"{path} [{key}]"), np.asarray(x, float)
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def stored_key(store: ResultStore, text: str, study: Any = None) -> str:
+    """The key of the stored run ``text`` names: a key, or a run name
+    ``EXPERIMENT/CONFIGURATION/START`` such as ``exp3/paper-ip/17`` (the experiment,
+    configuration and start_index columns of ``export``); a design point as a fourth part
+    where the study has several, by label or by index (:mod:`runners.studies.run_names`)."""
+    from idto_study import catalogue
+    try:
+        return catalogue.resolve_key(store, text, study)
     except ConfigError as exc:
         raise UsageError(str(exc)) from None
 
@@ -477,7 +492,8 @@ class Slice:
                              "fix: use --starts N for its first N missions")
         for c in self.configurations or ():
             if c not in study.entries:
-                raise UsageError(f"--configurations: {c!r} is not in {study.path} -- fix: use "
+                raise UsageError(f"--configurations: {c!r} is not in {study.path}"
+                                 f"{did_you_mean(c, study.entries)} -- fix: use "
                                  f"one of {list(study.entries)}")
         n_all = study.spec.random + study.spec.hidden_mission
         if self.starts is not None and not 1 <= self.starts <= n_all:
@@ -516,6 +532,7 @@ def run(name: str, part: Slice = Slice(), options: RunOptions = RunOptions(), *,
         sl = None
     else:
         sl = part.of(st)  # before creating a store
+        check_sources(st, name, sl, results, say)
     opts = options.checked(warn)
     store = open_store(store_path(st.name, results))
     what = "flights" if sl is None else "results"
@@ -553,6 +570,7 @@ def dry_run(name: str, part: Slice = Slice(), options: RunOptions = RunOptions()
         sl = dict(configurations=confs, missions=n)
     else:
         sl = part.of(st)
+        check_sources(st, name, sl, results)  # what run would refuse, the dry run refuses
     opts = options.checked(warn)
     path = store_path(st.name, results)
     store = open_store(path, readonly=True) if path.exists() else None
@@ -563,6 +581,19 @@ def dry_run(name: str, part: Slice = Slice(), options: RunOptions = RunOptions()
     finally:
         if store is not None:
             store.close()
+
+
+def check_sources(st: Study, name: str, sl: dict[str, Any], results: str | Path | None,
+                  say: Say = _quiet) -> None:
+    """Refuse a slice whose replanning experiment (Exp 4) has neither stored nor planned
+    source runs (:func:`catalogue.check_sources`: the refusal names them and the command
+    that makes them); a stored source without a success is said, not refused."""
+    from idto_study import catalogue
+    from idto_study.runners.engine.store import StoreError
+    try:
+        catalogue.check_sources(st, name, sl, results, store_path(st.name, results), say)
+    except (ConfigError, StoreError) as exc:
+        raise UsageError(str(exc)) from None
 
 
 def _peers_starts(st: PeersStudy, part: Slice) -> int | None:
@@ -613,7 +644,11 @@ def status(name: str, part: Slice = Slice(), *, results: str | Path | None = Non
         return mission_status(st, store, confs, n)
     sl = part.of(st)
     store = open_store(path, readonly=True) if path.exists() else None
-    return study_status(st, store, path, sl)
+    out = study_status(st, store, path, sl)
+    from idto_study import catalogue  # the waiting replans' source runs, and their command
+    out.lines = catalogue.source_status(st, name, store.keys() if store else set(), sl, results,
+                                        out.lines)
+    return out
 
 
 def _stored(name: str, results: str | Path | None) -> tuple[Study | MissionStudy, Path]:
@@ -910,29 +945,28 @@ def fly_one(name: str = "mission", preset: str = "realtime", mission: str = "0",
     ``(mission, record)``. With ``html`` the flight keeps its whole history for a replay
     (written by :func:`write_fly_replay`, after the result is shown: a replay that
     cannot be written loses nothing); the target is checked before the flight."""
+    from idto_study import catalogue
     from idto_study.report.atomic import check_output
     from idto_study.runners.flight.closed_loop import fly
-    from idto_study.runners.flight.missions import make_missions
     if html:
         check_output(html, force=force)
     st = mission_study(name)
     if st is None:
         raise UsageError(f"{name}: not a mission study (kind = \"mission\") -- fix: use "
                          "'mission' or a copy of study/mission.toml")
-    missions = make_missions(st.problem, st.spec)
-    names = [m.name for m in missions]
-    m = (missions[int(mission)] if mission.isdigit() and int(mission) < len(missions)
-         else missions[names.index(mission)] if mission in names else None)
-    if m is None:
-        raise UsageError(f"--mission {mission!r}: not a mission of {st.path} -- fix: give an "
-                         f"index 0..{len(missions) - 1} or a name such as {names[0]}")
+    try:
+        _, m = catalogue.find_mission(st, str(mission))
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
     if preset in st.baselines:
         chosen, base_flight = st.preset_of(preset), st.flight_of(preset)
     else:
         presets = st.presets if preset in st.presets else load_presets()
         if preset not in presets:
-            raise UsageError(f"--preset {preset!r}: unknown -- fix: use one of "
-                             f"{sorted(set(presets) | set(st.baselines))}")
+            valid = sorted(set(presets) | set(st.baselines))
+            raise UsageError(f"--preset {preset!r}: unknown{did_you_mean(preset, valid)} -- "
+                             f"fix: use one of {valid} (idto-study list presets --study "
+                             f"{name})")
         chosen, base_flight = get_preset(preset, presets), st.flight
     m, flight = _fly_settings(dc_replace(st, flight=base_flight), m, options, preset)
     with deferred_interrupt():
@@ -1050,21 +1084,20 @@ def backend_table(verbose: bool = False) -> list[str]:
 
 
 def preset_table(study: str | None = None, verbose: bool = False) -> list[str]:
-    """One line per preset (backend, budgets), with every resolved setting."""
-    from idto_study.study_file import load_study
-    presets = load_study(study).presets if study else load_presets()
-    lines = []
-    for name, p in presets.items():
-        limits = ", ".join(f"{k} {v}" for k, v in (("max_evaluations", p.max_evaluations),
-                                                      ("max_time", p.max_time)) if v is not None)
-        limits += "" if p.returned == "best" else f", returned {p.returned}"
-        limits += f", gradient {p.gradient}" if p.gradient else ""
-        limits += f", padding {p.padding}" if p.padding else ""
-        lines.append(f"{name:22s} backend {p.backend:14s} {limits}")
-        if verbose:
-            lines += [f"    {k:24s} = {v!r}{'' if k in p.settings else '  (default)'}"
-                      for k, v in get_backend(p.backend).settings(p.settings).items()]
-    return lines
+    """One line per preset (backend, budgets), with every resolved setting; then the
+    flight baselines (``oracle``, ``omniscient``, ``no-replan``) a mission study flies."""
+    from idto_study import catalogue
+    return catalogue.preset_lines(study, verbose)
+
+
+def list_lines(what: str | None = None, study: str | None = None,
+               verbose: bool = False) -> list[str]:
+    """The lines of ``idto-study list [studies|presets|backends|objectives|missions|STUDY]``
+    (:func:`catalogue.listing`; ``backends`` is :func:`backend_table`)."""
+    if what == "backends":
+        return backend_table(verbose)
+    from idto_study import catalogue
+    return catalogue.listing(what, study, verbose)
 
 
 # ------------------------------------------------------------------ reference optima
@@ -1076,7 +1109,8 @@ def optima_problems(problem_file: str | None = None, experiments: str | None = N
     objs = name_list(objectives, "--objectives") or ["paper", "fuel"]
     for o in objs:
         if o not in objective_names():
-            raise UsageError(f"--objectives: {o!r} is unknown; use one of {list(objective_names())}")
+            raise UsageError(f"--objectives: {o!r} is unknown{did_you_mean(o, objective_names())}; "
+                             f"use one of {list(objective_names())}")
     kw = dict(n_nodes=nodes) if nodes else {}
     return [pf.problem(s).with_model(objective=o, **kw) for s in scenarios for o in objs]
 

@@ -205,6 +205,12 @@ def cmd_check_backend(args) -> int:
     return 1 if failed else 0
 
 
+def cmd_list(args) -> int:
+    api.use_plugins(args.plugins)
+    print("\n".join(api.list_lines(args.what, args.study, args.verbose)))
+    return 0
+
+
 def cmd_optima(args) -> int:
     problems = api.optima_problems(args.problem, args.experiments, args.objectives, args.nodes)
     ok = api.optima(problems, check=args.check, adopt=args.adopt, starts=args.starts,
@@ -218,7 +224,8 @@ COMMANDS = {"evaluate": cmd_evaluate, "trajectory": cmd_trajectory, "plan": cmd_
             "fly": cmd_fly, "run": cmd_run, "reproduce": cmd_reproduce, "status": cmd_status,
             "report": cmd_report, "compare": cmd_compare,
             "export": cmd_export, "optima": cmd_optima, "backends": cmd_backends,
-            "presets": cmd_presets, "check-backend": cmd_check_backend}
+            "presets": cmd_presets, "check-backend": cmd_check_backend,
+            "list": cmd_list}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

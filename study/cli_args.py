@@ -105,7 +105,9 @@ def build_parser(description: str = DESCRIPTION) -> argparse.ArgumentParser:
     sp.add_argument("--design", help="a_x0,a_xf,a_y0,a_yf,a_z0,a_zf,t_f")
     sp.add_argument("--study", help="with --key: the study whose store holds the run")
     sp.add_argument("--results", help="with --key: results root (default: ./results)")
-    sp.add_argument("--key", help="a stored run's key (its problem is the one stored with it)")
+    sp.add_argument("--key", help="a stored run, by name EXPERIMENT/CONFIGURATION/START (e.g. "
+                    "exp3/paper-ip/17, as export's columns give it; /POINT added in a study with "
+                    "design points) or by its key; its problem is the one stored with it")
     sp.add_argument("--samples", type=int, default=2000, help="points along the path (default 2000)")
     g = sp.add_mutually_exclusive_group()
     g.add_argument("--csv", action="store_true", help="the table as CSV (one row per sample)")
@@ -129,8 +131,10 @@ def build_parser(description: str = DESCRIPTION) -> argparse.ArgumentParser:
 
     sp = sub.add_parser("fly", help="one mission flown in closed loop (exit 1 if it fails)")
     sp.add_argument("study", nargs="?", default="mission", help="mission study (default: mission)")
-    sp.add_argument("--preset", "-p", default="realtime", help="configuration (default: realtime)")
-    sp.add_argument("--mission", "-m", default="0", help="mission index or name (default 0: exp3-hidden)")
+    sp.add_argument("--preset", "-p", default="realtime", help="configuration or baseline (oracle, "
+                    "omniscient, no-replan) (default: realtime; 'idto-study list presets')")
+    sp.add_argument("--mission", "-m", default="0", help="mission index or name, e.g. 5 or "
+                    "random-001/w2 (default 0: exp3-hidden; 'idto-study list missions' pairs them)")
     sp.add_argument("--html", help="also write the interactive 3D replay (Meshcat) to this file")
     sp.add_argument("--force", action="store_true",
                     help="replace --html even if idto-study did not write it")
@@ -223,7 +227,8 @@ def build_parser(description: str = DESCRIPTION) -> argparse.ArgumentParser:
                     help="with their settings (default, type and range, meaning)")
     plugins_arg(sp)
 
-    sp = sub.add_parser("presets", help="list the presets (named solver configurations)")
+    sp = sub.add_parser("presets", help="list the presets (named solver configurations) and the "
+                        "flight baselines")
     sp.add_argument("--study", help="the presets a study sees (default: the packaged presets.toml)")
     sp.add_argument("--verbose", "-v", action="store_true", help="with every setting")
     plugins_arg(sp)
@@ -235,7 +240,39 @@ def build_parser(description: str = DESCRIPTION) -> argparse.ArgumentParser:
     sp.add_argument("--experiment", "-e", default="1",
                     help="scenario of the solves: 1, 2, 3 or exp1..exp3 (default 1)")
     plugins_arg(sp)
+    plugins_arg(list_args(sub))  # a plugin's backends and presets are listed too
     return p
+
+
+#: ``list``'s help: its grammar, what each word lists, and the names it shows.
+LIST_HELP = """\
+what exists, by the names the commands take:
+  idto-study list                    the studies, one line each (also: list studies)
+  idto-study list STUDY              a study's experiments, configurations and starts
+  idto-study list presets            the presets and the flight baselines (oracle,
+                                     omniscient, no-replan); --study S: those S sees
+  idto-study list missions           a mission study's missions by index and name
+                                     (fly --mission takes either); --study S: S's
+  idto-study list backends           the solver backends (-v: their settings)
+  idto-study list objectives         the objectives (--objective, [model] objective)
+A stored run is named EXPERIMENT/CONFIGURATION/START, e.g. exp3/paper-ip/17 (the
+experiment, configuration and start_index columns of export), wherever a run key is
+taken (trajectory --key); a study with design points adds /POINT. A study named like
+one of the words above is listed by its path (list ./presets.toml)."""
+
+
+def list_args(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """The ``list`` command: ``list [studies|presets|missions|backends|objectives|STUDY]``."""
+    sp = sub.add_parser("list", help="list studies, a study's experiments, presets and "
+                        "baselines, missions, backends or objectives",
+                        description=LIST_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sp.add_argument("what", nargs="?", metavar="studies|STUDY|presets|missions|backends|objectives",
+                    help="what to list (default: studies)")
+    sp.add_argument("--study", help="with presets or missions: the study whose presets or "
+                                    "missions (default: the packaged presets; the mission study)")
+    sp.add_argument("--verbose", "-v", action="store_true",
+                    help="with presets or backends: every setting")
+    return sp
 
 
 #: Options whose value is a comma list that may start with a minus sign.

@@ -24,6 +24,7 @@ from typing import Any
 
 from idto_study.formulations.fields import ConfigError, Field, parse_table
 from idto_study.formulations.problem import check_model, scenario_name
+from idto_study.formulations.suggest import did_you_mean
 from idto_study.preset_file import parse_presets, study_presets
 from idto_study.problem_file import data_file, load_problem, read_toml, study_problem
 from idto_study.runners.backends.base import get_backend
@@ -92,7 +93,8 @@ def load_mission_study(path: Path) -> MissionStudy:
                           f"names -- fix: e.g. [\"realtime\", \"paper-hybrid\"]")
     for c in confs:
         if c not in presets:
-            raise ConfigError(f"{where}: study.configurations: unknown preset {c!r} -- fix: use "
+            raise ConfigError(f"{where}: study.configurations: unknown preset {c!r}"
+                              f"{did_you_mean(c, presets)} -- fix: use "
                               f"one of {sorted(presets)}")
     if len(set(confs)) != len(confs):
         raise ConfigError(f"{where}: study.configurations: a configuration is listed twice -- fix: "

@@ -6,6 +6,7 @@ from typing import Any
 
 from idto_study.formulations.fields import parse_table
 from idto_study.formulations.problem import ConfigError
+from idto_study.formulations.suggest import did_you_mean
 from idto_study.problem_file import data_file, read_toml
 from idto_study.runners.backends.preset import PRESET_FIELDS, Preset
 from idto_study.runners.studies.names import check_name
@@ -66,4 +67,5 @@ def get_preset(name: str, presets: dict[str, Preset] | None = None) -> Preset:
     try:
         return presets[name]
     except KeyError:
-        raise ConfigError(f"unknown preset {name!r}; valid: {sorted(presets)}") from None
+        raise ConfigError(f"unknown preset {name!r}{did_you_mean(name, presets)}; "
+                          f"valid: {sorted(presets)}") from None

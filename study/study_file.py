@@ -9,11 +9,13 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import replace as dc_replace
+from functools import cache
 from pathlib import Path
 from typing import Any
 
 from idto_study.formulations.fields import check_value, parse_table
 from idto_study.formulations.problem import ConfigError, Problem, check_model, scenario_name
+from idto_study.formulations.suggest import did_you_mean
 from idto_study.preset_file import parse_presets, study_presets
 from idto_study.problem_file import load_problem, read_toml, study_problem
 from idto_study.runners.backends.base import get_backend, load_plugins
@@ -35,18 +37,35 @@ _STUDY_KEYS = {"name", "problem", "presets", "starts", "lhs_seed", "description"
 # A study file may also hold [model] (study-wide model options), [presets.*] (added to or
 # replacing the preset file's) and [ablation] (a grid of values, run as the product).
 _EXP_KEYS = {"name", "scenario", "configurations", "starts_from"}
-#: Packaged TOML files that are not studies.
-_NOT_STUDIES = ("problem", "presets", "backend-presets", "presets-x0gradient", "presets-nodes")
 
 
+def is_study_file(path: Path) -> bool:
+    """Whether a TOML file is a study file: it has a ``[study]`` table (a problem, preset
+    or latency-model file has none). An unreadable file is not one."""
+    try:
+        return isinstance(read_toml(path).get("study"), dict)
+    except ConfigError:
+        return False
+
+
+@cache
 def packaged_studies() -> list[str]:
-    """Names of the studies shipped with the package."""
-    return sorted(f.stem for f in STUDY_DIR.glob("*.toml") if f.stem not in _NOT_STUDIES)
+    """Names of the studies shipped with the package: its TOML files with a ``[study]``
+    table (``latency``, ``presets*`` and ``problem`` are data the studies read)."""
+    return sorted(f.stem for f in STUDY_DIR.glob("*.toml") if is_study_file(f))
+
+
+def local_studies(folder: Path | None = None) -> list[str]:
+    """Names of the study files in ``folder`` (default: the current folder), which win
+    over packaged studies of the same name."""
+    folder = Path.cwd() if folder is None else folder
+    return sorted(f.stem for f in folder.glob("*.toml") if is_study_file(f))
 
 
 def resolve_study_path(name_or_path: str | Path) -> Path:
     """A study by path, or by name: ``NAME.toml`` in the current folder first, then the
-    packaged ``study/NAME.toml`` (so a user's edited copy wins over the shipped one)."""
+    packaged ``study/NAME.toml`` (so a user's edited copy wins over the shipped one).
+    A packaged file that is not a study (``latency``) is not offered as one."""
     text = str(name_or_path)
     p = Path(text)
     if p.suffix == ".toml" or p.is_file():
@@ -54,12 +73,17 @@ def resolve_study_path(name_or_path: str | Path) -> Path:
     if not text.strip() or ".." in text or "/" in text or "\\" in text:
         raise ConfigError(f"study name {text!r}: not a valid name -- fix: give a study "
                           f"name such as {packaged_studies()[:3]} or a path to a .toml file")
-    for folder in (Path.cwd(), STUDY_DIR):
-        cand = folder / f"{text}.toml"
-        if cand.exists():
-            return cand
-    raise ConfigError(f"study {text!r} not found in {Path.cwd()} or the packaged studies "
-                      f"-- fix: give a path or one of {packaged_studies()}")
+    local = Path.cwd() / f"{text}.toml"
+    if local.exists():
+        return local
+    if text in packaged_studies():
+        return STUDY_DIR / f"{text}.toml"
+    names = sorted(set(packaged_studies()) | set(local_studies()))
+    what = (f"study {text!r}: {STUDY_DIR / (text + '.toml')} is a data file the studies read, "
+            "not a study" if (STUDY_DIR / f"{text}.toml").exists()
+            else f"study {text!r} not found in {Path.cwd()} or the packaged studies")
+    raise ConfigError(f"{what}{did_you_mean(text, names)} -- fix: give a path or one of "
+                      f"{names} (idto-study list)")
 
 
 def load_study(name_or_path: str | Path) -> Study:
@@ -126,8 +150,8 @@ def load_study(name_or_path: str | Path) -> Study:
                               "configuration once")
         for c in confs:
             if c not in presets:
-                raise ConfigError(f"{f}.configurations: unknown preset {c!r}; "
-                                  f"valid: {sorted(presets)}")
+                raise ConfigError(f"{f}.configurations: unknown preset {c!r}"
+                                  f"{did_you_mean(c, presets)}; valid: {sorted(presets)}")
         sf = e.get("starts_from")
         if sf is not None:
             if not (isinstance(sf, dict) and set(sf) == {"experiment", "configuration"}):

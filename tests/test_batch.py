@@ -301,7 +301,7 @@ def test_resume_after_sigkill(tmp_path):
 
     done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stderr
-    assert f"{len(keys) - n_killed} runs done, {n_killed} already stored" in done.stdout
+    assert re.search(rf"\b{len(keys) - n_killed} new runs?, {n_killed} already stored", done.stdout)
 
     with ResultStore(db) as s:
         resumed = by_key(s)

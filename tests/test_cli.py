@@ -238,7 +238,7 @@ def test_run_then_status(study_file, tmp_path, capsys):
 
     p = cli("run", str(study_file), "--results", str(res), "--quiet", "--starts", "2")
     assert p.returncode == 0, p.stderr
-    assert "8 runs done, 0 already stored" in p.stdout
+    assert "8 new runs, 0 already stored" in p.stdout
     assert (res / "clistudy" / "runs.sqlite").exists()
     p = cli("status", str(study_file), "--results", str(res))
     assert p.returncode == 0, p.stderr
@@ -253,7 +253,7 @@ def test_run_then_status(study_file, tmp_path, capsys):
     p = cli_inproc(capsys, "run", str(study_file), "--results", str(res), "--quiet",
                    "--experiments", "3")
     assert p.returncode == 0, p.stderr
-    assert "2 runs done, 4 already stored" in p.stdout
+    assert "2 new runs, 4 already stored" in p.stdout
     p = cli_inproc(capsys, "status", str(study_file), "--results", str(res))
     assert "10 runs stored" in p.stdout
     state = {(e, c): (d, n, s.strip()) for e, c, d, n, s in re.findall(STATUS_ROW, p.stdout,

@@ -7,6 +7,7 @@ executor (the same code runs, only elsewhere).
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -108,7 +109,7 @@ def test_resume_after_the_client_is_killed(small, tmp_path):
     again = subprocess.run([sys.executable, "-m", "idto_study.cli", *args], cwd=tmp_path, env=ENV,
                            capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
-    assert f"{9 - n_killed} runs done, {n_killed} already stored" in again.stdout
+    assert re.search(rf"\b{9 - n_killed} new runs?, {n_killed} already stored", again.stdout)
     assert_same_designs(rows(db), reference)
 
 

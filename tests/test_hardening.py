@@ -140,7 +140,7 @@ def test_missions_run_on_the_dask_executor_too(tmp_path):
     p = cli(tmp_path, "run", str(study), "-c", "fast-ip", "--starts", "1", "--executor", "dask",
             "--quiet", timeout=300)
     assert p.returncode == 0, p.stderr
-    assert "1 flights done" in p.stdout
+    assert "1 new flight," in p.stdout
     env = ResultStore(tmp_path / "results" / "mission" / "runs.sqlite", readonly=True)
     recs = env.records()
     assert len(recs) == 1 and recs[0]["status"] == "flown"
@@ -176,7 +176,7 @@ def test_claims_skip_live_holders_and_take_over_dead_or_silent_ones(tmp_path):
 
 
 def _done(out: str, noun: str) -> int:
-    m = re.search(rf"(\d+) {noun}s done", out)
+    m = re.search(rf"(\d+) new {noun}s?,", out)
     assert m, out
     return int(m.group(1))
 

@@ -130,7 +130,7 @@ def test_a_study_file_runs_the_module_beside_it_and_an_edit_is_noticed(user, tmp
     warning, = [ln for ln in again.stderr.splitlines() if "warning" in ln]
     assert "2 stored runs of backend cma-es" in warning and "cma_backend.py" in warning
     assert "CMAES.version" in warning and "--rerun-changed" in warning
-    assert "0 runs done, 2 already stored" in again.stdout  # kept, not re-run silently
+    assert "0 new runs, 2 already stored" in again.stdout  # kept, not re-run silently
     rerun = _cli(["run", str(user / "cmatoy.toml"), "--quiet", "--workers", "1",
                   "--rerun-changed"], elsewhere)
     assert rerun.returncode == 0 and "2 re-run" in rerun.stdout, rerun.stdout + rerun.stderr

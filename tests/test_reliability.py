@@ -9,6 +9,7 @@ the study file's ``plugins`` (the folder is put on PYTHONPATH).
 from __future__ import annotations
 
 import os
+import re
 import signal
 import sqlite3
 import subprocess
@@ -478,7 +479,7 @@ def test_two_runs_on_one_store_share_the_work(tmp_path):
     assert a.returncode == 0 and b.returncode == 0, (err_a, err_b)
     recs = rows(db)
     assert len(recs) == 24
-    done = [int(o.split(" runs done")[0].rsplit("\n", 1)[-1].split()[-1]) for o in (out_a, out_b)]
+    done = [int(re.search(r"(\d+) new runs?,", o).group(1)) for o in (out_a, out_b)]
     # together they did each run once: the second skips what the first has claimed
     assert sum(done) == 24, (out_a, out_b)
 

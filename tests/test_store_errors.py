@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import re
 import shutil
 import socket
 import sqlite3
@@ -146,7 +147,7 @@ def test_a_store_made_writable_again_runs(tmp_path, template, read_only):
         db.chmod(0o644)
     p = run(tmp_path, study, tmp_path / "results", "--starts", "2")
     assert p.returncode == 0, p.stderr
-    assert "1 runs done, 1 already stored" in p.stdout
+    assert "1 new run, 1 already stored" in p.stdout
     assert len(rows(db)) == 2 and not side_files(db)
 
 
@@ -200,7 +201,7 @@ def test_a_disk_that_fills_during_a_run_loses_and_repeats_nothing(tmp_path, temp
         filler.unlink()
         again = run(tmp_path, study, disk)
         assert again.returncode == 0, again.stderr
-        assert f"{STARTS - len(kept)} runs done, {len(kept)} already stored" in again.stdout
+        assert re.search(rf"\b{STARTS - len(kept)} new runs?, {len(kept)} already stored", again.stdout)
         recs = rows(db)
         assert len(recs) == STARTS and {r["key"] for r in kept} <= {r["key"] for r in recs}
         assert not side_files(db) and integrity(db) == "ok"

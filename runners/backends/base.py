@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from idto_study.formulations.program import Budget, PlanningProgram
+from idto_study.formulations.suggest import did_you_mean
 from idto_study.runners.backends.plugins import PLUGINS_ENV, env_plugins, import_plugin
 from idto_study.runners.backends.result import StageRecord
 
@@ -195,7 +196,8 @@ def get_backend(name: str) -> Backend:
     try:
         return _REGISTRY[name]()
     except KeyError:
-        raise ValueError(f"unknown backend {name!r}; valid: {sorted(_REGISTRY)} -- fix: name "
+        raise ValueError(f"unknown backend {name!r}{did_you_mean(name, _REGISTRY)}; valid: "
+                         f"{sorted(_REGISTRY)} -- fix: name "
                          f"one of those; a backend of your own: --plugins FILE.py or MODULE "
                          f"(or {PLUGINS_ENV}), or the study file's plugins; of another "
                          f"package: install it") from None

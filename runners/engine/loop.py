@@ -162,7 +162,9 @@ class RunSummary:
             (self.raced, "stored first by another run"),
             (self.claimed, "left to another run that is doing them"),
             (self.killed, "killed by the hard time limit")) if n)
-        return (f"{name}: {self.done} {noun}s done, {self.skipped} already stored, "
+        # "new" and "already stored" apart: the table printed below shows both together
+        return (f"{name}: {self.done} new {noun}{'s' if self.done != 1 else ''}, "
+                f"{self.skipped} already stored, "
                 f"{self.successes} of the new {noun}s succeeded{extra}; {self.workers} "
                 f"worker{'s' if self.workers != 1 else ''}, wall time {self.wall_time:.1f} s")
 

@@ -348,8 +348,10 @@ def run_study(study: Study, store: ResultStore, *, experiments: list[str] | None
                     tasks = sub[exp.name]
                     bar.total = bar.total - len(plan[exp.name]) + len(tasks)
                     if not tasks:
-                        bar.write(f"{exp.name}: no successful {exp.starts_from[1]} designs of "
-                                  f"{exp.starts_from[0]} in the store yet; run it first")
+                        # `run` refuses a missing source before it starts (api.check_sources):
+                        # here the source is stored, but none of its runs succeeded
+                        bar.write(f"{exp.name}: no successful {'/'.join(exp.starts_from)} "
+                                  "design in the store to replan from: nothing to replan")
                 phase_tasks.append(tasks)
             names = "+".join(e.name for e in phase if e.name in plan)
             run_tasks(kind, interleaved(phase_tasks), store, run.executor, identities=identities,

@@ -20,6 +20,7 @@ from scipy.stats import qmc
 
 from idto_study.formulations.fields import Field, integer, text
 from idto_study.formulations.problem import MAX_NODES, ConfigError, ModelOptions, Problem, ProblemFile
+from idto_study.formulations.suggest import did_you_mean
 from idto_study.runners.backends.base import get_backend
 from idto_study.runners.backends.preset import FOLDED, Preset, fold_model_options
 from idto_study.runners.engine.codec import dumps, to_jsonable
@@ -130,7 +131,8 @@ class Study:
         for e in self.experiments:
             if e.name == name:
                 return e
-        raise ConfigError(f"{self.path}: no experiment {name!r}; valid: "
+        raise ConfigError(f"{self.path}: no experiment {name!r}"
+                          f"{did_you_mean(name, [e.name for e in self.experiments])}; valid: "
                           f"{[e.name for e in self.experiments]}")
 
     def lhs_starts(self) -> np.ndarray:
@@ -239,7 +241,8 @@ def expand(study: Study, store: ResultStore | None = None, *,
     if experiments:
         bad = sorted(set(experiments) - set(names))
         if bad:
-            raise ValueError(f"--experiments: unknown {bad}; valid: {names}")
+            raise ValueError(f"--experiments: unknown {bad}{did_you_mean(bad[0], names)}; "
+                             f"valid: {names}")
     n_starts = study.starts if starts is None else starts
     if not 1 <= n_starts <= study.starts:
         raise ValueError(f"--starts must be in 1..{study.starts} (the study's LHS size)")
@@ -253,7 +256,8 @@ def expand(study: Study, store: ResultStore | None = None, *,
             known = {c for e in study.experiments for c in e.configurations}
             bad = sorted(set(configurations) - known)
             if bad:
-                raise ValueError(f"--configurations: unknown {bad}; valid: {sorted(known)}")
+                raise ValueError(f"--configurations: unknown {bad}"
+                                 f"{did_you_mean(bad[0], known)}; valid: {sorted(known)}")
         tasks = []
         seen: set[tuple[str, str]] = set()  # (configuration, resolved problem and preset)
         for full_point, factor, level, context in study.design_points():
