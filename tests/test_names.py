@@ -220,7 +220,9 @@ def test_exp4_without_its_source_runs_is_refused_with_the_command_that_makes_the
     assert not res.exists(), "refused before any store or run"
     command = re.search(r"make them first with '([^']+)'", line).group(1)
     assert command == f"idto-study run {study} -e exp1 -c fast-ip --starts 2 --results {res}"
-    # so is a slice that leaves the source configuration out
+    # the dry run refuses it as the run does; so is a slice that leaves the source out
+    user_error(cli("run", str(study), "-e", "4", "--starts", "2", "--results", str(res),
+                   "--dry-run"), f"make them first with '{command}'")
     user_error(cli("run", str(study), "-c", "fast-ip", "-e", "2,4", "--starts", "2",
                    "--results", str(res)), "exp1/fast-ip")
     status = cli("status", str(study), "-e", "4", "--starts", "2", "--results", str(res))
