@@ -27,7 +27,7 @@ from idto_study.runners.flight.closed_loop import Mission
 from idto_study.runners.flight.missions import BASELINES, MissionStudy, make_missions
 from idto_study.runners.studies.peers import PeersStudy
 from idto_study.runners.studies.run_names import RUN_NAME, RunNameError, resolve_run, run_name
-from idto_study.runners.studies.sources import SourceGap, source_gaps, source_successes
+from idto_study.runners.studies.sources import SourceGap, replanning_in, source_gaps, source_successes
 from idto_study.runners.studies.study import Study, ablation_label
 from idto_study.study_file import (
     STUDY_DIR,
@@ -329,6 +329,8 @@ def check_sources(st: Study, name: str, sl: dict[str, Any], results: str | Path 
     are not made here: they are another experiment's, and can take hours; the refusal
     names them and the command that makes them (docs/batch.md). A source stored whole
     without a success is said through ``say``: a replan of nothing is a result."""
+    if not replanning_in(st, sl.get("experiments"), sl.get("configurations")):
+        return  # nothing replans: the store is not even opened (its own errors are run's)
     stored = _keys(path)
     gaps = source_gaps(st, stored, **sl)
     if gaps:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from idto_study.runners.engine.keys import ablation_hash, run_key
 from idto_study.runners.studies.study import Experiment, Study
 
-__all__ = ["SourceGap", "source_gaps", "source_keys", "source_successes"]
+__all__ = ["SourceGap", "replanning_in", "source_gaps", "source_keys", "source_successes"]
 
 
 @dataclass(frozen=True)
@@ -33,7 +33,7 @@ class SourceGap:
         return f"{self.source_experiment}/{self.source_configuration}"
 
 
-def _selected(study: Study, experiments: list[str] | None,
+def replanning_in(study: Study, experiments: list[str] | None,
               configurations: list[str] | None) -> list[tuple[Experiment, list[str]]]:
     """The replanning experiments of a slice, each with its selected configurations."""
     out = []
@@ -91,7 +91,7 @@ def source_gaps(study: Study, stored: set[str], *, experiments: list[str] | None
     """
     n = study.starts if starts is None else starts
     gaps = []
-    for exp, confs in _selected(study, experiments, configurations):
+    for exp, confs in replanning_in(study, experiments, configurations):
         if _made_here(exp, experiments, configurations):
             continue
         need = source_keys(study, exp, confs, n)
@@ -110,7 +110,7 @@ def source_successes(study: Study, stored: set[str], success: Callable[[str], bo
     stored run's outcome (called only for those runs)."""
     n = study.starts if starts is None else starts
     out = {}
-    for exp, confs in _selected(study, experiments, configurations):
+    for exp, confs in replanning_in(study, experiments, configurations):
         if _made_here(exp, experiments, configurations):
             continue
         need = source_keys(study, exp, confs, n)
