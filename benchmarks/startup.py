@@ -2,11 +2,12 @@
 
 Each command runs as a user runs it (the installed ``idto-study`` script, a new process
 each time), ``--repeats`` times interleaved, and the wall times are reported as median,
-min and max. Two states:
+min and max. Three states:
 
 - ``warm``: Python's bytecode and numba's compiled code already on disk (every later run);
-- ``cold``: both written fresh, as after ``pip install`` (an empty ``PYTHONPYCACHEPREFIX``
-  and an empty ``NUMBA_CACHE_DIR`` per run: everything is compiled again).
+- ``first``: numba's cache empty (an empty ``NUMBA_CACHE_DIR`` per run), bytecode on disk:
+  the first command after ``pip install``, which writes the bytecode of what it installs;
+- ``cold``: both empty (an empty ``PYTHONPYCACHEPREFIX`` too): every module compiled again.
 
 For ``plan`` and ``fly`` the ratio first / later is the cost a newcomer pays once. Also
 reported: the modules ``--help`` imports (``python -X importtime``), to show that none of
@@ -75,16 +76,19 @@ def main() -> None:
     warm_env = dict(os.environ)
     for argv in COMMANDS.values():  # fill the caches once, so that "warm" is warm
         _timed(argv, warm_env)
-    times: dict[str, dict[str, list[float]]] = {k: {"warm": [], "cold": []} for k in COMMANDS}
+    times: dict[str, dict[str, list[float]]] = {k: {"warm": [], "first": [], "cold": []}
+                                                for k in COMMANDS}
     for _ in range(args.repeats):  # interleaved: load on the machine hits every command alike
         for name, argv in COMMANDS.items():
             times[name]["warm"].append(_timed(argv, warm_env))
+            with tempfile.TemporaryDirectory() as nb:
+                times[name]["first"].append(_timed(argv, dict(os.environ, NUMBA_CACHE_DIR=nb)))
             with tempfile.TemporaryDirectory() as pyc, tempfile.TemporaryDirectory() as nb:
                 cold_env = dict(os.environ, PYTHONPYCACHEPREFIX=pyc, NUMBA_CACHE_DIR=nb)
                 times[name]["cold"].append(_timed(argv, cold_env))
     out = {name: {state: _stats(t) for state, t in by.items()} for name, by in times.items()}
     for name in ("plan", "fly"):
-        out[name]["first_over_later"] = round(out[name]["cold"]["median_s"]
+        out[name]["first_over_later"] = round(out[name]["first"]["median_s"]
                                                / out[name]["warm"]["median_s"], 2)
     result = dict(commands=out, help_imports=help_imports(),
                   targets={"--help < 0.3 s (warm)": out["--help"]["warm"]["median_s"] < 0.3,
