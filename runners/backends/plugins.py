@@ -233,6 +233,7 @@ def _failed(plugin: str, origin: str, exc: BaseException, shows: str) -> PluginE
 
 
 @functools.cache
+@functools.cache  # once per process: the source as it was when first asked, not re-read per run
 def source_hash(cls: type) -> str | None:
     """16 hex digits of the SHA-256 of the file that defines ``cls``, as it was when first
     asked (at the start of a study run); None for a class of this package, whose code the
