@@ -24,7 +24,7 @@ import numpy as np
 from idto_study.formulations.model import TrajectoryModel
 from idto_study.formulations.quality import quality
 from idto_study.optima_file import packaged_optima
-from idto_study.report.metrics import bootstrap_mean_ci
+from idto_study.report.stats.intervals import bootstrap_mean_ci
 from idto_study.runners.backends.solve import solve_preset, warm_up
 from idto_study.study_file import load_study
 

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.stats import binomtest
 
 from idto_study.mission_file import load_mission_study
-from idto_study.report.metrics import wilson_interval
+from idto_study.report.stats.intervals import wilson_interval
 from idto_study.runners.backends.solve import warm_up
 from idto_study.runners.engine.store import ResultStore
 from idto_study.runners.flight.closed_loop import fly, preset_planner

@@ -14,7 +14,7 @@ import numpy as np
 from idto_study.formulations.quality import quality
 from idto_study.optima_file import packaged_optima
 from idto_study.preset_file import load_presets
-from idto_study.report.paper import paper_table2
+from idto_study.report.stores.paper import paper_table2
 from idto_study.runners.backends.solve import solve_preset, warm_up
 from idto_study.runners.studies.study import solver_seed
 from idto_study.study_file import load_study

@@ -48,7 +48,7 @@ if TYPE_CHECKING:  # types only: importing them costs seconds (pandas, the repor
     import pandas as pd
 
     from idto_study.dry_run import DryRun, DryRuns
-    from idto_study.report.compare_stores import Comparison
+    from idto_study.report.pages.compare_stores import Comparison
     from idto_study.runners.engine.loop import RunSummary
     from idto_study.runners.engine.store import ResultStore
     from idto_study.runners.flight.missions import MissionStudy
@@ -517,8 +517,8 @@ def run(name: str, part: Slice = Slice(), options: RunOptions = RunOptions(), *,
         say: Say = _quiet, warn: Say = _quiet, plugins: Plugins = None) -> RunDone:
     """Run (or resume) a study or a mission study slice: every task kind on one engine.
     ``plugins`` (``--plugins``, :func:`use_plugins`) join the study's own, in every worker."""
-    from idto_study.report.mission_report import flight_summary
-    from idto_study.report.runs import overview
+    from idto_study.report.pages.mission import flight_summary
+    from idto_study.report.stores.runs import overview
     from idto_study.runners.engine.loop import InputsChanged
     from idto_study.runners.flight.missions import MissionStudy, run_missions
     from idto_study.runners.studies.peers import PeersStudy
@@ -608,7 +608,7 @@ def _peers_starts(st: PeersStudy, part: Slice) -> int | None:
 
 def _run_peers(st: PeersStudy, part: Slice, options: RunOptions, results: str | Path | None,
                progress: bool, say: Say, warn: Say) -> RunDone:
-    from idto_study.report.peers_report import peers_overview
+    from idto_study.report.pages.peers import peers_overview
     from idto_study.runners.engine.loop import InputsChanged
     from idto_study.runners.studies.peers import run_peers
     _peers_starts(st, part)
@@ -675,9 +675,9 @@ def report(name: str, *, results: str | Path | None = None, out: str | Path | No
            skip_damaged: bool = False, force: bool = False) -> dict[str, Any]:
     """Write a study's report from its store (logged data only); returns what was written
     (``files``, ``markdown``, ``html``, ``damaged``, ``n_runs`` or ``n_flights``, ``out``)."""
-    from idto_study.report.build import build_report
-    from idto_study.report.mission_report import build_mission_report
-    from idto_study.report.peers_report import build_peers_report
+    from idto_study.report.pages.mission import build_mission_report
+    from idto_study.report.pages.peers import build_peers_report
+    from idto_study.report.pages.study import build_report
     from idto_study.runners.flight.missions import MissionStudy
     from idto_study.runners.studies.peers import PeersStudy, peer_tasks
     st, path = _stored(name, results)
@@ -709,7 +709,7 @@ def export(name: str, fmt: str = "csv", *, results: str | Path | None = None,
            out: str | Path | None = None, skip_damaged: bool = False,
            force: bool = False) -> dict[str, Any]:
     """One flat row per run, as CSV or Parquet: ``{n, out, store, damaged}``."""
-    from idto_study.report.export import export_runs
+    from idto_study.report.stores.export import export_runs
     st, path = _stored(name, results)
     out = Path(out) if out else path.with_name(f"runs.{fmt}")
     with open_store(path, readonly=True) as store:
@@ -761,7 +761,7 @@ def reproduce(starts: int | None = None, options: RunOptions = RunOptions(), *,
     """The main job: the paper study with both objectives, each reported, then side by
     side. ``done(run, report)`` is called after each study; ``force`` replaces report
     folders this tool did not build."""
-    from idto_study.report.compare import build_comparison
+    from idto_study.report.pages.comparison import build_comparison
     from idto_study.study_file import load_study
     out_root = _check_reproduce_folders(out, force)  # refused before any run
     stores, reports, objectives, heldouts, ref_heldouts = {}, {}, {}, {}, {}
@@ -795,7 +795,7 @@ def compare(first: str, second: str | None = None, *, results: str | Path | None
             against: str | Path | None = None, out: str | Path | None = None,
             force: bool = False) -> Comparison:
     """Two stores of one study judged by the agreement rule ``reproduce`` applies to its
-    runs and the committed reference (:mod:`idto_study.report.compare_stores`);
+    runs and the committed reference (:mod:`idto_study.report.pages.compare_stores`);
     ``.agrees`` says whether every cell agrees, ``.text()`` the table and the verdict.
 
     Two forms: ``compare(STUDY, results=, against=)`` sets ``RESULTS/STUDY`` (default
@@ -803,12 +803,12 @@ def compare(first: str, second: str | None = None, *, results: str | Path | None
     ``against`` may also be a store or its study folder); ``compare(STORE, STORE)`` sets
     two stores by path (a ``runs.sqlite`` or the folder holding it). The first is the new
     one, the second the reference. ``out`` also writes the comparison page (the
-    ``reproduce`` page's builder, :func:`report.compare.build_comparison`).
+    ``reproduce`` page's builder, :func:`report.pages.comparison.build_comparison`).
     Everything is checked before a run is read: a bad pair raises :class:`UsageError`.
     """
     from idto_study.report.atomic import check_report_folder
-    from idto_study.report.compare import build_comparison
-    from idto_study.report.compare_stores import PairError, check_pair, compare_stores
+    from idto_study.report.pages.compare_stores import PairError, check_pair, compare_stores
+    from idto_study.report.pages.comparison import build_comparison
     if out is not None:
         check_report_folder(Path(out), force)
     if second is None:
@@ -870,7 +870,7 @@ def _study_pair(name: str, results: str | Path | None,
 def _objective_of(path: Path) -> str | None:
     """The objective a store's runs were made with (one of them, should they differ:
     it only decides whether the page adds the note of Eq. 2 as printed)."""
-    from idto_study.report.export import run_objectives
+    from idto_study.report.stores.export import run_objectives
     with open_store(path, readonly=True) as store:
         names = run_objectives(store)
     return next(iter(names.values()), None)
@@ -1007,7 +1007,7 @@ def fly_document(record: dict[str, Any], name: str = "mission") -> dict[str, Any
 def write_fly_replay(mission: Any, preset: str, record: dict[str, Any], html: str | Path,
                      name: str = "mission", force: bool = False) -> Path:
     """The 3D replay of one flight of :func:`fly_one` (``mission``, ``record``)."""
-    from idto_study.report.replay import write_replay
+    from idto_study.report.figures.replay import write_replay
     st = mission_study(name)
     spheres = ([asdict(s) for s in mission.scenario.spheres], [asdict(s) for s in mission.hidden])
     return write_replay({preset: record}, st.problem, Path(html), spheres=spheres, force=force)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from typing import NoReturn
 
-from idto_study.report.formats import FORMATS
+from idto_study.report.stores.formats import FORMATS
 from idto_study.runners.engine.names import DEFAULT_GRACE, EXECUTORS
 
 __all__ = ["OneLineParser", "build_parser", "join_vector_options", "package_version"]

@@ -21,7 +21,7 @@ from idto_study.formulations.model import TrajectoryModel
 from idto_study.formulations.program import build_program
 from idto_study.formulations.toy import ConstrainedRosenbrock
 from idto_study.optima_file import packaged_optima
-from idto_study.report.findings import effects, findings, interactions, screen_runs
+from idto_study.report.stats.screen import effects, findings, interactions, screen_runs
 from idto_study.runners.backends.differential_evolution import DEOptions, differential_evolution
 from idto_study.runners.backends.drake_solvers import DrakeBackend, Ipopt
 from idto_study.runners.backends.solve import solve

@@ -106,8 +106,8 @@ def test_no_module_imports_another_modules_private_name(tmp_path):
     files = _modules((*PACKAGES, "tests", "benchmarks"))
     assert private_imports(files) == []
     bad = tmp_path / "bad.py"
-    bad.write_text("from idto_study.report.figures import _hidden\n")
-    assert private_imports([bad]) == ["bad.py:1 idto_study.report.figures._hidden"]
+    bad.write_text("from idto_study.report.figures.study import _hidden\n")
+    assert private_imports([bad]) == ["bad.py:1 idto_study.report.figures.study._hidden"]
 
 
 def test_every_module_says_what_its_room_is_for():

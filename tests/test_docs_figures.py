@@ -405,7 +405,7 @@ def test_no_hint_names_the_package_as_if_it_were_on_an_index():
 
 def test_a_missing_pyarrow_names_the_hint(monkeypatch, tmp_path):
     """The error users see carries :func:`install_hint` (export --format parquet)."""
-    import idto_study.report.export as export
+    import idto_study.report.stores.export as export
     from idto_study.formulations.extras import install_hint
     monkeypatch.setattr("importlib.util.find_spec", lambda name: None if name == "pyarrow" else object())
     with pytest.raises(ImportError, match=re.escape(install_hint("parquet"))):

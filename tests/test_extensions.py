@@ -81,7 +81,7 @@ RECIPES = {
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        from idto_study.report.figures import FIGURES, ReportFigure, save
+        from idto_study.report.figures.study import FIGURES, ReportFigure, save
 
 
         class NfvalHistogram(ReportFigure):

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from idto_study.report.fingerprint import TERMS, fingerprint_ranking, paper_ip_figures
+from idto_study.report.stats.fingerprint import TERMS, fingerprint_ranking, paper_ip_figures
 
 
 def _combination(label: str, rng, *, tf_factor=1.0, nfval_factor=1.0, success=None,

@@ -1,4 +1,4 @@
-"""Hand-computed checks of ``report.metrics`` and the packaged paper tables."""
+"""Hand-computed checks of ``report.stats.intervals`` and the packaged paper tables."""
 from __future__ import annotations
 
 import math
@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from idto_study.formulations.quality import exp4_group
-from idto_study.report.metrics import (
+from idto_study.report.stats.intervals import (
     SUMMARY_COLUMNS,
     bootstrap_mean_ci,
     coefficient_of_variation,
@@ -20,7 +20,7 @@ from idto_study.report.metrics import (
     summarise_group,
     wilson_interval,
 )
-from idto_study.report.paper import paper_table2, paper_table3
+from idto_study.report.stores.paper import paper_table2, paper_table3
 
 PAPER_SHARED_COLUMNS = [
     "success_rate_pct",

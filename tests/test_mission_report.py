@@ -16,7 +16,7 @@ import pytest
 from scipy.stats import binomtest
 
 from idto_study.mission_file import load_mission_study
-from idto_study.report.mission_report import (
+from idto_study.report.pages.mission import (
     BASELINES,
     analyse,
     build_mission_report,

@@ -20,7 +20,7 @@ import pytest
 from idto_study.cli import main
 from idto_study.formulations.problem import ConfigError
 from idto_study.mission_file import load_mission_study
-from idto_study.report.mission_report import build_mission_report
+from idto_study.report.pages.mission import build_mission_report
 from idto_study.runners.engine.store import ResultStore
 from idto_study.runners.flight.missions import InputsChanged, flight_hash, run_missions, tasks
 

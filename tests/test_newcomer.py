@@ -23,7 +23,7 @@ import pytest
 
 from idto_study.cli import main
 from idto_study.dry_run import STARTUP
-from idto_study.report.export import COLUMNS, RUN_COLUMNS
+from idto_study.report.stores.export import COLUMNS, RUN_COLUMNS
 from idto_study.runners.engine.store import ResultStore
 
 REPO = Path(__file__).resolve().parent.parent

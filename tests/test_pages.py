@@ -1,4 +1,4 @@
-"""The page template (report.page), the site's index and glossary (report.site), the
+"""The page template (report.text.page), the site's index and glossary (report.pages.site), the
 provenance's clean/dirty test (runners.studies.runs.git_state), and the committed pages:
 each opens with its verdict or findings, has no empty section and was made from a clean
 source tree."""
@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from idto_study.report.layout import TextTable, short_labels
-from idto_study.report.page import Page, Section
-from idto_study.report.site import GLOSSARY, write_site
+from idto_study.report.pages.site import GLOSSARY, write_site
+from idto_study.report.text.page import Page, Section
+from idto_study.report.text.tables import TextTable, short_labels
 from idto_study.runners.studies.runs import git_state
 
 REFERENCE = Path(__file__).resolve().parents[1] / "report" / "reference"
@@ -104,7 +104,7 @@ def test_ablation_labels_keep_what_differs_from_the_common_setting() -> None:
 def test_the_committed_site_index_is_ours_and_lists_every_committed_report() -> None:
     """The committed index carries the marker (without it write_site never refreshes it,
     which once left a retired study listed) and lists exactly the report folders."""
-    from idto_study.report.site import MARK_MD
+    from idto_study.report.pages.site import MARK_MD
     index = (REFERENCE / "index.md").read_text(encoding="utf-8")
     assert index.startswith(MARK_MD)
     listed = set(re.findall(r"\| \[([\w-]+)\]\(\1/report\.md\)", index))

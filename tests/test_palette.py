@@ -14,11 +14,11 @@ from matplotlib.colors import to_hex
 from matplotlib.figure import Figure
 
 from idto_study.problem_file import load_problem
-from idto_study.report import captions, palette
-from idto_study.report.figures import FIGURE_NAMES, make_figures
-from idto_study.report.findings_report import factor_figure
-from idto_study.report.mission_report import HIDDEN, fig_hidden_histories, fig_hidden_paths
-from idto_study.report.quality_figures import QUALITY_FIGURES, make_quality_figures
+from idto_study.report.figures import captions, palette
+from idto_study.report.figures.quality import QUALITY_FIGURES, make_quality_figures
+from idto_study.report.figures.study import FIGURE_NAMES, make_figures
+from idto_study.report.pages.mission import HIDDEN, fig_hidden_histories, fig_hidden_paths
+from idto_study.report.text.screen import factor_figure
 
 KNOWN = ("paper-hybrid", "paper-de", "paper-ip", "realtime", "fast-hybrid", "fast-ip",
          "converged-hybrid", "converged-ip", "ipopt", "snopt", "nlopt-auglag", "nlopt-ccsaq",
@@ -37,7 +37,8 @@ def test_style_is_deterministic_and_the_known_names_are_distinct() -> None:
     assert len({palette.colour(n) for n in palette.PAPER_THREE}) == 3
     assert palette.GREY not in {palette.colour(n) for n in KNOWN}
     # a hashed name: the same style in another process (crc32, not the salted hash())
-    code = "from idto_study.report.palette import style; s = style('zz-unknown'); print(s.colour, s.marker)"
+    code = ("from idto_study.report.figures.palette import style; s = style('zz-unknown'); "
+            "print(s.colour, s.marker)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=Path(__file__).resolve().parents[1]).stdout.split()
     assert out == [palette.style("zz-unknown").colour, palette.style("zz-unknown").marker]

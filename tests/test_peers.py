@@ -120,7 +120,7 @@ def test_every_solve_is_stored_once_with_the_dense_judge(tiny):
 
 
 def test_the_report_counts_what_the_store_holds(tiny, tmp_path):
-    from idto_study.report.peers_report import build_peers_report
+    from idto_study.report.pages.peers import build_peers_report
 
     study, store, _, _ = tiny
     info = build_peers_report(store.path, tmp_path / "out", study_name="tiny")
@@ -140,7 +140,7 @@ def test_a_partial_or_empty_peers_store_says_so(tiny, tmp_path):
     """A store holding fewer solves than the study plans says so before its answers; an
     empty one is nothing to report (one line, not a bare ValueError)."""
     from idto_study.report.atomic import NothingToReport
-    from idto_study.report.peers_report import build_peers_report
+    from idto_study.report.pages.peers import build_peers_report
     from idto_study.runners.engine.store import ResultStore
     from idto_study.runners.studies.peers import peer_tasks
 

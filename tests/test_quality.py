@@ -1,5 +1,5 @@
 """Solution quality: anytime traces, the relative fmincon tolerance, reference optima as
-data, and the profile / target measures of report.quality.
+data, and the profile / target measures of report.stats.quality.
 
 Oracles: a :class:`SpyModel` replay of every design the solver asked for (the running
 minimum of the feasible objectives, recomputed here by the model itself), central
@@ -17,7 +17,7 @@ from conftest_solvers import SMOOTH_DESIGN, SpyModel, exp3, exp3_model
 from idto_study.formulations.problem import problem_key
 from idto_study.formulations.program import Trace, build_program
 from idto_study.formulations.quality import TAUS, Optimum, gap, quality, tau_label
-from idto_study.report.quality import (
+from idto_study.report.stats.quality import (
     add_targets,
     data_profile,
     gap_curve,
@@ -190,7 +190,7 @@ def test_quality_ranking_orders_by_time_to_target():
 
 def test_refresh_quality_rederives_gaps_from_logged_objectives():
     from idto_study.formulations.quality import ReferenceOptima
-    from idto_study.report.quality import refresh_quality
+    from idto_study.report.stats.quality import refresh_quality
     ref = Optimum("k", "exp3", "fuel", 400, 1.9, [0.0] * 6 + [10.0], 0.0, {}, "adopted")
     opt = ReferenceOptima(path=None, entries={"k": ref})
     runs = pd.DataFrame([{"reference_key": "k", "reference_objective": 2.0, "objective": 2.0,

@@ -77,9 +77,9 @@ def test_every_long_readme_command_parses():
 
 def test_the_readme_verdicts_are_the_committed_verdict_tables():
     """The README's verdict block is generated from the committed verdict.csv files (the
-    command is in report/verdict_text.py): a re-run reference or a changed rule that is
+    command is in report/text/verdict_text.py): a re-run reference or a changed rule that is
     not carried into the README fails here."""
-    from idto_study.report.verdict_text import README_END, README_START, readme_text
+    from idto_study.report.text.verdict_text import README_END, README_START, readme_text
     text = (REPO / "README.md").read_text(encoding="utf-8")
     assert readme_text(str(REPO / "report" / "reference")) in text
     docs = (REPO / "docs" / "results.md").read_text(encoding="utf-8")
@@ -94,7 +94,7 @@ def test_the_readme_verdicts_are_the_committed_verdict_tables():
 def test_every_claim_the_docs_quote_has_its_committed_verdict():
     """A sentence of README.md or docs/ that quotes a claim as "`claim_id`: verdict" (and
     "explained" or "unexplained") says what the committed paper-fuel verdict.csv says."""
-    from idto_study.report.verdict_text import read_verdicts
+    from idto_study.report.text.verdict_text import read_verdicts
     v = read_verdicts(str(REPO / "report" / "reference" / "paper-fuel" / "verdict.csv"))
     v = v.set_index("claim_id")
     pattern = re.compile(r"`(t[23]_\w+)`: (reproduced|inconclusive|direction only|not "

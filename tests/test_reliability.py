@@ -532,7 +532,7 @@ def test_report_of_an_empty_store_is_refused(tmp_path):
 def test_export_csv_and_parquet(tmp_path, monkeypatch):
     import pandas as pd
 
-    from idto_study.report.export import COLUMNS, export_runs
+    from idto_study.report.stores.export import COLUMNS, export_runs
 
     path = write(tmp_path, ["fast-ip"], starts=2, name="exp")
     assert cli(tmp_path, "run", str(path), "--quiet").returncode == 0
@@ -569,7 +569,7 @@ def test_export_csv_and_parquet(tmp_path, monkeypatch):
 
 
 def test_report_draws_the_spheres_of_the_studys_own_problem_file(tmp_path, monkeypatch):
-    import idto_study.report.figures as figures
+    import idto_study.report.figures.study as figures
     from idto_study.cli import main
 
     problem = tmp_path / "problem.toml"

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from conftest import problem
 
-from idto_study.report.replay import write_replay
+from idto_study.report.figures.replay import write_replay
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 CONFIGS = ("realtime", "fast-ip")

@@ -10,12 +10,8 @@ import pytest
 from matplotlib.image import imread
 
 from idto_study.problem_file import load_problem
-from idto_study.report.build import build_report, load_runs
-from idto_study.report.layout import TextTable, format_number
-from idto_study.report.paper import paper_table2, paper_table3
-from idto_study.report.runs import baseline_runs, prepare_runs
-from idto_study.report.statements import sig3
-from idto_study.report.tables import (
+from idto_study.report.pages.study import build_report, load_runs
+from idto_study.report.stats.summaries import (
     QUALITY_METRICS,
     TABLE2_METRICS,
     TABLE3_METRICS,
@@ -23,8 +19,12 @@ from idto_study.report.tables import (
     table2,
     table3,
 )
-from idto_study.report.themes import themed_tables
-from idto_study.report.writers import to_latex, to_markdown
+from idto_study.report.stores.paper import paper_table2, paper_table3
+from idto_study.report.stores.runs import baseline_runs, prepare_runs
+from idto_study.report.text.paper_tables import themed_tables
+from idto_study.report.text.sentences import sig3
+from idto_study.report.text.tables import TextTable, format_number
+from idto_study.report.text.writers import to_latex, to_markdown
 from idto_study.runners.backends.solve import solve
 from idto_study.runners.engine.keys import run_key
 from idto_study.runners.engine.store import ResultStore
@@ -487,7 +487,7 @@ def test_intervals_of_fewer_than_ten_runs_are_not_printed(runs) -> None:
 
 
 def test_side_by_side_report(store_path, tmp_path) -> None:
-    from idto_study.report.compare import build_comparison
+    from idto_study.report.pages.comparison import build_comparison
     info = build_comparison({"A": store_path, "B": store_path}, {"A": tmp_path, "B": tmp_path},
                             tmp_path / "both", n_resamples=50)
     md = Path(info["markdown"]).read_text(encoding="utf-8")
@@ -503,11 +503,11 @@ def test_side_by_side_report(store_path, tmp_path) -> None:
 def test_the_report_opens_with_its_verdicts(built) -> None:
     """verdict.csv with the documented columns; the section comes before Table 2; claims
     on a configuration the fixture has no runs of (the DE) are not testable."""
-    from idto_study.report.verdicts import COLUMNS
+    from idto_study.report.stats.verdicts import COLUMNS
     out = Path(built["out_dir"])
     v = pd.read_csv(out / "verdict.csv")
     assert list(v.columns) == list(COLUMNS) and len(v) == len(built["verdicts"]) > 30
-    from idto_study.report.equivalence import VERDICTS
+    from idto_study.report.stats.equivalence import VERDICTS
     assert set(v["verdict"]) <= set(VERDICTS)
     assert (v.loc[v["claim_id"].str.contains("_de_"), "verdict"] == "not testable").all()
     ip = v.set_index("claim_id").loc["t3_replan_ip_nfval"]
@@ -518,12 +518,12 @@ def test_the_report_opens_with_its_verdicts(built) -> None:
 
 
 def test_side_by_side_report_has_both_studies_verdicts(store_path, tmp_path) -> None:
-    from idto_study.report.compare import build_comparison
+    from idto_study.report.pages.comparison import build_comparison
     info = build_comparison({"A": store_path, "B": store_path}, {"A": tmp_path, "B": tmp_path},
                             tmp_path / "both", objectives={"A": "paper"}, n_resamples=50)
     v = pd.read_csv(tmp_path / "both" / "verdict.csv", keep_default_na=False)
     assert list(v["study"].unique()) == ["A", "B"] and list(v.columns)[0] == "study"
-    from idto_study.report.verdicts import EQ2_NOTE, NODES_NOTE, NOTE_SEP
+    from idto_study.report.stats.verdicts import EQ2_NOTE, NODES_NOTE, NOTE_SEP
     # every row's note opens with the study's notes; a row may add its own (its rival)
     assert v.loc[v["study"] == "A", "note"].str.startswith(NODES_NOTE + NOTE_SEP + EQ2_NOTE).all()
     b_notes = v.loc[v["study"] == "B", "note"]
@@ -536,7 +536,7 @@ def test_side_by_side_report_has_both_studies_verdicts(store_path, tmp_path) -> 
 def test_prepared_runs_do_not_depend_on_the_stores_order():
     """Two workers store runs in another order than one: the prepared frame, and so every
     seeded bootstrap interval over it, must be the same for the same runs."""
-    from idto_study.report.metrics import bootstrap_mean_ci
+    from idto_study.report.stats.intervals import bootstrap_mean_ci
     rng = np.random.default_rng(3)
     runs = pd.DataFrame({"key": [f"k{i:03d}" for i in range(60)],
                          "experiment": rng.choice(["exp1", "exp2"], 60),

@@ -17,12 +17,12 @@ import pandas as pd
 import pytest
 from matplotlib.image import imread
 
-from idto_study.report.build import build_report, load_runs
-from idto_study.report.layout import TextTable, latex_escape
-from idto_study.report.page import Page, Section
-from idto_study.report.quality_figures import fig_convergence, fig_performance_profiles
-from idto_study.report.runs import STUDY_ORDER, experiment_label, experiment_order, experiments_title
-from idto_study.report.writers import md_cell, md_text, to_latex, to_markdown
+from idto_study.report.figures.quality import fig_convergence, fig_performance_profiles
+from idto_study.report.pages.study import build_report, load_runs
+from idto_study.report.stores.runs import STUDY_ORDER, experiment_label, experiment_order, experiments_title
+from idto_study.report.text.page import Page, Section
+from idto_study.report.text.tables import TextTable, latex_escape
+from idto_study.report.text.writers import md_cell, md_text, to_latex, to_markdown
 from idto_study.runners.engine.store import ResultStore
 
 ROOT = Path(__file__).resolve().parents[1]

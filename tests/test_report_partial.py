@@ -13,9 +13,9 @@ import pytest
 
 from idto_study.mission_file import load_mission_study
 from idto_study.report.atomic import REPORT_MARK, NotAReportFolder, NothingToReport, building, relocate
-from idto_study.report.build import build_report
-from idto_study.report.compare import build_comparison
-from idto_study.report.mission_report import HIDDEN, build_mission_report
+from idto_study.report.pages.comparison import build_comparison
+from idto_study.report.pages.mission import HIDDEN, build_mission_report
+from idto_study.report.pages.study import build_report
 from idto_study.runners.engine.store import ResultStore
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,7 +33,7 @@ HIDDEN_FILES = {"missions_hidden.csv", "mission_paths.png", "mission_paths.pdf",
 SWEEP_FILES = {"missions_sweep.csv", "mission_sweep.png", "mission_sweep.pdf"}
 WINNABLE = "Success, winnable cases [%] [95 % CI]"
 
-# The sentences of "Missing from this store" (report.mission_report._missing and
+# The sentences of "Missing from this store" (report.pages.mission._missing and
 # _hidden_section), as written.
 NO_ORACLE = "No oracle flights: success over winnable cases is left out."
 NO_FLOOR = ("No no-replan flights: the floor is left out, and the threat split uses the "
@@ -309,7 +309,7 @@ def test_a_failing_mission_report_leaves_the_previous_one(tmp_path, problem, mon
 
     def broken(*args, **kwargs):
         raise RuntimeError("figure failed")
-    monkeypatch.setattr("idto_study.report.mission_report.fig_hidden_histories", broken)
+    monkeypatch.setattr("idto_study.report.pages.mission.fig_hidden_histories", broken)
     with pytest.raises(RuntimeError, match="figure failed"):
         build_mission_report(tmp_path / "runs.sqlite", out, study_name="mission",
                              problem=problem)
@@ -371,7 +371,7 @@ def test_a_failing_paper_report_leaves_the_previous_one(tmp_path, paper_store, m
 
     def broken(*args, **kwargs):
         raise RuntimeError("page failed")
-    monkeypatch.setattr("idto_study.report.page.Page.html", broken)
+    monkeypatch.setattr("idto_study.report.text.page.Page.html", broken)
     with pytest.raises(RuntimeError, match="page failed"):
         build_report(paper_store, out, study_name="paper-fuel", n_resamples=50,
                      make_figures=False)
@@ -390,7 +390,7 @@ def test_the_comparison_is_built_whole_with_relative_links(tmp_path, paper_store
     assert "href='../a/index.html'" in info["html"].read_text(encoding="utf-8")
     assert str(tmp_path) not in md
     before = _snapshot(tmp_path / "both")
-    monkeypatch.setattr("idto_study.report.page.Page.html", lambda *a, **k: 1 / 0)
+    monkeypatch.setattr("idto_study.report.text.page.Page.html", lambda *a, **k: 1 / 0)
     with pytest.raises(ZeroDivisionError):
         build_comparison({"A": paper_store}, reports, tmp_path / "both", n_resamples=50)
     assert _snapshot(tmp_path / "both") == before

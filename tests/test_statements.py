@@ -1,12 +1,12 @@
 """Each kind of generated sentence against the numbers it summarises, with the case where
-the claim would be false (report.statements)."""
+the claim would be false (report.text.sentences)."""
 from __future__ import annotations
 
 import math
 
 import pytest
 
-from idto_study.report.statements import (
+from idto_study.report.text.sentences import (
     beside_paper,
     change_claim,
     difference_claim,
@@ -80,7 +80,7 @@ def test_rate_claim_counts_and_interval() -> None:
 def test_verdict_counts_in_words_and_the_headline_leads_with_independent_stable_claims() -> None:
     import pandas as pd
 
-    from idto_study.report.verdict_text import counts_text, verdict_headline
+    from idto_study.report.text.verdict_text import counts_text, verdict_headline
     assert counts_text({"reproduced": 6, "inconclusive": 0, "not reproduced": 27}) == \
         "6 reproduced, 27 not reproduced"
     assert counts_text({}) == "none"

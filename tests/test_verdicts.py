@@ -10,13 +10,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import idto_study.report.equivalence as eq
-from idto_study.report.causes import CAUSES
-from idto_study.report.equivalence import LogTerm, gap_difference, log_difference, margin, verdict
-from idto_study.report.fingerprint import TERM_CLAIMS
-from idto_study.report.metrics import bootstrap_ratio_ci, rate_difference_ci
-from idto_study.report.paper import paper_replanning, paper_table2, paper_table3
-from idto_study.report.verdicts import (
+import idto_study.report.stats.equivalence as eq
+from idto_study.report.stats.causes import CAUSES
+from idto_study.report.stats.equivalence import LogTerm, gap_difference, log_difference, margin, verdict
+from idto_study.report.stats.fingerprint import TERM_CLAIMS
+from idto_study.report.stats.intervals import bootstrap_ratio_ci, rate_difference_ci
+from idto_study.report.stats.verdicts import (
     COLUMNS,
     EQ2_NOTE,
     NODES_NOTE,
@@ -25,8 +24,9 @@ from idto_study.report.verdicts import (
     independent,
     verdict_table,
 )
+from idto_study.report.stores.paper import paper_replanning, paper_table2, paper_table3
 
-MARGINS = Path(eq.__file__).parent / "data" / "margins.toml"
+MARGINS = Path(eq.__file__).parents[1] / "data" / "margins.toml"
 _CONF = {"Hybrid": "paper-hybrid", "DE": "paper-de", "IP": "paper-ip"}
 
 
@@ -302,7 +302,7 @@ def test_the_contributing_recipe_for_a_cause_runs_as_printed(monkeypatch):
     nFval claims, and its test judges a claim again."""
     import re as _re
 
-    import idto_study.report.causes as causes
+    import idto_study.report.stats.causes as causes
     text = (Path(__file__).resolve().parents[1] / "docs" / "contributing.md").read_text(encoding="utf-8")
     block = text.split("## A cause", 1)[1]
     code = _re.search(r"```python\n(.*?)```", block, _re.S).group(1)

@@ -1,6 +1,6 @@
 """The findings report of a screen: ``findings.md`` with one table and one figure per
 factor, the interactions table and the generated "Findings" section (see
-:mod:`report.findings`); every table also as CSV."""
+:mod:`report.stats.screen`); every table also as CSV."""
 from __future__ import annotations
 
 import math
@@ -11,10 +11,10 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from idto_study.report import palette
-from idto_study.report.findings import RATES, effects, factors_of, findings, interactions, screen_runs
-from idto_study.report.layout import TextTable
-from idto_study.report.writers import md_row, md_text
+from idto_study.report.figures import palette
+from idto_study.report.stats.screen import RATES, effects, factors_of, findings, interactions, screen_runs
+from idto_study.report.text.tables import TextTable
+from idto_study.report.text.writers import md_row, md_text
 
 __all__ = ["write_findings", "factor_text_tables", "headline_findings"]
 
@@ -125,7 +125,7 @@ def headline_findings(found: list[Any], limit: int = 7) -> list[str]:
 def factor_figure(t: pd.DataFrame, factor: str, out_dir: Path) -> list[Path]:
     """Success (Wilson interval) at the base and each level, and the paired t_calc
     ratio, per configuration and context (on the x axis). Colour and marker mark the
-    level (:func:`report.palette.level_colour`), not the configuration; [] when no cell
+    level (:func:`report.figures.palette.level_colour`), not the configuration; [] when no cell
     has a number."""
     groups = list(t.groupby(["configuration", "context"], sort=True))
     levels = ["base"] + list(dict.fromkeys(t["level"]))

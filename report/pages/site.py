@@ -12,7 +12,7 @@ import html
 import re
 from pathlib import Path
 
-from idto_study.report.writers import md_cell
+from idto_study.report.text.writers import md_cell
 
 __all__ = ["GLOSSARY", "MARK_MD", "write_site"]
 
@@ -73,7 +73,7 @@ GLOSSARY: dict[str, str] = {
               "headline counts are of stable, independent claims.",
     "cause": "A named reason a claim is not reproduced, with a test that judges it again "
              "with its correction applied: explained when that makes it reproduced or "
-             "inconclusive (report/causes.py).",
+             "inconclusive (report/stats/causes.py).",
     "distance": "Fingerprint distance to the paper's IP: sqrt(mean z²) over the terms with "
                 "runs; z = ln(ours / paper) for t_f, nFval and the replanning ratios, "
                 "Cohen's h for success rates.",

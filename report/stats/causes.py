@@ -3,7 +3,7 @@
 A claim judged ``not reproduced``, ``direction only`` or ``reversed`` is given the causes
 that apply to it (by claim id). Each cause's test judges the claim again with its
 correction applied (a twin read off the table, or the claim's spec on corrected
-:class:`report.verdicts.Evidence`); the cause is ``explained`` when the corrected verdict
+:class:`report.stats.verdicts.Evidence`); the cause is ``explained`` when the corrected verdict
 is ``reproduced`` or ``inconclusive``, else ``unexplained`` (docs/results.md#verdicts).
 A cause is added with :func:`register`; the report names the ones that explain a claim,
 else every one it tried, else ``none registered``.
@@ -18,9 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from idto_study.report.equivalence import INDECISIVE, LogTerm, log_term
-from idto_study.report.statements import sig3
-from idto_study.report.verdicts import Evidence, rejudge
+from idto_study.report.stats.equivalence import INDECISIVE, LogTerm, log_term
+from idto_study.report.text.sentences import sig3
+from idto_study.report.stats.verdicts import Evidence, rejudge
 
 __all__ = ["Cause", "CAUSES", "register", "attach_causes", "EXPLAINING", "DE_STAGE_SECONDS"]
 
@@ -167,7 +167,7 @@ register(Cause("the DE stage's length",
 
 def attach_causes(table: pd.DataFrame, ev: Evidence) -> pd.DataFrame:
     """Fill ``cause``, ``cause_test`` and ``cause_result`` of every claim that is neither
-    reproduced nor indecisive (:data:`report.equivalence.INDECISIVE`)."""
+    reproduced nor indecisive (:data:`report.stats.equivalence.INDECISIVE`)."""
     table = table.copy()
     by_id = table.set_index("claim_id")
     for i, r in table.iterrows():

@@ -1,8 +1,8 @@
 """Solution-quality figures: data profiles, performance profiles, convergence.
 
-All read logged data only (:mod:`report.quality`); each writes PNG and PDF and returns
+All read logged data only (:mod:`report.stats.quality`); each writes PNG and PDF and returns
 the paths, or [] (nothing written) where no run has a reference optimum. Colours come
-from :mod:`report.palette`; configurations beyond its ``MAX_CURVES`` are greyed.
+from :mod:`report.figures.palette`; configurations beyond its ``MAX_CURVES`` are greyed.
 """
 from __future__ import annotations
 
@@ -12,15 +12,15 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from idto_study.report.figures import (
+from idto_study.report.figures.study import (
     configuration_colours,
     legend_outside,
     no_data,
     prepared_runs,
     save,
 )
-from idto_study.report.palette import GREY, GREY_LABEL
-from idto_study.report.quality import (
+from idto_study.report.figures.palette import GREY, GREY_LABEL
+from idto_study.report.stats.quality import (
     HEADLINE_TAU,
     N_DESIGN,
     TAUS,
@@ -30,7 +30,7 @@ from idto_study.report.quality import (
     has_quality,
     performance_profile,
 )
-from idto_study.report.runs import experiment_label, experiment_order, order_configurations
+from idto_study.report.stores.runs import experiment_label, experiment_order, order_configurations
 
 __all__ = ["QUALITY_FIGURES", "fig_data_profiles", "fig_performance_profiles",
            "fig_convergence", "make_quality_figures"]
@@ -65,7 +65,7 @@ def fig_data_profiles(runs: pd.DataFrame, out_dir: str | Path, *,
     """Moré-Wild data profiles: share of runs solved to tau against simplex gradients
     (top three rows) and t_calc (bottom three), one row per tau (10 %, 1 %, 0.1 %), one
     column per experiment; one curve per configuration (greyed beyond
-    :data:`report.palette.MAX_CURVES`). [] without a reference optimum."""
+    :data:`report.figures.palette.MAX_CURVES`). [] without a reference optimum."""
     df, exps = _runs(runs)
     if not has_quality(df) or not exps:
         return []
@@ -111,7 +111,7 @@ def fig_performance_profiles(runs: pd.DataFrame, out_dir: str | Path, *,
                              tau: float = HEADLINE_TAU,
                              name: str = "fig_performance_profile") -> list[Path]:
     """Dolan-Moré performance profiles of time-to-1 %, one panel per experiment (greyed
-    beyond :data:`report.palette.MAX_CURVES` configurations; each panel's legend below
+    beyond :data:`report.figures.palette.MAX_CURVES` configurations; each panel's legend below
     it). [] without a reference optimum."""
     df, exps, fig, axes = _row_of_panels(runs, 5.4)
     if not has_quality(df) or not exps:
@@ -149,7 +149,7 @@ def fig_convergence(runs: pd.DataFrame, out_dir: str | Path, *,
     """Best feasible gap [%] against elapsed time: median (line) and quartile band per
     configuration, one panel per experiment (a run counts as +inf before its first
     feasible point, so the median appears once half of the runs are feasible). Greyed
-    configurations (beyond :data:`report.palette.MAX_CURVES`) get a thin grey median and
+    configurations (beyond :data:`report.figures.palette.MAX_CURVES`) get a thin grey median and
     no band. [] when no run has a reference optimum or reaches a feasible point."""
     df, exps, fig, axes = _row_of_panels(runs, 4.4)
     if not has_quality(df) or not exps:

@@ -1,13 +1,13 @@
 """Figures of the study report (matplotlib, Agg; PNG at 150 dpi and PDF).
 
-Every function takes the runs DataFrame (see :func:`report.runs.prepare_runs`)
+Every function takes the runs DataFrame (see :func:`report.stores.runs.prepare_runs`)
 and an output directory, writes ``<name>.png`` and ``<name>.pdf`` and returns the
 list of written paths. Missing experiments or configurations are left out; a
 figure without any data in any panel is not written (the function returns []); a
 panel without data in a figure that has some says "no data". Colours and markers come
-from :mod:`report.palette` (one per configuration in every figure); a panel with more
-than :data:`report.palette.MAX_CURVES` configurations greys the ones
-:func:`report.palette.highlight` leaves out.
+from :mod:`report.figures.palette` (one per configuration in every figure); a panel with more
+than :data:`report.figures.palette.MAX_CURVES` configurations greys the ones
+:func:`report.figures.palette.highlight` leaves out.
 
 Figures are drawn on :class:`matplotlib.figure.Figure` objects directly (no
 ``pyplot`` state, no change of the global backend), which renders with Agg.
@@ -26,11 +26,11 @@ from matplotlib.lines import Line2D
 from idto_study.formulations.model import TrajectoryModel
 from idto_study.formulations.problem import ProblemFile
 from idto_study.formulations.registry import Registry
-from idto_study.report import palette
-from idto_study.report.metrics import wilson_interval
-from idto_study.report.paper import paper_table2
-from idto_study.report.quality import HEADLINE_TAU, tau_column
-from idto_study.report.runs import (
+from idto_study.report.figures import palette
+from idto_study.report.stats.intervals import wilson_interval
+from idto_study.report.stores.paper import paper_table2
+from idto_study.report.stats.quality import HEADLINE_TAU, tau_column
+from idto_study.report.stores.runs import (
     PAPER_CONFIGURATIONS,
     baseline_runs,
     experiment_label,
@@ -66,8 +66,8 @@ FIGURE_NAMES = ("fig1_trajectories", "fig_tcalc_nfval", "fig_ecdf_tcalc_tf",
 
 # --------------------------------------------------------------------------- helpers
 def configuration_colours(configurations: Sequence[str]) -> dict[str, str]:
-    """Each configuration's colour, as drawn: :func:`report.palette.colour`, or
-    :data:`report.palette.GREY` for those :func:`report.palette.highlight` greys."""
+    """Each configuration's colour, as drawn: :func:`report.figures.palette.colour`, or
+    :data:`report.figures.palette.GREY` for those :func:`report.figures.palette.highlight` greys."""
     coloured, greyed = palette.highlight(order_configurations(configurations))
     return {**{c: palette.colour(c) for c in coloured}, **{c: palette.GREY for c in greyed}}
 
@@ -193,7 +193,7 @@ def fig_trajectories(runs: pd.DataFrame, out_dir: str | Path, *, n: int = 10, se
     success in an experiment (or ``configuration`` is None). Each design is turned
     into a trajectory with ``TrajectoryModel(problem).trajectory(x)`` in the run's
     scenario; it is drawn in its configuration's colour (greyed beyond
-    :data:`report.palette.MAX_CURVES` configurations).
+    :data:`report.figures.palette.MAX_CURVES` configurations).
 
     Returns
     -------
@@ -275,7 +275,7 @@ def fig_distributions(runs: pd.DataFrame, out_dir: str | Path, *, seed: int = 0,
                       name: str = "fig_tcalc_nfval") -> list[Path]:
     """t_calc and nFval per configuration and experiment: box plots of the successful
     runs with every run as a jittered point (failed runs hollow grey), log scale. Beyond
-    :data:`report.palette.MAX_CURVES` configurations the greyed ones are drawn in grey
+    :data:`report.figures.palette.MAX_CURVES` configurations the greyed ones are drawn in grey
     (their tick labels still name them).
 
     Returns
@@ -352,7 +352,7 @@ def fig_ecdf(runs: pd.DataFrame, out_dir: str | Path, *,
     COCO-style: every run counts and a failed run never arrives, so a curve tops out at
     the success rate and its height at t_calc = t_f is the share of all runs that are
     successful *and* suitable. The x axis fits the data; where t_calc = t_f lies outside
-    it, an arrow points towards it. Beyond :data:`report.palette.MAX_CURVES`
+    it, an arrow points towards it. Beyond :data:`report.figures.palette.MAX_CURVES`
     configurations the greyed ones are thin grey lines with one legend entry; each
     panel's legend (with its suitability shares) sits below it.
 
@@ -417,7 +417,7 @@ def fig_success(runs: pd.DataFrame, out_dir: str | Path, *, confidence: float = 
     """Dot plot per experiment: feasibility success (circles) and, where the runs have a
     reference optimum, the within-1 % rate (squares), each with its Wilson interval; the
     paper's success rate (Table 2) as black diamonds where it exists. Beyond
-    :data:`report.palette.MAX_CURVES` configurations the greyed ones are grey (their
+    :data:`report.figures.palette.MAX_CURVES` configurations the greyed ones are grey (their
     row labels still name them).
 
     Returns

@@ -6,10 +6,10 @@
 the means, NaN for CVs and relative differences), ``paper`` (the published
 figure, NaN where the paper has none) and ``ratio`` (``paper / ours`` for the
 cost metrics t_calc mu and nFval mu, i.e. the speed-up; NaN otherwise). This is
-what the CSV writer saves, at full precision; :mod:`report.layout` lays it out as
-text blocks "as in the paper" and :mod:`report.writers` writes those.
+what the CSV writer saves, at full precision; :mod:`report.text.tables` lays it out as
+text blocks "as in the paper" and :mod:`report.text.writers` writes those.
 
-Statistics follow :mod:`report.metrics` (successful runs only, except the
+Statistics follow :mod:`report.stats.intervals` (successful runs only, except the
 success rate; CV with ``ddof = 1``). Experiments or configurations without runs
 are simply absent; a group without a successful run gives NaN cells, which the
 text writers show as "–".
@@ -24,15 +24,15 @@ import numpy as np
 import pandas as pd
 
 from idto_study.formulations.quality import EXP4_GROUPS
-from idto_study.report.metrics import (
+from idto_study.report.stats.intervals import (
     bootstrap_mean_ci,
     relative_difference_pct,
     summarise_group,
     wilson_interval,
 )
-from idto_study.report.paper import paper_table2, paper_table3
-from idto_study.report.quality import HEADLINE_TAU, tau_column
-from idto_study.report.runs import (
+from idto_study.report.stores.paper import paper_table2, paper_table3
+from idto_study.report.stats.quality import HEADLINE_TAU, tau_column
+from idto_study.report.stores.runs import (
     REPLANNING_EXPERIMENT,
     baseline_runs,
     experiment_number,
@@ -61,7 +61,7 @@ __all__ = [
     "ablation_table",
 ]
 
-#: Table 2 rows: (metric key, label). Keys match ``report.paper`` columns.
+#: Table 2 rows: (metric key, label). Keys match ``report.stores.paper`` columns.
 TABLE2_METRICS: tuple[tuple[str, str], ...] = (
     ("success_rate_pct", "Success rate [%]"),
     ("t_calc_mean_s", "t_calc μ [s]"),
@@ -119,7 +119,7 @@ _NAN = math.nan
 # --------------------------------------------------------------------------- statistics
 def group_statistics(runs: pd.DataFrame, confidence: float = 0.95, n_resamples: int = 2000,
                      seed: int = 0) -> dict[str, float]:
-    """:func:`report.metrics.summarise_group` plus the intervals of t_f mu and suitability.
+    """:func:`report.stats.intervals.summarise_group` plus the intervals of t_f mu and suitability.
 
     Returns
     -------
@@ -220,16 +220,16 @@ def table2(runs: pd.DataFrame, *, experiments: Sequence[str] | None = None,
     experiments : sequence of str, optional
         Experiments to tabulate (those without runs are omitted); default: every
         experiment but the replanning one (:func:`table2_runs`). Rows follow
-        :func:`report.runs.experiment_order` (study order, else sorted).
+        :func:`report.stores.runs.experiment_order` (study order, else sorted).
     confidence, n_resamples, seed
-        Interval level and bootstrap settings (see :mod:`report.metrics`).
+        Interval level and bootstrap settings (see :mod:`report.stats.intervals`).
 
     Returns
     -------
     pandas.DataFrame
         One row per experiment x configuration x metric (:data:`TABLE2_METRICS`)
         with columns ``experiment`` and :data:`LONG_COLUMNS`. ``paper`` is from
-        :func:`report.paper.paper_table2` for the paper's configurations on the paper's
+        :func:`report.stores.paper.paper_table2` for the paper's configurations on the paper's
         experiments (NaN elsewhere).
     """
     df = table2_runs(runs, experiments)

@@ -16,7 +16,7 @@ import pandas as pd
 from idto_study.formulations.extras import install_hint
 from idto_study.formulations.problem import DESIGN_NAMES
 from idto_study.report.atomic import check_output, write_file
-from idto_study.report.formats import FORMATS
+from idto_study.report.stores.formats import FORMATS
 from idto_study.runners.engine.store import ResultStore
 
 #: Columns in order (those a store lacks, e.g. gaps before quality was logged, are NaN).

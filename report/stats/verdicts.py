@@ -3,16 +3,16 @@
 Each claim is one statement of Theron et al. (ICAS 2018), Tables 2 and 3, with the
 paper's own figure, ours from the stored runs with a 95 % interval, the interval of the
 difference on the claim's scale and a verdict by the rule of ``docs/results.md#verdicts``
-(:func:`report.equivalence.verdict`, its margins in ``report/data/margins.toml``).
+(:func:`report.stats.equivalence.verdict`, its margins in ``report/data/margins.toml``).
 
 A claim is built by a *spec* (a function of :class:`Evidence`), so that a cause's test
-(:mod:`report.causes`) can judge the same claim again on corrected evidence. Every t_calc
+(:mod:`report.stats.causes`) can judge the same claim again on corrected evidence. Every t_calc
 claim has machine-independent twins (``_nfval``, ``_papercost``); claims the paper
-presets were chosen by are ``fitted`` (:data:`report.fingerprint.TERM_CLAIMS`); time
+presets were chosen by are ``fitted`` (:data:`report.stats.fingerprint.TERM_CLAIMS`); time
 claims need runs of one batch; a held-out study's verdicts make ``stable``.
 
 Reads the runs frame only (as every report does); the paper's figures come from
-:mod:`report.paper`, never typed in here.
+:mod:`report.stores.paper`, never typed in here.
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ from functools import partial
 import numpy as np
 import pandas as pd
 
-from idto_study.report.equivalence import (
+from idto_study.report.stats.equivalence import (
     INDECISIVE,
     VERDICTS,
     LogTerm,
@@ -37,15 +37,15 @@ from idto_study.report.equivalence import (
     rule,
     verdict,
 )
-from idto_study.report.fingerprint import TERM_CLAIMS
-from idto_study.report.metrics import (
+from idto_study.report.stats.fingerprint import TERM_CLAIMS
+from idto_study.report.stats.intervals import (
     bootstrap_mean_ci,
     bootstrap_ratio_ci,
     rate_difference_ci,
     wilson_interval,
 )
-from idto_study.report.paper import paper_table2, paper_table3
-from idto_study.report.runs import (
+from idto_study.report.stores.paper import paper_table2, paper_table3
+from idto_study.report.stores.runs import (
     PAPER_CONFIGURATIONS,
     PAPER_EXPERIMENTS,
     PAPER_TABLE2_EXPERIMENTS,
@@ -462,9 +462,9 @@ def verdict_table(runs: pd.DataFrame, *, objective: str | None = None,
     pandas.DataFrame
         One row per claim, columns :data:`COLUMNS`; empty when the study has none of the
         paper's configurations on the paper's experiments. Claims that are neither
-        reproduced nor indecisive carry a cause and its test (:mod:`report.causes`).
+        reproduced nor indecisive carry a cause and its test (:mod:`report.stats.causes`).
     """
-    from idto_study.report.causes import attach_causes  # the causes judge claims again: one floor up
+    from idto_study.report.stats.causes import attach_causes  # the causes judge claims again: one floor up
     ev = paper_evidence(runs, n_resamples, seed)
     if ev is None:
         return pd.DataFrame(columns=list(COLUMNS))

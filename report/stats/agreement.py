@@ -35,9 +35,9 @@ import numpy as np
 import pandas as pd
 from scipy.stats import binomtest, wilcoxon
 
-from idto_study.report.metrics import wilson_interval
-from idto_study.report.runs import baseline_runs, prepare_runs
-from idto_study.report.statements import holm
+from idto_study.report.stats.intervals import wilson_interval
+from idto_study.report.stores.runs import baseline_runs, prepare_runs
+from idto_study.report.text.sentences import holm
 from idto_study.runners.engine.store import ResultStore
 
 __all__ = ["ALPHA", "machines", "store_machines", "same_cpu", "agreement",

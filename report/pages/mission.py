@@ -25,7 +25,7 @@ configuration is paired with :data:`BASE` (or the first configuration) on the ca
 flew (:func:`paired_tests`): per mission the mean over its winds of the success
 difference, a sign-flip permutation test of a zero mean (``scipy.stats.permutation_test``,
 exact when there are few missions), the difference's bootstrap interval over missions,
-and Holm's adjustment over the configurations (:func:`report.statements.holm`). The
+and Holm's adjustment over the configurations (:func:`report.text.sentences.holm`). The
 threat split (:func:`case_routes`) decides from the data whether a case's hidden sphere
 is on the pre-flight route: it is when the ``no-replan`` flight of the case entered it.
 
@@ -35,7 +35,7 @@ Tables (each also a CSV): "Success", "Replanning and cost", "Paired against ..."
 "Sensing-range sweep", "Threat split" and the ``exp3-hidden`` mission's own table; the
 figures ``mission_success``, ``mission_sweep``, ``mission_threat``, the hidden-sphere
 mission's flown paths (:func:`fig_hidden_paths`), time histories
-(:func:`fig_hidden_histories`) and its interactive replay (:mod:`report.replay`). Each
+(:func:`fig_hidden_histories`) and its interactive replay (:mod:`report.figures.replay`). Each
 sentence of "Findings" (:func:`findings`) names the table its numbers come from and what
 they are checked against.
 
@@ -64,22 +64,22 @@ import pandas as pd  # noqa: E402
 from scipy.stats import bootstrap, permutation_test  # noqa: E402
 
 from idto_study.formulations.problem import Problem  # noqa: E402
-from idto_study.report import palette  # noqa: E402
+from idto_study.report.figures import palette  # noqa: E402
 from idto_study.report.atomic import NothingToReport, building, relocate  # noqa: E402
-from idto_study.report.captions import caption  # noqa: E402
-from idto_study.report.figures import (  # noqa: E402
+from idto_study.report.figures.captions import caption  # noqa: E402
+from idto_study.report.figures.study import (  # noqa: E402
     configuration_colours,
     equal_3d,
     legend_outside,
     save,
     sphere_wire,
 )
-from idto_study.report.layout import TextTable  # noqa: E402
-from idto_study.report.page import Figure, Page, Section, sibling_links  # noqa: E402
-from idto_study.report.provenance import report_provenance  # noqa: E402
-from idto_study.report.replay import replay_page  # noqa: E402
-from idto_study.report.site import write_site  # noqa: E402
-from idto_study.report.statements import Estimate, difference_claim, holm, interval, order_claim, sig3  # noqa: E402
+from idto_study.report.text.tables import TextTable  # noqa: E402
+from idto_study.report.text.page import Figure, Page, Section, sibling_links  # noqa: E402
+from idto_study.report.pages.provenance import report_provenance  # noqa: E402
+from idto_study.report.figures.replay import replay_page  # noqa: E402
+from idto_study.report.pages.site import write_site  # noqa: E402
+from idto_study.report.text.sentences import Estimate, difference_claim, holm, interval, order_claim, sig3  # noqa: E402
 from idto_study.runners.engine.store import ResultStore  # noqa: E402
 
 __all__ = ["HIDDEN", "BASE", "BASELINES", "Rate", "PairedTest", "Analysis", "flight_frame",
@@ -183,12 +183,12 @@ class Rate:
         return (self.value, self.lo, self.hi)
 
     def cell(self) -> str:
-        """"43.6 [34.3, 53.3]" (:func:`report.statements.sig3`, as the sentences print)."""
+        """"43.6 [34.3, 53.3]" (:func:`report.text.sentences.sig3`, as the sentences print)."""
         ci = interval(self.lo, self.hi)
         return sig3(self.value) + (f" {ci}" if ci else "")
 
     def text(self) -> str:
-        """"43.6 % [34.3, 53.3]" (as :func:`report.statements.order_claim` prints)."""
+        """"43.6 % [34.3, 53.3]" (as :func:`report.text.sentences.order_claim` prints)."""
         ci = interval(self.lo, self.hi)
         return f"{sig3(self.value)} %" + (f" {ci}" if ci else "")
 
@@ -294,7 +294,7 @@ class PairedTest:
         return "differs" if self.p_holm < ALPHA else "not distinguishable"
 
     def cell(self) -> str:
-        """"+13.3 [0, 26.7]" (points, :func:`report.statements.sig3`)."""
+        """"+13.3 [0, 26.7]" (points, :func:`report.text.sentences.sig3`)."""
         ci = interval(self.lo, self.hi)
         sign = "+" if self.difference > 0 else ""
         return f"{sign}{sig3(self.difference)}" + (f" {ci}" if ci else "")
@@ -859,7 +859,7 @@ def fig_hidden_paths(recs: Sequence[dict[str, Any]], docs: dict[str, dict[str, A
                      configurations: Sequence[str], out: Path) -> list[Path]:
     """3D: the flown path of each entry on the hidden-sphere mission (wind 0), against the
     plans it flew (each from its takeover to the next), one panel per entry in its
-    :mod:`report.palette` colour; [] when no flight logged a path."""
+    :mod:`report.figures.palette` colour; [] when no flight logged a path."""
     flights = hidden_flights(recs, "path")
     if not flights:
         return []
@@ -904,7 +904,7 @@ def fig_hidden_paths(recs: Sequence[dict[str, Any]], docs: dict[str, dict[str, A
 def fig_hidden_histories(recs: Sequence[dict[str, Any]], configurations: Sequence[str],
                          problem: Problem, out: Path) -> list[Path]:
     """T, V (airspeed), M and the pitch term flown on the hidden-sphere mission (wind 0),
-    with limits; entries beyond :data:`report.palette.MAX_CURVES` are greyed. [] when no
+    with limits; entries beyond :data:`report.figures.palette.MAX_CURVES` are greyed. [] when no
     flight logged its history."""
     lim, ac = problem.limits, problem.aircraft
     panels = [("T", "Thrust T [N]", (lim.thrust_min, lim.thrust_max)),

@@ -13,7 +13,7 @@ Differences are two-sample where the paper prints a spread and a count:
   :class:`LogTerm` with the delta method's variance CV^2 / n, Welch-Satterthwaite degrees
   of freedom (:func:`log_difference`);
 * a rate against the paper's count: Newcombe's interval
-  (:func:`report.metrics.rate_difference_ci`); a difference of two rates against the
+  (:func:`report.stats.intervals.rate_difference_ci`); a difference of two rates against the
   paper's: the MOVER combination of two Newcombe intervals (:func:`gap_difference`).
 """
 from __future__ import annotations
@@ -28,7 +28,7 @@ from importlib import resources
 import numpy as np
 from scipy import stats
 
-from idto_study.report.metrics import rate_difference_ci
+from idto_study.report.stats.intervals import rate_difference_ci
 
 __all__ = ["VERDICTS", "INDECISIVE", "Rule", "Margin", "LogTerm", "rule", "margin",
            "log_term", "paper_log_term", "log_difference", "rate_vs_paper", "gap_difference",
@@ -62,7 +62,7 @@ class Margin:
 
 @cache
 def _document() -> dict:
-    res = resources.files(__package__ or "report").joinpath("data", _FILE)
+    res = resources.files("idto_study.report").joinpath("data", _FILE)
     return tomllib.loads(res.read_text(encoding="utf-8"))
 
 

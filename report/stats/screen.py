@@ -10,7 +10,7 @@ interactions with the crossed factor and between factors whose combination was r
 the sentences of the "Findings" section (:func:`findings`), each generated from a
 table cell it names.
 
-Intervals: Wilson for a rate; BCa bootstrap (:func:`report.metrics.bootstrap_mean_ci`)
+Intervals: Wilson for a rate; BCa bootstrap (:func:`report.stats.intervals.bootstrap_mean_ci`)
 of the mean paired difference for a difference of rates, and of the mean paired
 log-ratio for t_calc (reported as a geometric-mean ratio).
 """
@@ -24,8 +24,8 @@ import numpy as np
 import pandas as pd
 from scipy.stats import bootstrap
 
-from idto_study.report.metrics import bootstrap_mean_ci, wilson_interval
-from idto_study.report.quality import add_targets
+from idto_study.report.stats.intervals import bootstrap_mean_ci, wilson_interval
+from idto_study.report.stats.quality import add_targets
 
 __all__ = ["MEASURES", "PAPER_RANGES", "screen_runs", "effects", "interactions", "findings",
            "Finding"]

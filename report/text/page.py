@@ -5,7 +5,7 @@ Order, for every kind: the verdict (paper-like, comparison, peers) or the findin
 (ablation, fingerprint, mission) in three to seven sentences, then the tables, then the
 figures with their captions, then notes, then provenance. A section with nothing in it is
 left out. Every page links its sibling files and the index of all reports and the
-glossary (:mod:`report.site`), one folder up.
+glossary (:mod:`report.pages.site`), one folder up.
 """
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from idto_study.report.layout import TextTable
-from idto_study.report.writers import md_row, md_text, to_html, to_markdown
+from idto_study.report.text.tables import TextTable
+from idto_study.report.text.writers import md_row, md_text, to_html, to_markdown
 
 __all__ = ["KINDS", "Figure", "Section", "Page", "sibling_links", "CSS"]
 
@@ -26,7 +26,7 @@ KINDS: dict[str, str] = {"paper": "Verdict", "comparison": "Verdict", "peers": "
                          "mission": "Findings"}
 #: Section roles, in page order (between the opening summary and the provenance).
 _ROLES = ("table", "figure", "notes")
-#: The site's shared pages, one folder up from every report (:mod:`report.site`).
+#: The site's shared pages, one folder up from every report (:mod:`report.pages.site`).
 INDEX, GLOSSARY = "../index.html", "../glossary.html"
 
 CSS = """
@@ -110,7 +110,7 @@ class Page:
 
     # ----------------------------------------------------------------- markdown
     def markdown(self) -> str:
-        """``report.md``: every text escaped for Markdown (:func:`report.writers.md_text`;
+        """``report.md``: every text escaped for Markdown (:func:`report.text.writers.md_text`;
         names and descriptions come from the store)."""
         esc = md_text
         md = [f"# {esc(self.title)}", "", esc(self.intro), "",

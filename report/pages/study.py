@@ -18,17 +18,17 @@ import pandas as pd
 
 from idto_study.formulations.problem import ProblemFile
 from idto_study.formulations.quality import IMPROVEMENT_TOL, ReferenceOptima
-from idto_study.report import figures as _fig
+from idto_study.report.figures import study as _fig
 from idto_study.report.atomic import building, relocate
-from idto_study.report.captions import CAPTIONS, caption
-from idto_study.report.findings_report import headline_findings, write_findings
-from idto_study.report.fingerprint import (
+from idto_study.report.figures.captions import CAPTIONS, caption
+from idto_study.report.text.screen import headline_findings, write_findings
+from idto_study.report.stats.fingerprint import (
     fingerprint_findings,
     fingerprint_ranking,
     leave_one_term_out,
     paper_ip_figures,
 )
-from idto_study.report.layout import (
+from idto_study.report.text.tables import (
     TextTable,
     ablation_text_table,
     fingerprint_beside_paper,
@@ -37,12 +37,12 @@ from idto_study.report.layout import (
     leave_one_out_text_table,
     ranking_text_table,
 )
-from idto_study.report.page import Figure, Page, Section, sibling_links
-from idto_study.report.paper import PAPER_CITATION
-from idto_study.report.provenance import report_provenance
-from idto_study.report.quality import has_quality, quality_ranking, refresh_quality
-from idto_study.report.quality_figures import make_quality_figures
-from idto_study.report.runs import (
+from idto_study.report.text.page import Figure, Page, Section, sibling_links
+from idto_study.report.stores.paper import PAPER_CITATION
+from idto_study.report.pages.provenance import report_provenance
+from idto_study.report.stats.quality import has_quality, quality_ranking, refresh_quality
+from idto_study.report.figures.quality import make_quality_figures
+from idto_study.report.stores.runs import (
     PAPER_CONFIGURATIONS,
     PAPER_EXPERIMENTS,
     PAPER_TABLE2_EXPERIMENTS,
@@ -55,9 +55,9 @@ from idto_study.report.runs import (
     missing,
     prepare_runs,
 )
-from idto_study.report.site import write_site
-from idto_study.report.statements import beside_paper, change_claim, order_claim, sig3
-from idto_study.report.tables import (
+from idto_study.report.pages.site import write_site
+from idto_study.report.text.sentences import beside_paper, change_claim, order_claim, sig3
+from idto_study.report.stats.summaries import (
     MIN_INTERVAL_RUNS,
     REFERENCE_GROUP,
     RUN_RATE_METRICS,
@@ -66,10 +66,10 @@ from idto_study.report.tables import (
     table2_runs,
     table3,
 )
-from idto_study.report.themes import table_name, themed_tables
-from idto_study.report.verdict_text import causes_text_table, verdict_headline, verdict_text_table
-from idto_study.report.verdicts import verdict_table
-from idto_study.report.writers import write_table
+from idto_study.report.text.paper_tables import table_name, themed_tables
+from idto_study.report.text.verdict_text import causes_text_table, verdict_headline, verdict_text_table
+from idto_study.report.stats.verdicts import verdict_table
+from idto_study.report.text.writers import write_table
 from idto_study.runners.engine.store import ResultStore
 
 __all__ = ["build_report", "load_runs", "differences", "paper_summary", "CAUSES_PARAGRAPH"]
@@ -102,7 +102,7 @@ CAUSES_PARAGRAPH = (
 def load_runs(store_path: str | Path, study_name: str | None = None,
               optima: ReferenceOptima | None = None, *, skip_damaged: bool = False,
               experiments: Sequence[str] | None = None) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """Runs (prepared, see :func:`report.runs.prepare_runs`) and environment of a store.
+    """Runs (prepared, see :func:`report.stores.runs.prepare_runs`) and environment of a store.
 
     Parameters
     ----------
@@ -112,13 +112,13 @@ def load_runs(store_path: str | Path, study_name: str | None = None,
         Keep only the runs of this study (when the store has a ``study`` column).
     optima : ReferenceOptima, optional
         Current reference optima: gaps logged against an older reference are
-        re-derived from the logged objectives (see :func:`report.quality.refresh_quality`).
+        re-derived from the logged objectives (see :func:`report.stats.quality.refresh_quality`).
     skip_damaged : bool
         Leave out rows whose JSON cannot be read (their keys in ``runs.attrs["damaged"]``)
         instead of raising :class:`runners.engine.store.DamagedRecord`.
     experiments : sequence of str, optional
         The study's experiment names in study order (``runs.attrs[STUDY_ORDER]``, see
-        :func:`report.runs.experiment_order`); without them the report orders the
+        :func:`report.stores.runs.experiment_order`); without them the report orders the
         experiments it finds by name.
 
     Returns
@@ -189,7 +189,7 @@ _BESIDE = (("success_rate_pct", "success", " %"), ("t_calc_mean_s", "t_calc μ",
 def differences(t2: pd.DataFrame, t3: pd.DataFrame) -> list[str]:
     """One sentence per experiment (or Exp 4 group) x paper configuration: each of its
     figures beside the paper's, inside our 95 % interval or above or below it
-    (:func:`report.statements.beside_paper`).
+    (:func:`report.text.sentences.beside_paper`).
 
     Returns
     -------
@@ -221,7 +221,7 @@ def differences(t2: pd.DataFrame, t3: pd.DataFrame) -> list[str]:
 def paper_summary(verdicts: pd.DataFrame, t2: pd.DataFrame, rank: pd.DataFrame | None
                   ) -> list[str]:
     """The verdict that opens a paper-like page: at most seven sentences, each made by
-    :mod:`report.statements` from a table on the page."""
+    :mod:`report.text.sentences` from a table on the page."""
     out = []
     if not verdicts.empty:
         out += verdict_headline(verdicts)[:2]
@@ -330,7 +330,7 @@ def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str
     folder that is not a report this tool built, :func:`report.atomic.building`).
 
     Files: ``table2.{csv,md,tex}``, ``table3.{csv,md,tex}``, ``ablation.{csv,md,tex}``
-    (only with ablation runs), the figures of :func:`report.figures.make_figures`
+    (only with ablation runs), the figures of :func:`report.figures.study.make_figures`
     (PNG and PDF), ``report.md`` and a self-contained ``index.html``.
 
     Parameters
@@ -366,7 +366,7 @@ def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str
         ``out_dir``, ``tables`` (name -> [csv, md, tex]), ``figures`` (paths),
         ``markdown``, ``html``, ``files`` (every path written), ``n_runs``,
         ``differences`` and ``data_notes`` (lists of str), ``table2``/``table3``
-        (the long DataFrames) and ``verdicts`` (:func:`report.verdicts.verdict_table`;
+        (the long DataFrames) and ``verdicts`` (:func:`report.stats.verdicts.verdict_table`;
         written as ``verdict.{csv,md,tex}`` when the study has the paper's configurations).
 
     The report is built in a temporary folder next to ``out_dir`` and replaces it whole
@@ -397,7 +397,7 @@ _INTROS = {"ablation": "a screen of the paper's configurations, one factor at a 
 
 
 def _kind(runs: pd.DataFrame, fp: pd.DataFrame, found: dict[str, Any] | None) -> str:
-    """The page template a store's runs call for (:data:`report.page.KINDS`)."""
+    """The page template a store's runs call for (:data:`report.text.page.KINDS`)."""
     # A screen of paper-ip alone measures how close its settings come to the paper's IP.
     if not fp.empty and (runs["configuration"] == "paper-ip").all() \
             and (runs["ablation"] != "").all():

@@ -19,7 +19,7 @@ PAPER_CITATION = (
     "Brazil. (MATLAB fmincon and Buehren's DE on an Intel Core i7-5600U laptop.)"
 )
 
-#: Our configuration name -> the paper's column name (as report.runs.PAPER_CONFIGURATIONS).
+#: Our configuration name -> the paper's column name (as report.stores.runs.PAPER_CONFIGURATIONS).
 PAPER_CONFIGURATION_NAMES = {"paper-hybrid": "Hybrid", "paper-de": "DE", "paper-ip": "IP"}
 
 _TABLE2_FILE = "paper_table2.csv"
@@ -41,7 +41,7 @@ def _read_csv(name: str, dtype: dict[str, type]) -> pd.DataFrame:
     pandas.DataFrame
         The table, one row per CSV line.
     """
-    resource = resources.files(__package__ or "report").joinpath("data", name)
+    resource = resources.files("idto_study.report").joinpath("data", name)
     with resources.as_file(resource) as path:
         return pd.read_csv(path, dtype=dtype)
 

@@ -471,7 +471,7 @@ def summarise(
         RangeIndex. An empty ``runs`` gives an empty frame with these columns.
         The column names shared with the paper tables (``success_rate_pct``,
         ``t_calc_mean_s``, ``t_calc_cv``, ``nfval_mean``, ``nfval_cv``,
-        ``t_f_mean_s``, ``suitability_pct``) match ``report.paper``.
+        ``t_f_mean_s``, ``suitability_pct``) match ``report.stores.paper``.
 
     Raises
     ------

@@ -1,7 +1,7 @@
 """Two stores of one study judged by the agreement rule (``idto-study compare``).
 
-The rule is :mod:`report.agreement`'s, applied exactly as ``reproduce`` applies it to a
-new run and the committed reference (:func:`report.compare.agreement_with_references`):
+The rule is :mod:`report.stats.agreement`'s, applied exactly as ``reproduce`` applies it to a
+new run and the committed reference (:func:`report.pages.comparison.agreement_with_references`):
 bit for bit when both stores were made on one machine kind, by paired tests otherwise,
 over the runs both stores hold (the same keys). This module adds what a standalone
 command needs around it: the checks that make a pair comparable, made before any run is
@@ -18,13 +18,13 @@ from pathlib import Path
 import pandas as pd
 
 from idto_study.report.atomic import ReportError
-from idto_study.report.build import load_runs
-from idto_study.report.compare import agreement_lines, agreement_text_table, agreement_with_references
+from idto_study.report.pages.study import load_runs
+from idto_study.report.pages.comparison import agreement_lines, agreement_text_table, agreement_with_references
 from idto_study.runners.engine.store import ResultStore
 
 __all__ = ["AGREE", "Comparison", "PairError", "StorePair", "check_pair", "compare_stores"]
 
-#: The verdicts of a cell that agrees (:func:`report.agreement.agreement`).
+#: The verdicts of a cell that agrees (:func:`report.stats.agreement.agreement`).
 AGREE = ("bit-identical", "agrees")
 
 
@@ -94,7 +94,7 @@ def check_pair(new: str | Path, reference: str | Path) -> StorePair:
 @dataclass
 class Comparison:
     """The agreement of a :class:`StorePair`: one row a cell
-    (:data:`report.agreement.AGREEMENT_COLUMNS`, with a leading ``study``)."""
+    (:data:`report.stats.agreement.AGREEMENT_COLUMNS`, with a leading ``study``)."""
     pair: StorePair
     table: pd.DataFrame
 

@@ -25,8 +25,8 @@ import pandas as pd
 from scipy import stats
 
 from idto_study.formulations.quality import quality
-from idto_study.report.metrics import bootstrap_mean_ci, wilson_interval
-from idto_study.report.statements import tied_ranks
+from idto_study.report.stats.intervals import bootstrap_mean_ci, wilson_interval
+from idto_study.report.text.sentences import tied_ranks
 
 __all__ = ["N_DESIGN", "TAUS", "HEADLINE_TAU", "tau_column", "has_quality", "to_target",
            "refresh_quality",
@@ -202,7 +202,7 @@ def quality_ranking(runs: pd.DataFrame, *, tau: float = HEADLINE_TAU, confidence
     over *all* runs (inf when fewer than half reach it) and its 75th percentile; ranked
     by median time-to-tau, then by within-tau rate. ``rank`` counts the configurations whose
     median's 95 % interval (``ttt_lo_s``, ``ttt_hi_s``) lies wholly below one's own
-    (:func:`report.statements.tied_ranks`); the rows are in rank order.
+    (:func:`report.text.sentences.tied_ranks`); the rows are in rank order.
     """
     df = runs if f"ttt_{tau:.0e}" in runs.columns else add_targets(runs, (tau,))
     rows = []

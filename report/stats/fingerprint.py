@@ -24,9 +24,9 @@ import math
 import numpy as np
 import pandas as pd
 
-from idto_study.report.paper import paper_replanning, paper_table2
-from idto_study.report.runs import prepare_runs
-from idto_study.report.statements import sig3
+from idto_study.report.stores.paper import paper_replanning, paper_table2
+from idto_study.report.stores.runs import prepare_runs
+from idto_study.report.text.sentences import sig3
 
 __all__ = ["TERMS", "TERM_CLAIMS", "leave_one_term_out", "paper_ip_figures", "fingerprint_ranking",
            "fingerprint_findings"]
@@ -38,7 +38,7 @@ TERMS: tuple[tuple[str, str], ...] = tuple(
     for m, kind in (("t_f", "log"), ("nfval", "log"), ("success", "rate"))
 ) + (("replan_nfval_ratio", "log"), ("replan_tcalc_ratio", "log"))
 
-#: The verdict claim (``report/verdicts.py``) each term measures: the claims the paper
+#: The verdict claim (``report/stats/verdicts.py``) each term measures: the claims the paper
 #: presets were chosen by, so ``fitted`` (calibration, not evidence).
 TERM_CLAIMS: dict[str, str] = {
     **{f"exp{k}_{m}": f"t2_exp{k}_ip_{c}" for k in (1, 2, 3)

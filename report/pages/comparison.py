@@ -14,27 +14,27 @@ from typing import Any
 
 import pandas as pd
 
-from idto_study.report.agreement import AGREEMENT_COLUMNS, agreement, store_machines
+from idto_study.report.stats.agreement import AGREEMENT_COLUMNS, agreement, store_machines
 from idto_study.report.atomic import building, relocate
-from idto_study.report.build import load_runs, reference_summary
-from idto_study.report.layout import (
+from idto_study.report.pages.study import load_runs, reference_summary
+from idto_study.report.text.tables import (
     TextTable,
     format_number,
     group_title,
     ranking_text_table,
 )
-from idto_study.report.page import Page, Section, sibling_links
-from idto_study.report.paper import PAPER_CITATION
-from idto_study.report.provenance import report_provenance
-from idto_study.report.quality import has_quality, quality_ranking
-from idto_study.report.runs import PAPER_CONFIGURATIONS, experiment_label, experiments_title, missing
-from idto_study.report.site import write_site
-from idto_study.report.statements import change_claim, interval, sig3
-from idto_study.report.tables import table2, table2_runs, table3
-from idto_study.report.themes import CELLS, HEADERS, cell
-from idto_study.report.verdict_text import causes_text_table, verdict_changes, verdict_headline
-from idto_study.report.verdicts import COLUMNS, NOTE_SEP, verdict_table
-from idto_study.report.writers import write_table
+from idto_study.report.text.page import Page, Section, sibling_links
+from idto_study.report.stores.paper import PAPER_CITATION
+from idto_study.report.pages.provenance import report_provenance
+from idto_study.report.stats.quality import has_quality, quality_ranking
+from idto_study.report.stores.runs import PAPER_CONFIGURATIONS, experiment_label, experiments_title, missing
+from idto_study.report.pages.site import write_site
+from idto_study.report.text.sentences import change_claim, interval, sig3
+from idto_study.report.stats.summaries import table2, table2_runs, table3
+from idto_study.report.text.paper_tables import CELLS, HEADERS, cell
+from idto_study.report.text.verdict_text import causes_text_table, verdict_changes, verdict_headline
+from idto_study.report.stats.verdicts import COLUMNS, NOTE_SEP, verdict_table
+from idto_study.report.text.writers import write_table
 
 __all__ = ["side_by_side", "verdicts_side_by_side", "build_comparison"]
 
@@ -120,7 +120,7 @@ def verdicts_side_by_side(tables: dict[str, pd.DataFrame]) -> TextTable:
 
 def agreement_with_references(stores: dict[str, Path], runs: dict[str, pd.DataFrame],
                               references: dict[str, Path]) -> pd.DataFrame:
-    """:func:`report.agreement.agreement` of each study's store (its ``runs``, already
+    """:func:`report.stats.agreement.agreement` of each study's store (its ``runs``, already
     loaded) with its reference store (the labels both dicts have), one frame with a
     leading ``study`` column."""
     frames = []
@@ -169,7 +169,7 @@ def build_comparison(stores: dict[str, Path], reports: dict[str, Path], out_dir:
     of ``stores`` side by side (labels are the dict keys); ``reports`` are the full
     reports to link; ``objectives`` (label -> the study's objective) adds the Eq. 2 note
     to the verdicts of a study of Eq. 2 as printed; ``references`` (label -> committed
-    reference store) adds ``agreement.csv`` and its section (:mod:`report.agreement`), and
+    reference store) adds ``agreement.csv`` and its section (:mod:`report.stats.agreement`), and
     the claims whose verdict differs from the reference's; ``heldouts`` and
     ``reference_heldouts`` (label -> a held-out store) judge each verdict there too.
 

@@ -1,6 +1,6 @@
 """The interactive 3D replay of flights: a Drake Meshcat recording saved as one HTML file.
 
-Each configuration's aircraft (a box in its :mod:`report.palette` colour, in its flown
+Each configuration's aircraft (a box in its :mod:`report.figures.palette` colour, in its flown
 wind-axes attitude) flies its logged path in mission time; the spheres (the hidden one
 red), the flown paths and the planned segments are drawn with it. Everything is placed
 under a frame that turns NED (z down) into Meshcat's z-up world. ``Meshcat.StaticHtml``
@@ -32,7 +32,7 @@ from pydrake.geometry import Box, Meshcat, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 
 from idto_study.formulations.problem import Problem
-from idto_study.report import palette
+from idto_study.report.figures import palette
 from idto_study.report.atomic import write_file
 
 FPS = 25

@@ -3,7 +3,7 @@ columns, at most eight columns each, cells "value [low, high]" with 3 significan
 figures, units in the header, the paper's figure (as printed) in its own column.
 
 Themes: speed, reliability and quality (every configuration), and beside the paper (the
-paper's three, with its figures). The long tables (:mod:`report.tables`, written as CSV at
+paper's three, with its figures). The long tables (:mod:`report.stats.summaries`, written as CSV at
 full precision) are the data; these are their views.
 """
 from __future__ import annotations
@@ -12,16 +12,16 @@ from collections.abc import Sequence
 
 import pandas as pd
 
-from idto_study.report.layout import TextTable, format_number
-from idto_study.report.runs import (
+from idto_study.report.text.tables import TextTable, format_number
+from idto_study.report.stores.runs import (
     PAPER_TABLE2_EXPERIMENTS,
     experiment_label,
     experiments_title,
     missing,
     paper_name,
 )
-from idto_study.report.statements import interval, sig3
-from idto_study.report.tables import MIN_INTERVAL_RUNS, REFERENCE_GROUP, RUN_RATE_METRICS
+from idto_study.report.text.sentences import interval, sig3
+from idto_study.report.stats.summaries import MIN_INTERVAL_RUNS, REFERENCE_GROUP, RUN_RATE_METRICS
 
 __all__ = ["HEADERS", "THEMES_2", "THEMES_3", "themed_tables", "table_name", "cell",
            "CELLS"]

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from idto_study.report.paper import PAPER_CONFIGURATION_NAMES
+from idto_study.report.stores.paper import PAPER_CONFIGURATION_NAMES
 
 __all__ = [
     "PAPER_CONFIGURATIONS",
@@ -50,7 +50,7 @@ _REPLANNING_SCENARIO = "exp3"
 #: Key of ``DataFrame.attrs`` that marks a frame made by :func:`prepare_runs`.
 PREPARED = "prepared"
 #: Key of ``DataFrame.attrs`` holding the study's experiment names in study order (set by
-#: :func:`report.build.load_runs` when the caller knows them; pandas carries it over to
+#: :func:`report.pages.study.load_runs` when the caller knows them; pandas carries it over to
 #: selections and copies, as it does :data:`PREPARED`).
 STUDY_ORDER = "study_experiments"
 

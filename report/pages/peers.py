@@ -23,12 +23,12 @@ import numpy as np
 import pandas as pd
 
 from idto_study.report.atomic import NothingToReport, building, relocate
-from idto_study.report.layout import TextTable
-from idto_study.report.metrics import bootstrap_mean_ci, wilson_interval
-from idto_study.report.page import Figure, Page, Section, sibling_links
-from idto_study.report.provenance import report_provenance
-from idto_study.report.statements import sig3
-from idto_study.report.writers import write_table
+from idto_study.report.text.tables import TextTable
+from idto_study.report.stats.intervals import bootstrap_mean_ci, wilson_interval
+from idto_study.report.text.page import Figure, Page, Section, sibling_links
+from idto_study.report.pages.provenance import report_provenance
+from idto_study.report.text.sentences import sig3
+from idto_study.report.text.writers import write_table
 from idto_study.runners.engine.store import ResultStore
 from idto_study.runners.studies.peers import FREE
 

@@ -3,7 +3,7 @@ and what to look at in it, in plain words (the report pages print them under the
 figures; :func:`caption` also names the per-factor figures of an ablation screen)."""
 from __future__ import annotations
 
-from idto_study.report.palette import MAX_CURVES
+from idto_study.report.figures.palette import MAX_CURVES
 
 __all__ = ["CAPTIONS", "FACTOR_PREFIX", "caption"]
 

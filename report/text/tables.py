@@ -1,6 +1,6 @@
 """Text layout of the tables: :class:`TextTable` (formatted cells, for
-:mod:`report.writers`) and the blocks of the ablation, quality-ranking, verdict and
-fingerprint tables. Tables 2 and 3 are laid out by :mod:`report.themes`.
+:mod:`report.text.writers`) and the blocks of the ablation, quality-ranking, verdict and
+fingerprint tables. Tables 2 and 3 are laid out by :mod:`report.text.paper_tables`.
 """
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ from typing import Any
 
 import pandas as pd
 
-from idto_study.report.runs import experiment_label
-from idto_study.report.statements import as_printed, interval, sig3, tied_ranks
-from idto_study.report.tables import MIN_INTERVAL_RUNS, REFERENCE_GROUP
+from idto_study.report.stores.runs import experiment_label
+from idto_study.report.text.sentences import as_printed, interval, sig3, tied_ranks
+from idto_study.report.stats.summaries import MIN_INTERVAL_RUNS, REFERENCE_GROUP
 
 __all__ = [
     "TextTable",
@@ -63,7 +63,7 @@ def _strip_group(header: str) -> str:
     return header
 
 
-#: Characters :func:`latex_escape` replaces. It lives here, not in :mod:`report.writers`,
+#: Characters :func:`latex_escape` replaces. It lives here, not in :mod:`report.text.writers`,
 #: because the layout already gives each row its LaTeX-ready label (``latex_first``).
 #: ``< > |`` are no specials, but the default (OT1) text font prints them as "¡ ¿ —".
 _LATEX_SPECIAL = {
@@ -80,7 +80,7 @@ def latex_escape(text: Any) -> str:
     return "".join(_LATEX_SPECIAL.get(ch, ch) for ch in str(text))
 
 
-#: The paper's figures and counts, as printed (one definition: :mod:`report.statements`).
+#: The paper's figures and counts, as printed (one definition: :mod:`report.text.sentences`).
 format_number = as_printed
 
 
@@ -107,7 +107,7 @@ def short_labels(labels: list[str]) -> dict[str, str]:
 
 
 def ablation_text_table(ablation: pd.DataFrame) -> TextTable:
-    """A formatted block of :func:`report.tables.ablation_table` output (the CVs and the
+    """A formatted block of :func:`report.stats.summaries.ablation_table` output (the CVs and the
     suitability stay in the CSV), labels shortened by :func:`short_labels`."""
     header = ["Experiment", "Configuration", "Ablation (against the common setting)", "Runs",
               "Success [%]", "t_calc μ [s]", "nFval μ", "t_f μ [s]"]
@@ -134,7 +134,7 @@ def _with_ci(v: Any, lo: Any, hi: Any, n: int) -> str:
 
 
 def ranking_text_table(rank: pd.DataFrame, title: str = "") -> TextTable:
-    """A formatted block of :func:`report.quality.quality_ranking` output."""
+    """A formatted block of :func:`report.stats.quality.quality_ranking` output."""
     header = ["Rank", "Configuration", "Runs", "Time to 1 %, median [s]", "Within 1 % [%]",
               "Gap median [%]", "Feasible [%]", "Dense-feasible 1e-3 / 1e-2 [%]",
               "t_calc median [s]"]
@@ -159,7 +159,7 @@ def ranking_text_table(rank: pd.DataFrame, title: str = "") -> TextTable:
 
 
 def leave_one_out_text_table(loo: pd.DataFrame) -> TextTable:
-    """:func:`report.fingerprint.leave_one_term_out` as a table: one row a held-out term."""
+    """:func:`report.stats.fingerprint.leave_one_term_out` as a table: one row a held-out term."""
     rows = [[str(r["term"]), str(r["chosen"]), "yes" if r["same_as_full"] else "no",
              sig3(r["distance_others"]), sig3(r["z_held_out"]), sig3(r["z_full_choice"])]
             for _, r in loo.iterrows()]
@@ -173,7 +173,7 @@ def leave_one_out_text_table(loo: pd.DataFrame) -> TextTable:
 
 
 def fingerprint_text_table(rank: pd.DataFrame, top: int | None = None) -> list[TextTable]:
-    """Formatted blocks of :func:`report.fingerprint.fingerprint_ranking` output (the first
+    """Formatted blocks of :func:`report.stats.fingerprint.fingerprint_ranking` output (the first
     ``top`` rows): the ranking by the settings that vary, then the terms z (at most seven
     columns a table; a term without runs is left out)."""
     rank = rank if top is None else rank.head(top)
