@@ -517,8 +517,8 @@ def run(name: str, part: Slice = Slice(), options: RunOptions = RunOptions(), *,
         say: Say = _quiet, warn: Say = _quiet, plugins: Plugins = None) -> RunDone:
     """Run (or resume) a study or a mission study slice: every task kind on one engine.
     ``plugins`` (``--plugins``, :func:`use_plugins`) join the study's own, in every worker."""
-    from idto_study.report.pages.mission import flight_summary
     from idto_study.report.stores.runs import overview
+    from idto_study.report.text.mission import flight_summary
     from idto_study.runners.engine.loop import InputsChanged
     from idto_study.runners.flight.missions import MissionStudy, run_missions
     from idto_study.runners.studies.peers import PeersStudy
@@ -608,7 +608,7 @@ def _peers_starts(st: PeersStudy, part: Slice) -> int | None:
 
 def _run_peers(st: PeersStudy, part: Slice, options: RunOptions, results: str | Path | None,
                progress: bool, say: Say, warn: Say) -> RunDone:
-    from idto_study.report.pages.peers import peers_overview
+    from idto_study.report.stats.peers import peers_overview
     from idto_study.runners.engine.loop import InputsChanged
     from idto_study.runners.studies.peers import run_peers
     _peers_starts(st, part)
@@ -807,8 +807,9 @@ def compare(first: str, second: str | None = None, *, results: str | Path | None
     Everything is checked before a run is read: a bad pair raises :class:`UsageError`.
     """
     from idto_study.report.atomic import check_report_folder
-    from idto_study.report.pages.compare_stores import PairError, check_pair, compare_stores
+    from idto_study.report.pages.compare_stores import compare_stores
     from idto_study.report.pages.comparison import build_comparison
+    from idto_study.report.stores.read import PairError, check_pair
     if out is not None:
         check_report_folder(Path(out), force)
     if second is None:

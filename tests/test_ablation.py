@@ -21,7 +21,7 @@ from idto_study.formulations.model import TrajectoryModel
 from idto_study.formulations.program import build_program
 from idto_study.formulations.toy import ConstrainedRosenbrock
 from idto_study.optima_file import packaged_optima
-from idto_study.report.stats.screen import effects, findings, interactions, screen_runs
+from idto_study.report.stats.screen import effects, interactions, screen_findings, screen_runs
 from idto_study.runners.backends.differential_evolution import DEOptions, differential_evolution
 from idto_study.runners.backends.drake_solvers import DrakeBackend, Ipopt
 from idto_study.runners.backends.solve import solve
@@ -275,7 +275,7 @@ def test_findings_state_the_effects_their_tables_carry():
     t = tables["f"].iloc[0]
     assert (t.success_base_pct, t.success_pct, t.success_diff_pp) == (0.0, 100.0, 100.0)
     assert t.t_calc_ratio == pytest.approx(2.0)
-    said = findings(tables, paper_ranges={})
+    said = screen_findings(tables, paper_ranges={})
     f_rows = [s for s in said if s.table == "factor `f`"]
     assert any("from 0.0 % to 100.0 %" in s.text and s.row == int(t.row) for s in f_rows)
     g_text = [s.text for s in said if s.table == "factor `g`"]
@@ -295,7 +295,7 @@ def test_a_run_combination_gives_its_interaction():
     inter = interactions(df)
     row = inter[(inter.kind == "combination") & (inter.measure == "success")].iloc[0]
     assert row.interaction_pp == pytest.approx(-100.0) and row.hi < 0
-    said = findings({}, inter, paper_ranges={})
+    said = screen_findings({}, inter, paper_ranges={})
     assert any("Interaction (combination)" in s.text and "-100.0 points" in s.text for s in said)
 
 
@@ -330,7 +330,7 @@ def test_the_paper_range_is_judged_by_the_intervals():
               ("g", "on"): [True] * n}
     df = screen_runs(_runs(levels, n))
     tables = {f: effects(df, f) for f in ("f", "g")}
-    said = [s.text for s in findings(tables, paper_ranges={"c": (57.0, 74.0)})]
+    said = [s.text for s in screen_findings(tables, paper_ranges={"c": (57.0, 74.0)})]
     assert any("base point gives c a success of 0.0 %" in s for s in said)
     # f: 66.7 % meets 57-74 %; g: 100 % (Wilson 88.6-100) does not
     assert any(s.startswith("f = on gives c a success consistent") for s in said)
@@ -339,7 +339,7 @@ def test_the_paper_range_is_judged_by_the_intervals():
     levels[("base", "base")] = [i % 3 != 0 for i in range(n)]
     df = screen_runs(_runs(levels, n))
     tables = {f: effects(df, f) for f in ("f", "g")}
-    said = [s.text for s in findings(tables, paper_ranges={"c": (57.0, 74.0)})]
+    said = [s.text for s in screen_findings(tables, paper_ranges={"c": (57.0, 74.0)})]
     assert any("already consistent" in s for s in said)
     assert not any("gives c a success consistent" in s for s in said)
 
@@ -375,7 +375,7 @@ def test_a_no_effect_finding_states_the_smallest_effect_it_rules_out():
                success_diff_lo=-4.0, success_diff_hi=8.3, success_base_pct=50.0, success_n=60,
                within_diff_lo=0.0, within_diff_hi=0.0, within_base_pct=0.0, within_n=60,
                fine_diff_lo=nan, fine_diff_hi=nan, t_calc_ratio_lo=0.8, t_calc_ratio_hi=1.1)
-    text = findings({"gradient": pd.DataFrame([row])}, paper_ranges={})[0].text
+    text = screen_findings({"gradient": pd.DataFrame([row])}, paper_ranges={})[0].text
     assert "success within ±8.3 points" in text
     assert "within 1 % within ±6.0 points at a base of 0 %, no pair of 60 differs" in text
     assert "t_calc within ×1.25" in text and "fine grid" not in text

@@ -5,7 +5,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from idto_study.report.stats.agreement import agreement, machines, min_detectable, same_cpu, store_machines
+from idto_study.report.stats.agreement import agreement, min_detectable, same_cpu
+from idto_study.report.stores.read import machines, store_machines
 
 INTEL = machines([{"cpu": "Intel(R) Xeon(R) Processor", "numba": "0.68.1",
                    "numba_target": "skylake-avx512 1a2b3c4d5e6f", "numpy_simd": "X86_V3+X86_V4"}])
@@ -98,7 +99,7 @@ def test_a_fresh_slice_agrees_with_the_committed_reference(tmp_path):
     tests elsewhere (the mode is part of the assertion's message, so a run says which it
     checked). Ten pairs is the smallest slice the paired tests can reject at all."""
     from idto_study.api import REFERENCE_RESULTS, RunOptions, Slice, run
-    from idto_study.report.pages.study import load_runs
+    from idto_study.report.stores.read import load_runs
     ref = REFERENCE_RESULTS / "paper-fuel" / "runs.sqlite"
     if not ref.is_file():
         pytest.skip(f"no committed reference store {ref}")

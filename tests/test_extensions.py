@@ -77,11 +77,10 @@ RECIPES = {
     ''',
     "ext_figure": '''
         """A figure: the histogram of nFval over all runs, from the logged runs only."""
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from matplotlib.figure import Figure
 
-        from idto_study.report.figures.study import FIGURES, ReportFigure, save
+        from idto_study.report.figures.added import FIGURES, ReportFigure
+        from idto_study.report.figures.canvas import save
 
 
         class NfvalHistogram(ReportFigure):
@@ -89,12 +88,11 @@ RECIPES = {
             caption = "nFval of every run (conformance test figure)."
 
             def draw(self, runs, out_dir, *, seed, problem_file):
-                fig, ax = plt.subplots(figsize=(4, 3))
+                fig = Figure(figsize=(4, 3))
+                ax = fig.subplots()
                 ax.hist(runs["nfval"].astype(float), bins=5)
                 ax.set_xlabel("nFval")
-                paths = save(fig, out_dir, self.name)
-                plt.close(fig)
-                return paths
+                return save(fig, out_dir, self.name)
 
 
         FIGURES.register(NfvalHistogram())

@@ -9,17 +9,15 @@ import pytest
 
 from idto_study.formulations.quality import exp4_group
 from idto_study.report.stats.intervals import (
-    SUMMARY_COLUMNS,
     bootstrap_mean_ci,
     coefficient_of_variation,
     mean,
     relative_difference_pct,
     success_rate_pct,
     suitability_pct,
-    summarise,
-    summarise_group,
     wilson_interval,
 )
+from idto_study.report.stats.measures import SUMMARY_COLUMNS, summarise, summarise_group
 from idto_study.report.stores.paper import paper_table2, paper_table3
 
 PAPER_SHARED_COLUMNS = [

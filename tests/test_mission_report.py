@@ -16,17 +16,10 @@ import pytest
 from scipy.stats import binomtest
 
 from idto_study.mission_file import load_mission_study
-from idto_study.report.pages.mission import (
-    BASELINES,
-    analyse,
-    build_mission_report,
-    case_routes,
-    findings,
-    flight_frame,
-    paired_tests,
-    rate,
-    winnable_cases,
-)
+from idto_study.report.pages.mission import build_mission_report
+from idto_study.report.stats.mission import analyse, case_routes, paired_tests, rate, winnable_cases
+from idto_study.report.stores.flights import BASELINES, flight_frame
+from idto_study.report.text.mission import mission_findings
 from idto_study.runners.engine.store import ResultStore
 from idto_study.runners.flight.missions import BASELINES as FLOWN_BASELINES
 
@@ -150,10 +143,10 @@ def test_paired_sign_flip_test_and_holm():
     assert (ip.missions, ip.cases) == (12, 36)
     assert ip.difference == pytest.approx(100 * 8 / 12)
     assert ip.p == pytest.approx(2 / 2 ** 8)  # exact: only the 8 non-zero signs matter
-    assert ip.p_holm < 0.05 and ip.verdict == "differs" and ip.lo > 0
-    assert de.p == 1.0 and de.p_holm == 1.0 and de.verdict == "not distinguishable"
+    assert ip.p_holm < 0.05 and ip.outcome == "differs" and ip.lo > 0
+    assert de.p == 1.0 and de.p_holm == 1.0 and de.outcome == "not distinguishable"
     assert (de.difference, de.lo, de.hi) == (0.0, 0.0, 0.0)
-    text = " ".join(s for s in findings(a) if "Paired against" in s)
+    text = " ".join(s for s in mission_findings(a) if "Paired against" in s)
     assert "paper-ip differs from paper-hybrid" in text
     assert "paper-de is not distinguishable from paper-hybrid" in text
 
@@ -166,7 +159,7 @@ def test_pairing_uses_only_the_cases_both_flew():
     assert (t.missions, t.cases) == (6, 18) and t.difference == pytest.approx(100.0)
     # the order of the configurations compares the same cases too
     a = analyse(flight_frame(recs), ["paper-hybrid", "paper-ip", "paper-de"])
-    order = next(s for s in findings(a) if s.startswith("Configurations"))
+    order = next(s for s in mission_findings(a) if s.startswith("Configurations"))
     assert "over the 18 cases every configuration flew" in order
     assert "paper-ip 100 % [100, 100]" in order
 

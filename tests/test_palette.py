@@ -15,10 +15,11 @@ from matplotlib.figure import Figure
 
 from idto_study.problem_file import load_problem
 from idto_study.report.figures import captions, palette
+from idto_study.report.figures.mission import fig_hidden_histories, fig_hidden_paths
 from idto_study.report.figures.quality import QUALITY_FIGURES, make_quality_figures
+from idto_study.report.figures.screen import factor_figure
 from idto_study.report.figures.study import FIGURE_NAMES, make_figures
-from idto_study.report.pages.mission import HIDDEN, fig_hidden_histories, fig_hidden_paths
-from idto_study.report.text.screen import factor_figure
+from idto_study.report.stores.flights import HIDDEN
 
 KNOWN = ("paper-hybrid", "paper-de", "paper-ip", "realtime", "fast-hybrid", "fast-ip",
          "converged-hybrid", "converged-ip", "ipopt", "snopt", "nlopt-auglag", "nlopt-ccsaq",

@@ -156,7 +156,7 @@ def test_a_partial_or_empty_peers_store_says_so(tiny, tmp_path):
     assert first < md.index("Partial store") < md.index("## ", first + 3)
     with ResultStore(tmp_path / "empty.sqlite"):
         pass
-    with pytest.raises(NothingToReport, match="no solves stored"):
+    with pytest.raises(NothingToReport, match="holds no solves: nothing to report"):
         build_peers_report(tmp_path / "empty.sqlite", tmp_path / "e", study_name="tiny")
 
 

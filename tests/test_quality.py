@@ -190,7 +190,7 @@ def test_quality_ranking_orders_by_time_to_target():
 
 def test_refresh_quality_rederives_gaps_from_logged_objectives():
     from idto_study.formulations.quality import ReferenceOptima
-    from idto_study.report.stats.quality import refresh_quality
+    from idto_study.report.stores.runs import refresh_quality
     ref = Optimum("k", "exp3", "fuel", 400, 1.9, [0.0] * 6 + [10.0], 0.0, {}, "adopted")
     opt = ReferenceOptima(path=None, entries={"k": ref})
     runs = pd.DataFrame([{"reference_key": "k", "reference_objective": 2.0, "objective": 2.0,

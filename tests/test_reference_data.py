@@ -25,8 +25,8 @@ from idto_study.formulations.problem import problem_key
 from idto_study.formulations.quality import IMPROVEMENT_TOL, load_optima
 from idto_study.optima_file import DEFAULT_OPTIMA_FILE
 from idto_study.problem_file import load_problem
-from idto_study.report.stats.quality import refresh_quality
 from idto_study.report.stats.summaries import table2
+from idto_study.report.stores.runs import refresh_quality
 from idto_study.runners.backends.preset import fold_model_options
 from idto_study.runners.engine.store import ResultStore
 from idto_study.runners.studies.optimum_search import certify, judged

@@ -10,7 +10,8 @@ import pytest
 from matplotlib.image import imread
 
 from idto_study.problem_file import load_problem
-from idto_study.report.pages.study import build_report, load_runs
+from idto_study.report.pages.study import build_report
+from idto_study.report.stats.numbers import sig3
 from idto_study.report.stats.summaries import (
     QUALITY_METRICS,
     TABLE2_METRICS,
@@ -20,9 +21,9 @@ from idto_study.report.stats.summaries import (
     table3,
 )
 from idto_study.report.stores.paper import paper_table2, paper_table3
+from idto_study.report.stores.read import load_runs
 from idto_study.report.stores.runs import baseline_runs, prepare_runs
 from idto_study.report.text.paper_tables import themed_tables
-from idto_study.report.text.sentences import sig3
 from idto_study.report.text.tables import TextTable, format_number
 from idto_study.report.text.writers import to_latex, to_markdown
 from idto_study.runners.backends.solve import solve

@@ -18,7 +18,8 @@ import pytest
 from matplotlib.image import imread
 
 from idto_study.report.figures.quality import fig_convergence, fig_performance_profiles
-from idto_study.report.pages.study import build_report, load_runs
+from idto_study.report.pages.study import build_report
+from idto_study.report.stores.read import load_runs
 from idto_study.report.stores.runs import STUDY_ORDER, experiment_label, experiment_order, experiments_title
 from idto_study.report.text.page import Page, Section
 from idto_study.report.text.tables import TextTable, latex_escape

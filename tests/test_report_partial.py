@@ -14,8 +14,9 @@ import pytest
 from idto_study.mission_file import load_mission_study
 from idto_study.report.atomic import REPORT_MARK, NotAReportFolder, NothingToReport, building, relocate
 from idto_study.report.pages.comparison import build_comparison
-from idto_study.report.pages.mission import HIDDEN, build_mission_report
+from idto_study.report.pages.mission import build_mission_report
 from idto_study.report.pages.study import build_report
+from idto_study.report.stores.flights import HIDDEN
 from idto_study.runners.engine.store import ResultStore
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -6,15 +6,14 @@ import math
 
 import pytest
 
+from idto_study.report.stats.hypotheses import holm, tied_ranks
+from idto_study.report.stats.numbers import sig3
 from idto_study.report.text.sentences import (
     beside_paper,
     change_claim,
     difference_claim,
-    holm,
     order_claim,
     rate_claim,
-    sig3,
-    tied_ranks,
 )
 
 NAN = math.nan

@@ -12,16 +12,15 @@ import pytest
 
 import idto_study.report.stats.equivalence as eq
 from idto_study.report.stats.causes import CAUSES
-from idto_study.report.stats.equivalence import LogTerm, gap_difference, log_difference, margin, verdict
+from idto_study.report.stats.equivalence import gap_difference, independent, judge_claim, margin
 from idto_study.report.stats.fingerprint import TERM_CLAIMS
-from idto_study.report.stats.intervals import bootstrap_ratio_ci, rate_difference_ci
+from idto_study.report.stats.intervals import LogTerm, bootstrap_ratio_ci, log_difference, rate_difference_ci
 from idto_study.report.stats.verdicts import (
     COLUMNS,
     EQ2_NOTE,
     NODES_NOTE,
     NOTE_SEP,
     claim_specs,
-    independent,
     verdict_table,
 )
 from idto_study.report.stores.paper import paper_replanning, paper_table2, paper_table3
@@ -73,13 +72,13 @@ def test_the_margins_are_the_files():
     ("value", (0.0, -0.1, 0.1), 0.05, (-0.05, -0.3, 0.3), 1, "not testable"),
 ])
 def test_the_verdict_rule(kind, ours, paper, diff, n, expected):
-    assert verdict(kind, ours=ours, paper=paper, diff=diff, m=np.log(1.5), n_min=n) == expected
+    assert judge_claim(kind, ours=ours, paper=paper, diff=diff, m=np.log(1.5), n_min=n) == expected
 
 
 def test_no_reproduced_when_the_paper_lies_outside_our_interval_by_more_than_the_margin():
     """Even with a difference interval inside the margin (a bug elsewhere), the paper's
     figure beyond our interval widened by the margin is not reproduced."""
-    v = verdict("value", ours=(0.0, -0.05, 0.05), paper=0.6, diff=(0.0, -0.1, 0.1),
+    v = judge_claim("value", ours=(0.0, -0.05, 0.05), paper=0.6, diff=(0.0, -0.1, 0.1),
                 m=np.log(1.5), n_min=100)
     assert v != "reproduced"
 

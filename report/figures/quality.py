@@ -12,14 +12,9 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from idto_study.report.figures.study import (
-    configuration_colours,
-    legend_outside,
-    no_data,
-    prepared_runs,
-    save,
-)
+from idto_study.report.figures.canvas import configuration_colours, legend_outside, no_data, save
 from idto_study.report.figures.palette import GREY, GREY_LABEL
+from idto_study.report.figures.study import prepared_runs
 from idto_study.report.stats.quality import (
     HEADLINE_TAU,
     N_DESIGN,

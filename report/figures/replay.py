@@ -32,8 +32,8 @@ from pydrake.geometry import Box, Meshcat, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 
 from idto_study.formulations.problem import Problem
-from idto_study.report.figures import palette
 from idto_study.report.atomic import write_file
+from idto_study.report.figures import palette
 
 FPS = 25
 #: Size [Meshcat units] the start-to-goal distance is drawn at.

@@ -23,13 +23,20 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from idto_study.formulations.model import TrajectoryModel
-from idto_study.formulations.problem import ProblemFile
-from idto_study.formulations.registry import Registry
 from idto_study.report.figures import palette
+from idto_study.report.figures.added import FIGURES
+from idto_study.report.figures.canvas import (
+    DesignPaths,
+    configuration_colours,
+    equal_3d,
+    legend_outside,
+    no_data,
+    save,
+    sphere_wire,
+)
 from idto_study.report.stats.intervals import wilson_interval
-from idto_study.report.stores.paper import paper_table2
 from idto_study.report.stats.quality import HEADLINE_TAU, tau_column
+from idto_study.report.stores.paper import paper_table2
 from idto_study.report.stores.runs import (
     PAPER_CONFIGURATIONS,
     baseline_runs,
@@ -41,62 +48,19 @@ from idto_study.report.stores.runs import (
 )
 
 __all__ = [
-    "DPI",
     "FIGURE_NAMES",
-    "configuration_colours",
-    "grey_handle",
-    "legend_outside",
     "fig_trajectories",
     "fig_distributions",
     "fig_ecdf",
     "fig_success",
     "fig_time_histories",
     "make_figures",
-    "FIGURES",
-    "ReportFigure",
-    "caption",
-    "save",
 ]
 
-DPI = 150
 
 #: File stems of :func:`make_figures`, in order.
 FIGURE_NAMES = ("fig1_trajectories", "fig_tcalc_nfval", "fig_ecdf_tcalc_tf",
                 "fig_success_rate", "fig_time_histories")
-
-# --------------------------------------------------------------------------- helpers
-def configuration_colours(configurations: Sequence[str]) -> dict[str, str]:
-    """Each configuration's colour, as drawn: :func:`report.figures.palette.colour`, or
-    :data:`report.figures.palette.GREY` for those :func:`report.figures.palette.highlight` greys."""
-    coloured, greyed = palette.highlight(order_configurations(configurations))
-    return {**{c: palette.colour(c) for c in coloured}, **{c: palette.GREY for c in greyed}}
-
-
-def grey_handle() -> Line2D:
-    """The one legend entry of the greyed configurations."""
-    return Line2D([], [], color=palette.GREY, linewidth=1.0, label=palette.GREY_LABEL)
-
-
-def legend_outside(fig: Figure, handles: Sequence[Any], **kw: Any) -> None:
-    """A figure legend right of the panels (constrained layout makes room for it)."""
-    by_label = {h.get_label(): h for h in handles}  # one entry per label
-    if by_label:
-        fig.legend(list(by_label.values()), list(by_label), loc="outside right upper",
-                   fontsize=kw.pop("fontsize", 8), frameon=False, **kw)
-
-
-def save(fig: Figure, out_dir: str | Path, name: str) -> list[Path]:
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    png, pdf = out_dir / f"{name}.png", out_dir / f"{name}.pdf"
-    fig.savefig(png, dpi=DPI)
-    fig.savefig(pdf)
-    return [png, pdf]
-
-
-def no_data(ax: Any, text: str = "no data") -> None:
-    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes,
-            fontsize=11, color="0.4")
 
 
 def prepared_runs(runs: pd.DataFrame, baseline: bool = True) -> pd.DataFrame:
@@ -111,35 +75,6 @@ def _per_experiment_panels(runs: pd.DataFrame):
     return df, exps, configuration_colours(df["configuration"].dropna()), max(len(exps), 1)
 
 
-class _Models:
-    """TrajectoryModel per scenario of the study's problem file, built lazily.
-
-    Drawing only: a stored design is turned back into its path; no figure re-computes a
-    metric (those are read from the logged records).
-    """
-
-    def __init__(self, problem_file: ProblemFile) -> None:
-        self.problem_file = problem_file
-        self._models: dict[str, Any] = {}
-
-    def problem(self, scenario: str) -> Any:
-        return self.problem_file.problem(scenario)
-
-    def model(self, scenario: str) -> Any:
-        if scenario not in self._models:
-            self._models[scenario] = TrajectoryModel(self.problem(scenario))
-        return self._models[scenario]
-
-    def trajectory(self, scenario: str, x: Any) -> Any | None:
-        try:
-            xa = np.asarray(x, float).ravel()
-            if xa.size != 7 or not np.all(np.isfinite(xa)):
-                return None
-            return self.model(scenario).trajectory(xa)
-        except Exception:  # noqa: BLE001 - a bad design is skipped, not fatal
-            return None
-
-
 def _pool(sub: pd.DataFrame, configuration: str | None) -> tuple[pd.DataFrame, str]:
     """Successful runs of ``configuration`` (or of every configuration if it has none)."""
     ok = sub[sub["success"]]
@@ -151,34 +86,6 @@ def _pool(sub: pd.DataFrame, configuration: str | None) -> tuple[pd.DataFrame, s
         if len(mine):
             return mine, configuration
     return ok, "all configurations"
-
-
-# --------------------------------------------------------------------------- (a) Fig. 1
-def sphere_wire(ax: Any, centre: Sequence[float], radius: float, colour: str = "0.45") -> None:
-    u = np.linspace(0.0, 2.0 * np.pi, 25)
-    v = np.linspace(0.0, np.pi, 13)
-    n, e, d = centre
-    xs = n + radius * np.outer(np.cos(u), np.sin(v))
-    ys = e + radius * np.outer(np.sin(u), np.sin(v))
-    zs = d + radius * np.outer(np.ones_like(u), np.cos(v))
-    # plot axes: East (y), North (x), altitude (-z)
-    ax.plot_surface(ys, xs, -zs, color=colour, alpha=0.18, linewidth=0, shade=False)
-    ax.plot_wireframe(ys, xs, -zs, color=colour, linewidth=0.4, alpha=0.7)
-
-
-def equal_3d(ax: Any, points: np.ndarray) -> None:
-    """Equal scaling on all three axes: limits = data ranges, box aspect = their sizes."""
-    lo, hi = points.min(axis=0), points.max(axis=0)
-    span = hi - lo
-    pad = 0.04 * max(float(span.max()), 1.0)
-    lo, hi = lo - pad, hi + pad
-    span = np.maximum(hi - lo, 1e-6)
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
-    ax.set_zlim(lo[2], hi[2])
-    # very flat boxes are unreadable: keep each side at least 15 % of the largest
-    aspect = np.maximum(span, 0.15 * span.max())
-    ax.set_box_aspect(tuple(aspect))
 
 
 def fig_trajectories(runs: pd.DataFrame, out_dir: str | Path, *, n: int = 10, seed: int = 0,
@@ -207,7 +114,7 @@ def fig_trajectories(runs: pd.DataFrame, out_dir: str | Path, *, n: int = 10, se
     fig = Figure(figsize=(max(7.5, 6.4 * ncols) + 2.0, 5.6 * nrows), layout="constrained")
     if not exps or problem_file is None:
         return []  # nothing to draw: no picture of an empty panel
-    models = _Models(problem_file)
+    models = DesignPaths(problem_file)
     rng = np.random.default_rng(seed)
     colours = configuration_colours(df["configuration"].dropna())
     total = 0
@@ -504,7 +411,7 @@ def fig_time_histories(runs: pd.DataFrame, out_dir: str | Path, *,
     fig = Figure(figsize=(11.0, 7.2), layout="constrained")
     if problem_file is None:
         return []
-    models = _Models(problem_file)
+    models = DesignPaths(problem_file)
     axes = fig.subplots(2, 2, sharex=False).ravel()
     try:
         pf = models.problem_file
@@ -554,25 +461,6 @@ def fig_time_histories(runs: pd.DataFrame, out_dir: str | Path, *,
     return save(fig, out_dir, name)
 
 
-# --------------------------------------------------------------------------- added
-class ReportFigure:
-    """A figure another package adds to every study report: ``name`` (its file stem),
-    ``caption``, and :meth:`draw`, which reads the logged runs only and returns the paths
-    it wrote (use :func:`save` for the PNG and PDF). Register an instance in
-    :data:`FIGURES` on import (a study's ``plugins``) or in the ``idto_study.figures``
-    entry-point group (docs/contributing.md)."""
-    name: str = ""
-    caption: str = ""
-
-    def draw(self, runs: pd.DataFrame, out_dir: Path, *, seed: int,
-             problem_file: Any) -> list[Path]:
-        raise NotImplementedError
-
-
-#: The added figures, drawn after the built-in ones.
-FIGURES: Registry[ReportFigure] = Registry("figure", ReportFigure, "idto_study.figures")
-
-
 # --------------------------------------------------------------------------- all
 def make_figures(runs: pd.DataFrame, out_dir: str | Path, *, seed: int = 0,
                  problem_file: Any = None) -> list[Path]:
@@ -589,8 +477,3 @@ def make_figures(runs: pd.DataFrame, out_dir: str | Path, *, seed: int = 0,
     return paths
 
 
-def caption(stem: str, captions: dict[str, str]) -> str:
-    """The caption of a figure file: a built-in's from ``captions``, an added one's own."""
-    if stem in captions:
-        return captions[stem]
-    return FIGURES.get(stem).caption if stem in FIGURES.names() else stem

@@ -13,82 +13,20 @@ Reads the two stores only (read-only: neither file is changed).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import pandas as pd
 
-from idto_study.report.atomic import ReportError
-from idto_study.report.pages.study import load_runs
-from idto_study.report.pages.comparison import agreement_lines, agreement_text_table, agreement_with_references
-from idto_study.runners.engine.store import ResultStore
+from idto_study.report.pages.comparison import (
+    agreement_lines,
+    agreement_text_table,
+    agreement_with_references,
+)
+from idto_study.report.stores.read import PairError, StorePair, load_runs
 
-__all__ = ["AGREE", "Comparison", "PairError", "StorePair", "check_pair", "compare_stores"]
+__all__ = ["AGREE", "Comparison", "compare_stores"]
 
 #: The verdicts of a cell that agrees (:func:`report.stats.agreement.agreement`).
 AGREE = ("bit-identical", "agrees")
-
-
-class PairError(ReportError):
-    """Two stores that cannot be compared; one line naming the file, the field and the fix."""
-
-
-@dataclass(frozen=True)
-class StorePair:
-    """Two comparable stores (``new`` set against ``reference``) and what they share."""
-    study: str
-    new: Path
-    reference: Path
-    common: int
-    only_new: int
-    only_reference: int
-    #: Runs both hold whose recorded inputs differ (other code or files made one of them).
-    other_inputs: int
-
-
-def _study_of(store: ResultStore) -> str:
-    study = store.recorded_study()
-    if study is None:
-        raise PairError(f"{store.path}: records no study (an empty store, or one of an older "
-                        "idto-study) -- fix: give a store a run has written runs into")
-    return study
-
-
-def check_pair(new: str | Path, reference: str | Path) -> StorePair:
-    """Check that two stores can be compared, reading their keys and identities only.
-
-    Raises
-    ------
-    PairError
-        A store is missing, both are one file, their recorded studies differ, they share
-        no run, or their runs are not optimisation runs (flights, peer solves).
-    StoreError
-        A file is not a results store.
-    """
-    new, reference = Path(new), Path(reference)
-    for p in (new, reference):
-        if not p.is_file():
-            raise PairError(f"{p}: no such results store -- fix: give a runs.sqlite file or the "
-                            "study folder holding it (RESULTS/STUDY)")
-    if new.resolve() == reference.resolve():
-        raise PairError(f"{new}: the same store twice -- fix: give two stores, e.g. your run "
-                        "and the committed one under results/reference")
-    with ResultStore(new, readonly=True) as a, ResultStore(reference, readonly=True) as b:
-        study, other = _study_of(a), _study_of(b)
-        if study != other:
-            raise PairError(f"{new} holds runs of study {study!r}, {reference} of {other!r} -- "
-                            "fix: compare two stores of one study")
-        ids_a, ids_b = a.identities(), b.identities()
-        common = sorted(ids_a.keys() & ids_b.keys())
-        if not common:
-            raise PairError(f"{new} and {reference} hold no run in common -- fix: run the same "
-                            "slice (experiments, configurations, starts) into both")
-        if "nfval" not in a.get(common[0]):
-            raise PairError(f"{new}: study {study!r} holds no optimisation runs (flights or peer "
-                            "solves) -- fix: compare the stores of a paper or backends "
-                            "study")
-        n_other = sum(ids_a[k][0] != ids_b[k][0] for k in common)
-    return StorePair(study, new, reference, len(common), len(ids_a) - len(common),
-                     len(ids_b) - len(common), n_other)
 
 
 @dataclass

@@ -14,26 +14,27 @@ from typing import Any
 
 import pandas as pd
 
-from idto_study.report.stats.agreement import AGREEMENT_COLUMNS, agreement, store_machines
-from idto_study.report.atomic import building, relocate
-from idto_study.report.pages.study import load_runs, reference_summary
+from idto_study.report.pages.provenance import report_provenance
+from idto_study.report.pages.publish import publish
+from idto_study.report.pages.study import reference_summary
+from idto_study.report.stats.agreement import AGREEMENT_COLUMNS, agreement
+from idto_study.report.stats.numbers import interval, sig3
+from idto_study.report.stats.quality import has_quality, quality_ranking
+from idto_study.report.stats.summaries import table2, table2_runs, table3
+from idto_study.report.stats.verdicts import COLUMNS, NOTE_SEP, verdict_table
+from idto_study.report.stores.paper import PAPER_CITATION
+from idto_study.report.stores.read import load_runs, store_machines
+from idto_study.report.stores.runs import PAPER_CONFIGURATIONS, experiment_label, experiments_title, missing
+from idto_study.report.text.page import Page, Section, sibling_links
+from idto_study.report.text.paper_tables import CELLS, HEADERS, cell
+from idto_study.report.text.sentences import change_claim
 from idto_study.report.text.tables import (
     TextTable,
     format_number,
     group_title,
     ranking_text_table,
 )
-from idto_study.report.text.page import Page, Section, sibling_links
-from idto_study.report.stores.paper import PAPER_CITATION
-from idto_study.report.pages.provenance import report_provenance
-from idto_study.report.stats.quality import has_quality, quality_ranking
-from idto_study.report.stores.runs import PAPER_CONFIGURATIONS, experiment_label, experiments_title, missing
-from idto_study.report.pages.site import write_site
-from idto_study.report.text.sentences import change_claim, interval, sig3
-from idto_study.report.stats.summaries import table2, table2_runs, table3
-from idto_study.report.text.paper_tables import CELLS, HEADERS, cell
 from idto_study.report.text.verdict_text import causes_text_table, verdict_changes, verdict_headline
-from idto_study.report.stats.verdicts import COLUMNS, NOTE_SEP, verdict_table
 from idto_study.report.text.writers import write_table
 
 __all__ = ["side_by_side", "verdicts_side_by_side", "build_comparison"]
@@ -190,13 +191,10 @@ def build_comparison(stores: dict[str, Path], reports: dict[str, Path], out_dir:
                 load_runs(ref, None)[0], objective=objectives.get(k),
                 heldout=load_runs(rh, None)[0] if rh is not None else None,
                 n_resamples=n_resamples, seed=seed)
-    with building(out_dir, keep=list(stores.values()), force=force) as tmp:
-        info = _write_comparison(runs, reports, tmp, out_dir, objectives=objectives,
-                                 agree=agree, n_resamples=n_resamples, seed=seed,
-                                 started=started, heldouts=held, ref_verdicts=ref_verdicts)
-    info = relocate(info, tmp, out_dir)
-    write_site(out_dir.parent)
-    return info
+    return publish(out_dir, lambda tmp: _write_comparison(
+        runs, reports, tmp, out_dir, objectives=objectives, agree=agree,
+        n_resamples=n_resamples, seed=seed, started=started, heldouts=held,
+        ref_verdicts=ref_verdicts), keep=list(stores.values()), force=force)
 
 
 def _write_comparison(runs: dict[str, pd.DataFrame], reports: dict[str, Path], tmp: Path,

@@ -18,30 +18,28 @@ import pandas as pd
 
 from idto_study.formulations.problem import ProblemFile
 from idto_study.formulations.quality import IMPROVEMENT_TOL, ReferenceOptima
-from idto_study.report.figures import study as _fig
-from idto_study.report.atomic import building, relocate
+from idto_study.report.figures import study as study_figures
+from idto_study.report.figures.added import registered_caption
 from idto_study.report.figures.captions import CAPTIONS, caption
-from idto_study.report.text.screen import headline_findings, write_findings
-from idto_study.report.stats.fingerprint import (
-    fingerprint_findings,
-    fingerprint_ranking,
-    leave_one_term_out,
-    paper_ip_figures,
-)
-from idto_study.report.text.tables import (
-    TextTable,
-    ablation_text_table,
-    fingerprint_beside_paper,
-    fingerprint_text_table,
-    format_number,
-    leave_one_out_text_table,
-    ranking_text_table,
-)
-from idto_study.report.text.page import Figure, Page, Section, sibling_links
-from idto_study.report.stores.paper import PAPER_CITATION
-from idto_study.report.pages.provenance import report_provenance
-from idto_study.report.stats.quality import has_quality, quality_ranking, refresh_quality
 from idto_study.report.figures.quality import make_quality_figures
+from idto_study.report.pages.ablation import write_findings
+from idto_study.report.pages.provenance import report_provenance
+from idto_study.report.pages.publish import publish
+from idto_study.report.stats.fingerprint import fingerprint_ranking, leave_one_term_out, paper_ip_figures
+from idto_study.report.stats.numbers import sig3
+from idto_study.report.stats.quality import has_quality, quality_ranking
+from idto_study.report.stats.summaries import (
+    MIN_INTERVAL_RUNS,
+    REFERENCE_GROUP,
+    RUN_RATE_METRICS,
+    ablation_table,
+    table2,
+    table2_runs,
+    table3,
+)
+from idto_study.report.stats.verdicts import verdict_table
+from idto_study.report.stores.paper import PAPER_CITATION
+from idto_study.report.stores.read import load_runs
 from idto_study.report.stores.runs import (
     PAPER_CONFIGURATIONS,
     PAPER_EXPERIMENTS,
@@ -53,26 +51,25 @@ from idto_study.report.stores.runs import (
     experiment_order,
     experiments_title,
     missing,
-    prepare_runs,
 )
-from idto_study.report.pages.site import write_site
-from idto_study.report.text.sentences import beside_paper, change_claim, order_claim, sig3
-from idto_study.report.stats.summaries import (
-    MIN_INTERVAL_RUNS,
-    REFERENCE_GROUP,
-    RUN_RATE_METRICS,
-    ablation_table,
-    table2,
-    table2_runs,
-    table3,
-)
+from idto_study.report.text.fingerprint import fingerprint_findings
+from idto_study.report.text.page import Figure, Page, Section, sibling_links
 from idto_study.report.text.paper_tables import table_name, themed_tables
+from idto_study.report.text.screen import headline_findings
+from idto_study.report.text.sentences import beside_paper, change_claim, order_claim
+from idto_study.report.text.tables import (
+    TextTable,
+    ablation_text_table,
+    fingerprint_beside_paper,
+    fingerprint_text_table,
+    format_number,
+    leave_one_out_text_table,
+    ranking_text_table,
+)
 from idto_study.report.text.verdict_text import causes_text_table, verdict_headline, verdict_text_table
-from idto_study.report.stats.verdicts import verdict_table
 from idto_study.report.text.writers import write_table
-from idto_study.runners.engine.store import ResultStore
 
-__all__ = ["build_report", "load_runs", "differences", "paper_summary", "CAUSES_PARAGRAPH"]
+__all__ = ["build_report", "differences", "paper_summary", "CAUSES_PARAGRAPH"]
 
 #: The fixed explanation of why our figures differ from the paper's.
 CAUSES_PARAGRAPH = (
@@ -97,51 +94,6 @@ CAUSES_PARAGRAPH = (
     "on the machine named in the header, so absolute times are not comparable one to one "
     "and the speed-up ratios mix all four effects."
 )
-
-# --------------------------------------------------------------------------- loading
-def load_runs(store_path: str | Path, study_name: str | None = None,
-              optima: ReferenceOptima | None = None, *, skip_damaged: bool = False,
-              experiments: Sequence[str] | None = None) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """Runs (prepared, see :func:`report.stores.runs.prepare_runs`) and environment of a store.
-
-    Parameters
-    ----------
-    store_path : str or Path
-        The SQLite store written by the batch runner.
-    study_name : str, optional
-        Keep only the runs of this study (when the store has a ``study`` column).
-    optima : ReferenceOptima, optional
-        Current reference optima: gaps logged against an older reference are
-        re-derived from the logged objectives (see :func:`report.stats.quality.refresh_quality`).
-    skip_damaged : bool
-        Leave out rows whose JSON cannot be read (their keys in ``runs.attrs["damaged"]``)
-        instead of raising :class:`runners.engine.store.DamagedRecord`.
-    experiments : sequence of str, optional
-        The study's experiment names in study order (``runs.attrs[STUDY_ORDER]``, see
-        :func:`report.stores.runs.experiment_order`); without them the report orders the
-        experiments it finds by name.
-
-    Returns
-    -------
-    (pandas.DataFrame, dict)
-    """
-    path = Path(store_path)
-    if not path.exists():
-        raise FileNotFoundError(f"results store not found: {path}")
-    with ResultStore(path, readonly=True, skip_damaged=skip_damaged) as store:
-        runs = store.to_dataframe()
-        env = store.environment()
-        history = [e["info"] for e in store.environment_history()]
-        damaged = list(store.damaged)
-    runs = prepare_runs(runs)
-    if study_name is not None and runs["study"].notna().any():
-        runs = runs[runs["study"] == study_name].reset_index(drop=True)
-    runs, n = refresh_quality(runs, optima)
-    runs.attrs["quality_refreshed"] = n
-    runs.attrs["damaged"] = damaged
-    runs.attrs["environments"] = history or [env]
-    runs.attrs[STUDY_ORDER] = list(experiments) if experiments is not None else None
-    return runs, env
 
 
 # --------------------------------------------------------------------------- differences
@@ -379,13 +331,11 @@ def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str
                           experiments=experiments)
     damaged = runs.attrs["damaged"]
     heldout = load_runs(heldout_store, None, optima)[0] if heldout_store is not None else None
-    with building(out, keep=[store_path], force=force) as tmp:
-        info = _write_report(runs, env, store_path, tmp, study_name=study_name,
-                             problem_file=problem_file, seed=seed, n_resamples=n_resamples,
-                             make_figures=make_figures, started=started, heldout=heldout)
-    info = dict(relocate(info, tmp, out), damaged=damaged)
-    write_site(out.parent)
-    return info
+    info = publish(out, lambda tmp: _write_report(
+        runs, env, store_path, tmp, study_name=study_name, problem_file=problem_file,
+        seed=seed, n_resamples=n_resamples, make_figures=make_figures, started=started,
+        heldout=heldout), keep=[store_path], force=force)
+    return dict(info, damaged=damaged)
 
 
 #: What a page of each kind is about (its intro's first words).
@@ -409,7 +359,7 @@ def _kind(runs: pd.DataFrame, fp: pd.DataFrame, found: dict[str, Any] | None) ->
 
 def _figures(paths: list[Path]) -> list[Figure]:
     # a built-in's or a factor's caption, else an added figure's own
-    return [Figure(p, caption(p.stem) or _fig.caption(p.stem, CAPTIONS))
+    return [Figure(p, caption(p.stem) or registered_caption(p.stem, CAPTIONS))
             for p in paths if p.suffix == ".png"]
 
 
@@ -469,7 +419,7 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
     refs = reference_summary(runs)
     fig_paths: list[Path] = []
     if make_figures:
-        fig_paths = _fig.make_figures(runs, out, seed=seed, problem_file=problem_file)
+        fig_paths = study_figures.make_figures(runs, out, seed=seed, problem_file=problem_file)
         fig_paths += make_quality_figures(runs, out)
     notes = differences(t2, t3)
     data_notes = _data_notes(runs, t2, t3)

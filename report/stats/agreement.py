@@ -27,20 +27,17 @@ stores' logged data only.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 from scipy.stats import binomtest, wilcoxon
 
+from idto_study.report.stats.hypotheses import holm
 from idto_study.report.stats.intervals import wilson_interval
 from idto_study.report.stores.runs import baseline_runs, prepare_runs
-from idto_study.report.text.sentences import holm
-from idto_study.runners.engine.store import ResultStore
 
-__all__ = ["ALPHA", "machines", "store_machines", "same_cpu", "agreement",
+__all__ = ["ALPHA", "same_cpu", "agreement",
            "AGREEMENT_COLUMNS"]
 
 ALPHA = 0.01
@@ -49,21 +46,6 @@ AGREEMENT_COLUMNS = ("experiment", "configuration", "n", "mode", "verdict", "dif
                      "success_ref_ci_high", "t_f_median_new", "t_f_median_ref",
                      "gap_median_new_pct", "gap_median_ref_pct", "success_p_value",
                      "t_f_p_value", "gap_p_value", "nfval_p_value", "min_detectable")
-
-
-def machines(history: list[Mapping[str, Any]]) -> set[str]:
-    """The (CPU, numba version and target, numpy's SIMD targets) a store's environment
-    history names: what decided the last bits of its runs. A stamp without a target (made
-    before they were recorded) names ``?``: never taken for the same bits as another."""
-    return {f"{e.get('cpu') or '?'} (numba {e.get('numba') or '?'}, target "
-            f"{e.get('numba_target') or '?'}, numpy {e.get('numpy_simd') or '?'})"
-            for e in history}
-
-
-def store_machines(path: str | Path) -> set[str]:
-    """:func:`machines` of the store at ``path``."""
-    with ResultStore(path, readonly=True) as store:
-        return machines([e["info"] for e in store.environment_history()])
 
 
 def same_cpu(new: set[str], ref: set[str]) -> bool:

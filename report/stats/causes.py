@@ -18,8 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from idto_study.report.stats.equivalence import INDECISIVE, LogTerm, log_term
-from idto_study.report.text.sentences import sig3
+from idto_study.report.stats.equivalence import INDECISIVE, log_term
+from idto_study.report.stats.intervals import LogTerm
+from idto_study.report.stats.numbers import sig3
 from idto_study.report.stats.verdicts import Evidence, rejudge
 
 __all__ = ["Cause", "CAUSES", "register", "attach_causes", "EXPLAINING", "DE_STAGE_SECONDS"]

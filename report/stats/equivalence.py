@@ -26,13 +26,14 @@ from functools import cache
 from importlib import resources
 
 import numpy as np
-from scipy import stats
+import pandas as pd
 
-from idto_study.report.stats.intervals import rate_difference_ci
+from idto_study.report.stats.intervals import LogTerm, rate_difference_ci
 
-__all__ = ["VERDICTS", "INDECISIVE", "Rule", "Margin", "LogTerm", "rule", "margin",
-           "log_term", "paper_log_term", "log_difference", "rate_vs_paper", "gap_difference",
-           "verdict"]
+__all__ = ["VERDICTS", "INDECISIVE", "Rule", "Margin", "rule", "margin",
+           "log_term", "paper_log_term", "rate_vs_paper", "gap_difference",
+           "judge_claim",
+           "is_true", "flag", "independent", "verdict_counts", "decided"]
 
 #: Every verdict, in the order the tables count them.
 VERDICTS = ("reproduced", "inconclusive", "direction only", "not reproduced", "reversed",
@@ -84,15 +85,6 @@ def margin(quantity: str) -> Margin:
     return Margin(quantity, "points", float(d["margin"]))
 
 
-@dataclass(frozen=True)
-class LogTerm:
-    """ln of a mean, the variance of that log (delta method: CV^2 / n) and the count."""
-
-    value: float
-    var: float
-    n: int
-
-
 def log_term(values: Sequence[float] | np.ndarray) -> LogTerm:
     """The :class:`LogTerm` of a sample's mean (NaN below two values or a mean <= 0)."""
     v = np.asarray(values, float)
@@ -109,23 +101,6 @@ def paper_log_term(mean: float, cv: float | None, n: int) -> LogTerm:
     if not (mean > 0 and n > 0):
         return LogTerm(math.nan, math.nan, n)
     return LogTerm(math.log(mean), 0.0 if cv is None else float(cv) ** 2 / n, n)
-
-
-def log_difference(ours: Sequence[tuple[int, LogTerm]], paper: Sequence[tuple[int, LogTerm]],
-                   confidence: float) -> tuple[float, float, float]:
-    """sum(sign * ln mean) of ours minus the paper's, with its ``confidence`` interval
-    (Welch-Satterthwaite's degrees of freedom over every term with a spread)."""
-    terms = [(s, t) for s, t in ours] + [(-s, t) for s, t in paper]
-    if not all(np.isfinite([t.value, t.var]).all() for _, t in terms):
-        return (math.nan, math.nan, math.nan)
-    d = float(sum(s * t.value for s, t in terms))
-    var = float(sum(t.var for _, t in terms))
-    if var == 0:
-        return (d, d, d)
-    den = sum(t.var ** 2 / (t.n - 1) for _, t in terms if t.var > 0 and t.n > 1)
-    df = var ** 2 / den if den > 0 else math.inf
-    q = float(stats.t.ppf(0.5 + confidence / 2, df))
-    return (d, d - q * math.sqrt(var), d + q * math.sqrt(var))
 
 
 def rate_vs_paper(k: int, n: int, paper_pct: float, paper_n: int,
@@ -149,7 +124,7 @@ def gap_difference(ours: tuple[int, int, int, int], paper: tuple[int, int, int, 
             100 * (d + math.hypot(u1 - d1, d2 - l2)))
 
 
-def verdict(kind: str, *, ours: tuple[float, float, float], paper: float,
+def judge_claim(kind: str, *, ours: tuple[float, float, float], paper: float,
             diff: tuple[float, float, float], m: float, n_min: int, tie: float = 0.0) -> str:
     """The verdict of one claim, every figure on its margin's scale.
 
@@ -187,3 +162,31 @@ def verdict(kind: str, *, ours: tuple[float, float, float], paper: float,
     if shown:
         return "reproduced" if inside else "direction only" if outside else "inconclusive"
     return "not reproduced" if outside else "inconclusive"
+
+
+def is_true(value: object) -> bool:
+    """A flag as stored: True, or the text "True" of a CSV read back."""
+    return value is True or str(value).strip().lower() == "true"
+
+
+def flag(values: pd.Series) -> pd.Series:
+    """A boolean column as stored (:func:`is_true` of each cell)."""
+    return values.map(is_true).astype(bool)
+
+
+def independent(table: pd.DataFrame) -> pd.DataFrame:
+    """The claims that are evidence: neither fitted nor preliminary."""
+    if table.empty:
+        return table
+    return table[~flag(table["fitted"]) & ~flag(table["preliminary"])]
+
+
+def verdict_counts(table: pd.DataFrame) -> dict[str, int]:
+    """How many claims got each verdict (every verdict named, 0 where none)."""
+    counts = table["verdict"].value_counts() if len(table) else pd.Series(dtype=int)
+    return {v: int(counts.get(v, 0)) for v in VERDICTS}
+
+
+def decided(v: str) -> bool:
+    """A verdict the data decide (not inconclusive, not testable, not comparable)."""
+    return v not in INDECISIVE

@@ -23,16 +23,18 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 import pandas as pd
+from scipy import stats
 from scipy.stats import binomtest, bootstrap
 
 __all__ = [
-    "REQUIRED_COLUMNS",
-    "SUMMARY_COLUMNS",
+
+
     "mean",
     "coefficient_of_variation",
     "success_rate_pct",
@@ -42,43 +44,29 @@ __all__ = [
     "bootstrap_mean_ci",
     "bootstrap_ratio_ci",
     "rate_difference_ci",
-    "summarise_group",
-    "summarise",
+    "cluster_ratio_interval",
+    "LogTerm",
+    "log_difference",
+    "two_sample_difference_interval",
+    "float_values",
+    "bool_flags",
+    "percentile_mean_interval",
+
+
 ]
 
 ArrayLike = npt.ArrayLike
 
-#: Columns :func:`summarise` needs in its ``runs`` argument (besides ``by``).
-REQUIRED_COLUMNS: tuple[str, ...] = ("success", "t_calc", "nfval", "t_f")
-
-#: Statistic columns of :func:`summarise` / :func:`summarise_group`, in order.
-SUMMARY_COLUMNS: tuple[str, ...] = (
-    "n_runs",
-    "n_success",
-    "success_rate_pct",
-    "success_lo_pct",
-    "success_hi_pct",
-    "t_calc_mean_s",
-    "t_calc_mean_lo",
-    "t_calc_mean_hi",
-    "t_calc_cv",
-    "nfval_mean",
-    "nfval_mean_lo",
-    "nfval_mean_hi",
-    "nfval_cv",
-    "t_f_mean_s",
-    "suitability_pct",
-)
 
 #: The Exp 4 (replanning) group labels, in the paper's order.
 
 
-def _as_float_array(values: ArrayLike) -> np.ndarray:
+def float_values(values: ArrayLike) -> np.ndarray:
     """Return ``values`` as a flat float64 array."""
     return np.asarray(values, dtype=float).ravel()
 
 
-def _as_bool_array(values: ArrayLike) -> np.ndarray:
+def bool_flags(values: ArrayLike) -> np.ndarray:
     """Return ``values`` as a flat bool array, refusing missing values.
 
     Raises
@@ -106,7 +94,7 @@ def mean(values: ArrayLike) -> float:
     float
         ``mu``, or NaN if ``values`` is empty.
     """
-    x = _as_float_array(values)
+    x = float_values(values)
     if x.size == 0:
         return math.nan
     return float(np.mean(x))
@@ -126,7 +114,7 @@ def coefficient_of_variation(values: ArrayLike) -> float:
         The CV; NaN with fewer than two values. A zero mean gives ``inf`` (or NaN
         if the spread is zero too) rather than raising.
     """
-    x = _as_float_array(values)
+    x = float_values(values)
     if x.size < 2:
         return math.nan
     mu = float(np.mean(x))
@@ -148,7 +136,7 @@ def success_rate_pct(success: ArrayLike) -> float:
     float
         ``100 * n_success / n_runs``; NaN if there are no runs.
     """
-    s = _as_bool_array(success)
+    s = bool_flags(success)
     if s.size == 0:
         return math.nan
     return 100.0 * float(np.count_nonzero(s)) / float(s.size)
@@ -176,9 +164,9 @@ def suitability_pct(t_calc: ArrayLike, t_f: ArrayLike, success: ArrayLike) -> fl
     ValueError
         If the three inputs do not have the same length.
     """
-    tc = _as_float_array(t_calc)
-    tf = _as_float_array(t_f)
-    s = _as_bool_array(success)
+    tc = float_values(t_calc)
+    tf = float_values(t_f)
+    s = bool_flags(success)
     if not (tc.size == tf.size == s.size):
         raise ValueError(
             f"t_calc, t_f and success differ in length ({tc.size}, {tf.size}, {s.size})"
@@ -293,7 +281,7 @@ def bootstrap_mean_ci(
         raise ValueError(f"confidence must lie in (0, 1), got {confidence!r}")
     if n_resamples < 1:
         raise ValueError(f"n_resamples must be >= 1, got {n_resamples!r}")
-    x = _as_float_array(values)
+    x = float_values(values)
     x = x[np.isfinite(x)]
     if x.size < 2:
         return (math.nan, math.nan)
@@ -327,7 +315,7 @@ def bootstrap_ratio_ci(a: ArrayLike, b: ArrayLike, confidence: float = 0.95,
         The ratio and its lower and upper bound; NaN where a sample has fewer than two
         finite values or ``mean(b)`` is 0.
     """
-    x, y = _as_float_array(a), _as_float_array(b)
+    x, y = float_values(a), float_values(b)
     x, y = x[np.isfinite(x)], y[np.isfinite(y)]
     if x.size < 2 or y.size < 2 or y.mean() == 0:
         return (math.nan, math.nan, math.nan)
@@ -372,124 +360,68 @@ def rate_difference_ci(k1: int, n1: int, k2: int, n2: int,
             d + math.sqrt((u1 - p1) ** 2 + (p2 - l2) ** 2))
 
 
-def _check_columns(runs: pd.DataFrame, extra: Sequence[str] = ()) -> None:
-    """Raise ``KeyError`` naming any required column missing from ``runs``."""
-    missing = [c for c in (*REQUIRED_COLUMNS, *extra) if c not in runs.columns]
-    if missing:
-        raise KeyError(f"runs is missing column(s): {', '.join(missing)}")
+def _ratio(k: np.ndarray, n: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Successes / trials of a resample of clusters (vectorised for scipy's bootstrap)."""
+    return np.sum(k, axis=axis) / np.sum(n, axis=axis)
 
 
-def summarise_group(
-    runs: pd.DataFrame,
-    confidence: float = 0.95,
-    n_resamples: int = 2000,
-    seed: int = 0,
-) -> dict[str, float]:
-    """Statistics of one group of runs (one Table 2/3 column).
-
-    Parameters
-    ----------
-    runs : pandas.DataFrame
-        The group's runs, with columns ``success`` (bool), ``t_calc`` [s],
-        ``nfval`` and ``t_f`` [s]. May be empty.
-    confidence : float, default 0.95
-        Level of the Wilson (success rate) and bootstrap (means) intervals.
-    n_resamples : int, default 2000
-        Bootstrap resamples.
-    seed : int, default 0
-        Bootstrap seed.
-
-    Returns
-    -------
-    dict of str to float
-        Keys :data:`SUMMARY_COLUMNS`. ``n_runs``/``n_success`` are ints, the
-        success rate and its Wilson bounds are percentages over all runs, and the
-        remaining statistics are over successful runs only (NaN where undefined).
-    """
-    _check_columns(runs)
-    success = _as_bool_array(runs["success"].to_numpy())
-    n_runs = int(success.size)
-    n_success = int(np.count_nonzero(success))
-    ok = runs.loc[success]
-    t_calc = _as_float_array(ok["t_calc"].to_numpy())
-    nfval = _as_float_array(ok["nfval"].to_numpy())
-    t_f = _as_float_array(ok["t_f"].to_numpy())
-
-    s_lo, s_hi = wilson_interval(n_success, n_runs, confidence)
-    tc_lo, tc_hi = bootstrap_mean_ci(t_calc, confidence, n_resamples, seed)
-    nf_lo, nf_hi = bootstrap_mean_ci(nfval, confidence, n_resamples, seed)
-    return {
-        "n_runs": n_runs,
-        "n_success": n_success,
-        "success_rate_pct": success_rate_pct(success),
-        "success_lo_pct": 100.0 * s_lo,
-        "success_hi_pct": 100.0 * s_hi,
-        "t_calc_mean_s": mean(t_calc),
-        "t_calc_mean_lo": tc_lo,
-        "t_calc_mean_hi": tc_hi,
-        "t_calc_cv": coefficient_of_variation(t_calc),
-        "nfval_mean": mean(nfval),
-        "nfval_mean_lo": nf_lo,
-        "nfval_mean_hi": nf_hi,
-        "nfval_cv": coefficient_of_variation(nfval),
-        "t_f_mean_s": mean(t_f),
-        "suitability_pct": suitability_pct(
-            runs["t_calc"].to_numpy(), runs["t_f"].to_numpy(), success
-        ),
-    }
+def cluster_ratio_interval(k: npt.ArrayLike, n: npt.ArrayLike, confidence: float,
+                           n_resamples: int, seed: int) -> tuple[float, float]:
+    """Percentile bootstrap interval of sum(k) / sum(n) over clusters (a mission's winds,
+    which share its spheres): each resample draws whole clusters, ``k`` and ``n`` paired;
+    (nan, nan) with fewer than two clusters (one has no spread to resample)."""
+    k, n = np.asarray(k, float), np.asarray(n, float)
+    if len(k) < 2:
+        return math.nan, math.nan
+    ci = bootstrap((k, n), _ratio, paired=True, vectorized=True, n_resamples=n_resamples,
+                   confidence_level=confidence, method="percentile",
+                   random_state=seed).confidence_interval
+    return float(ci.low), float(ci.high)
 
 
-def summarise(
-    runs: pd.DataFrame,
-    by: list[str],
-    confidence: float = 0.95,
-    n_resamples: int = 2000,
-    seed: int = 0,
-) -> pd.DataFrame:
-    """Summarise runs per group, one row per group (Tables 2 and 3 layout).
+def percentile_mean_interval(values: npt.ArrayLike, confidence: float, n_resamples: int,
+                             seed: int) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean of ``values`` (one per cluster);
+    (nan, nan) with fewer than two."""
+    d = np.asarray(values, float)
+    if len(d) < 2:
+        return math.nan, math.nan
+    ci = bootstrap((d,), np.mean, vectorized=True, n_resamples=n_resamples,
+                   confidence_level=confidence, method="percentile",
+                   random_state=seed).confidence_interval
+    return float(ci.low), float(ci.high)
 
-    Parameters
-    ----------
-    runs : pandas.DataFrame
-        One row per run with columns ``success`` (bool), ``t_calc`` [s],
-        ``nfval`` (int), ``t_f`` [s] and the grouping columns ``by``.
-    by : list of str
-        Grouping columns (e.g. ``["experiment", "configuration"]``). Groups keep
-        their order of first appearance (``sort=False``); missing keys form their
-        own group. An empty list summarises all runs as one group.
-    confidence : float, default 0.95
-        Level of the Wilson and bootstrap intervals.
-    n_resamples : int, default 2000
-        Bootstrap resamples per group.
-    seed : int, default 0
-        Bootstrap seed (the same seed is used for every group).
 
-    Returns
-    -------
-    pandas.DataFrame
-        Columns ``by`` followed by :data:`SUMMARY_COLUMNS`, with a default
-        RangeIndex. An empty ``runs`` gives an empty frame with these columns.
-        The column names shared with the paper tables (``success_rate_pct``,
-        ``t_calc_mean_s``, ``t_calc_cv``, ``nfval_mean``, ``nfval_cv``,
-        ``t_f_mean_s``, ``suitability_pct``) match ``report.stores.paper``.
+def two_sample_difference_interval(a: np.ndarray, b: np.ndarray, seed: int) -> tuple[float, float]:
+    """Percentile bootstrap (scipy.stats.bootstrap) of mean(a) - mean(b), two
+    independent samples."""
+    res = bootstrap((a, b), lambda x, y, axis: x.mean(axis=axis) - y.mean(axis=axis),
+                    confidence_level=0.95, n_resamples=2000, method="percentile",
+                    paired=False, vectorized=True, rng=np.random.default_rng(seed))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
-    Raises
-    ------
-    KeyError
-        If a required or grouping column is missing.
-    """
-    by = list(by)
-    _check_columns(runs, by)
-    columns = [*by, *SUMMARY_COLUMNS]
-    kwargs = {"confidence": confidence, "n_resamples": n_resamples, "seed": seed}
-    if not by:
-        row = summarise_group(runs, **kwargs)
-        return pd.DataFrame([row], columns=columns)
-    rows: list[dict[str, Any]] = []
-    for key, group in runs.groupby(by, sort=False, dropna=False):
-        keys = key if isinstance(key, tuple) else (key,)
-        rows.append({**dict(zip(by, keys)), **summarise_group(group, **kwargs)})
-    out = pd.DataFrame(rows, columns=columns)
-    if not rows:
-        out = out.astype({"n_runs": int, "n_success": int})
-    return out
+
+@dataclass(frozen=True)
+class LogTerm:
+    """ln of a mean, the variance of that log (delta method: CV^2 / n) and the count."""
+
+    value: float
+    var: float
+    n: int
+
+
+def log_difference(ours: Sequence[tuple[int, LogTerm]], paper: Sequence[tuple[int, LogTerm]],
+                   confidence: float) -> tuple[float, float, float]:
+    """sum(sign * ln mean) of ours minus the paper's, with its ``confidence`` interval
+    (Welch-Satterthwaite's degrees of freedom over every term with a spread)."""
+    terms = [(s, t) for s, t in ours] + [(-s, t) for s, t in paper]
+    if not all(np.isfinite([t.value, t.var]).all() for _, t in terms):
+        return (math.nan, math.nan, math.nan)
+    d = float(sum(s * t.value for s, t in terms))
+    var = float(sum(t.var for _, t in terms))
+    if var == 0:
+        return (d, d, d)
+    den = sum(t.var ** 2 / (t.n - 1) for _, t in terms if t.var > 0 and t.n > 1)
+    df = var ** 2 / den if den > 0 else math.inf
+    q = float(stats.t.ppf(0.5 + confidence / 2, df))
+    return (d, d - q * math.sqrt(var), d + q * math.sqrt(var))

@@ -24,12 +24,11 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from idto_study.formulations.quality import quality
+from idto_study.report.stats.hypotheses import tied_ranks
 from idto_study.report.stats.intervals import bootstrap_mean_ci, wilson_interval
-from idto_study.report.text.sentences import tied_ranks
 
 __all__ = ["N_DESIGN", "TAUS", "HEADLINE_TAU", "tau_column", "has_quality", "to_target",
-           "refresh_quality",
+
            "add_targets", "gap_curve", "data_profile", "performance_profile",
            "quality_ranking"]
 
@@ -47,43 +46,6 @@ def has_quality(runs: pd.DataFrame) -> bool:
     """Whether any run has a finite gap (i.e. the runner knew a reference optimum)."""
     return "gap" in runs.columns and bool(np.isfinite(
         pd.to_numeric(runs["gap"], errors="coerce").to_numpy(float)).any())
-
-
-def refresh_quality(runs: pd.DataFrame, optima: Any) -> tuple[pd.DataFrame, int]:
-    """Re-derive gap and quality flags from each run's *logged* objective and success
-    where the reference optimum of its problem (by the stored ``reference_key``) has
-    changed since the run, e.g. after ``idto-study optima --adopt``.
-
-    Returns
-    -------
-    (pandas.DataFrame, int)
-        The runs (a copy when anything changed) and how many were refreshed.
-    """
-    if "reference_key" not in runs.columns or optima is None:
-        return runs, 0
-    out, n = runs, 0
-    for i, r in runs.iterrows():
-        key = r.get("reference_key")
-        ref = optima.entries.get(key) if isinstance(key, str) else None
-        stored = float(pd.to_numeric(r.get("reference_objective"), errors="coerce"))
-        if ref is None or stored == ref.objective:
-            continue
-        if out is runs:
-            out = runs.copy()
-        # A run on another grid was judged for quality on the reference grid (``judged``).
-        judged = isinstance(r.get("judged.objective"), (int, float)) and not pd.isna(
-            r.get("judged.objective"))
-        objective = r.get("judged.objective") if judged else r.get("objective", math.nan)
-        success = r.get("judged.success") if judged else r.get("success")
-        q = quality(float(objective), bool(success), ref, key)
-        for k, v in q.items():
-            if k == "quality":
-                for t, flag in v.items():
-                    out.loc[i, f"quality.{t}"] = flag
-            else:
-                out.loc[i, k] = v
-        n += 1
-    return out, n
 
 
 def _trace(row: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:

@@ -22,12 +22,15 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from scipy.stats import bootstrap
 
-from idto_study.report.stats.intervals import bootstrap_mean_ci, wilson_interval
+from idto_study.report.stats.intervals import (
+    bootstrap_mean_ci,
+    two_sample_difference_interval,
+    wilson_interval,
+)
 from idto_study.report.stats.quality import add_targets
 
-__all__ = ["MEASURES", "PAPER_RANGES", "screen_runs", "effects", "interactions", "findings",
+__all__ = ["MEASURES", "PAPER_RANGES", "screen_runs", "effects", "interactions", "screen_findings",
            "Finding"]
 
 #: Rate measures: column -> (label, phrase in a sentence).
@@ -244,19 +247,10 @@ def _interaction_row(conf, kind, term, context, m, d1, d0, seed) -> dict:
     if d1.size < 10 or d0.size < 10:
         lo = hi = math.nan
     else:
-        lo, hi = _two_sample_ci(d1, d0, seed)
+        lo, hi = two_sample_difference_interval(d1, d0, seed)
     value = float(d1.mean() - d0.mean()) if d1.size and d0.size else math.nan
     return dict(configuration=conf, kind=kind, term=term, context=context, measure=m,
                 n=int(min(d1.size, d0.size)), interaction_pp=value, lo=lo, hi=hi)
-
-
-def _two_sample_ci(a: np.ndarray, b: np.ndarray, seed: int) -> tuple[float, float]:
-    """Percentile bootstrap (scipy.stats.bootstrap) of mean(a) - mean(b), two
-    independent samples."""
-    res = bootstrap((a, b), lambda x, y, axis: x.mean(axis=axis) - y.mean(axis=axis),
-                    confidence_level=0.95, n_resamples=2000, method="percentile",
-                    paired=False, vectorized=True, rng=np.random.default_rng(seed))
-    return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 # ------------------------------------------------------------------------ sentences
@@ -277,7 +271,7 @@ def _ctx(ctx: str) -> str:
     return f" ({ctx.replace('=', ' ')})" if ctx else ""
 
 
-def findings(tables: dict[str, pd.DataFrame], inter: pd.DataFrame | None = None,
+def screen_findings(tables: dict[str, pd.DataFrame], inter: pd.DataFrame | None = None,
              paper_ranges: dict[str, tuple[float, float]] | None = None) -> list[Finding]:
     """The "Findings" sentences: each effect whose interval excludes no change, the
     effects that are not detectable, where each configuration's success stands

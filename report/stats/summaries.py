@@ -24,14 +24,10 @@ import numpy as np
 import pandas as pd
 
 from idto_study.formulations.quality import EXP4_GROUPS
-from idto_study.report.stats.intervals import (
-    bootstrap_mean_ci,
-    relative_difference_pct,
-    summarise_group,
-    wilson_interval,
-)
-from idto_study.report.stores.paper import paper_table2, paper_table3
+from idto_study.report.stats.intervals import bootstrap_mean_ci, relative_difference_pct, wilson_interval
+from idto_study.report.stats.measures import summarise_group
 from idto_study.report.stats.quality import HEADLINE_TAU, tau_column
+from idto_study.report.stores.paper import paper_table2, paper_table3
 from idto_study.report.stores.runs import (
     REPLANNING_EXPERIMENT,
     baseline_runs,

@@ -25,22 +25,21 @@ import numpy as np
 import pandas as pd
 
 from idto_study.report.stats.equivalence import (
-    INDECISIVE,
     VERDICTS,
-    LogTerm,
     gap_difference,
-    log_difference,
+    judge_claim,
     log_term,
     margin,
     paper_log_term,
     rate_vs_paper,
     rule,
-    verdict,
 )
 from idto_study.report.stats.fingerprint import TERM_CLAIMS
 from idto_study.report.stats.intervals import (
+    LogTerm,
     bootstrap_mean_ci,
     bootstrap_ratio_ci,
+    log_difference,
     rate_difference_ci,
     wilson_interval,
 )
@@ -57,8 +56,7 @@ from idto_study.report.stores.runs import (
 )
 
 __all__ = ["COLUMNS", "VERDICTS", "EQ2_NOTE", "NODES_NOTE", "NOTE_SEP", "Evidence", "Judged",
-           "FITTED", "GROUPS", "claim_specs", "verdict_table", "verdict_counts", "independent",
-           "paper_evidence", "rejudge", "decided", "is_true", "flag"]
+           "FITTED", "GROUPS", "claim_specs", "verdict_table", "paper_evidence", "rejudge"]
 
 COLUMNS = ("claim_id", "claim", "paper_value", "our_value", "our_ci_low", "our_ci_high",
            "unit", "verdict", "note", "quantity", "margin", "margin_scale", "diff", "diff_low",
@@ -178,7 +176,7 @@ class Judged:
         ours, paper, tie = self.ours, self.paper, 0.0
         if m.scale == "log":
             ours, paper = _log3(self.ours, self.quantity), _log1(self.paper, self.quantity)
-        v = verdict(self.kind, ours=ours, paper=paper, diff=self.diff, m=m.margin,
+        v = judge_claim(self.kind, ours=ours, paper=paper, diff=self.diff, m=m.margin,
                     n_min=self.n_min, tie=tie)
         if self.time_claim and self.batches > 1 and v != "not testable":
             return "not comparable"
@@ -478,36 +476,8 @@ def verdict_table(runs: pd.DataFrame, *, objective: str | None = None,
     return attach_causes(table, ev)
 
 
-def is_true(value: object) -> bool:
-    """A flag as stored: True, or the text "True" of a CSV read back."""
-    return value is True or str(value).strip().lower() == "true"
-
-
-def flag(values: pd.Series) -> pd.Series:
-    """A boolean column as stored (:func:`is_true` of each cell)."""
-    return values.map(is_true).astype(bool)
-
-
-def independent(table: pd.DataFrame) -> pd.DataFrame:
-    """The claims that are evidence: neither fitted nor preliminary."""
-    if table.empty:
-        return table
-    return table[~flag(table["fitted"]) & ~flag(table["preliminary"])]
-
-
-def verdict_counts(table: pd.DataFrame) -> dict[str, int]:
-    """How many claims got each verdict (every verdict named, 0 where none)."""
-    counts = table["verdict"].value_counts() if len(table) else pd.Series(dtype=int)
-    return {v: int(counts.get(v, 0)) for v in VERDICTS}
-
-
 def rejudge(claim_id: str, ev: Evidence) -> Judged:
     """One claim judged again on (corrected) evidence."""
     return claim_specs()[claim_id](ev)
-
-
-def decided(v: str) -> bool:
-    """A verdict the data decide (not inconclusive, not testable, not comparable)."""
-    return v not in INDECISIVE
 
 

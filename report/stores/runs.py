@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from idto_study.formulations.quality import quality
 from idto_study.report.stores.paper import PAPER_CONFIGURATION_NAMES
 
 __all__ = [
@@ -24,6 +25,7 @@ __all__ = [
     "STUDY_ORDER",
     "missing",
     "prepare_runs",
+    "refresh_quality",
     "baseline_runs",
     "experiment_number",
     "experiment_label",
@@ -244,3 +246,40 @@ def overview(df: pd.DataFrame) -> pd.DataFrame:
             row["gap_median_pct"] = round(100 * ok.gap.median(), 3) if len(ok) else None
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def refresh_quality(runs: pd.DataFrame, optima: Any) -> tuple[pd.DataFrame, int]:
+    """Re-derive gap and quality flags from each run's *logged* objective and success
+    where the reference optimum of its problem (by the stored ``reference_key``) has
+    changed since the run, e.g. after ``idto-study optima --adopt``.
+
+    Returns
+    -------
+    (pandas.DataFrame, int)
+        The runs (a copy when anything changed) and how many were refreshed.
+    """
+    if "reference_key" not in runs.columns or optima is None:
+        return runs, 0
+    out, n = runs, 0
+    for i, r in runs.iterrows():
+        key = r.get("reference_key")
+        ref = optima.entries.get(key) if isinstance(key, str) else None
+        stored = float(pd.to_numeric(r.get("reference_objective"), errors="coerce"))
+        if ref is None or stored == ref.objective:
+            continue
+        if out is runs:
+            out = runs.copy()
+        # A run on another grid was judged for quality on the reference grid (``judged``).
+        judged = isinstance(r.get("judged.objective"), (int, float)) and not pd.isna(
+            r.get("judged.objective"))
+        objective = r.get("judged.objective") if judged else r.get("objective", math.nan)
+        success = r.get("judged.success") if judged else r.get("success")
+        q = quality(float(objective), bool(success), ref, key)
+        for k, v in q.items():
+            if k == "quality":
+                for t, flag in v.items():
+                    out.loc[i, f"quality.{t}"] = flag
+            else:
+                out.loc[i, k] = v
+        n += 1
+    return out, n

@@ -12,7 +12,8 @@ from collections.abc import Sequence
 
 import pandas as pd
 
-from idto_study.report.text.tables import TextTable, format_number
+from idto_study.report.stats.numbers import interval, sig3
+from idto_study.report.stats.summaries import MIN_INTERVAL_RUNS, REFERENCE_GROUP, RUN_RATE_METRICS
 from idto_study.report.stores.runs import (
     PAPER_TABLE2_EXPERIMENTS,
     experiment_label,
@@ -20,8 +21,7 @@ from idto_study.report.stores.runs import (
     missing,
     paper_name,
 )
-from idto_study.report.text.sentences import interval, sig3
-from idto_study.report.stats.summaries import MIN_INTERVAL_RUNS, REFERENCE_GROUP, RUN_RATE_METRICS
+from idto_study.report.text.tables import TextTable, format_number
 
 __all__ = ["HEADERS", "THEMES_2", "THEMES_3", "themed_tables", "table_name", "cell",
            "CELLS"]

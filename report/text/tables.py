@@ -8,11 +8,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
-from idto_study.report.stores.runs import experiment_label
-from idto_study.report.text.sentences import as_printed, interval, sig3, tied_ranks
+from idto_study.report.stats.hypotheses import tied_ranks
+from idto_study.report.stats.numbers import as_printed, interval, sig3
 from idto_study.report.stats.summaries import MIN_INTERVAL_RUNS, REFERENCE_GROUP
+from idto_study.report.stores.runs import experiment_label
 
 __all__ = [
     "TextTable",
@@ -224,3 +226,11 @@ def fingerprint_beside_paper(rank: pd.DataFrame, paper: dict[str, float],
     caption = "; ".join(f"#{int(r['rank'])}: {r['combination']}" for _, r in best.iterrows())
     return TextTable(title="", header=header, rows=rows, short_header=list(header),
                      caption=caption)
+
+
+def frame_table(df: pd.DataFrame, title: str, caption_text: str) -> TextTable:
+    """A page table of ``df`` (its numbers as the table functions rounded them)."""
+    cells = [["–" if v is None or (isinstance(v, float) and np.isnan(v)) else str(v)
+              for v in row] for row in df.itertuples(index=False)]
+    return TextTable(title, list(df.columns), cells, short_header=list(df.columns),
+                     caption=caption_text)

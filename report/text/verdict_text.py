@@ -9,11 +9,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from idto_study.report.stats.equivalence import VERDICTS, margin
-from idto_study.report.text.tables import TextTable, format_number
+from idto_study.report.stats.equivalence import VERDICTS, flag, independent, is_true, margin
+from idto_study.report.stats.numbers import interval, sig3
 from idto_study.report.stores.runs import missing
-from idto_study.report.text.sentences import interval, sig3
-from idto_study.report.stats.verdicts import flag, independent, is_true
+from idto_study.report.text.tables import TextTable, format_number
 
 __all__ = ["README_STUDIES", "readme_text", "read_verdicts", "counts_text",
            "verdict_headline", "verdict_text_table",

@@ -1,0 +1,88 @@
+"""The text of the peers page: its table of rows (:func:`peers_text_table`) and its answers
+(:func:`peers_answers`: does the paper's 7-variable curve cost fuel, how much, and which
+row gets within a gap fastest)."""
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+
+from idto_study.report.stats.numbers import sig3
+from idto_study.report.stats.peers import GAP_TARGETS, RESOLUTION
+from idto_study.report.text.tables import TextTable
+from idto_study.runners.studies.peers import FREE
+
+__all__ = ["peers_text_table", "fastest_row", "peers_answers"]
+
+
+def peers_text_table(t: pd.DataFrame) -> TextTable:
+    header = ["Row", "Success [%] (95 % CI)", "Engineering 1e-2 [%]", "Median gap [%] (95 % CI)",
+              "Best gap [%]", "t_f [s]", "t_calc median / p95 [s]", "nFval", "Max dense viol."]
+    def ci(v: float, lo: float, hi: float) -> str:
+        return "–" if not math.isfinite(v) else (
+            f"{sig3(v)} ({sig3(lo)}–{sig3(hi)})" if math.isfinite(lo) else sig3(v))
+
+    rows = [[f"{r['experiment']} {r['row']}",
+             ci(r["success_pct"], r["success_lo_pct"], r["success_hi_pct"]),
+             sig3(r["engineering_pct"]),
+             ci(r["median_gap_pct"], r["gap_lo_pct"], r["gap_hi_pct"]),
+             sig3(r["best_gap_pct"]), sig3(r["t_f_median_s"]),
+             f"{sig3(r['t_calc_median_s'])} / {sig3(r['t_calc_p95_s'])}",
+             sig3(r["nfval_median"]), sig3(r["max_dense_violation"])]
+            for _, r in t.iterrows()]
+    return TextTable(title="", header=header, rows=rows, short_header=list(header),
+                     caption="Success: the solver converged and its path is feasible at 1e-3 "
+                             "on 2000 points (the dense judge, the same for every row); "
+                             "Engineering: the same at 1e-2. Gap: judged fuel against the best "
+                             "any formulation found on the experiment, over the successful "
+                             "solves (median with its bootstrap 95 % interval). nFval: model "
+                             "evaluations (IDTO, Drake peers) or NLP function evaluations "
+                             "(CasADi). Max dense viol.: the largest constraint violation on "
+                             "the 2000 points over all solves (units of the constraint: m, N, "
+                             "m/s, g). Rows: formulation/variant-size/solver, +pad: constraints "
+                             "padded by their sample spacing.")
+
+
+def fastest_row(t: pd.DataFrame, exp: str, target: float) -> str:
+    """The row with the least median t_calc whose median gap is within ``target`` and which
+    succeeds on at least half of its starts."""
+    g = t[(t["experiment"] == exp) & (t["success_pct"] >= 50)
+          & (t["median_gap_pct"] <= 100 * target)]
+    if g.empty:
+        return f"no row reaches a median gap of {100 * target:g} % with half its starts"
+    r = g.sort_values("t_calc_median_s").iloc[0]
+    return (f"{r['row']} reaches a median gap of {100 * target:g} % fastest "
+            f"({sig3(r['t_calc_median_s'])} s median, {sig3(r['success_pct'])} % success)")
+
+
+def peers_answers(t: pd.DataFrame, d: pd.DataFrame) -> list[str]:
+    """The answers: does the 7-variable curve cost fuel, how much, who gets there fastest."""
+    lines = []
+    for exp in [e for e in t["experiment"].unique() if not str(e).endswith(FREE)]:
+        dd = d[(d["experiment"] == exp) & d["success"]]
+        if dd.empty:
+            lines.append(f"{exp}: no solve succeeded under the dense judge.")
+            continue
+        best = dd.loc[dd["fuel"].idxmin()]
+        idto = dd[dd["formulation"].isin(["idto", "casadi-idto"])]
+        if idto.empty:
+            lines.append(f"{exp}: no 7-variable solve succeeded; the best is {best['row']}.")
+            continue
+        ib = float(idto["fuel"].min())
+        cost = (ib - float(best["fuel"])) / float(best["fuel"])
+        word = ("costs no fuel the judge can resolve" if cost <= RESOLUTION else
+                f"costs {100 * cost:.3g} % fuel ({1e6 * (ib - best['fuel']):.3g} mg)")
+        lines.append(
+            f"{exp}: the best 7-variable design ({sig3(1e3 * ib)} g, judged on 2000 points) "
+            f"against the best of any formulation ({best['row']}, start {int(best['start_index'])}: "
+            f"{sig3(1e3 * float(best['fuel']))} g): the paper's curve {word} "
+            f"(resolution {100 * RESOLUTION:g} %).")
+        free = d[(d["experiment"] == f"{exp}{FREE}") & d["success"]]
+        if len(free):
+            lb = float(free["fuel"].min())
+            lines.append(f"{exp}: without its spheres the least fuel found is {sig3(1e3 * lb)} g "
+                         f"(the no-sphere relaxation, {len(free)} solves): the spheres cost "
+                         f"{100 * (float(best['fuel']) - lb) / lb:.3g} % of fuel, against which "
+                         f"the 7-variable curve's cost is {100 * cost:.3g} %.")
+        lines += [f"{exp}: " + fastest_row(t, exp, tau) + "." for tau in GAP_TARGETS]
+    return lines
