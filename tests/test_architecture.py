@@ -134,3 +134,19 @@ def test_one_loop_puts_tasks_into_a_store():
 def test_the_cli_is_thin_and_the_readme_a_front_page():
     assert len((REPO / "study" / "cli.py").read_text().splitlines()) < 350
     assert len((REPO / "README.md").read_text().splitlines()) <= 250
+
+
+def test_the_study_commands_dispatch_on_one_table_of_kinds():
+    """``idto_study.api`` is a package of small modules, and its study commands name the
+    three study kinds in one table (``studies.Kind``), not in an ``isinstance`` ladder per
+    command."""
+    import ast
+    ladder = []
+    for p in sorted((REPO / "study" / "api").glob("*.py")):
+        for node in ast.walk(ast.parse(p.read_text())):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "isinstance" \
+                    and len(node.args) == 2 and isinstance(node.args[1], ast.Name) \
+                    and node.args[1].id in ("Study", "MissionStudy", "PeersStudy"):
+                ladder.append(f"{p.name}:{node.lineno}")
+    assert ladder == []
+    assert max(len(p.read_text().splitlines()) for p in (REPO / "study" / "api").glob("*.py")) < 500
