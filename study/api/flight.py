@@ -159,7 +159,7 @@ def fly_document(record: dict[str, Any], name: str = "mission") -> dict[str, Any
 def write_fly_replay(mission: Any, preset: str, record: dict[str, Any], html: str | Path,
                      name: str = "mission", force: bool = False) -> Path:
     """The 3D replay of one flight of :func:`fly_one` (``mission``, ``record``)."""
-    from idto_study.report.replay import write_replay
+    from idto_study.report.figures.replay import write_replay
     st = mission_study(name)
     spheres = ([asdict(s) for s in mission.scenario.spheres], [asdict(s) for s in mission.hidden])
     return write_replay({preset: record}, st.problem, Path(html), spheres=spheres, force=force)

@@ -19,7 +19,7 @@ from idto_study.api.studies import RunDone, Slice, dry_run, kind_of, load, repor
 if TYPE_CHECKING:  # types only: importing them costs seconds (pandas, the report, the engine)
 
     from idto_study.dry_run import DryRuns
-    from idto_study.report.compare_stores import Comparison
+    from idto_study.report.pages.compare_stores import Comparison
 
 
 REPRODUCE_STUDIES = {"Eq. 2": "paper", "fuel": "paper-fuel"}
@@ -57,7 +57,7 @@ def reproduce(starts: int | None = None, options: RunOptions = RunOptions(), *,
     """The main job: the paper study with both objectives, each reported, then side by
     side. ``done(run, report)`` is called after each study; ``force`` replaces report
     folders this tool did not build."""
-    from idto_study.report.compare import build_comparison
+    from idto_study.report.pages.comparison import build_comparison
     from idto_study.study_file import load_study
     out_root = _check_reproduce_folders(out, force)  # refused before any run
     stores, reports, objectives, heldouts, ref_heldouts = {}, {}, {}, {}, {}
@@ -91,7 +91,7 @@ def compare(first: str, second: str | None = None, *, results: str | Path | None
             against: str | Path | None = None, out: str | Path | None = None,
             force: bool = False) -> Comparison:
     """Two stores of one study judged by the agreement rule ``reproduce`` applies to its
-    runs and the committed reference (:mod:`idto_study.report.compare_stores`);
+    runs and the committed reference (:mod:`idto_study.report.pages.compare_stores`);
     ``.agrees`` says whether every cell agrees, ``.text()`` the table and the verdict.
 
     Two forms: ``compare(STUDY, results=, against=)`` sets ``RESULTS/STUDY`` (default
@@ -99,12 +99,13 @@ def compare(first: str, second: str | None = None, *, results: str | Path | None
     ``against`` may also be a store or its study folder); ``compare(STORE, STORE)`` sets
     two stores by path (a ``runs.sqlite`` or the folder holding it). The first is the new
     one, the second the reference. ``out`` also writes the comparison page (the
-    ``reproduce`` page's builder, :func:`report.compare.build_comparison`).
+    ``reproduce`` page's builder, :func:`report.pages.comparison.build_comparison`).
     Everything is checked before a run is read: a bad pair raises :class:`UsageError`.
     """
     from idto_study.report.atomic import check_report_folder
-    from idto_study.report.compare import build_comparison
-    from idto_study.report.compare_stores import PairError, check_pair, compare_stores
+    from idto_study.report.pages.comparison import build_comparison
+    from idto_study.report.pages.compare_stores import compare_stores
+    from idto_study.report.stores.read import PairError, check_pair
     if out is not None:
         check_report_folder(Path(out), force)
     if second is None:
@@ -164,7 +165,7 @@ def _study_pair(name: str, results: str | Path | None,
 def _objective_of(path: Path) -> str | None:
     """The objective a store's runs were made with (one of them, should they differ:
     it only decides whether the page adds the note of Eq. 2 as printed)."""
-    from idto_study.report.export import run_objectives
+    from idto_study.report.stores.export import run_objectives
     with open_store(path, readonly=True) as store:
         names = run_objectives(store)
     return next(iter(names.values()), None)

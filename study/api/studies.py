@@ -137,7 +137,7 @@ def _missions_slice(st: MissionStudy, part: Slice) -> dict[str, Any]:
 
 def _run_study(st: Study, store: Any, sl: dict[str, Any], opts: RunOptions, *, fresh: bool,
                progress: bool, warn: Say) -> tuple[Any, Any]:
-    from idto_study.report.runs import overview
+    from idto_study.report.stores.runs import overview
     from idto_study.runners.studies.runs import run_study
     summary = run_study(st, store, **sl, workers=opts.workers, rerun_changed=opts.rerun_changed,
                         fresh=fresh, progress=progress, grace=opts.grace, executor=opts.executor,
@@ -148,7 +148,7 @@ def _run_study(st: Study, store: Any, sl: dict[str, Any], opts: RunOptions, *, f
 
 def _run_missions(st: MissionStudy, store: Any, sl: dict[str, Any], opts: RunOptions, *,
                   fresh: bool, progress: bool, warn: Say) -> tuple[Any, Any]:
-    from idto_study.report.mission_report import flight_summary
+    from idto_study.report.text.mission import flight_summary
     from idto_study.runners.flight.missions import run_missions
     summary = run_missions(st, store, **sl, workers=opts.workers,
                            rerun_changed=opts.rerun_changed, fresh=fresh, progress=progress,
@@ -158,7 +158,7 @@ def _run_missions(st: MissionStudy, store: Any, sl: dict[str, Any], opts: RunOpt
 
 def _run_peers(st: PeersStudy, store: Any, sl: dict[str, Any], opts: RunOptions, *,
                fresh: bool, progress: bool, warn: Say) -> tuple[Any, Any]:
-    from idto_study.report.peers_report import peers_overview
+    from idto_study.report.stats.peers import peers_overview
     from idto_study.runners.studies.peers import run_peers
     summary = run_peers(st, store, **sl, workers=opts.workers, executor=opts.executor,
                         progress=progress, rerun_changed=opts.rerun_changed, grace=opts.grace)
@@ -190,7 +190,7 @@ def _peers_status(st: PeersStudy, store: Any, path: Path, sl: dict[str, Any], na
 
 def _study_report(st: Study, path: Path, out: Path, name: str, results: str | Path | None,
                   **kw: Any) -> dict[str, Any]:
-    from idto_study.report.build import build_report
+    from idto_study.report.pages.study import build_report
     with open_store(path, readonly=True) as store:
         n_runs = len(store)
     if not n_runs:
@@ -202,14 +202,14 @@ def _study_report(st: Study, path: Path, out: Path, name: str, results: str | Pa
 
 def _missions_report(st: MissionStudy, path: Path, out: Path, name: str,
                      results: str | Path | None, **kw: Any) -> dict[str, Any]:
-    from idto_study.report.mission_report import build_mission_report
+    from idto_study.report.pages.mission import build_mission_report
     return build_mission_report(path, out, study_name=st.name, problem=st.problem,
                                 configurations=list(st.configurations), **kw)
 
 
 def _peers_report(st: PeersStudy, path: Path, out: Path, name: str, results: str | Path | None,
                   **kw: Any) -> dict[str, Any]:
-    from idto_study.report.peers_report import build_peers_report
+    from idto_study.report.pages.peers import build_peers_report
     from idto_study.runners.studies.peers import peer_tasks
     return build_peers_report(path, out, study_name=st.name, optima=packaged_optima(),
                               planned=len(peer_tasks(st)), **kw)
@@ -345,7 +345,7 @@ def export(name: str, fmt: str = "csv", *, results: str | Path | None = None,
            out: str | Path | None = None, skip_damaged: bool = False,
            force: bool = False) -> dict[str, Any]:
     """One flat row per run, as CSV or Parquet: ``{n, out, store, damaged}``."""
-    from idto_study.report.export import export_runs
+    from idto_study.report.stores.export import export_runs
     st, path = stored_study(name, results)
     out = Path(out) if out else path.with_name(f"runs.{fmt}")
     with open_store(path, readonly=True) as store:
