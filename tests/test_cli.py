@@ -359,7 +359,9 @@ def test_run_and_report_write_only_under_the_current_folder(tmp_path):
     """From an empty folder, `run` and `report` write under it and say where; nothing
     lands in the installed tree."""
     def snapshot():
-        return {p: p.stat().st_mtime_ns for d in ("results", "report") for p in (REPO / d).rglob("*")}
+        # bytecode is Python's, not the tool's: a parallel test may be first to import a module
+        return {p: p.stat().st_mtime_ns for d in ("results", "report") for p in (REPO / d).rglob("*")
+                if "__pycache__" not in p.parts}
     before = snapshot()
     run = subprocess.run([sys.executable, "-m", "idto_study.cli", "run", "paper", "-e", "3",
                           "--starts", "1", "-c", "paper-ip", "--quiet"], cwd=tmp_path,

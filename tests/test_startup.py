@@ -20,7 +20,7 @@ HEAVY = ("numpy", "pandas", "matplotlib", "scipy", "pydrake", "numba")
 REPORTING = ("pandas", "matplotlib", "scipy.stats")
 #: The report's modules that import only the standard library (the output writer, the
 #: export formats): the CLI names their errors and flags without loading the rest.
-LIGHT_REPORT = {"idto_study.report.atomic", "idto_study.report.stores.formats"}
+LIGHT_REPORT = {"idto_study.report.atomic", "idto_study.report.stores", "idto_study.report.stores.formats"}
 
 PROBE = textwrap.dedent('''
     import json, sys

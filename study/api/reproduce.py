@@ -103,8 +103,8 @@ def compare(first: str, second: str | None = None, *, results: str | Path | None
     Everything is checked before a run is read: a bad pair raises :class:`UsageError`.
     """
     from idto_study.report.atomic import check_report_folder
-    from idto_study.report.pages.comparison import build_comparison
     from idto_study.report.pages.compare_stores import compare_stores
+    from idto_study.report.pages.comparison import build_comparison
     from idto_study.report.stores.read import PairError, check_pair
     if out is not None:
         check_report_folder(Path(out), force)
