@@ -11,7 +11,7 @@ less its solve time). Writes the 21 quantiles (p = 0, 0.05, ..., 1) per configur
 the study's latency model file.
 
 Usage: python benchmarks/latency_model.py [--study mission] [--missions 8]
-       [--out study/latency.toml]
+       [--out study/data/latency.toml]
 """
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--study", default="mission")
     ap.add_argument("--missions", type=int, default=8)
-    ap.add_argument("--out", default=str(REPO / "study" / "latency.toml"))
+    ap.add_argument("--out", default=str(REPO / "study" / "data" / "latency.toml"))
     args = ap.parse_args()
     st = _measured_copy(resolve_study_path(args.study))
     warm_up(st.problem)

@@ -38,7 +38,7 @@ def main() -> None:
                             ("fast-ip", "IP"), ("fast-hybrid", "Hybrid"),
                             ("converged-ip", "IP"), ("converged-hybrid", "Hybrid")):
             if name.startswith("converged") and objective == "paper":
-                continue  # run in the fuel study only (see study/paper-fuel.toml)
+                continue  # run in the fuel study only (see study/data/paper-fuel.toml)
             p = presets[name]
             rs = [solve_preset(prob, p, x0=x0, seed=solver_seed(study.lhs_seed, "exp3", i))
                   for i, x0 in enumerate(starts)]

@@ -1,6 +1,6 @@
 """Solution quality: reference optima as data, the gap to them and success at a target tau.
 
-An optima file (the packaged ``study/optima.json``, written by ``idto-study optima``,
+An optima file (the packaged ``study/data/optima.json``, written by ``idto-study optima``,
 see :mod:`runners.studies.optimum_search`) holds one entry per problem: its design, objective, max C_j,
 how it was found and certified, and the commit. A problem is identified by
 :func:`problem_key`, a hash of every field that changes the objective or the feasible

@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from idto_study.data_files import packaged
 from idto_study.formulations.objectives import get_objective, objective_names
 from idto_study.formulations.problem import ConfigError
 from idto_study.formulations.suggest import did_you_mean
@@ -30,7 +31,6 @@ from idto_study.runners.studies.run_names import RUN_NAME, RunNameError, resolve
 from idto_study.runners.studies.sources import SourceGap, replanning_in, source_gaps, source_successes
 from idto_study.runners.studies.study import Study, ablation_label
 from idto_study.study_file import (
-    STUDY_DIR,
     load_study,
     local_studies,
     packaged_studies,
@@ -98,7 +98,7 @@ def study_lines() -> list[str]:
     local = set(local_studies())
     lines = []
     for name in sorted(set(packaged_studies()) | local):
-        path = Path.cwd() / f"{name}.toml" if name in local else STUDY_DIR / f"{name}.toml"
+        path = Path.cwd() / f"{name}.toml" if name in local else packaged(f"{name}.toml")
         data = read_toml(path)
         desc = str(data["study"].get("description", ""))
         where = f"  ({path})" if name in local else ""
@@ -169,7 +169,7 @@ def _mission_study(name: str) -> MissionStudy:
     st = load_any(name)
     if not isinstance(st, MissionStudy):
         raise ConfigError(f"{name}: not a mission study (kind = \"mission\") -- fix: use "
-                          "'mission' or a copy of study/mission.toml")
+                          "'mission' or a copy of study/data/mission.toml")
     return st
 
 

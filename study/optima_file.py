@@ -1,4 +1,4 @@
-"""Where the packaged reference optima live (``study/optima.json``).
+"""Where the packaged reference optima live (``study/data/optima.json``).
 
 The data types and the gap are in :mod:`formulations.quality`; this module only names
 the file shipped with the study files and reads it.
@@ -7,9 +7,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from idto_study.data_files import packaged
 from idto_study.formulations.quality import ReferenceOptima, load_optima
 
-DEFAULT_OPTIMA_FILE = Path(__file__).with_name("optima.json")
+DEFAULT_OPTIMA_FILE = packaged("optima.json")
 
 
 def packaged_optima(path: str | Path | None = None) -> ReferenceOptima:

@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from idto_study.data_files import packaged
 from idto_study.formulations.fields import parse_table
 from idto_study.formulations.problem import ConfigError
 from idto_study.formulations.suggest import did_you_mean
@@ -11,7 +12,7 @@ from idto_study.problem_file import data_file, read_toml
 from idto_study.runners.backends.preset import PRESET_FIELDS, Preset
 from idto_study.runners.studies.names import check_name
 
-DEFAULT_PRESET_FILE = Path(__file__).with_name("presets.toml")
+DEFAULT_PRESET_FILE = packaged("presets.toml")
 _KEYS = {"backend", "settings", "max_evaluations", "max_time", "returned", "gradient", "padding"}
 
 

@@ -1,4 +1,4 @@
-"""Reading problem files (``study/problem.toml``) into :mod:`formulations.problem` data.
+"""Reading problem files (``study/data/problem.toml``) into :mod:`formulations.problem` data.
 
 The TOML file is the single source of the aircraft, limits, design bounds, model
 options and scenarios. :func:`load_problem` reads it and hands the data to
@@ -11,17 +11,17 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from idto_study.data_files import beside_or_packaged, packaged
 from idto_study.formulations.problem import ConfigError, ProblemFile
 from idto_study.validation import validate_problem_dict
 
-DEFAULT_PROBLEM_FILE = Path(__file__).with_name("problem.toml")
+DEFAULT_PROBLEM_FILE = packaged("problem.toml")
 
 
 def data_file(base: Path, name: str) -> Path:
     """A preset (or latency) file named by a study: next to the study file, else packaged
     (:func:`study_problem` is the stricter rule of its problem file)."""
-    local = base / name
-    return local if local.exists() or Path(name).is_absolute() else Path(__file__).parent / name
+    return beside_or_packaged(base, name)
 
 
 def study_problem(base: Path, name: str | None, where: str) -> Path:
@@ -67,7 +67,7 @@ def load_problem(path: str | Path = DEFAULT_PROBLEM_FILE) -> ProblemFile:
     Parameters
     ----------
     path : str or Path
-        TOML file; defaults to the packaged ``study/problem.toml``.
+        TOML file; defaults to the packaged ``study/data/problem.toml``.
 
     Returns
     -------

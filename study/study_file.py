@@ -1,6 +1,6 @@
 """Reading study files into a :class:`runners.studies.study.Study`.
 
-A study file (``study/paper.toml``) names a problem file and a preset file, the number
+A study file (``study/data/paper.toml``) names a problem file and a preset file, the number
 of Latin-hypercube starts and their seed, and a list of experiments; an optional
 ``[ablation]`` table gives lists of values for any model option or preset setting,
 run as the cross product (:func:`runners.studies.study.expand` makes the run tasks).
@@ -13,6 +13,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+from idto_study.data_files import packaged, packaged_tomls
 from idto_study.formulations.fields import check_value, parse_table
 from idto_study.formulations.problem import ConfigError, Problem, check_model, scenario_name
 from idto_study.formulations.suggest import did_you_mean
@@ -31,7 +32,6 @@ from idto_study.runners.studies.study import (
     Study,
 )
 
-STUDY_DIR = Path(__file__).parent
 _STUDY_KEYS = {"name", "problem", "presets", "starts", "lhs_seed", "description", "plugins",
                "judge_nodes", "heldout"}
 # A study file may also hold [model] (study-wide model options), [presets.*] (added to or
@@ -52,7 +52,7 @@ def is_study_file(path: Path) -> bool:
 def packaged_studies() -> list[str]:
     """Names of the studies shipped with the package: its TOML files with a ``[study]``
     table (``latency``, ``presets*`` and ``problem`` are data the studies read)."""
-    return sorted(f.stem for f in STUDY_DIR.glob("*.toml") if is_study_file(f))
+    return sorted(f.stem for f in packaged_tomls() if is_study_file(f))
 
 
 def local_studies(folder: Path | None = None) -> list[str]:
@@ -64,7 +64,7 @@ def local_studies(folder: Path | None = None) -> list[str]:
 
 def resolve_study_path(name_or_path: str | Path) -> Path:
     """A study by path, or by name: ``NAME.toml`` in the current folder first, then the
-    packaged ``study/NAME.toml`` (so a user's edited copy wins over the shipped one).
+    packaged ``study/data/NAME.toml`` (so a user's edited copy wins over the shipped one).
     A packaged file that is not a study (``latency``) is not offered as one."""
     text = str(name_or_path)
     p = Path(text)
@@ -77,10 +77,10 @@ def resolve_study_path(name_or_path: str | Path) -> Path:
     if local.exists():
         return local
     if text in packaged_studies():
-        return STUDY_DIR / f"{text}.toml"
+        return packaged(f"{text}.toml")
     names = sorted(set(packaged_studies()) | set(local_studies()))
-    what = (f"study {text!r}: {STUDY_DIR / (text + '.toml')} is a data file the studies read, "
-            "not a study" if (STUDY_DIR / f"{text}.toml").exists()
+    what = (f"study {text!r}: {packaged(text + '.toml')} is a data file the studies read, "
+            "not a study" if packaged(f"{text}.toml").exists()
             else f"study {text!r} not found in {Path.cwd()} or the packaged studies")
     raise ConfigError(f"{what}{did_you_mean(text, names)} -- fix: give a path or one of "
                       f"{names} (idto-study list)")

@@ -2,7 +2,7 @@
 formulation's constants written out again by hand (the independent oracle values).
 
 Every number in :data:`FORMULATION` is copied from ``shared/docs/formulation.md``, not
-read from ``study/problem.toml``, so a drift of the problem file shows up as a failure.
+read from ``study/data/problem.toml``, so a drift of the problem file shows up as a failure.
 """
 from __future__ import annotations
 

@@ -3,7 +3,7 @@
 Three kinds of figures, three sources:
 
 - the reference optima (the tables of docs/results.md and docs/formulation.md, and any
-  "F* = ... g" in README.md or docs/) against ``study/optima.json``, to the digits printed;
+  "F* = ... g" in README.md or docs/) against ``study/data/optima.json``, to the digits printed;
 - the benchmark figures (medians, ratios, intervals) against the committed
   ``benchmarks/*-result.json``: each quoted passage is written below as a template whose
   fields name the value in its result file, so a re-run benchmark or an edited sentence
@@ -38,7 +38,7 @@ def flat(doc: str) -> str:
 # ------------------------------------------------------------------ reference optima
 def optima() -> dict[tuple[str, str], dict[str, Any]]:
     """The packaged optima at the default node count, by (scenario, objective)."""
-    doc = json.loads((REPO / "study" / "optima.json").read_text(encoding="utf-8"))
+    doc = json.loads((REPO / "study" / "data" / "optima.json").read_text(encoding="utf-8"))
     return {(o["scenario"], o["objective_name"]): o for o in doc["optima"] if o["n_nodes"] == 400}
 
 
@@ -72,7 +72,7 @@ def test_the_optima_tables_print_the_optima_file(doc):
             # differed at the 3rd, the fuel ones at the 6th)
             assert significant(f) >= 5 and significant(t_f) >= 3, (doc, exp, f, t_f)
             assert as_printed(o["objective"], f) == f.replace("−", "-"), (
-                f"{doc}, Exp {exp} {objective}: prints {f}, study/optima.json holds "
+                f"{doc}, Exp {exp} {objective}: prints {f}, study/data/optima.json holds "
                 f"{as_printed(o['objective'], f)}")
             assert as_printed(o["design"][6], t_f) == t_f, (doc, exp, objective, "t_f", t_f)
 
@@ -90,7 +90,7 @@ def test_every_fuel_optimum_quoted_in_grams_is_one_of_the_optima_file():
 def sources() -> dict[str, Any]:
     """The data the docs quote, by the name a template's path starts with.
 
-    ``optima|exp1|paper|objective``: ``study/optima.json``; each benchmarks/NAME-result.json
+    ``optima|exp1|paper|objective``: ``study/data/optima.json``; each benchmarks/NAME-result.json
     as NAME (``model``, ``workers``, ...), and its lists of rows by what names a row:
     ``rt|PLANNER@GROUP`` (realtime's table), ``rr|CONFIGURATION@GROUP`` (its rows, the
     held-out ones as group ``held-out``), ``agg|PRESET@OBJECTIVE`` (aggregation's cases),

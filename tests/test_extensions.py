@@ -242,7 +242,7 @@ def test_a_controller_from_outside_flies_a_mission_study(tmp_path, extensions):
     replanning, so no latency decides which replan takes over."""
     work = tmp_path / "work"
     work.mkdir()
-    base = re.sub(r"(?m)^random = \d+", "random = 0", (REPO / "study" / "mission.toml").read_text())
+    base = re.sub(r"(?m)^random = \d+", "random = 0", (REPO / "study" / "data" / "mission.toml").read_text())
     base = re.sub(r"(?m)^wind_seeds = \d+", "wind_seeds = 1", base)
     base = re.sub(r"configurations = \[[^]]*\]", 'configurations = ["realtime"]', base)
     base = re.sub(r"(?ms)^\[(baselines|sweep)\].*?(?=^\[)", "", base)

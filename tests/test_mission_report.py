@@ -66,7 +66,7 @@ def store_of(tmp_path: Path, records: list[dict]) -> Path:
 
 @pytest.fixture(scope="module")
 def problem():
-    return load_mission_study(ROOT / "study" / "mission.toml").problem
+    return load_mission_study(ROOT / "study" / "data" / "mission.toml").problem
 
 
 def build(tmp_path: Path, problem, records: list[dict], **kw) -> tuple[dict, str]:
@@ -291,7 +291,7 @@ def test_the_sample_store(tmp_path, problem):
         src.backup(dst)
     src.close()
     dst.close()
-    st = load_mission_study(ROOT / "study" / "mission.toml")
+    st = load_mission_study(ROOT / "study" / "data" / "mission.toml")
     info = build_mission_report(copy, tmp_path / "rep", study_name="mission", problem=problem,
                                 configurations=list(st.entries))
     out = tmp_path / "rep"

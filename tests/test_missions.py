@@ -24,7 +24,7 @@ from idto_study.report.pages.mission import build_mission_report
 from idto_study.runners.engine.store import ResultStore
 from idto_study.runners.flight.missions import InputsChanged, flight_hash, run_missions, tasks
 
-MISSION_TOML = Path(__file__).parents[1] / "study" / "mission.toml"
+MISSION_TOML = Path(__file__).parents[1] / "study" / "data" / "mission.toml"
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 

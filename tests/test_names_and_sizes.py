@@ -156,7 +156,7 @@ def test_allowed_names_still_load_and_report_status(tmp_path):
 def _mission_text(**changes: str) -> str:
     """The packaged mission study with whole lines replaced (``key = value``), no sweep
     and no latency model, so only the change under test matters."""
-    text = (REPO / "study" / "mission.toml").read_text()
+    text = (REPO / "study" / "data" / "mission.toml").read_text()
     text = re.sub(r'(?m)^latency = .*$', 'latency = "fixed:0.05"', text)
     text = re.sub(r'(?m)^latency_model = .*\n', "", text)
     text = re.sub(r"(?ms)^\[sweep\].*?(?=^\[)", "", text)
@@ -173,7 +173,7 @@ def test_a_bad_name_in_a_mission_study_is_refused(tmp_path):
 
 
 def test_a_bad_study_name_in_a_peers_study_is_refused(tmp_path):
-    text = (REPO / "study" / "peers.toml").read_text().replace('name = "peers"', 'name = "p|q"')
+    text = (REPO / "study" / "data" / "peers.toml").read_text().replace('name = "peers"', 'name = "p|q"')
     study = _write(tmp_path / "peers-names.toml", text)
     assert_refused(tmp_path, study, str(study), ": study.name: ", "'p|q'", FIX)
 
@@ -231,7 +231,7 @@ def test_a_mission_study_past_the_bound_is_refused_before_missions_are_drawn(tmp
 
 
 def test_a_peers_study_past_the_bound_is_refused_before_its_tasks(tmp_path):
-    text = (REPO / "study" / "peers.toml").read_text()
+    text = (REPO / "study" / "data" / "peers.toml").read_text()
     text = text.replace("starts = 30", "starts = 100000", 1).replace(
         "sizes = [10]", f"sizes = {list(range(4, 401))}", 1)
     study = _write(tmp_path / "peers-huge.toml", text)

@@ -96,7 +96,7 @@ def test_ipopt_reaches_the_idto_optimum(problem):
     """Exp 3, fuel, 10 control points, the straight-line start, Drake's Ipopt."""
     from pydrake.solvers import IpoptSolver, SolverOptions
 
-    entry = next(o for o in json.loads((ROOT / "study" / "optima.json").read_text())["optima"]
+    entry = next(o for o in json.loads((ROOT / "study" / "data" / "optima.json").read_text())["optima"]
                  if o["scenario"] == "exp3" and o["objective_name"] == "fuel")
     reference = audit(problem, np.array(entry["design"]), 2000)["objective"]
 

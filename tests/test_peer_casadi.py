@@ -20,7 +20,7 @@ from idto_study.formulations.model import TrajectoryModel  # noqa: E402
 from idto_study.formulations.peers.casadi_peers import casadi_collocation, casadi_idto  # noqa: E402
 from idto_study.problem_file import load_problem  # noqa: E402
 
-OPTIMA = Path(__file__).resolve().parents[1] / "study" / "optima.json"
+OPTIMA = Path(__file__).resolve().parents[1] / "study" / "data" / "optima.json"
 
 
 @cache

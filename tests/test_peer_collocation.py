@@ -1,7 +1,7 @@
 """The Hermite-Simpson collocation peer (formulations.peers.collocation).
 
 Oracles: central differences for the callbacks' gradients; the problem's boundary states
-for the start's path; the best known 7-variable IDTO optimum (study/optima.json, judged
+for the start's path; the best known 7-variable IDTO optimum (study/data/optima.json, judged
 densely by formulations.audit.audit) for the solved fuel.
 """
 from __future__ import annotations
@@ -29,7 +29,7 @@ from idto_study.formulations.peers.collocation import (
 )
 from idto_study.problem_file import load_problem
 
-OPTIMA = Path(__file__).resolve().parents[1] / "study" / "optima.json"
+OPTIMA = Path(__file__).resolve().parents[1] / "study" / "data" / "optima.json"
 
 
 @cache
@@ -46,7 +46,7 @@ def exp3_padded():
 #: (Ipopt stops at a local optimum with about 2.7e-2 N of T_max overshoot next to a knot;
 #: SNOPT's, from the same start, has 1.3e-3 N).
 DENSE_TOL_IPOPT = 5e-2
-#: The IDTO optimum's dense fuel on Exp 3 (kg; study/optima.json may hold 0.0163066).
+#: The IDTO optimum's dense fuel on Exp 3 (kg; study/data/optima.json may hold 0.0163066).
 IDTO_DENSE_FUEL = 0.0163067
 
 

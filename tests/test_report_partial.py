@@ -77,7 +77,7 @@ def flights(configurations: list[str], missions: list[str]) -> list[str]:
 
 @pytest.fixture(scope="module")
 def problem():
-    return load_mission_study(ROOT / "study" / "mission.toml").problem
+    return load_mission_study(ROOT / "study" / "data" / "mission.toml").problem
 
 
 def mission_report(tmp_path: Path, problem, keys: list[str], name: str = "rep", **kw) -> dict:

@@ -37,7 +37,7 @@ GLOSSARY: dict[str, str] = {
     "F*": "The reference optimum of a problem: the lowest objective of any design known to "
           "be feasible at its nodes and between them (on 2000 points), found by a documented "
           "multistart on the padded problem and certified locally; best known, not proven "
-          "global (study/optima.json). A run feasible at the nodes only can lie below it.",
+          "global (study/data/optima.json). A run feasible at the nodes only can lie below it.",
     "dense-feasible": "A design whose path is feasible on 2000 equally spaced points, not "
                       "only at the problem's nodes (between two nodes a path can cut into a "
                       "sphere or dip below a thrust limit): strict at 1e-3, engineering at "

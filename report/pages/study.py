@@ -117,7 +117,7 @@ def _quality_text(refs: dict[str, tuple[float, float]]) -> str:
         return ""
     items = "; ".join(f"{experiment_label(e)}: F* = {f:.7g} at t_f = "
                       f"{format_number(tf)} s" for e, (f, tf) in sorted(refs.items()))
-    return ("Reference optima (best known feasible designs from study/optima.json, found by "
+    return ("Reference optima (best known feasible designs from study/data/optima.json, found by "
             "a documented multistart and certified locally; not proven global), as stored "
             f"with the runs: {items}.")
 

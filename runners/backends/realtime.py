@@ -27,7 +27,7 @@ cheap:
    evaluator is called directly rather than through Drake's AutoDiff bindings, whose
    wrapping costs about 0.3 ms per gradient call, twice the model's own 0.14 ms.
 
-**Budget and failure.** The packaged preset (``study/presets.toml``: 70 members, 30
+**Budget and failure.** The packaged preset (``study/data/presets.toml``: 70 members, 30
 generations; a 50-node middle stage of at most 30 iterations; ftol 1e-6 and at most 60
 iterations on the full model) bounds the work to about 2,200 coarse and a few dozen
 middle and full evaluations; the solve's own budget (``max_time``, ``max_evaluations``)

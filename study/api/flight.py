@@ -105,7 +105,7 @@ def fly_one(name: str = "mission", preset: str = "realtime", mission: str = "0",
     st = mission_study(name)
     if st is None:
         raise UsageError(f"{name}: not a mission study (kind = \"mission\") -- fix: use "
-                         "'mission' or a copy of study/mission.toml")
+                         "'mission' or a copy of study/data/mission.toml")
     try:
         _, m = catalogue.find_mission(st, str(mission))
     except ConfigError as exc:
