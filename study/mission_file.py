@@ -1,4 +1,5 @@
-"""Reading a mission study file (``study/data/mission.toml``) into a :class:`runners.flight.missions.MissionStudy`.
+"""Reading a mission study file (``study/data/mission.toml``) into a
+:class:`runners.flight.missions.MissionStudy`.
 
 A mission study is a study file whose ``[study]`` table says ``kind = "mission"``. Its
 tables: ``[study]`` (name, problem, presets, configurations, description, flight_limit),
