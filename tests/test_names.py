@@ -22,7 +22,8 @@ from idto_study.formulations.suggest import close_names, did_you_mean
 from idto_study.preset_file import DEFAULT_PRESET_FILE
 from idto_study.problem_file import DEFAULT_PROBLEM_FILE
 from idto_study.runners.flight.missions import BASELINES
-from idto_study.study_file import STUDY_DIR, packaged_studies
+from idto_study.data_files import DATA_DIR
+from idto_study.study_file import packaged_studies
 
 #: Packaged TOML files that are data the studies read, not studies.
 NOT_STUDIES = ("latency", "presets", "presets-eq2", "presets-nodes", "presets-x0gradient",
@@ -95,7 +96,7 @@ def test_list_shows_every_study_and_nothing_else(tmp_path):
     assert listed == packaged_studies()
     assert {"paper", "paper-fuel", "mission", "peers", "ablation"} <= set(listed)
     assert not set(listed) & set(NOT_STUDIES)
-    assert all((STUDY_DIR / f"{n}.toml").is_file() for n in NOT_STUDIES[:2])
+    assert all((DATA_DIR / f"{n}.toml").is_file() for n in NOT_STUDIES[:2])
     kinds = {ln.split()[0]: ln.split()[1] for ln in p.stdout.splitlines()[:len(listed)]}
     assert kinds["mission"] == "mission" and kinds["peers"] == "peers" and kinds["paper"] == "study"
     assert re.search(r"^paper-fuel +study +4 experiments, 8 configurations, 100 starts: ",

@@ -11,7 +11,7 @@ from matplotlib.image import imread
 
 from idto_study.problem_file import load_problem
 from idto_study.report.pages.study import build_report
-from idto_study.report.stats.numbers import sig3
+from idto_study.report.stats.numbers import as_printed, sig3
 from idto_study.report.stats.summaries import (
     QUALITY_METRICS,
     TABLE2_METRICS,
@@ -24,7 +24,7 @@ from idto_study.report.stores.paper import paper_table2, paper_table3
 from idto_study.report.stores.read import load_runs
 from idto_study.report.stores.runs import baseline_runs, prepare_runs
 from idto_study.report.text.paper_tables import themed_tables
-from idto_study.report.text.tables import TextTable, format_number
+from idto_study.report.text.tables import TextTable
 from idto_study.report.text.writers import to_latex, to_markdown
 from idto_study.runners.backends.solve import solve
 from idto_study.runners.engine.keys import run_key
@@ -328,16 +328,16 @@ def test_table_without_reference_or_successes() -> None:
 
 
 # --------------------------------------------------------------------------- writers
-def test_format_number() -> None:
-    assert format_number(math.nan) == "–"
-    assert format_number(None) == "–"
-    assert format_number(92.0) == "92"
-    assert format_number(3534.2) == "3534"
-    assert format_number(32.549) == "32.55"
-    assert format_number(0.1611) == "0.1611"
-    assert format_number(2.17391) == "2.174"
-    assert format_number(0.5) == "0.5"
-    assert format_number(0.01936) == "0.0194"
+def test_as_printed() -> None:
+    assert as_printed(math.nan) == "–"
+    assert as_printed(None) == "–"
+    assert as_printed(92.0) == "92"
+    assert as_printed(3534.2) == "3534"
+    assert as_printed(32.549) == "32.55"
+    assert as_printed(0.1611) == "0.1611"
+    assert as_printed(2.17391) == "2.174"
+    assert as_printed(0.5) == "0.5"
+    assert as_printed(0.01936) == "0.0194"
 
 
 def test_markdown_and_latex_writers(runs) -> None:

@@ -8,8 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from matplotlib import colormaps
 from matplotlib.figure import Figure
+
+from idto_study.report.figures.palette import style
 
 __all__ = ["fig_pareto"]
 
@@ -23,11 +24,11 @@ def fig_pareto(t: pd.DataFrame, out: Path) -> list[Path]:
         ax = fig.subplots()
         g = g[np.isfinite(g["median_gap_pct"]) & (g["success"] > 0)]
         forms = sorted(g["formulation"].unique())
-        cmap = colormaps["tab10"]
-        for i, f in enumerate(forms):
-            s = g[g["formulation"] == f]
+        for f in forms:
+            s, look = g[g["formulation"] == f], style(f)  # the palette's, as in every figure
             ax.scatter(s["t_calc_median_s"], np.maximum(s["median_gap_pct"], 1e-5),
-                       s=20 + 80 * s["success_pct"] / 100, color=cmap(i), label=f, alpha=.85)
+                       s=20 + 80 * s["success_pct"] / 100, color=look.colour, marker=look.marker,
+                       label=f, alpha=.85)
             for k, (_, r) in enumerate(s.iterrows()):
                 ax.annotate(r["row"], (r["t_calc_median_s"], max(r["median_gap_pct"], 1e-5)),
                             fontsize=7, xytext=(4, 4 + 9 * (k % 3)), textcoords="offset points")

@@ -18,7 +18,7 @@ from idto_study.report.pages.provenance import report_provenance
 from idto_study.report.pages.publish import publish
 from idto_study.report.pages.study import reference_summary
 from idto_study.report.stats.agreement import AGREEMENT_COLUMNS, agreement
-from idto_study.report.stats.numbers import interval, sig3
+from idto_study.report.stats.numbers import as_printed, interval, sig3
 from idto_study.report.stats.quality import has_quality, quality_ranking
 from idto_study.report.stats.summaries import table2, table2_runs, table3
 from idto_study.report.stats.verdicts import COLUMNS, NOTE_SEP, verdict_table
@@ -27,10 +27,9 @@ from idto_study.report.stores.read import load_runs, store_machines
 from idto_study.report.stores.runs import PAPER_CONFIGURATIONS, experiment_label, experiments_title, missing
 from idto_study.report.text.page import Page, Section, sibling_links
 from idto_study.report.text.paper_tables import CELLS, HEADERS, cell
-from idto_study.report.text.sentences import change_claim
+from idto_study.report.text.sentences import replanning_claim
 from idto_study.report.text.tables import (
     TextTable,
-    format_number,
     group_title,
     ranking_text_table,
 )
@@ -72,7 +71,7 @@ def side_by_side(longs: dict[str, pd.DataFrame], *, paper: bool = True) -> list[
                     cell(sub.loc[m], m) if m in sub.index else "–" for m in metrics])
                 for m in metrics:
                     if m in sub.index and not missing(sub.loc[m, "paper"]):
-                        paper_row.setdefault(m, format_number(sub.loc[m, "paper"],
+                        paper_row.setdefault(m, as_printed(sub.loc[m, "paper"],
                                                               m == "n_trajectories"))
             if paper and paper_row:
                 rows.append([f"{c} ({PAPER_CONFIGURATIONS[c]})", "paper"]
@@ -102,7 +101,7 @@ def verdicts_side_by_side(tables: dict[str, pd.DataFrame]) -> TextTable:
                 continue
             o = by[k].loc[r["claim_id"]]
             held = str(o.get("verdict_heldout", ""))
-            row += [format_number(o["paper_value"]),
+            row += [as_printed(o["paper_value"]),
                     f"{sig3(o['our_value'])} {interval(o['our_ci_low'], o['our_ci_high'])}".strip(),
                     str(o["verdict"]) + (f" (held out: {held})" if held and held != o["verdict"]
                                          else "")]
@@ -246,7 +245,7 @@ def _write_comparison(runs: dict[str, pd.DataFrame], reports: dict[str, Path], t
              "fingerprint chose by evidence (docs/results.md, 'Fingerprint').")
     ref_text = "; ".join(
         f"{k}: " + ", ".join(f"{experiment_label(e)} F* = {f:.7g} "
-                             f"(t_f {format_number(tf)} s)" for e, (f, tf) in sorted(v.items()))
+                             f"(t_f {as_printed(tf)} s)" for e, (f, tf) in sorted(v.items()))
         for k, v in refs.items() if v)
     page = Page("comparison", "IDTO study: the paper reproduced, claim by claim", intro,
                 _summary(verdicts, agree))
@@ -286,10 +285,8 @@ def _summary(verdicts: dict[str, pd.DataFrame], agree: pd.DataFrame) -> list[str
         r = v.set_index("claim_id")
         if "t3_replan_ip_nfval" in r.index and r.loc["t3_replan_ip_nfval",
                                                       "verdict"] != "not testable":
-            r = r.loc["t3_replan_ip_nfval"]
-            text = change_claim(f"{k}: replanning, IP's mean nFval",
-                                (r["our_value"], r["our_ci_low"], r["our_ci_high"]))
-            out.append(f"{text[:-1]}; the paper: {sig3(r['paper_value'])} %, {r['verdict']}.")
+            out.append(replanning_claim(f"{k}: replanning, IP's mean nFval",
+                                        r.loc["t3_replan_ip_nfval"]))
     if not agree.empty:
         ok = int(agree["verdict"].isin(["bit-identical", "agrees"]).sum())
         out.append(f"Against the committed reference runs, {ok} of {len(agree)} cells agree "

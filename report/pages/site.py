@@ -12,6 +12,7 @@ import html
 import re
 from pathlib import Path
 
+from idto_study.report.text.page import SITE_CSS, anchor
 from idto_study.report.text.writers import md_cell
 
 __all__ = ["GLOSSARY", "MARK_MD", "write_site"]
@@ -79,12 +80,6 @@ GLOSSARY: dict[str, str] = {
                 "Cohen's h for success rates.",
 }
 
-_CSS = ("body{font-family:-apple-system,'Segoe UI',Helvetica,Arial,sans-serif;max-width:"
-        "1000px;margin:20px auto;padding:0 16px;line-height:1.45;color:#222}"
-        "dt{font-weight:600;margin-top:.8em} table{border-collapse:collapse}"
-        "td,th{border:1px solid #d0d0d0;padding:4px 8px;text-align:left;overflow-wrap:anywhere}")
-
-
 #: The first line of the site's Markdown pages: what marks them as written here.
 MARK_MD = "<!-- written by idto-study: report.site -->"
 
@@ -121,7 +116,7 @@ def write_site(root: str | Path) -> list[Path]:
     rows = [(p.parent.name, _meta(p, "title"), _meta(p, "description")) for p in pages]
     head = ("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
             "<meta name='generator' content='idto-study'>")
-    index = [head, f"<title>IDTO study reports</title><style>{_CSS}</style></head><body>",
+    index = [head, f"<title>IDTO study reports</title><style>{SITE_CSS}</style></head><body>",
              "<h1>IDTO study reports</h1><p>Each report opens with its verdict or findings. "
              "Terms: <a href='glossary.html'>glossary</a>.</p><table><tr><th>Report</th>"
              "<th>What it opens with</th></tr>"]
@@ -132,9 +127,9 @@ def write_site(root: str | Path) -> list[Path]:
           "[glossary](glossary.md).", "", "| Report | What it opens with |", "|:---|:---|"]
     md += [f"| [{md_cell(name)}]({name}/report.md) | {md_cell(desc or title)} |"
            for name, title, desc in rows]
-    gloss = [head, f"<title>Glossary</title><style>{_CSS}</style></head><body>",
+    gloss = [head, f"<title>Glossary</title><style>{SITE_CSS}</style></head><body>",
              "<h1>Glossary</h1><p><a href='index.html'>All reports</a></p><dl>"]
-    gloss += [f"<dt id='{esc(_anchor(t))}'>{esc(t)}</dt><dd>{esc(d)}</dd>"
+    gloss += [f"<dt id='{esc(anchor(t))}'>{esc(t)}</dt><dd>{esc(d)}</dd>"
               for t, d in GLOSSARY.items()]
     gloss.append("</dl></body></html>")
     gloss_md = [MARK_MD, "# Glossary", "", "[All reports](index.md)", ""]
@@ -144,7 +139,3 @@ def write_site(root: str | Path) -> list[Path]:
     for name, text in files.items():
         (root / name).write_text(text, encoding="utf-8")
     return [root / n for n in files]
-
-
-def _anchor(term: str) -> str:
-    return "".join(ch if ch.isalnum() else "-" for ch in term.lower()).strip("-")

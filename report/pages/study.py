@@ -23,10 +23,10 @@ from idto_study.report.figures.added import registered_caption
 from idto_study.report.figures.captions import CAPTIONS, caption
 from idto_study.report.figures.quality import make_quality_figures
 from idto_study.report.pages.ablation import write_findings
+from idto_study.report.pages.fingerprint import FINGERPRINT_INTRO, write_fingerprint
 from idto_study.report.pages.provenance import report_provenance
 from idto_study.report.pages.publish import publish
-from idto_study.report.stats.fingerprint import fingerprint_ranking, leave_one_term_out, paper_ip_figures
-from idto_study.report.stats.numbers import sig3
+from idto_study.report.stats.numbers import as_printed
 from idto_study.report.stats.quality import has_quality, quality_ranking
 from idto_study.report.stats.summaries import (
     MIN_INTERVAL_RUNS,
@@ -56,14 +56,9 @@ from idto_study.report.text.fingerprint import fingerprint_findings
 from idto_study.report.text.page import Figure, Page, Section, sibling_links
 from idto_study.report.text.paper_tables import table_name, themed_tables
 from idto_study.report.text.screen import headline_findings
-from idto_study.report.text.sentences import beside_paper, change_claim, order_claim
+from idto_study.report.text.sentences import beside_paper, order_claim, replanning_claim
 from idto_study.report.text.tables import (
-    TextTable,
     ablation_text_table,
-    fingerprint_beside_paper,
-    fingerprint_text_table,
-    format_number,
-    leave_one_out_text_table,
     ranking_text_table,
 )
 from idto_study.report.text.verdict_text import causes_text_table, verdict_headline, verdict_text_table
@@ -116,7 +111,7 @@ def _quality_text(refs: dict[str, tuple[float, float]]) -> str:
     if not refs:
         return ""
     items = "; ".join(f"{experiment_label(e)}: F* = {f:.7g} at t_f = "
-                      f"{format_number(tf)} s" for e, (f, tf) in sorted(refs.items()))
+                      f"{as_printed(tf)} s" for e, (f, tf) in sorted(refs.items()))
     return ("Reference optima (best known feasible designs from study/data/optima.json, found by "
             "a documented multistart and certified locally; not proven global), as stored "
             f"with the runs: {items}.")
@@ -182,10 +177,7 @@ def paper_summary(verdicts: pd.DataFrame, t2: pd.DataFrame, rank: pd.DataFrame |
                                                   "mean nFval"),
                            ("t3_replan_hybrid_nfval", "Replanning, the hybrid's mean nFval")):
             if cid in v.index and v.loc[cid, "verdict"] != "not testable" and len(out) < 4:
-                r = v.loc[cid]
-                text = change_claim(words, (r["our_value"], r["our_ci_low"], r["our_ci_high"]))
-                out.append(f"{text[:-1]}; the paper: {sig3(r['paper_value'])} %, "
-                           f"{r['verdict']}.")
+                out.append(replanning_claim(words, v.loc[cid]))
     span = experiments_title(dict.fromkeys(t2["experiment"]))
     if not t2.empty:
         # The paper's headline experiment, where its Table 2 has figures to set beside ours.
@@ -257,7 +249,7 @@ def _data_notes(runs: pd.DataFrame, t2: pd.DataFrame, t3: pd.DataFrame) -> list[
         if len(beat):
             notes.append(f"{len(beat)} successful run{'' if len(beat) == 1 else 's'} beat "
                          f"the reference optimum by more than {IMPROVEMENT_TOL:g} (relative; "
-                         f"best gap {format_number(100 * gaps[beat.index].min())} %): the "
+                         f"best gap {as_printed(100 * gaps[beat.index].min())} %): the "
                          "reference is best known, not global; 'idto-study optima --adopt "
                          "STUDY' polishes, certifies and adopts such designs.")
     else:
@@ -342,8 +334,7 @@ def build_report(store_path: str | Path, out_dir: str | Path, *, study_name: str
 PAPER_INTRO = f"Tables 2 and 3 of {PAPER_CITATION}"
 _INTROS = {"ablation": "a screen of the paper's configurations, one factor at a time from a "
                        "base point",
-           "fingerprint": "a screen of paper-ip's settings (readings of fmincon's), each "
-                          "combination measured against the paper's IP figures"}
+           "fingerprint": FINGERPRINT_INTRO}
 
 
 def _kind(runs: pd.DataFrame, fp: pd.DataFrame, found: dict[str, Any] | None) -> str:
@@ -393,18 +384,9 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
         cause_block = causes_text_table(verdicts)
         tables["verdict"] = write_table(verdicts, [verdict_block], out, "verdict",
                                         title="Verdicts: what this study reproduced")
-    fp = fingerprint_ranking(runs)
-    fp_blocks: list[TextTable] = []
-    fp_beside = None
-    if not fp.empty:
-        fp_blocks = fingerprint_text_table(fp)
-        fp_beside = fingerprint_beside_paper(fp, paper_ip_figures())
-        fp_beside.title = "The best three beside the paper (Tables 2 and 3, IP)"
-        loo = leave_one_term_out(fp)
-        if not loo.empty:
-            fp_blocks.append(leave_one_out_text_table(loo))
-        tables["ranking"] = write_table(fp, fp_blocks, out, "ranking",
-                                        title="Combinations ranked by distance to the paper's IP")
+    fp, fp_blocks, fp_files = write_fingerprint(runs, out)
+    if fp_files:
+        tables["ranking"] = fp_files
     q_runs = table2_runs(runs)
     span = experiments_title(experiment_order(q_runs))
     quality_block, rank = None, None
@@ -432,7 +414,7 @@ def _write_report(runs: pd.DataFrame, env: dict[str, Any], store_path: str | Pat
     page.sections += [
         Section("Verdicts, claim by claim", tables=[b for b in (verdict_block, cause_block) if b],
                 paragraphs=verdict_headline(verdicts)),
-        Section("The fingerprint", tables=([fp_beside] if fp_beside else []) + fp_blocks),
+        Section("The fingerprint", tables=fp_blocks),
         Section(f"Ranked by time to quality ({span})",
                 tables=[quality_block] if quality_block else []),
         Section(table_name(t2, table="2"), tables=blocks2),

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["sig3", "as_printed", "interval"]
+__all__ = ["sig3", "as_printed", "interval", "percent", "fixed"]
 
 _DASH = "–"
 
@@ -70,3 +70,22 @@ def as_printed(x: object, integer: bool = False) -> str:
     if "." in text:
         text = text.rstrip("0").rstrip(".")
     return "0" if text in ("-0", "") else text
+
+
+def percent(v: float, lo: float | None = None, hi: float | None = None, signed: bool = False) -> str:
+    """A percentage with one decimal (signed for a difference), and its "[lo, hi]" when
+    given: the screen's tables."""
+    if not math.isfinite(v):
+        return "–"
+    s = f"{v:+.1f}" if signed else f"{v:.1f}"
+    if lo is not None and hi is not None and math.isfinite(lo) and math.isfinite(hi):
+        s += f" [{lo:+.1f}, {hi:+.1f}]" if signed else f" [{lo:.1f}, {hi:.1f}]"
+    return s
+
+
+def fixed(v: float, fmt: str = ".3g") -> str:
+    """``v`` in the format ``fmt`` ("–" when missing, "inf" for infinity): the screen's
+    ratios and medians."""
+    if v is None or not math.isfinite(v):
+        return "–" if v is None or math.isnan(v) else ("inf" if v > 0 else "-inf")
+    return format(v, fmt)

@@ -18,7 +18,7 @@ from pathlib import Path
 from idto_study.report.text.tables import TextTable
 from idto_study.report.text.writers import md_row, md_text, to_html, to_markdown
 
-__all__ = ["KINDS", "Figure", "Section", "Page", "sibling_links", "CSS"]
+__all__ = ["KINDS", "Figure", "Section", "Page", "sibling_links", "anchor", "CSS", "SITE_CSS"]
 
 #: Study kind -> the title of the section that opens its page.
 KINDS: dict[str, str] = {"paper": "Verdict", "comparison": "Verdict", "peers": "Verdict",
@@ -49,6 +49,11 @@ p.caption{font-size:13px;color:#444;margin:.2em 0 1.4em 0;max-width:1100px}
 figure{margin:1em 0 2em 0} figure img{max-width:100%;border:1px solid #e3e3e3}
 figcaption{font-size:13px;color:#444;max-width:1100px} .meta{color:#555;font-size:13px}
 """
+#: The site's own pages (index, glossary: :mod:`report.pages.site`): one table or list.
+SITE_CSS = ("body{font-family:-apple-system,'Segoe UI',Helvetica,Arial,sans-serif;max-width:"
+            "1000px;margin:20px auto;padding:0 16px;line-height:1.45;color:#222}"
+            "dt{font-weight:600;margin-top:.8em} table{border-collapse:collapse}"
+            "td,th{border:1px solid #d0d0d0;padding:4px 8px;text-align:left;overflow-wrap:anywhere}")
 
 
 @dataclass
@@ -148,13 +153,13 @@ class Page:
                f"<h1>{esc(self.title)}</h1><p class='meta'>{esc(self.intro)}</p>",
                f"<nav class='links'><a href='{INDEX}'>All reports</a> "
                f"<a href='{GLOSSARY}'>Glossary</a> <a href='report.md'>This page as "
-               "Markdown</a>" + ("".join(f" <a href='#{_anchor(s.title)}'>{esc(s.title)}</a>"
+               "Markdown</a>" + ("".join(f" <a href='#{anchor(s.title)}'>{esc(s.title)}</a>"
                                         for s in self.ordered())) + "</nav>"]
         if self.summary:
             out.append(f"<h2 id='summary'>{KINDS[self.kind]}</h2><ul class='summary'>"
                        + "".join(f"<li>{esc(s)}</li>" for s in self.summary) + "</ul>")
         for s in self.ordered():
-            out.append(f"<h2 id='{_anchor(s.title)}'>{esc(s.title)}</h2>")
+            out.append(f"<h2 id='{anchor(s.title)}'>{esc(s.title)}</h2>")
             out += [f"<p>{esc(p)}</p>" for p in s.paragraphs]
             if s.bullets:
                 out.append("<ul>" + "".join(f"<li>{esc(b)}</li>" for b in s.bullets) + "</ul>")
@@ -194,5 +199,6 @@ def _as_markdown(href: str) -> str:
     return href.removesuffix("index.html") + "report.md" if href.endswith("/index.html") else href
 
 
-def _anchor(title: str) -> str:
+def anchor(title: str) -> str:
+    """The HTML id of a section or glossary term: its lower-case letters and digits."""
     return "".join(ch if ch.isalnum() else "-" for ch in title.lower()).strip("-")

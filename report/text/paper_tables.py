@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import pandas as pd
 
-from idto_study.report.stats.numbers import interval, sig3
+from idto_study.report.stats.numbers import as_printed, interval, sig3
 from idto_study.report.stats.summaries import MIN_INTERVAL_RUNS, REFERENCE_GROUP, RUN_RATE_METRICS
 from idto_study.report.stores.runs import (
     PAPER_TABLE2_EXPERIMENTS,
@@ -21,7 +21,7 @@ from idto_study.report.stores.runs import (
     missing,
     paper_name,
 )
-from idto_study.report.text.tables import TextTable, format_number
+from idto_study.report.text.tables import TextTable
 
 __all__ = ["HEADERS", "THEMES_2", "THEMES_3", "themed_tables", "table_name", "cell",
            "CELLS"]
@@ -96,13 +96,13 @@ def _theme(long: pd.DataFrame, outer: str, title: str, metrics: Sequence[str],
         name = f"{c} ({paper_name(c)})" if paper else c
         row = [label, name]
         if not paper:
-            row.append(format_number(cells["n_runs"].iloc[0], True))
+            row.append(as_printed(cells["n_runs"].iloc[0], True))
         for m in metrics:
             r = cells.loc[m] if m in cells.index else None
             row.append("–" if r is None else cell(r, m))
             if paper:
                 row.append("–" if r is None or missing(r["paper"])
-                           else format_number(r["paper"], m == "n_trajectories"))
+                           else as_printed(r["paper"], m == "n_trajectories"))
         rows.append(row)
     return TextTable(title=title, header=header, rows=rows, short_header=list(header),
                      caption=CELLS)

@@ -7,7 +7,7 @@ import math
 
 import pandas as pd
 
-from idto_study.report.stats.numbers import sig3
+from idto_study.report.stats.numbers import interval, sig3
 from idto_study.report.stats.peers import GAP_TARGETS, RESOLUTION
 from idto_study.report.text.tables import TextTable
 from idto_study.runners.studies.peers import FREE
@@ -16,11 +16,11 @@ __all__ = ["peers_text_table", "fastest_row", "peers_answers"]
 
 
 def peers_text_table(t: pd.DataFrame) -> TextTable:
-    header = ["Row", "Success [%] (95 % CI)", "Engineering 1e-2 [%]", "Median gap [%] (95 % CI)",
+    header = ["Row", "Success [%] [95 % CI]", "Engineering 1e-2 [%]", "Median gap [%] [95 % CI]",
               "Best gap [%]", "t_f [s]", "t_calc median / p95 [s]", "nFval", "Max dense viol."]
     def ci(v: float, lo: float, hi: float) -> str:
         return "–" if not math.isfinite(v) else (
-            f"{sig3(v)} ({sig3(lo)}–{sig3(hi)})" if math.isfinite(lo) else sig3(v))
+            f"{sig3(v)} {interval(lo, hi)}" if math.isfinite(lo) else sig3(v))
 
     rows = [[f"{r['experiment']} {r['row']}",
              ci(r["success_pct"], r["success_lo_pct"], r["success_hi_pct"]),

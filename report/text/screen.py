@@ -3,11 +3,11 @@ factor, the interactions table and the generated "Findings" section (see
 :mod:`report.stats.screen`); every table also as CSV."""
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import pandas as pd
 
+from idto_study.report.stats.numbers import fixed, percent
 from idto_study.report.stats.screen import (
     RATES,
 )
@@ -15,21 +15,6 @@ from idto_study.report.text.tables import TextTable
 from idto_study.report.text.writers import md_row
 
 __all__ = ["factor_text_tables", "headline_findings", "screen_table_md", "interactions_md"]
-
-
-def _pct(v: float, lo: float | None = None, hi: float | None = None, signed: bool = False) -> str:
-    if not math.isfinite(v):
-        return "–"
-    s = f"{v:+.1f}" if signed else f"{v:.1f}"
-    if lo is not None and hi is not None and math.isfinite(lo) and math.isfinite(hi):
-        s += f" [{lo:+.1f}, {hi:+.1f}]" if signed else f" [{lo:.1f}, {hi:.1f}]"
-    return s
-
-
-def _num(v: float, fmt: str = ".3g") -> str:
-    if v is None or not math.isfinite(v):
-        return "–" if v is None or math.isnan(v) else ("inf" if v > 0 else "-inf")
-    return format(v, fmt)
 
 
 def screen_table_md(t: pd.DataFrame) -> str:
@@ -41,19 +26,19 @@ def screen_table_md(t: pd.DataFrame) -> str:
     for r in t.itertuples(index=False):
         r = r._asdict()
         cells = [str(r["row"]), r["configuration"], r["context"] or "–", r["level"],
-                 str(r["n_pairs"]), _pct(r["success_base_pct"]),
-                 _pct(r["success_pct"], r["success_lo"], r["success_hi"]),
-                 _pct(r["success_diff_pp"], r["success_diff_lo"], r["success_diff_hi"], True),
-                 _pct(r["within_base_pct"]),
-                 _pct(r["within_pct"], r["within_lo"], r["within_hi"]),
-                 _pct(r["within_diff_pp"], r["within_diff_lo"], r["within_diff_hi"], True),
-                 _pct(r["fine_pct"], r["fine_lo"], r["fine_hi"]),
-                 _pct(r["fine_diff_pp"], r["fine_diff_lo"], r["fine_diff_hi"], True),
-                 _num(r["gap_median"], ".2e") + f" ({_num(r['gap_base_median'], '.2e')})",
-                 f"{_num(r['t_calc_ratio'], '.2f')} [{_num(r['t_calc_ratio_lo'], '.2f')}, "
-                 f"{_num(r['t_calc_ratio_hi'], '.2f')}]",
-                 f"{_num(r['t_calc_median'])} ({_num(r['t_calc_base_median'])})",
-                 f"{_num(r['ttt_median'])} ({_num(r['ttt_base_median'])}); reached "
+                 str(r["n_pairs"]), percent(r["success_base_pct"]),
+                 percent(r["success_pct"], r["success_lo"], r["success_hi"]),
+                 percent(r["success_diff_pp"], r["success_diff_lo"], r["success_diff_hi"], True),
+                 percent(r["within_base_pct"]),
+                 percent(r["within_pct"], r["within_lo"], r["within_hi"]),
+                 percent(r["within_diff_pp"], r["within_diff_lo"], r["within_diff_hi"], True),
+                 percent(r["fine_pct"], r["fine_lo"], r["fine_hi"]),
+                 percent(r["fine_diff_pp"], r["fine_diff_lo"], r["fine_diff_hi"], True),
+                 fixed(r["gap_median"], ".2e") + f" ({fixed(r['gap_base_median'], '.2e')})",
+                 f"{fixed(r['t_calc_ratio'], '.2f')} [{fixed(r['t_calc_ratio_lo'], '.2f')}, "
+                 f"{fixed(r['t_calc_ratio_hi'], '.2f')}]",
+                 f"{fixed(r['t_calc_median'])} ({fixed(r['t_calc_base_median'])})",
+                 f"{fixed(r['ttt_median'])} ({fixed(r['ttt_base_median'])}); reached "
                  f"{r['ttt_reached']} ({r['ttt_base_reached']})"]
         lines.append(md_row(cells))
     return "\n".join(lines) + "\n"
@@ -66,12 +51,12 @@ def interactions_md(t: pd.DataFrame) -> str:
     for r in t.itertuples(index=False):
         lines.append(md_row([str(r.row), r.configuration, r.kind, r.term, r.context,
                              RATES[r.measure][0], str(r.n),
-                             _pct(r.interaction_pp, r.lo, r.hi, True)]))
+                             percent(r.interaction_pp, r.lo, r.hi, True)]))
     return "\n".join(lines) + "\n"
 
 
 def _with_base(v: float, base: float, fmt: str = ".3g") -> str:
-    return f"{_num(v, fmt)} ({_num(base, fmt)})"
+    return f"{fixed(v, fmt)} ({fixed(base, fmt)})"
 
 
 def factor_text_tables(t: pd.DataFrame, factor: str) -> list[TextTable]:
@@ -85,14 +70,14 @@ def factor_text_tables(t: pd.DataFrame, factor: str) -> list[TextTable]:
     recs = [r._asdict() for r in t.itertuples(index=False)]
 
     def rate(r: dict[str, Any], k: str) -> str:  # "level (base); Δ d [lo, hi]", as cited
-        return (f"{_pct(r[f'{k}_pct'])} ({_pct(r[f'{k}_base_pct'])}); Δ "
-                f"{_pct(r[f'{k}_diff_pp'], r[f'{k}_diff_lo'], r[f'{k}_diff_hi'], True)}")
+        return (f"{percent(r[f'{k}_pct'])} ({percent(r[f'{k}_base_pct'])}); Δ "
+                f"{percent(r[f'{k}_diff_pp'], r[f'{k}_diff_lo'], r[f'{k}_diff_hi'], True)}")
 
     rel = [[str(r["row"]), who(r), str(r["level"]), str(r["n_pairs"]), rate(r, "success"),
             rate(r, "within"), rate(r, "fine")] for r in recs]
     speed = [[str(r["row"]), who(r), str(r["level"]),
-              f"{_num(r['t_calc_ratio'], '.2f')} [{_num(r['t_calc_ratio_lo'], '.2f')}, "
-              f"{_num(r['t_calc_ratio_hi'], '.2f')}]",
+              f"{fixed(r['t_calc_ratio'], '.2f')} [{fixed(r['t_calc_ratio_lo'], '.2f')}, "
+              f"{fixed(r['t_calc_ratio_hi'], '.2f')}]",
               _with_base(r["t_calc_median"], r["t_calc_base_median"]),
               _with_base(100 * r["gap_median"], 100 * r["gap_base_median"]),
               _with_base(r["ttt_median"], r["ttt_base_median"])] for r in recs]

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import Any
 
 from idto_study.report.stats.hypotheses import Estimate, tied_ranks
 from idto_study.report.stats.numbers import as_printed, interval, sig3
 
-__all__ = ["order_claim", "beside_paper", "change_claim", "rate_claim", "difference_claim"]
+__all__ = ["order_claim", "beside_paper", "change_claim", "rate_claim", "difference_claim",
+           "replanning_claim"]
 
 
 def _cell(e: Estimate, unit: str) -> str:
@@ -63,6 +65,13 @@ def change_claim(what: str, change: Estimate, unit: str = " %") -> str:
         return f"{what} changed by {sig3(v)}{unit} {ci}: not distinguishable from no change."
     word = "fell" if v < 0 else "rose"
     return f"{what} {word}: {sig3(v)}{unit}" + (f" {ci}" if ci else "") + "."
+
+
+def replanning_claim(what: str, verdict: Mapping[str, Any]) -> str:
+    """A replanning claim's change with its interval beside the paper's figure and the
+    verdict: the sentence both the study page and the comparison page open with."""
+    text = change_claim(what, (verdict["our_value"], verdict["our_ci_low"], verdict["our_ci_high"]))
+    return f"{text[:-1]}; the paper: {sig3(verdict['paper_value'])} %, {verdict['verdict']}."
 
 
 def rate_claim(what: str, k: int, n: int, lo: float, hi: float) -> str:

@@ -18,7 +18,6 @@ from idto_study.report.stores.runs import experiment_label
 
 __all__ = [
     "TextTable",
-    "format_number",
     "latex_escape",
     "group_title",
     "short_labels",
@@ -83,7 +82,6 @@ def latex_escape(text: Any) -> str:
 
 
 #: The paper's figures and counts, as printed (one definition: :mod:`report.text.sentences`).
-format_number = as_printed
 
 
 def group_title(group: str) -> str:
@@ -115,7 +113,7 @@ def ablation_text_table(ablation: pd.DataFrame) -> TextTable:
               "Success [%]", "t_calc μ [s]", "nFval μ", "t_f μ [s]"]
     short = short_labels([str(v) for v in ablation["ablation"]])
     rows = [[experiment_label(r["experiment"]), str(r["configuration"]),
-             short[str(r["ablation"])], format_number(r["n_runs"], True),
+             short[str(r["ablation"])], as_printed(r["n_runs"], True),
              sig3(r["success_rate_pct"]), sig3(r["t_calc_mean_s"]), sig3(r["nfval_mean"]),
              sig3(r["t_f_mean_s"])] for _, r in ablation.iterrows()]
     return TextTable(title="", header=header, rows=rows, short_header=list(header),
@@ -141,7 +139,7 @@ def ranking_text_table(rank: pd.DataFrame, title: str = "") -> TextTable:
               "Gap median [%]", "Feasible [%]", "Dense-feasible 1e-3 / 1e-2 [%]",
               "t_calc median [s]"]
     ranks = _rank_cells([int(r) for r in rank["rank"]])
-    rows = [[ranks[i], str(r["configuration"]), format_number(r["n_runs"], True),
+    rows = [[ranks[i], str(r["configuration"]), as_printed(r["n_runs"], True),
              _with_ci(r["ttt_median_s"], r.get("ttt_lo_s"), r.get("ttt_hi_s"), r["n_runs"]),
              _with_ci(r["within_pct"], r["within_lo_pct"], r["within_hi_pct"], r["n_runs"]),
              _with_ci(r["gap_median_pct"], r["gap_lo_pct"], r["gap_hi_pct"], r["n_runs"]),
@@ -190,7 +188,7 @@ def fingerprint_text_table(rank: pd.DataFrame, top: int | None = None) -> list[T
                       lower_is_better=True)
     ranks = _rank_cells([tied[str(i)] for i in range(len(rank))])
     header = ["Rank", "Distance", "Terms"] + [c.removeprefix("settings.") for c in settings]
-    rows = [[ranks[i], sig3(r["distance"]), format_number(r["n_terms"], True)]
+    rows = [[ranks[i], sig3(r["distance"]), as_printed(r["n_terms"], True)]
             + [str(r[c]) for c in settings] for i, (_, r) in enumerate(rank.iterrows())]
     blocks = [TextTable(title="The ranking", header=header, rows=rows, short_header=list(header),
                         caption="Distance to the paper's IP: sqrt(mean z^2) over the terms with "
@@ -221,7 +219,7 @@ def fingerprint_beside_paper(rank: pd.DataFrame, paper: dict[str, float],
     rows = []
     for t in terms:
         k = 100.0 if t.endswith("success") else 1.0
-        rows.append([t, format_number(k * paper[t])]
+        rows.append([t, as_printed(k * paper[t])]
                     + [sig3(k * r[f"ours_{t}"]) for _, r in best.iterrows()])
     caption = "; ".join(f"#{int(r['rank'])}: {r['combination']}" for _, r in best.iterrows())
     return TextTable(title="", header=header, rows=rows, short_header=list(header),

@@ -10,9 +10,9 @@ from pathlib import Path
 import pandas as pd
 
 from idto_study.report.stats.equivalence import VERDICTS, flag, independent, is_true, margin
-from idto_study.report.stats.numbers import interval, sig3
+from idto_study.report.stats.numbers import as_printed, interval, sig3
 from idto_study.report.stores.runs import missing
-from idto_study.report.text.tables import TextTable, format_number
+from idto_study.report.text.tables import TextTable
 
 __all__ = ["README_STUDIES", "readme_text", "read_verdicts", "counts_text",
            "verdict_headline", "verdict_text_table",
@@ -92,7 +92,7 @@ def verdict_headline(table: pd.DataFrame) -> list[str]:
 def _margin_text(r: pd.Series) -> str:
     if r["margin_scale"] == "log":
         return f"x{sig3(math.exp(float(r['margin'])))}"
-    return f"{format_number(r['margin'])} pt"
+    return f"{as_printed(r['margin'])} pt"
 
 
 def verdict_text_table(verdicts: pd.DataFrame, title: str = "") -> TextTable:
@@ -104,7 +104,7 @@ def verdict_text_table(verdicts: pd.DataFrame, title: str = "") -> TextTable:
     rows = []
     for _, r in verdicts.iterrows():
         flags = "".join(f" [{c}]" for c in ("fitted", "preliminary") if is_true(r[c]))
-        row = [f"{r['claim']} ({r['claim_id']}){flags}", format_number(r["paper_value"]),
+        row = [f"{r['claim']} ({r['claim_id']}){flags}", as_printed(r["paper_value"]),
                f"{sig3(r['our_value'])} {interval(r['our_ci_low'], r['our_ci_high'])}".strip()
                + (f" {r['unit']}" if str(r["unit"]) not in ("", "nan") else ""),
                _margin_text(r), str(r["verdict"])]
