@@ -18,11 +18,11 @@ import pytest
 from conftest import TEST_PRESETS
 
 from idto_study.catalogue import find_mission, load_any
+from idto_study.data_files import DATA_DIR
 from idto_study.formulations.suggest import close_names, did_you_mean
 from idto_study.preset_file import DEFAULT_PRESET_FILE
 from idto_study.problem_file import DEFAULT_PROBLEM_FILE
 from idto_study.runners.flight.missions import BASELINES
-from idto_study.data_files import DATA_DIR
 from idto_study.study_file import packaged_studies
 
 #: Packaged TOML files that are data the studies read, not studies.
