@@ -137,3 +137,41 @@ def test_an_empty_peers_store_is_nothing_to_report(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "holds no solves: nothing to report" in lines[0], r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "out").exists()
+
+
+#: Dotted names in the package's text that are not module paths (a file, the site's mark).
+_NOT_PATHS = {"report.md", "report.site"}
+
+
+def _resolves(dotted: str) -> bool:
+    import importlib
+    parts = ("idto_study." + dotted.removeprefix("idto_study.")).split(".")
+    for i in range(len(parts), 1, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        for attr in parts[i:]:
+            if not hasattr(obj, attr):
+                return False
+            obj = getattr(obj, attr)
+        return True
+    return False
+
+
+def test_every_module_path_the_package_cites_exists():
+    """A docstring or a page that names ``report.x.y`` (or ``runners.``, ``formulations.``)
+    names something importable: a cited module that moved or never existed is caught here
+    (the report once cited ``report.findings_figures``)."""
+    import re
+    cited = re.compile(r"(?<![\w/.])((?:idto_study\.)?(?:report|runners|formulations)"
+                       r"(?:\.[A-Za-z_][A-Za-z0-9_]*)+)")
+    missing = set()
+    for part in ("report", "runners", "formulations", "study"):
+        for p in sorted((REPO / part).rglob("*.py")):
+            if "reference" in p.parts:
+                continue
+            for name in cited.findall(p.read_text()):
+                if name not in _NOT_PATHS and not _resolves(name):
+                    missing.add(f"{p.relative_to(REPO)}: {name}")
+    assert not missing, sorted(missing)

@@ -57,7 +57,7 @@ class Rate:
         return (self.value, self.lo, self.hi)
 
     def cell(self) -> str:
-        """"43.6 [34.3, 53.3]" (:func:`report.text.sentences.sig3`, as the sentences print)."""
+        """"43.6 [34.3, 53.3]" (:func:`report.stats.numbers.sig3`, as the sentences print)."""
         ci = interval(self.lo, self.hi)
         return sig3(self.value) + (f" {ci}" if ci else "")
 
@@ -139,7 +139,7 @@ class PairedTest:
         return "differs" if self.p_holm < ALPHA else "not distinguishable"
 
     def cell(self) -> str:
-        """"+13.3 [0, 26.7]" (points, :func:`report.text.sentences.sig3`)."""
+        """"+13.3 [0, 26.7]" (points, :func:`report.stats.numbers.sig3`)."""
         ci = interval(self.lo, self.hi)
         sign = "+" if self.difference > 0 else ""
         return f"{sign}{sig3(self.difference)}" + (f" {ci}" if ci else "")

@@ -6,7 +6,7 @@ experiment, configuration, context and start, so each effect is a paired differe
 Per factor this module makes one table (:func:`effects`: each measure at the level and
 at the base, the difference with a 95 % interval, pooled over the experiments), the
 interactions with the crossed factor and between factors whose combination was run
-(:func:`interactions`), one figure (:func:`report.findings_figures.factor_figure`) and
+(:func:`interactions`), one figure (:func:`report.figures.screen.factor_figure`) and
 the sentences of the "Findings" section (:func:`findings`), each generated from a
 table cell it names.
 

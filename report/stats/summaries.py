@@ -115,7 +115,7 @@ _NAN = math.nan
 # --------------------------------------------------------------------------- statistics
 def group_statistics(runs: pd.DataFrame, confidence: float = 0.95, n_resamples: int = 2000,
                      seed: int = 0) -> dict[str, float]:
-    """:func:`report.stats.intervals.summarise_group` plus the intervals of t_f mu and suitability.
+    """:func:`report.stats.measures.summarise_group` plus the intervals of t_f mu and suitability.
 
     Returns
     -------

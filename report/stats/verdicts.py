@@ -3,7 +3,7 @@
 Each claim is one statement of Theron et al. (ICAS 2018), Tables 2 and 3, with the
 paper's own figure, ours from the stored runs with a 95 % interval, the interval of the
 difference on the claim's scale and a verdict by the rule of ``docs/results.md#verdicts``
-(:func:`report.stats.equivalence.verdict`, its margins in ``report/data/margins.toml``).
+(:func:`report.stats.equivalence.judge_claim`, its margins in ``report/data/margins.toml``).
 
 A claim is built by a *spec* (a function of :class:`Evidence`), so that a cause's test
 (:mod:`report.stats.causes`) can judge the same claim again on corrected evidence. Every t_calc

@@ -44,7 +44,7 @@ def load_runs(store_path: str | Path, study_name: str | None = None,
         Keep only the runs of this study (when the store has a ``study`` column).
     optima : ReferenceOptima, optional
         Current reference optima: gaps logged against an older reference are
-        re-derived from the logged objectives (see :func:`report.stats.quality.refresh_quality`).
+        re-derived from the logged objectives (see :func:`report.stores.runs.refresh_quality`).
     skip_damaged : bool
         Leave out rows whose JSON cannot be read (their keys in ``runs.attrs["damaged"]``)
         instead of raising :class:`runners.engine.store.DamagedRecord`.
