@@ -18,10 +18,11 @@ with design columns a_0i = x[2i], a_fi = x[2i + 1], t_f = x[6].
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 #: Columns of the per-node output table of :func:`node_pass` (``want_nodes``).
 NODE_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "ax", "ay", "az", "V", "T", "L", "M",
@@ -292,3 +293,105 @@ def padded_max(c, dc, want_grad, c_max, dc_max):
                     if d < 0.0:
                         g -= (dc[b, m + 1, j, k] - 2.0 * dc[b, m, j, k] + dc[b, m - 1, j, k]) / 8.0
                     dc_max[b, j, k] = g
+
+
+# ----------------------------------------------------------------- the compiled program
+#: The compiled program's signature (:func:`compiled_program`, and any function a compiled
+#: solver such as :mod:`runners.backends.sqp_core` takes): ``f = fun(x, data, work, g, c,
+#: A)`` returns the objective at ``x`` (n,) and writes its gradient ``g`` (n,), the
+#: constraints ``c`` (m,), feasible where c >= 0, and their Jacobian ``A`` (m, n);
+#: ``data`` holds the problem, ``work`` is the function's scratch. A first-class function
+#: type: a compiled caller takes it as a pointer, so the caller's on-disk cache neither
+#: names this module's code nor goes stale when it changes.
+PROGRAM_SIGNATURE = types.float64(types.float64[::1], types.float64[::1], types.float64[::1],
+                                  types.float64[::1], types.float64[::1], types.float64[:, ::1])
+#: Slots of the header of a program's ``data`` (TrajectoryModel.program_data packs it).
+PROGRAM_HEADER = ("n_nodes", "n_spheres", "objective", "log_floor", "log_mode", "padded",
+                  "bounds_scaling", "layout")
+PROGRAM_LAYOUT = 1.0  # bumped with any change of the packing below
+
+
+def _program(x, data, work, g, c, A):
+    """The polish problem of the realtime planner at one design, in one kernel pass.
+
+    What :func:`runners.backends.realtime.polish` asks of the program's evaluator, with
+    the max aggregation: the objective F (unscaled) and its gradient, c = -C_j (the
+    max-aggregated constraints, padded by the node spacing when ``padded``) and its
+    Jacobian. With ``bounds_scaling`` the variables are u = (x - L) / (U - L) and the
+    design is clip(L + u (U - L), L, U), as that function's ``scaling = "bounds"``.
+    ``data``: the header (:data:`PROGRAM_HEADER`), then fixed (3, 2, N, 3), h_acc (3, 2,
+    N), aircraft (9), limits (8), centres (K, 3), radii (K), the trapezoidal weights over
+    t_f (N), L, U and the widths (7 each); ``work``: c (N, J), dc (N, J, 7), the integrand
+    (N) and its tangent (N, 7), c_max (J), dc_max (J, 7), the design (7).
+    """
+    n_nodes, n_sph = int(data[0]), int(data[1])
+    objective, log_floor, log_mode = int(data[2]), data[3], int(data[4])
+    padded, scaled = data[5] != 0.0, data[6] != 0.0
+    n_con = N_PERFORMANCE + n_sph
+    o = len(PROGRAM_HEADER)
+    fixed = data[o:o + 18 * n_nodes].reshape((3, 2, n_nodes, 3))
+    o += 18 * n_nodes
+    h_acc = data[o:o + 6 * n_nodes].reshape((3, 2, n_nodes))
+    o += 6 * n_nodes
+    aircraft = data[o:o + 9]
+    limits = data[o + 9:o + 17]
+    o += 17
+    centres = data[o:o + 3 * n_sph].reshape((n_sph, 3))
+    radii = data[o + 3 * n_sph:o + 4 * n_sph]
+    o += 4 * n_sph
+    trap = data[o:o + n_nodes]
+    o += n_nodes
+    lo, hi, width = data[o:o + 7], data[o + 7:o + 14], data[o + 14:o + 21]
+    rows = n_nodes if padded else 1  # unpadded: the fused max pass needs one node's scratch
+    w = 0
+    cn = work[w:w + rows * n_con].reshape((1, rows, n_con))
+    w += n_nodes * n_con
+    dcn = work[w:w + rows * n_con * 7].reshape((1, rows, n_con, 7))
+    w += n_nodes * n_con * 7
+    integ = work[w:w + n_nodes].reshape((1, n_nodes))
+    w += n_nodes
+    dinteg = work[w:w + 7 * n_nodes].reshape((1, n_nodes, 7))
+    w += 7 * n_nodes
+    c_max = work[w:w + n_con].reshape((1, n_con))
+    w += n_con
+    dc_max = work[w:w + 7 * n_con].reshape((1, n_con, 7))
+    w += 7 * n_con
+    xb = work[w:w + 7].reshape((1, 7))
+    nodes = work[w + 7:w + 8].reshape((1, 1, 1))  # not asked for
+    for i in range(7):
+        xb[0, i] = min(max(lo[i] + x[i] * width[i], lo[i]), hi[i]) if scaled else x[i]
+    if padded:  # the whole table, then its padded max and the tangent at the argmax
+        node_pass(xb, fixed, h_acc, aircraft, limits, centres, radii, objective, log_floor,
+                  log_mode, True, cn, dcn, integ, dinteg, False, nodes, False,
+                  c_max[:, :1], dc_max)
+        padded_max(cn, dcn, True, c_max, dc_max)
+    else:
+        node_pass(xb, fixed, h_acc, aircraft, limits, centres, radii, objective, log_floor,
+                  log_mode, True, cn, dcn, integ, dinteg, False, nodes, True, c_max, dc_max)
+    tf = xb[0, 6]
+    mean = 0.0
+    for n in range(n_nodes):
+        mean += integ[0, n] * trap[n]
+    for d in range(7):
+        s = 0.0
+        for n in range(n_nodes):
+            s += dinteg[0, n, d] * trap[n]
+        g[d] = tf * s
+    g[6] += mean  # the node spacing t_f / (N - 1) depends on t_f
+    for j in range(n_con):
+        c[j] = -c_max[0, j]
+        for d in range(7):
+            A[j, d] = -dc_max[0, j, d]
+    if scaled:
+        for d in range(7):
+            g[d] *= width[d]
+            for j in range(n_con):
+                A[j, d] *= width[d]
+    return tf * mean
+
+
+@functools.cache
+def compiled_program():
+    """:func:`_program` compiled to :data:`PROGRAM_SIGNATURE` (from numba's disk cache
+    after the first time), on first use: importing the kernel stays as cheap as before."""
+    return njit(PROGRAM_SIGNATURE, cache=True, error_model="numpy")(_program)

@@ -303,6 +303,43 @@ class TrajectoryModel:
                 dinteg[...] = self._added_objective.derivative(integ)[..., None] * dinteg
             integ[...] = self._added_objective.integrand(integ)
 
+    def program_data(self, scaling: str = "none") -> tuple[np.ndarray, np.ndarray] | None:
+        """``(data, work)`` of :func:`formulations.kernel.compiled_program` for this model.
+
+        The compiled function computes what the program's evaluator gives the realtime
+        polish (objective, -C_j and their derivatives), on the design (``scaling =
+        "none"``) or the design scaled to the unit box (``"bounds"``). None where it
+        cannot: an aggregation other than ``max``, or a registered objective, whose g(p)
+        is Python. ``data`` is built once per model and scaling (shared, as models are:
+        never write it; numba's signature takes no read-only array), ``work`` is new
+        scratch for each call.
+        """
+        if self.problem.model.aggregation != "max" or self._added_objective is not None:
+            return None
+        if scaling not in ("none", "bounds"):
+            raise ValueError(f"scaling = {scaling!r}: use 'none' or 'bounds'")
+        packed = self.__dict__.setdefault("_program_data", {})
+        if scaling not in packed:
+            packed[scaling] = self._pack_program(scaling)
+        data = packed[scaling]
+        n, j = self.n_nodes, self.n_constraints
+        return data, np.empty(n * j * (1 + N_DESIGN) + n * (1 + N_DESIGN) + j * (1 + N_DESIGN)
+                              + N_DESIGN + 1)
+
+    def _pack_program(self, scaling: str) -> np.ndarray:
+        n, k = self.n_nodes, len(self._radii)
+        header = {"n_nodes": n, "n_spheres": k, "objective": self._objective_kind,
+                  "log_floor": LOG_FLOOR, "log_mode": self._log_mode,
+                  "padded": self.problem.model.padding == "spacing",
+                  "bounds_scaling": scaling == "bounds", "layout": kernel.PROGRAM_LAYOUT}
+        width = np.where(self.upper > self.lower, self.upper - self.lower, 1.0)
+        data = np.concatenate([
+            np.array([float(header[name]) for name in kernel.PROGRAM_HEADER]),
+            self.curves.fixed.ravel(), self.curves.h_acc.ravel(), self._aircraft,
+            self._limits, self._centres.ravel(), self._radii, self._trap, self.lower,
+            self.upper, width])
+        return data
+
     def _max_pass(self, x: np.ndarray, grad: bool):
         """(c_max, its tangent or None, integrand, its tangent) from the fused max pass."""
         _, _, integ, dinteg, _, c_max, dc_max = self._node_pass(x, grad, False, reduce_max=True)

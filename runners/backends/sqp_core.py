@@ -1,0 +1,174 @@
+"""A small dense SQP compiled with numba: no Python between its iterations.
+
+**Why our own.** Issue 41 asks for the real-time planner's stages in compiled code with no
+Python between iterations: a compiled library routine drivable that way if one exists,
+else an SQP of our own. None of the installed packages has one:
+
+* scipy's SLSQP core (``scipy.optimize._slsqplib.slsqp``, the one
+  :mod:`runners.backends.slsqp_core` drives) is a CPython function taking a ``dict``
+  state and NumPy arrays, and its C routine is static: the extension exports
+  ``PyInit__slsqplib`` alone, so neither numba nor ctypes can reach it (numba calls no
+  CPython API in nopython mode). The same holds for ``_lbfgsb`` and ``_moduleTNC``, which
+  have no general constraints either. scipy's LAPACK (``scipy.linalg.cython_lapack``) is
+  reachable, but is no optimiser.
+* numba has no optimiser.
+* Drake links SNOPT, Ipopt and NLopt into ``libdrake.so`` but exports only its C++
+  classes (``MathematicalProgram``, whose costs call back into Python), not the
+  solvers' C interfaces.
+* Ipopt's C interface (``CreateIpoptProblem``, ``IpoptSolve``) is exported by CasADi's
+  ``libipopt.so``, and numba ``cfunc`` callbacks could drive it; but CasADi is an
+  optional extra (the peers study), not a dependency, and Ipopt is an interior-point
+  method with its own sparse linear algebra, not an SQP one can compare iterate by
+  iterate with SLSQP, nor one that warm-starts a replan.
+
+**What it is.** Kraft's SLSQP algorithm (the outer loop of scipy's routine, DFVLR-FB
+88-28), written again for n <= ~10 variables and m <= ~20 inequality constraints
+``c(x) >= 0`` in finite bounds: a dense BFGS Hessian approximation with Powell's damping
+(from the identity, reset to it when a search direction is not a descent one, at most 5
+times), the QP subproblem solved exactly by the Goldfarb-Idnani dual active-set method
+(:func:`_qp`: strictly convex, a Cholesky factor and Givens updates; the bounds are
+constraints of the QP; a fixed variable, L = U, is left out of it), SLSQP's relaxation
+of an inconsistent linearisation (one more variable delta in [0, 1] scaling the
+violated constraints, weight 100), an L1 merit line search (Powell's penalty update;
+Armijo's 0.1; quadratic backtracking, at least 0.1 of the last step; at most 10
+shortenings) and SLSQP's stopping tests with its absolute ``ftol`` (``acc``) on the
+objective scaled by its start value: |g's| + sum |lambda_j c_j| < ftol with the
+violation < ftol before the line search, or, after it, (|f - f0| < ftol or |s| < ftol)
+with the violation < ftol. The same algorithm, so the same optimum and the same meaning
+of ``ftol``; the QP differs (SLSQP solves it as a least-distance problem by NNLS), and
+SLSQP's QP solution is the same unique minimiser of a strictly convex QP, so the
+iterates agree to rounding until one of them meets a degenerate QP or a kink.
+
+**The callback** is a first-class function of :data:`formulations.kernel.PROGRAM_SIGNATURE`
+(``f = fun(x, data, work, g, c, A)``), passed in as a pointer: the SQP's on-disk cache
+does not embed the kernel's code (numba's cache knows only its own file), and any
+compiled function of that signature can be solved, the test problems of
+tests/test_sqp_core.py as well as :func:`formulations.kernel.compiled_program`, the
+realtime polish's program (:func:`polish` solves it). The loop is compiled on first use
+(about 10 s once, then numba's cache); its numba code is one file,
+:mod:`runners.backends.sqp_kernel`, because numba's cache checks only the file of the
+function it loads.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from idto_study.formulations.kernel import compiled_program
+from idto_study.runners.backends.sqp_kernel import (
+    CONVERGED,
+    EVALUATION_LIMIT,
+    INFO,
+    ITERATION_LIMIT,
+    LINE_SEARCH_FAILED,
+    NON_FINITE,
+    QP_FAILED,
+    QP_INFEASIBLE,
+    compiled,
+)
+
+__all__ = ["CONVERGED", "ITERATION_LIMIT", "LINE_SEARCH_FAILED", "QP_INFEASIBLE", "NON_FINITE",
+           "EVALUATION_LIMIT", "QP_FAILED", "STATUS", "SqpResult", "sqp", "polish"]
+
+#: The words of each exit code.
+STATUS = {CONVERGED: "Optimization terminated successfully",
+          ITERATION_LIMIT: "Iteration limit reached",
+          LINE_SEARCH_FAILED: "Positive directional derivative for linesearch",
+          QP_INFEASIBLE: "QP subproblem infeasible, even relaxed",
+          NON_FINITE: "Non-finite objective, constraint or derivative",
+          EVALUATION_LIMIT: "Evaluation limit reached",
+          QP_FAILED: "QP subproblem failed (not positive definite, or cycling)"}
+
+
+@dataclass
+class SqpResult:
+    """What :func:`sqp` returns (``f`` and ``best_f`` unscaled)."""
+
+    x: np.ndarray
+    status: int
+    message: str
+    nit: int
+    nfev: int  # designs evaluated (value with gradient)
+    ngev: int  # of which gradients the iteration used (the start and each accepted step)
+    f: float
+    best_x: np.ndarray  # the best design seen: feasible with least f, else least violation
+    best_f: float
+    best_violation: float
+    best_feasible: bool
+    multipliers: np.ndarray  # the m constraints', then the n bounds' (lower - upper)
+    kkt_stationarity: float  # |grad f / fscale - A' lambda - nu|_inf over free variables
+    kkt_complementarity: float  # max_j |lambda_j c_j|
+    violation: float  # max_j max(-c_j, 0) at x
+    fscale: float
+    resets: int  # of the Hessian approximation to the identity (the first included)
+    trace: np.ndarray  # the first designs evaluated (``trace`` of :func:`sqp`)
+
+
+def sqp(fun, data: np.ndarray, work: np.ndarray, x0: np.ndarray, lower: np.ndarray,
+        upper: np.ndarray, m: int, ftol: float = 1e-6, maxiter: int = 100, *,
+        max_evals: int | None = None, fscale: float = 0.0, feasibility_tol: float = 0.0,
+        trace: int = 0) -> SqpResult:
+    """Minimise ``fun`` subject to its ``m`` constraints c(x) >= 0 in finite bounds.
+
+    Parameters
+    ----------
+    fun : a numba function of :data:`formulations.kernel.PROGRAM_SIGNATURE`.
+    data, work : its problem data and scratch (float64, contiguous).
+    x0, lower, upper : the start (clipped into the bounds) and the finite bounds.
+    m : the number of constraints ``fun`` writes.
+    ftol, maxiter : SLSQP's ``ftol`` (absolute, on the scaled objective) and iteration limit.
+    max_evals : at most this many evaluations (the start's included).
+    fscale : the objective is divided by it; 0 divides by |f(x0)| (1 when that is 0), as
+        the realtime polish scales SLSQP's.
+    feasibility_tol : a design with max_j -c_j <= it is feasible (for ``best_x``).
+    trace : keep the first ``trace`` designs evaluated, in order (``SqpResult.trace``).
+    """
+    lower, upper = (np.ascontiguousarray(v, float) for v in (lower, upper))
+    if lower.shape != upper.shape or not (np.all(np.isfinite(lower)) and np.all(
+            np.isfinite(upper)) and np.all(lower <= upper)):
+        raise ValueError("the bounds must be finite, of one shape, with lower <= upper")
+    x = np.array(x0, float).reshape(-1)
+    n = x.size
+    best, lam, info = np.full(n, np.nan), np.zeros(m + n), np.zeros(len(INFO))
+    seen = np.full((max(int(trace), 0), n), np.nan)
+    status = compiled()(fun, np.ascontiguousarray(data, float), work, x, lower, upper,
+                         int(m), float(ftol), int(maxiter),
+                         int(max_evals) if max_evals is not None else 2 ** 62,
+                         float(fscale), float(feasibility_tol), best, lam, info, seen)
+    got = dict(zip(INFO, info.tolist()))
+    return SqpResult(x, int(status), STATUS[int(status)], int(got["nit"]), int(got["nfev"]),
+                     int(got["ngev"]), got["f"], best, got["best_f"], got["best_violation"],
+                     bool(got["best_feasible"]), lam, got["kkt_stationarity"],
+                     got["kkt_complementarity"], got["violation"], got["fscale"],
+                     int(got["resets"]), seen[:min(int(got["nfev"]), len(seen))])
+
+
+def polish(model, x: np.ndarray, ftol: float, maxiter: int, scaling: str = "none",
+           max_evals: int | None = None, trace: int = 0) -> SqpResult | None:
+    """The realtime polish's problem on ``model`` solved by :func:`sqp`, no Python inside.
+
+    The same problem as :func:`runners.backends.realtime.polish` gives SLSQP: the
+    objective over |F(x)| (or 1), the max-aggregated C_j <= 0 (padded as the model
+    is), the design or (``scaling = "bounds"``) the design scaled to the unit box. The
+    result's ``x`` and ``best_x`` are designs. None when the model has no compiled
+    program (:meth:`formulations.model.TrajectoryModel.program_data`).
+    """
+    packed = getattr(model, "program_data", lambda scaling: None)(scaling)
+    if packed is None:
+        return None
+    data, work = packed
+    lo, hi = model.lower, model.upper
+    x = np.clip(np.asarray(x, float), lo, hi)
+    if scaling == "bounds":
+        width = np.where(hi > lo, hi - lo, 1.0)
+        u0, u_lo, u_hi = (x - lo) / width, np.zeros_like(lo), (hi - lo) / width
+    else:
+        u0, u_lo, u_hi = x, lo, hi
+    res = sqp(compiled_program(), data, work, u0, u_lo, u_hi, len(model.constraint_names),
+              ftol, maxiter, max_evals=max_evals,
+              feasibility_tol=model.problem.model.feasibility_tol, trace=trace)
+    if scaling == "bounds":  # designs, as the compiled program computes them
+        res.x, res.best_x, res.trace = (np.minimum(np.maximum(lo + u * width, lo), hi)
+                                        for u in (res.x, res.best_x, res.trace))
+    return res
