@@ -355,15 +355,16 @@ def _sqp(fun, data, work, x, lo, hi, m, ftol, maxiter, max_evals, fscale, feas_t
         best_f, best_v, best_ok = f, v, v <= feas_tol
     if not _finite(f, g, c, A):
         status = NON_FINITE
-    reset = True
+    reset, uphill = True, math.inf  # uphill: the last non-descent h3
     while status < 0:
         if reset:
             resets += 1
-            if resets > 5:  # SLSQP's relaxed test with 10 ftol, else its mode 8
+            if resets > 5:  # SLSQP's relaxed test (f0 = f there): a small uphill h3, feasible
                 viol = 0.0
                 for j in range(m):
                     viol += max(-c[j], 0.0)
-                status = CONVERGED if viol < 10.0 * ftol else LINE_SEARCH_FAILED
+                relaxed = uphill < 10.0 * ftol and viol < 10.0 * ftol
+                status = CONVERGED if relaxed else LINE_SEARCH_FAILED
                 break
             Lb[:, :] = np.eye(n)
             reset = False
@@ -376,8 +377,8 @@ def _sqp(fun, data, work, x, lo, hi, m, ftol, maxiter, max_evals, fscale, feas_t
         if qs == _QP_INFEASIBLE:
             status = QP_INFEASIBLE
             break
-        if qs == _QP_NOT_PD and nit > 1:  # the updates lost definiteness to rounding
-            reset = True
+        if qs == _QP_NOT_PD and nit > 1:  # a singular factor after an update: reset it
+            reset, uphill = True, math.inf
             continue
         if qs != 0:
             status = QP_FAILED
@@ -395,8 +396,8 @@ def _sqp(fun, data, work, x, lo, hi, m, ftol, maxiter, max_evals, fscale, feas_t
             pen += mu[j] * max(-c[j], 0.0)
         t0 = fs + pen
         h3 = gd - pen * h4  # the merit's directional derivative
-        if h3 >= 0.0:
-            reset = True
+        if h3 >= 0.0:  # not a descent direction of the merit: from the identity again
+            reset, uphill = True, h3
             continue
         alpha, line = 1.0, 0
         while True:  # L1 line search
