@@ -289,8 +289,15 @@ class CountingEvaluator:
         if i is None:
             return
         # A batch offered one design at a time ends where its best candidate is offered.
+        self.offer(x[i], ev.objective[i], viol[i], bool(feas[i]))
+
+    def offer(self, x: np.ndarray, objective: float, violation: float, feasible: bool) -> None:
+        """Offer a design judged on this model as the best point (with its trace entry and
+        ``on_best`` call): each evaluated design is, and so is the best design of a
+        compiled solver that evaluated the model outside the evaluator
+        (:func:`runners.backends.realtime.compiled_polish`)."""
         before = self.best.x
-        improved = self.best.offer(x[i], ev.objective[i], viol[i], bool(feas[i]))
+        improved = self.best.offer(x, objective, violation, feasible)
         if improved and self.trace is not None:
             self.trace.add(self.counters.values, self.best.objective)
         if self.on_best is not None and self.best.x is not before:

@@ -21,7 +21,7 @@ from idto_study.formulations.program import build_program
 from idto_study.runners.backends import realtime, sqp_core
 from idto_study.runners.backends.preset import fold_model_options
 from idto_study.runners.backends.solve import solve_preset
-from idto_study.runners.backends.sqp_kernel import _qp
+from idto_study.runners.backends.sqp_kernel import solve_qp
 from idto_study.runners.studies.study import solver_seed
 from idto_study.study_file import load_study
 
@@ -188,7 +188,7 @@ def test_a_convex_qp_to_its_closed_form_optimum():
         C = np.vstack([-E, np.eye(7), -np.eye(7)])
         d = np.concatenate([-b, lo, -hi])
         x, u = np.empty(7), np.empty(len(d))
-        assert _qp(np.linalg.cholesky(Q), p, C, d, x, u) == 0
+        assert solve_qp(np.linalg.cholesky(Q), p, C, d, x, u) == 0
         np.testing.assert_allclose(x, x_star, rtol=0, atol=1e-10)
         assert np.all(u >= 0) and np.abs(u * (C @ x - d)).max() < 1e-10
         np.testing.assert_allclose(Q @ x + p, C.T @ u, atol=1e-9)  # stationarity
@@ -368,3 +368,44 @@ def test_the_compiled_program_is_the_evaluators():
     # an aggregation the compiled program does not compute: no program, no compiled polish
     ks = model_for(load_study("paper-fuel").problem("exp3").with_model(aggregation="ks"))
     assert ks.program_data() is None and sqp_core.polish(ks, ks.lower, 1e-6, 10) is None
+
+
+# ------------------------------------------------------- the realtime planner, polish = "sqp"
+def _with_sqp(preset):
+    import dataclasses
+    return dataclasses.replace(preset, settings={**preset.settings, "polish": "sqp"})
+
+
+def test_the_realtime_planner_with_the_compiled_stages_plans_the_same():
+    """``polish = "sqp"``: on the fuel objective, Exp 1-3, the same plan as the preset's
+    SLSQP stages (to 1e-8), counted as every backend is (the start's check and the
+    stages' evaluations make nFval)."""
+    study = load_study("paper-fuel")
+    preset = study.presets["realtime"]
+    for exp in ("exp1", "exp2", "exp3"):
+        prob = study.problem(exp)
+        for i, x0 in enumerate(study.lhs_starts()[:3]):
+            seed = solver_seed(study.lhs_seed, exp, i)
+            a = solve_preset(prob, preset, x0=x0, seed=seed)
+            b = solve_preset(prob, _with_sqp(preset), x0=x0, seed=seed)
+            assert [s.name for s in b.stages] == ["coarse-de", "mid-slsqp", "slsqp"]
+            assert b.nfval == 1 + sum(s.nfval for s in b.stages)
+            assert b.stages[2].native_status.split(":")[1].strip() == "SQP"
+            assert (a.status, a.success) == (b.status, b.success)
+            assert b.objective == pytest.approx(a.objective, rel=1e-8)
+            assert abs(a.nfval - b.nfval) <= 2  # the unit box's round trip (compiled_polish)
+
+
+def test_the_compiled_stages_keep_the_solves_evaluation_budget():
+    from idto_study.runners.backends.solve import solve
+    study = load_study("paper-fuel")
+    preset = _with_sqp(study.presets["realtime"])
+    prob, x0 = fold_model_options(study.problem("exp3"), preset)[0], study.lhs_starts()[0]
+    free = solve(prob, "realtime", x0=x0, seed=3, settings=preset.settings)
+    de, mid = free.stages[0].nfval, free.stages[1].nfval
+    cap = 1 + de + mid + 2  # the polish runs out: its start and one design more
+    r = solve(prob, "realtime", x0=x0, seed=3, settings=preset.settings, max_evaluations=cap)
+    assert r.status == "evaluation_limit" and r.nfval <= cap
+    assert [s.name for s in r.stages] == ["coarse-de", "mid-slsqp", "slsqp"]
+    assert r.x is not None and r.objective == pytest.approx(
+        float(model_for(prob).evaluate(np.array(r.x)).objective[0]), rel=1e-12)

@@ -27,6 +27,12 @@ cheap:
    evaluator is called directly rather than through Drake's AutoDiff bindings, whose
    wrapping costs about 0.3 ms per gradient call, twice the model's own 0.14 ms.
 
+``polish = "sqp"`` runs both SLSQP stages with the compiled SQP of
+:mod:`runners.backends.sqp_core` instead (:func:`compiled_polish`: the same algorithm and
+problem, no Python between its iterations; counted and judged as above, its best design
+offered to the evaluator when the stage ends); the default, ``"slsqp"``, is the planner
+the references were run with.
+
 **Budget and failure.** The packaged preset (``study/data/presets.toml``: 70 members, 30
 generations; a 50-node middle stage of at most 30 iterations; ftol 1e-6 and at most 60
 iterations on the full model) bounds the work to about 2,200 coarse and a few dozen
@@ -126,6 +132,57 @@ def polish(pp: PlanningProgram, x: np.ndarray, ftol: float, maxiter: int,
     return res
 
 
+def compiled_polish(pp: PlanningProgram, x: np.ndarray, ftol: float, maxiter: int,
+                    scaling: str = "none", model: TrajectoryModel | None = None) -> SlsqpResult:
+    """:func:`polish`'s problem by the compiled SQP (:func:`runners.backends.sqp_core.polish`).
+
+    Counted as :func:`polish` counts: the start through the evaluator (its value scales
+    the objective; a cache hit when already judged), then each further design the SQP
+    evaluated, each with its gradient. On the full model the SQP's best design is offered
+    to the evaluator's best point when it ends. The solve's evaluation budget bounds it;
+    its time budget is checked before and after (the compiled loop is not interrupted).
+    Where the model has no compiled program (another aggregation, a registered
+    objective), :func:`polish` runs. With ``scaling = "bounds"`` it counts one design
+    fewer than :func:`polish`, which evaluates the start and then its round trip through
+    the unit box (equal to rounding, not bitwise).
+    """
+    # imported here: its numba functions cost about 10 ms of every start-up otherwise
+    from idto_study.runners.backends.sqp_core import EVALUATION_LIMIT
+    from idto_study.runners.backends.sqp_core import polish as sqp_polish
+
+    target = model if model is not None else pp.model
+    if getattr(target, "program_data", lambda scaling: None)(scaling) is None:
+        return polish(pp, x, ftol, maxiter, scaling, model)
+    ev = pp.evaluator
+    cap = ev.budget.max_evaluations
+
+    def stop(kind: str | None) -> None:  # what the evaluator raises at a spent budget
+        if kind is not None:
+            ev.exceeded = BudgetExceeded(kind, "wall-clock budget exceeded" if kind == "time"
+                                         else f"evaluation budget of {cap} exceeded")
+            raise ev.exceeded
+
+    stop(ev.budget.expired(ev.counters.values))
+    x = np.clip(np.asarray(x, float), pp.lower, pp.upper)
+    if model is None:
+        ev.at(x, grad=True)  # as polish asks first: counted once, or cached
+        extra = -1  # the SQP evaluates its start again
+    else:
+        extra = 0
+    res = sqp_polish(target, x, ftol, maxiter, scaling,
+                     max_evals=None if cap is None else max(cap - ev.counters.values - extra, 1))
+    n = res.nfev + extra
+    ev.counters.values += n
+    ev.counters.gradients += n if model is not None else res.ngev + extra  # as screen counts
+    ev.counters.batches += n
+    if model is None and res.best_f < np.inf:
+        ev.offer(res.best_x, res.best_f, res.best_violation, res.best_feasible)
+        ev.last_x = ev.last_iterate = np.array(res.x, float)
+    stop("evaluations" if res.status == EVALUATION_LIMIT else ev.budget.expired(
+        ev.counters.values))
+    return SlsqpResult(res.x, res.nit, res.status, f"SQP: {res.message}")
+
+
 @register
 class RealTime(Backend):
     """Coarse DE for the basin (skipped from a feasible start), then an SLSQP polish."""
@@ -149,18 +206,22 @@ class RealTime(Backend):
                              choices=("none", "bounds"), added=True),
         "scaling": Param("none", "SLSQP's variables: the design (none) or scaled to the "
                          "unit box (bounds)", str, choices=("none", "bounds"), added=True),
+        "polish": Param("slsqp", "the solver of the SLSQP stages: scipy's SLSQP (slsqp) or "
+                        "the compiled SQP, runners.backends.sqp_core (sqp)", str,
+                        choices=("slsqp", "sqp"), added=True),
     }
 
     @staticmethod
     def _slsqp_stage(name: str, pp: PlanningProgram, start: np.ndarray,
-                     stages: list[StageRecord], *args: Any, **kw: Any) -> SlsqpResult | Outcome:
-        """:func:`polish` from ``start`` recorded as stage ``name``: its result, or on a
-        budget stop the solve's outcome (the best design judged so far; the stage
-        records survive it)."""
+                     stages: list[StageRecord], *args: Any, solver: str = "slsqp",
+                     **kw: Any) -> SlsqpResult | Outcome:
+        """:func:`polish` (or, ``solver = "sqp"``, :func:`compiled_polish`) from ``start``
+        recorded as stage ``name``: its result, or on a budget stop the solve's outcome
+        (the best design judged so far; the stage records survive it)."""
         ev = pp.evaluator
         n1, t1 = ev.counters.values, time.perf_counter()
         try:
-            res = polish(pp, start, *args, **kw)
+            res = (compiled_polish if solver == "sqp" else polish)(pp, start, *args, **kw)
         except BudgetExceeded as stop:
             stages.append(StageRecord(name, time.perf_counter() - t1, ev.counters.values - n1,
                                       native_status=str(stop)))
@@ -201,13 +262,14 @@ class RealTime(Backend):
         if mid is not None:
             r = self._slsqp_stage("mid-slsqp", pp, start, stages, settings["mid_ftol"],
                                   settings["mid_maxiter"], settings["mid_scaling"],
-                                  model=mid)
+                                  model=mid, solver=settings["polish"])
             if isinstance(r, Outcome):
                 return r
             if r.status == 0 and np.all(np.isfinite(r.x)):  # else from its own start
                 start = r.x
         res = self._slsqp_stage("slsqp", pp, start, stages, settings["ftol"],
-                                settings["maxiter"], settings["scaling"])
+                                settings["maxiter"], settings["scaling"],
+                                solver=settings["polish"])
         if isinstance(res, Outcome):
             return res
         best = ev.best.x if ev.best.x is not None else np.asarray(x0, float)
@@ -215,5 +277,6 @@ class RealTime(Backend):
             hint = Status.SOLVED
         else:
             hint = Status.FEASIBLE_NOT_OPTIMAL if ev.best.feasible else Status.INFEASIBLE
-        return Outcome(np.asarray(best, float), f"SLSQP {res.status}: {res.message}", hint,
+        word = "" if settings["polish"] == "sqp" else "SLSQP "  # its message says "SQP: "
+        return Outcome(np.asarray(best, float), f"{word}{res.status}: {res.message}", hint,
                        int(res.nit), stages=stages)

@@ -23,21 +23,32 @@ else an SQP of our own. None of the installed packages has one:
 
 **What it is.** Kraft's SLSQP algorithm (the outer loop of scipy's routine, DFVLR-FB
 88-28), written again for n <= ~10 variables and m <= ~20 inequality constraints
-``c(x) >= 0`` in finite bounds: a dense BFGS Hessian approximation with Powell's damping
-(from the identity, reset to it when a search direction is not a descent one, at most 5
-times), the QP subproblem solved exactly by the Goldfarb-Idnani dual active-set method
-(:func:`_qp`: strictly convex, a Cholesky factor and Givens updates; the bounds are
-constraints of the QP; a fixed variable, L = U, is left out of it), SLSQP's relaxation
-of an inconsistent linearisation (one more variable delta in [0, 1] scaling the
-violated constraints, weight 100), an L1 merit line search (Powell's penalty update;
-Armijo's 0.1; quadratic backtracking, at least 0.1 of the last step; at most 10
-shortenings) and SLSQP's stopping tests with its absolute ``ftol`` (``acc``) on the
-objective scaled by its start value: |g's| + sum |lambda_j c_j| < ftol with the
-violation < ftol before the line search, or, after it, (|f - f0| < ftol or |s| < ftol)
-with the violation < ftol. The same algorithm, so the same optimum and the same meaning
-of ``ftol``; the QP differs (SLSQP solves it as a least-distance problem by NNLS), and
-SLSQP's QP solution is the same unique minimiser of a strictly convex QP, so the
-iterates agree to rounding until one of them meets a degenerate QP or a kink.
+``c(x) >= 0`` in finite bounds:
+
+* a dense BFGS approximation of the Lagrangian's Hessian with Powell's damping (s'y >=
+  0.2 s'Bs), kept as its Cholesky factor and updated in factored form (Dennis and
+  Schnabel A9.4.2), so it stays positive definite where a dense update lost that to
+  rounding on Eq. 2; from the identity, reset to it when a direction is not a descent
+  one (at most 5 times, then SLSQP's relaxed test at 10 ftol);
+* the QP subproblem solved exactly by the Goldfarb-Idnani dual active-set method
+  (:func:`runners.backends.sqp_kernel.solve_qp`: the factor, Givens updates of the
+  active set), the bounds as constraints of the QP, a fixed variable (L = U) left out;
+  an inconsistent linearisation relaxed as SLSQP relaxes it (one more variable delta in
+  [0, 1] scaling the violated constraints, weight 100);
+* an L1 merit line search (Powell's penalty update, Armijo's 0.1, quadratic
+  backtracking to at least 0.1 of the last step, at most 10 shortenings);
+* SLSQP's stopping tests with its absolute ``ftol`` on the objective scaled by its start
+  value: |g's| + sum |lambda_j c_j| < ftol and the violation < ftol before the line
+  search, or after it (|f - f0| < ftol or |s| < ftol) and the violation < ftol; an
+  iteration and an evaluation limit; the exit codes of :data:`STATUS`.
+
+The same algorithm, so the same optimum and the same meaning of ``ftol``. Only the QP
+solver differs (SLSQP's is a least-distance problem solved by NNLS); a strictly convex QP
+has one minimiser, so the iterates agree to rounding until an ill-conditioned problem
+amplifies it (tests/test_sqp_core.py: on the fuel objective the two reach one optimum, to
+1e-11, mostly in the same iterations; on Eq. 2 their first designs agree, then they part).
+A solve also returns the best design it evaluated (feasible first), the multipliers, and
+a KKT residual with the multipliers of one more QP at the returned design.
 
 **The callback** is a first-class function of :data:`formulations.kernel.PROGRAM_SIGNATURE`
 (``f = fun(x, data, work, g, c, A)``), passed in as a pointer: the SQP's on-disk cache

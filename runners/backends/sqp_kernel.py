@@ -62,7 +62,7 @@ def _rotate(J, R, i, k, a, b, r_from, r_to):
 
 
 @njit(cache=True)
-def _qp(L, a, C, b, x, u):
+def solve_qp(L, a, C, b, x, u):
     """Minimise 0.5 x'Gx + a'x subject to C x >= b (Goldfarb and Idnani 1983), G = L L'.
 
     The dual method: from the unconstrained minimum, add the most violated constraint
@@ -186,7 +186,7 @@ def _qp(L, a, C, b, x, u):
 @njit(cache=True)
 def _direction(Lb, g, c, A, x, lo, hi, free, s, lam, nu):
     """The SQP step ``s`` of SLSQP's QP (Hessian Lb Lb'), relaxed when inconsistent;
-    returns (status of :func:`_qp`, 1 - delta). ``lam`` (m) are the constraints'
+    returns (status of :func:`solve_qp`, 1 - delta). ``lam`` (m) are the constraints'
     multipliers, ``nu`` (n) the bounds' (lower minus upper)."""
     n, m, nf = x.size, c.size, free.size
     Lf = np.zeros((nf, nf))
@@ -225,7 +225,7 @@ def _direction(Lb, g, c, A, x, lo, hi, free, s, lam, nu):
             C[rows - 1, nf], bb[rows - 1] = -1.0, -1.0
         y = np.empty(nq)
         u = np.empty(rows)
-        status = _qp(G, a, C, bb, y, u)
+        status = solve_qp(G, a, C, bb, y, u)
         if status == _QP_INFEASIBLE and not relax:
             continue
         s[:] = 0.0
