@@ -62,11 +62,18 @@ function it loads.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
+from numba.core import types
 
-from idto_study.formulations.kernel import compiled_program
+try:  # numba's own lookup when it unboxes a first-class function (not a public name)
+    from numba.experimental.function_type import _get_wrapper_address
+except ImportError:  # pragma: no cover - another numba: hand over the dispatcher itself
+    _get_wrapper_address = None
+
+from idto_study.formulations.kernel import PROGRAM_SIGNATURE, compiled_program
 from idto_study.runners.backends.sqp_kernel import (
     CONVERGED,
     EVALUATION_LIMIT,
@@ -116,6 +123,28 @@ class SqpResult:
     trace: np.ndarray  # the first designs evaluated (``trace`` of :func:`sqp`)
 
 
+class _Callback(types.WrapperAddressProtocol):
+    """A compiled function of :data:`PROGRAM_SIGNATURE` as numba's first-class function
+    protocol sees it, its address and type looked up once: handed a dispatcher, numba
+    looks both up at every call (about 45 us a solve; this way about 6)."""
+
+    def __init__(self, fun) -> None:
+        self._fun = fun  # keeps the compiled code alive
+        self._address = _get_wrapper_address(fun, PROGRAM_SIGNATURE)
+        self._numba_type_ = types.FunctionType(PROGRAM_SIGNATURE)
+
+    def __wrapper_address__(self) -> int:
+        return self._address
+
+    def signature(self):
+        return PROGRAM_SIGNATURE
+
+
+@functools.lru_cache(maxsize=64)
+def _callback(fun):
+    return fun if _get_wrapper_address is None else _Callback(fun)
+
+
 def sqp(fun, data: np.ndarray, work: np.ndarray, x0: np.ndarray, lower: np.ndarray,
         upper: np.ndarray, m: int, ftol: float = 1e-6, maxiter: int = 100, *,
         max_evals: int | None = None, fscale: float = 0.0, feasibility_tol: float = 0.0,
@@ -143,7 +172,7 @@ def sqp(fun, data: np.ndarray, work: np.ndarray, x0: np.ndarray, lower: np.ndarr
     n = x.size
     best, lam, info = np.full(n, np.nan), np.zeros(m + n), np.zeros(len(INFO))
     seen = np.full((max(int(trace), 0), n), np.nan)
-    status = compiled()(fun, np.ascontiguousarray(data, float), work, x, lower, upper,
+    status = compiled()(_callback(fun), np.ascontiguousarray(data, float), work, x, lower, upper,
                          int(m), float(ftol), int(maxiter),
                          int(max_evals) if max_evals is not None else 2 ** 62,
                          float(fscale), float(feasibility_tol), best, lam, info, seen)
