@@ -162,8 +162,7 @@ def summarise(objective: str, stage: str, rows: list[dict], planned: int) -> dic
                both_converged_within_1e8=int(sum(r <= 1e-8 for r in both)),
                max_rel_objective_both_converged=max(both, default=None),
                same_objective_pct=100.0 * float(np.mean(
-                   [r["rel_objective"] <= 1e-8 for r in rows])),
-               rows=rows)
+                   [r["rel_objective"] <= 1e-8 for r in rows])))
     return out
 
 
