@@ -309,6 +309,35 @@ PROGRAM_SIGNATURE = types.float64(types.float64[::1], types.float64[::1], types.
 PROGRAM_HEADER = ("n_nodes", "n_spheres", "objective", "log_floor", "log_mode", "padded",
                   "bounds_scaling", "layout")
 PROGRAM_LAYOUT = 1.0  # bumped with any change of the packing below
+#: The batch values' signature (:func:`compiled_values`): ``fun(X, data, F, C)`` writes
+#: the objective ``F`` (B,) and the max-aggregated constraints ``C`` (B, m), feasible
+#: where C <= 0, of the designs ``X`` (B, n), without derivatives; returns 0.
+VALUES_SIGNATURE = types.float64(types.float64[:, ::1], types.float64[::1],
+                                 types.float64[::1], types.float64[:, ::1])
+
+
+@njit(cache=True)
+def unpack_program(data):
+    """The views of a program's ``data`` (:func:`_program` lists them)."""
+    n_nodes, n_sph = int(data[0]), int(data[1])
+    objective, log_floor, log_mode = int(data[2]), data[3], int(data[4])
+    padded, scaled = data[5] != 0.0, data[6] != 0.0
+    o = len(PROGRAM_HEADER)
+    fixed = data[o:o + 18 * n_nodes].reshape((3, 2, n_nodes, 3))
+    o += 18 * n_nodes
+    h_acc = data[o:o + 6 * n_nodes].reshape((3, 2, n_nodes))
+    o += 6 * n_nodes
+    aircraft = data[o:o + 9]
+    limits = data[o + 9:o + 17]
+    o += 17
+    centres = data[o:o + 3 * n_sph].reshape((n_sph, 3))
+    radii = data[o + 3 * n_sph:o + 4 * n_sph]
+    o += 4 * n_sph
+    trap = data[o:o + n_nodes]
+    o += n_nodes
+    lo, hi, width = data[o:o + 7], data[o + 7:o + 14], data[o + 14:o + 21]
+    return (n_nodes, n_sph, objective, log_floor, log_mode, padded, scaled, fixed, h_acc,
+            aircraft, limits, centres, radii, trap, lo, hi, width)
 
 
 def _program(x, data, work, g, c, A):
@@ -324,24 +353,9 @@ def _program(x, data, work, g, c, A):
     t_f (N), L, U and the widths (7 each); ``work``: c (N, J), dc (N, J, 7), the integrand
     (N) and its tangent (N, 7), c_max (J), dc_max (J, 7), the design (7).
     """
-    n_nodes, n_sph = int(data[0]), int(data[1])
-    objective, log_floor, log_mode = int(data[2]), data[3], int(data[4])
-    padded, scaled = data[5] != 0.0, data[6] != 0.0
+    (n_nodes, n_sph, objective, log_floor, log_mode, padded, scaled, fixed, h_acc,
+     aircraft, limits, centres, radii, trap, lo, hi, width) = unpack_program(data)
     n_con = N_PERFORMANCE + n_sph
-    o = len(PROGRAM_HEADER)
-    fixed = data[o:o + 18 * n_nodes].reshape((3, 2, n_nodes, 3))
-    o += 18 * n_nodes
-    h_acc = data[o:o + 6 * n_nodes].reshape((3, 2, n_nodes))
-    o += 6 * n_nodes
-    aircraft = data[o:o + 9]
-    limits = data[o + 9:o + 17]
-    o += 17
-    centres = data[o:o + 3 * n_sph].reshape((n_sph, 3))
-    radii = data[o + 3 * n_sph:o + 4 * n_sph]
-    o += 4 * n_sph
-    trap = data[o:o + n_nodes]
-    o += n_nodes
-    lo, hi, width = data[o:o + 7], data[o + 7:o + 14], data[o + 14:o + 21]
     rows = n_nodes if padded else 1  # unpadded: the fused max pass needs one node's scratch
     w = 0
     cn = work[w:w + rows * n_con].reshape((1, rows, n_con))
@@ -395,3 +409,42 @@ def compiled_program():
     """:func:`_program` compiled to :data:`PROGRAM_SIGNATURE` (from numba's disk cache
     after the first time), on first use: importing the kernel stays as cheap as before."""
     return njit(PROGRAM_SIGNATURE, cache=True, error_model="numpy")(_program)
+
+
+def _values(X, data, F, C):
+    """The objective and the constraints C_j of :func:`_program` for a batch of designs in
+    one kernel pass, without derivatives: what a compiled global stage
+    (:mod:`runners.backends.de_kernel`) asks of a generation. One pass over the batch
+    costs about a seventh of a pass per design at 8 nodes (the pass's scratch allocated
+    once)."""
+    (n_nodes, n_sph, objective, log_floor, log_mode, padded, scaled, fixed, h_acc,
+     aircraft, limits, centres, radii, trap, lo, hi, width) = unpack_program(data)
+    n_des, n_con = X.shape[0], N_PERFORMANCE + n_sph
+    xb = np.empty((n_des, 7))
+    for b in range(n_des):
+        for i in range(7):
+            xb[b, i] = min(max(lo[i] + X[b, i] * width[i], lo[i]), hi[i]) if scaled else X[b, i]
+    cn = np.empty((n_des, n_nodes if padded else 1, n_con))
+    integ = np.empty((n_des, n_nodes))
+    dummy = np.zeros((1, 1, 1, 1))
+    if padded:
+        node_pass(xb, fixed, h_acc, aircraft, limits, centres, radii, objective, log_floor,
+                  log_mode, False, cn, dummy, integ, dummy[0], False, dummy[0], False,
+                  C[:, :1], dummy[0])
+        padded_max(cn, dummy, False, C, dummy[0])
+    else:
+        node_pass(xb, fixed, h_acc, aircraft, limits, centres, radii, objective, log_floor,
+                  log_mode, False, cn, dummy, integ, dummy[0], False, dummy[0], True, C,
+                  dummy[0])
+    for b in range(n_des):
+        mean = 0.0
+        for n in range(n_nodes):
+            mean += integ[b, n] * trap[n]
+        F[b] = xb[b, 6] * mean
+    return 0.0
+
+
+@functools.cache
+def compiled_values():
+    """:func:`_values` compiled to :data:`VALUES_SIGNATURE`, on first use."""
+    return njit(VALUES_SIGNATURE, cache=True, error_model="numpy")(_values)

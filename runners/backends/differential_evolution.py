@@ -30,9 +30,20 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from idto_study.formulations.program import Budget
+
+# the compiled steps live with the compiled DE (one file: numba's cache checks only it)
+from idto_study.runners.backends.de_kernel import (  # noqa: F401 (re-exported)
+    _best_worst,
+    _clean,
+    _not_worse,
+    _not_worse_all,
+    _select,
+    exp_crossover_mask,
+    partners,
+    trials,
+)
 
 __all__ = ["DEOptions", "DEResult", "differential_evolution", "MODES", "STOP_REASONS"]
 
@@ -170,66 +181,10 @@ def _evaluate(evaluate: EvaluateFn, X: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return F, Fp
 
 
-@njit(cache=True)
-def _clean(F: np.ndarray, Fp: np.ndarray) -> None:
-    for i in range(F.size):
-        if math.isnan(F[i]):
-            F[i] = math.inf
-        if math.isnan(Fp[i]):
-            Fp[i] = math.inf
-        elif Fp[i] < 0.0:
-            Fp[i] = 0.0
-
-
-# The compiled helpers take the mode as a bool (``penalty``): a str argument sends numba's
-# dispatcher to its slow typing path, about 15 us a call (twice a generation).
-@njit(cache=True)
-def _not_worse(f_new: float, fp_new: float, f_old: float, fp_old: float, penalty: bool) -> bool:
-    feas_new, feas_old = fp_new == 0.0, fp_old == 0.0
-    if penalty or not (feas_new or feas_old):
-        return fp_new <= fp_old
-    if feas_new and feas_old:
-        return f_new <= f_old
-    return feas_new
-
-
-@njit(cache=True)
-def _not_worse_all(f_new: np.ndarray, fp_new: np.ndarray, f_old: np.ndarray,
-                   fp_old: np.ndarray, penalty: bool) -> np.ndarray:
-    out = np.empty(f_new.size, np.bool_)
-    for i in range(f_new.size):
-        out[i] = _not_worse(f_new[i], fp_new[i], f_old[i], fp_old[i], penalty)
-    return out
-
-
 def not_worse(f_new: np.ndarray, fp_new: np.ndarray, f_old: np.ndarray,
               fp_old: np.ndarray, mode: str) -> np.ndarray:
     """Element-wise ``new <= old`` under the mode's order (inputs already NaN-free)."""
     return _not_worse_all(f_new, fp_new, f_old, fp_old, mode == "penalty")
-
-
-@njit(cache=True)
-def _select(pop: np.ndarray, F: np.ndarray, Fp: np.ndarray, trial: np.ndarray,
-            Ft: np.ndarray, Fpt: np.ndarray, penalty: bool) -> None:
-    """Greedy one-to-one selection, in place: a trial not worse than its target replaces it."""
-    for i in range(F.size):
-        if _not_worse(Ft[i], Fpt[i], F[i], Fp[i], penalty):
-            pop[i] = trial[i]
-            F[i], Fp[i] = Ft[i], Fpt[i]
-
-
-@njit(cache=True)
-def _best_worst(F: np.ndarray, Fp: np.ndarray, penalty: bool) -> tuple[int, int]:
-    b = w = 0
-    for i in range(F.size):
-        s_i = F[i] if penalty or Fp[i] == 0.0 else 0.0
-        s_b = F[b] if penalty or Fp[b] == 0.0 else 0.0
-        s_w = F[w] if penalty or Fp[w] == 0.0 else 0.0
-        if Fp[i] < Fp[b] or (Fp[i] == Fp[b] and s_i < s_b):
-            b = i
-        if Fp[i] > Fp[w] or (Fp[i] == Fp[w] and s_i >= s_w):
-            w = i
-    return b, w
 
 
 def best_worst(F: np.ndarray, Fp: np.ndarray, mode: str) -> tuple[int, int]:
@@ -240,85 +195,6 @@ def best_worst(F: np.ndarray, Fp: np.ndarray, mode: str) -> tuple[int, int]:
     first member for the best and to the last for the worst (a stable sort's ends).
     """
     return _best_worst(F, Fp, mode == "penalty")
-
-
-# The trial step is compiled (numba draws from a numpy Generator exactly as numpy does, in
-# the same order): in Python its small calls cost about 0.3 ms a generation, more than the
-# 8-node model evaluation of the real-time planner's 70 designs.
-@njit(cache=True)
-def partners(rng: np.random.Generator, H: int) -> np.ndarray:
-    """(H, 3) indices r1, r2, r3: mutually distinct, != row index, uniform.
-
-    Draw k-th index uniformly from the H-1-k values not yet excluded and map it past
-    the excluded ones (visited in ascending order): exact, one draw per index.
-    """
-    draws = np.empty((3, H), np.int64)
-    for k in range(3):
-        draws[k] = rng.integers(0, H - 1 - k, size=H)
-    out = np.empty((H, 3), np.int64)
-    excl = np.empty(4, np.int64)  # the excluded indices so far, ascending
-    for i in range(H):
-        excl[0] = i
-        for k in range(3):
-            r = draws[k, i]
-            for m in range(k + 1):
-                if r >= excl[m]:
-                    r += 1
-            out[i, k] = r
-            m = k + 1  # insert r, keeping excl[: k + 2] ascending
-            while m > 0 and excl[m - 1] > r:
-                excl[m] = excl[m - 1]
-                m -= 1
-            excl[m] = r
-    return out
-
-
-@njit(cache=True)
-def exp_crossover_mask(rng: np.random.Generator, H: int, D: int, CR: float) -> np.ndarray:
-    """(H, D) mask of components taken from the mutant (exponential crossover).
-
-    Row i: a cyclic run starting at a uniform component whose length is 1 plus the
-    number of leading uniform draws < CR (so 1 <= length <= D).
-    """
-    start = rng.integers(0, D, size=H)
-    u = rng.random((H, D - 1))
-    mask = np.empty((H, D), np.bool_)
-    for i in range(H):
-        run = 1
-        while run < D and u[i, run - 1] < CR:
-            run += 1
-        for j in range(D):
-            mask[i, j] = (j - start[i]) % D < run  # cyclic distance from the start
-    return mask
-
-
-@njit(cache=True)
-def trials(rng: np.random.Generator, pop: np.ndarray, lower: np.ndarray,
-            upper: np.ndarray, G: float, CR: float) -> np.ndarray:
-    """DE/rand/1/exp trial vectors with out-of-bound components re-drawn in bounds."""
-    H, D = pop.shape
-    r = partners(rng, H)
-    mask = exp_crossover_mask(rng, H, D, CR)
-    trial = pop.copy()
-    out = np.zeros((H, D), np.bool_)
-    n_out = 0
-    for i in range(H):
-        for j in range(D):
-            if mask[i, j]:
-                v = pop[r[i, 0], j] + G * (pop[r[i, 1], j] - pop[r[i, 2], j])
-                trial[i, j] = v
-                # Only mutant components can leave the box (targets are inside it).
-                out[i, j] = v < lower[j] or v > upper[j]
-                n_out += out[i, j]
-    if n_out:  # re-drawn in row-major order
-        u = rng.random(n_out)
-        k = 0
-        for i in range(H):
-            for j in range(D):
-                if out[i, j]:
-                    trial[i, j] = lower[j] + u[k] * (upper[j] - lower[j])
-                    k += 1
-    return trial
 
 
 # ----------------------------------------------------------------------------- solver

@@ -140,14 +140,15 @@ def compiled_polish(pp: PlanningProgram, x: np.ndarray, ftol: float, maxiter: in
     the objective; a cache hit when already judged), then each further design the SQP
     evaluated, each with its gradient. On the full model the SQP's best design is offered
     to the evaluator's best point when it ends. The solve's evaluation budget bounds it;
-    its time budget is checked before and after (the compiled loop is not interrupted).
-    Where the model has no compiled program (another aggregation, a registered
-    objective), :func:`polish` runs. With ``scaling = "bounds"`` it counts one design
-    fewer than :func:`polish`, which evaluates the start and then its round trip through
-    the unit box (equal to rounding, not bitwise).
+    its deadline is checked before, inside (the compiled loop reads the clock before each
+    iteration, only when there is a deadline) and after. Where the model has no compiled
+    program (another aggregation, a registered objective), :func:`polish` runs. With
+    ``scaling = "bounds"`` it counts one design fewer than :func:`polish`, which evaluates
+    the start and then its round trip through the unit box (equal to rounding, not
+    bitwise).
     """
     # imported here: its numba functions cost about 10 ms of every start-up otherwise
-    from idto_study.runners.backends.sqp_core import EVALUATION_LIMIT
+    from idto_study.runners.backends.sqp_core import EVALUATION_LIMIT, TIME_LIMIT
     from idto_study.runners.backends.sqp_core import polish as sqp_polish
 
     target = model if model is not None else pp.model
@@ -170,7 +171,8 @@ def compiled_polish(pp: PlanningProgram, x: np.ndarray, ftol: float, maxiter: in
     else:
         extra = 0
     res = sqp_polish(target, x, ftol, maxiter, scaling,
-                     max_evals=None if cap is None else max(cap - ev.counters.values - extra, 1))
+                     max_evals=None if cap is None else max(cap - ev.counters.values - extra, 1),
+                     deadline=ev.budget.deadline)
     n = res.nfev + extra
     ev.counters.values += n
     ev.counters.gradients += n if model is not None else res.ngev + extra  # as screen counts
@@ -178,8 +180,8 @@ def compiled_polish(pp: PlanningProgram, x: np.ndarray, ftol: float, maxiter: in
     if model is None and res.best_f < np.inf:
         ev.offer(res.best_x, res.best_f, res.best_violation, res.best_feasible)
         ev.last_x = ev.last_iterate = np.array(res.x, float)
-    stop("evaluations" if res.status == EVALUATION_LIMIT else ev.budget.expired(
-        ev.counters.values))
+    stop("evaluations" if res.status == EVALUATION_LIMIT else "time"
+         if res.status == TIME_LIMIT else ev.budget.expired(ev.counters.values))
     return SlsqpResult(res.x, res.nit, res.status, f"SQP: {res.message}")
 
 
@@ -209,6 +211,12 @@ class RealTime(Backend):
         "polish": Param("slsqp", "the solver of the SLSQP stages: scipy's SLSQP (slsqp) or "
                         "the compiled SQP, runners.backends.sqp_core (sqp)", str,
                         choices=("slsqp", "sqp"), added=True),
+        "engine": Param("python", "the global stage's DE: our Python DE (python) or the "
+                        "same DE as one compiled run, runners.backends.de_compiled (compiled)",
+                        str, choices=("python", "compiled"), added=True),
+        "deadline_ms": Param(0.0, "milliseconds from the planner's start after which it "
+                             "returns the best design the full model has judged (0: none)",
+                             float, low=0.0, added=True),
     }
 
     @staticmethod
@@ -236,28 +244,22 @@ class RealTime(Backend):
             seed: int | None, budget: Budget) -> Outcome:
         ev = pp.evaluator
         stages: list[StageRecord] = []
-        start = np.asarray(x0, float)
+        ms = settings["deadline_ms"]
+        limit = Budget.within(seconds=ms / 1e3) if ms > 0 else Budget()
+        with ev.limited(limit):
+            try:
+                return self._plan(pp, np.asarray(x0, float), settings, seed, stages)
+            except BudgetExceeded as stop:  # the start's own check, or the global stage's
+                return Outcome(ev.fallback(x0), "budget exceeded", Status.for_budget(stop.kind),
+                               message=str(stop), stages=stages)
+
+    def _plan(self, pp: PlanningProgram, x0: np.ndarray, settings: dict[str, Any],
+              seed: int | None, stages: list[StageRecord]) -> Outcome:
+        """The stages from ``x0`` (the budget, deadline included, is the evaluator's)."""
+        ev = pp.evaluator
+        start = x0
         if not bool(pp.model.feasible(start, ev.at(start).c_max)[0]):
-            coarse = coarse_model(pp, settings["coarse_nodes"])
-            n0 = ev.counters.values
-
-            def evaluate(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-                e = ev.screen(coarse, X) if coarse is not None else ev.batch(X)
-                return e.objective, pp.model.penalty(e.c_max)
-
-            # the DE counts its own evaluations: its limit is what the solve has left
-            left = (budget if budget.max_evaluations is None else dataclasses.replace(
-                budget, max_evaluations=budget.max_evaluations - n0))
-            de = differential_evolution(
-                evaluate, pp.lower, pp.upper, start, seed=seed, budget=left,
-                options=DEOptions(weight=settings["weight"], crossover=settings["crossover"],
-                                  population=settings["population"], mode="feasibility",
-                                  max_generations=settings["generations"]))
-            stages.append(StageRecord("coarse-de", de.elapsed, ev.counters.values - n0,
-                                      generations=de.generations,
-                                      reached_feasible=de.feasible,
-                                      native_status=de.stop_reason))
-            start = de.x
+            start = self._global_stage(pp, start, settings, seed, stages)
         mid = coarse_model(pp, settings["mid_nodes"]) if settings["mid_nodes"] else None
         if mid is not None:
             r = self._slsqp_stage("mid-slsqp", pp, start, stages, settings["mid_ftol"],
@@ -272,7 +274,7 @@ class RealTime(Backend):
                                 solver=settings["polish"])
         if isinstance(res, Outcome):
             return res
-        best = ev.best.x if ev.best.x is not None else np.asarray(x0, float)
+        best = ev.best.x if ev.best.x is not None else x0
         if res.status == 0:
             hint = Status.SOLVED
         else:
@@ -280,3 +282,45 @@ class RealTime(Backend):
         word = "" if settings["polish"] == "sqp" else "SLSQP "  # its message says "SQP: "
         return Outcome(np.asarray(best, float), f"{word}{res.status}: {res.message}", hint,
                        int(res.nit), stages=stages)
+
+    @staticmethod
+    def _global_stage(pp: PlanningProgram, start: np.ndarray, settings: dict[str, Any],
+                      seed: int | None, stages: list[StageRecord]) -> np.ndarray:
+        """The DE on the coarse model from ``start`` (its last member): its best design,
+        never judged here (the next stage's start). ``engine = "compiled"`` runs it as one
+        compiled call where the coarse model has a compiled program, else the Python DE;
+        either way each coarse evaluation counts one nFval, a generation one batch."""
+        ev = pp.evaluator
+        coarse = coarse_model(pp, settings["coarse_nodes"])
+        n0 = ev.counters.values
+        # the DE counts its own evaluations: its limit is what the solve has left
+        left = (ev.budget if ev.budget.max_evaluations is None else dataclasses.replace(
+            ev.budget, max_evaluations=ev.budget.max_evaluations - n0))
+        options = DEOptions(weight=settings["weight"], crossover=settings["crossover"],
+                            population=settings["population"], mode="feasibility",
+                            max_generations=settings["generations"])
+        if settings["engine"] == "compiled" and coarse is not None:
+            # imported here: its numba functions cost start-up time otherwise
+            from idto_study.runners.backends import de_compiled
+            compiled = de_compiled.supported(coarse)
+        else:
+            compiled = False
+        if compiled:
+            # the first population charged as screen charges it (raising at a spent
+            # budget), then each generation's H designs and one batch, as screen counts
+            ev._charge(options.population)
+            de = de_compiled.compiled_de(coarse, pp.lower, pp.upper, start, seed=seed,
+                                         options=options, budget=left)
+            ev.counters.values += de.nfev - options.population
+            ev.counters.batches += de.generations
+        else:
+            def evaluate(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                e = ev.screen(coarse, X) if coarse is not None else ev.batch(X)
+                return e.objective, pp.model.penalty(e.c_max)
+
+            de = differential_evolution(evaluate, pp.lower, pp.upper, start, seed=seed,
+                                        budget=left, options=options)
+        stages.append(StageRecord("coarse-de", de.elapsed, ev.counters.values - n0,
+                                  generations=de.generations, reached_feasible=de.feasible,
+                                  native_status=de.stop_reason))
+        return de.x

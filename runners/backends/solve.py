@@ -146,10 +146,17 @@ def solve(target: Problem | ModelLike | PlanningProgram, backend: str, *,
 
 
 def warm_up(problem: Problem) -> None:
-    """Load every compiled path a solve runs (the model's kernel, the DE's helpers) once
-    per process, before anything is timed (see :func:`formulations.model.warm_up`)."""
+    """Load every compiled path a solve runs (the model's kernel, the DE's helpers, the
+    real-time planner's compiled DE and SQP) once per process, before anything is timed
+    (see :func:`formulations.model.warm_up`)."""
     warm_up_model(problem)
     de.warm_up()
+    # imported here: loading their numba code is a cost only a warm-up should pay
+    from idto_study.runners.backends import de_compiled, sqp_core
+    coarse = model_for(problem.with_model(n_nodes=8, padding="none"))
+    de_compiled.warm_up(coarse)
+    x = (coarse.lower + coarse.upper) / 2
+    sqp_core.polish(coarse, x, 1e-6, 2, deadline=time.perf_counter() + 60.0)  # with its clock
 
 
 def solve_preset(problem: Problem | ModelLike | PlanningProgram, preset: Preset, *,

@@ -63,6 +63,7 @@ function it loads.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,11 +84,12 @@ from idto_study.runners.backends.sqp_kernel import (
     NON_FINITE,
     QP_FAILED,
     QP_INFEASIBLE,
+    TIME_LIMIT,
     compiled,
 )
 
 __all__ = ["CONVERGED", "ITERATION_LIMIT", "LINE_SEARCH_FAILED", "QP_INFEASIBLE", "NON_FINITE",
-           "EVALUATION_LIMIT", "QP_FAILED", "STATUS", "SqpResult", "sqp", "polish"]
+           "EVALUATION_LIMIT", "QP_FAILED", "TIME_LIMIT", "STATUS", "SqpResult", "sqp", "polish"]
 
 #: The words of each exit code.
 STATUS = {CONVERGED: "Optimization terminated successfully",
@@ -96,7 +98,8 @@ STATUS = {CONVERGED: "Optimization terminated successfully",
           QP_INFEASIBLE: "QP subproblem infeasible, even relaxed",
           NON_FINITE: "Non-finite objective, constraint or derivative",
           EVALUATION_LIMIT: "Evaluation limit reached",
-          QP_FAILED: "QP subproblem failed (not positive definite, or cycling)"}
+          QP_FAILED: "QP subproblem failed (not positive definite, or cycling)",
+          TIME_LIMIT: "Deadline reached"}
 
 
 @dataclass
@@ -124,31 +127,35 @@ class SqpResult:
 
 
 class _Callback(types.WrapperAddressProtocol):
-    """A compiled function of :data:`PROGRAM_SIGNATURE` as numba's first-class function
-    protocol sees it, its address and type looked up once: handed a dispatcher, numba
-    looks both up at every call (about 45 us a solve; this way about 6)."""
+    """A compiled function of ``signature`` (:data:`PROGRAM_SIGNATURE` unless told) as
+    numba's first-class function protocol sees it, its address and type looked up once:
+    handed a dispatcher, numba looks both up at every call (about 45 us a solve; this way
+    about 6)."""
 
-    def __init__(self, fun) -> None:
+    def __init__(self, fun, signature) -> None:
         self._fun = fun  # keeps the compiled code alive
-        self._address = _get_wrapper_address(fun, PROGRAM_SIGNATURE)
-        self._numba_type_ = types.FunctionType(PROGRAM_SIGNATURE)
+        self._signature = signature
+        self._address = _get_wrapper_address(fun, signature)
+        self._numba_type_ = types.FunctionType(signature)
 
     def __wrapper_address__(self) -> int:
         return self._address
 
     def signature(self):
-        return PROGRAM_SIGNATURE
+        return self._signature
 
 
 @functools.lru_cache(maxsize=64)
-def _callback(fun):
-    return fun if _get_wrapper_address is None else _Callback(fun)
+def program_callback(fun, signature=PROGRAM_SIGNATURE):
+    """``fun`` (a compiled function of ``signature``) as a compiled loop takes it: its
+    address and type looked up once."""
+    return fun if _get_wrapper_address is None else _Callback(fun, signature)
 
 
 def sqp(fun, data: np.ndarray, work: np.ndarray, x0: np.ndarray, lower: np.ndarray,
         upper: np.ndarray, m: int, ftol: float = 1e-6, maxiter: int = 100, *,
         max_evals: int | None = None, fscale: float = 0.0, feasibility_tol: float = 0.0,
-        trace: int = 0) -> SqpResult:
+        trace: int = 0, deadline: float | None = None) -> SqpResult:
     """Minimise ``fun`` subject to its ``m`` constraints c(x) >= 0 in finite bounds.
 
     Parameters
@@ -163,6 +170,8 @@ def sqp(fun, data: np.ndarray, work: np.ndarray, x0: np.ndarray, lower: np.ndarr
         the realtime polish scales SLSQP's.
     feasibility_tol : a design with max_j -c_j <= it is feasible (for ``best_x``).
     trace : keep the first ``trace`` designs evaluated, in order (``SqpResult.trace``).
+    deadline : a ``time.perf_counter()`` value: the loop reads the clock before each
+        iteration and ends with :data:`TIME_LIMIT` once it has passed (None: no clock).
     """
     lower, upper = (np.ascontiguousarray(v, float) for v in (lower, upper))
     if lower.shape != upper.shape or not (np.all(np.isfinite(lower)) and np.all(
@@ -172,10 +181,12 @@ def sqp(fun, data: np.ndarray, work: np.ndarray, x0: np.ndarray, lower: np.ndarr
     n = x.size
     best, lam, info = np.full(n, np.nan), np.zeros(m + n), np.zeros(len(INFO))
     seen = np.full((max(int(trace), 0), n), np.nan)
-    status = compiled()(_callback(fun), np.ascontiguousarray(data, float), work, x, lower, upper,
+    status = compiled()(program_callback(fun), np.ascontiguousarray(data, float), work, x, lower, upper,
                          int(m), float(ftol), int(maxiter),
                          int(max_evals) if max_evals is not None else 2 ** 62,
-                         float(fscale), float(feasibility_tol), best, lam, info, seen)
+                         float(fscale), float(feasibility_tol),
+                         math.inf if deadline is None else float(deadline), best, lam, info,
+                         seen)
     got = dict(zip(INFO, info.tolist()))
     return SqpResult(x, int(status), STATUS[int(status)], int(got["nit"]), int(got["nfev"]),
                      int(got["ngev"]), got["f"], best, got["best_f"], got["best_violation"],
@@ -185,7 +196,8 @@ def sqp(fun, data: np.ndarray, work: np.ndarray, x0: np.ndarray, lower: np.ndarr
 
 
 def polish(model, x: np.ndarray, ftol: float, maxiter: int, scaling: str = "none",
-           max_evals: int | None = None, trace: int = 0) -> SqpResult | None:
+           max_evals: int | None = None, trace: int = 0,
+           deadline: float | None = None) -> SqpResult | None:
     """The realtime polish's problem on ``model`` solved by :func:`sqp`, no Python inside.
 
     The same problem as :func:`runners.backends.realtime.polish` gives SLSQP: the
@@ -207,7 +219,8 @@ def polish(model, x: np.ndarray, ftol: float, maxiter: int, scaling: str = "none
         u0, u_lo, u_hi = x, lo, hi
     res = sqp(compiled_program(), data, work, u0, u_lo, u_hi, len(model.constraint_names),
               ftol, maxiter, max_evals=max_evals,
-              feasibility_tol=model.problem.model.feasibility_tol, trace=trace)
+              feasibility_tol=model.problem.model.feasibility_tol, trace=trace,
+              deadline=deadline)
     if scaling == "bounds":  # designs, as the compiled program computes them
         res.x, res.best_x, res.trace = (np.minimum(np.maximum(lo + u * width, lo), hi)
                                         for u in (res.x, res.best_x, res.trace))

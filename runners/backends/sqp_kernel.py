@@ -7,15 +7,16 @@ from __future__ import annotations
 
 import functools
 import math
+import time
 
 import numpy as np
-from numba import njit, types
+from numba import njit, objmode, types
 
 from idto_study.formulations.kernel import PROGRAM_SIGNATURE
 
 #: Exit codes of the SQP (:data:`runners.backends.sqp_core.STATUS` words them).
 CONVERGED, ITERATION_LIMIT, LINE_SEARCH_FAILED, QP_INFEASIBLE, NON_FINITE, \
-    EVALUATION_LIMIT, QP_FAILED = range(7)
+    EVALUATION_LIMIT, QP_FAILED, TIME_LIMIT = range(8)
 #: Slots of ``info`` (:func:`runners.backends.sqp_core.sqp` reads them into :class:`SqpResult`).
 INFO = ("f", "nit", "nfev", "ngev", "best_f", "best_violation", "best_feasible",
         "kkt_stationarity", "kkt_complementarity", "violation", "fscale", "resets")
@@ -297,6 +298,14 @@ def _bfgs(Lb, dx, y):
 
 
 @njit(cache=True)
+def _now():
+    """``time.perf_counter()`` from compiled code (object mode: under a microsecond)."""
+    with objmode(t="float64"):
+        t = time.perf_counter()
+    return t
+
+
+@njit(cache=True)
 def _dot(a, b):
     s = 0.0
     for i in range(a.size):
@@ -322,9 +331,11 @@ def _finite(f, g, c, A):
 
 
 def _sqp(fun, data, work, x, lo, hi, m, ftol, maxiter, max_evals, fscale, feas_tol,
-         best, lam, info, trace):
+         deadline, best, lam, info, trace):
     """The SQP loop (:mod:`runners.backends.sqp_core`), compiled by :func:`compiled`;
-    the first ``trace.shape[0]`` designs evaluated are written to ``trace``."""
+    the first ``trace.shape[0]`` designs evaluated are written to ``trace``. With a
+    finite ``deadline`` (``time.perf_counter()``) the clock is read before each
+    iteration, and the loop ends with TIME_LIMIT once it has passed."""
     n = x.size
     nf = 0
     for i in range(n):
@@ -356,7 +367,11 @@ def _sqp(fun, data, work, x, lo, hi, m, ftol, maxiter, max_evals, fscale, feas_t
     if not _finite(f, g, c, A):
         status = NON_FINITE
     reset, uphill = True, math.inf  # uphill: the last non-descent h3
+    timed = deadline < math.inf
     while status < 0:
+        if timed and _now() >= deadline:
+            status = TIME_LIMIT
+            break
         if reset:
             resets += 1
             if resets > 5:  # SLSQP's relaxed test (f0 = f there): a small uphill h3, feasible
@@ -474,6 +489,6 @@ def compiled():
     """:func:`_sqp` compiled on first use (the callback typed as a first-class function)."""
     f8, vec = types.float64, types.float64[::1]
     sig = types.int64(types.FunctionType(PROGRAM_SIGNATURE), vec, vec, vec, vec, vec,
-                      types.int64, f8, types.int64, types.int64, f8, f8, vec, vec, vec,
+                      types.int64, f8, types.int64, types.int64, f8, f8, f8, vec, vec, vec,
                       types.float64[:, ::1])
     return njit(sig, cache=True, error_model="numpy")(_sqp)
