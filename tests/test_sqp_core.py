@@ -243,9 +243,10 @@ def test_the_exit_codes():
 
 # ------------------------------------------------------------ the realtime polish's problem
 def _polish_starts(study, exp: str, k: int):
-    """The folded problem and the designs its realtime polish starts from, one per LHS
-    start (the first ``k``, seeded as the study seeds them)."""
-    prob, preset = study.problem(exp), study.presets["realtime"]
+    """The folded problem and the designs the realtime polish starts from, one per LHS
+    start (the first ``k``, seeded as the study seeds them), on the realtime-slsqp
+    preset (scipy's SLSQP, which the spy sees; the realtime preset's stages)."""
+    prob, preset = study.problem(exp), study.presets["realtime-slsqp"]
     got, orig = [], realtime.polish
 
     def spy(pp, x, *args, model=None, **kw):

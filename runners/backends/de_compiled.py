@@ -31,11 +31,11 @@ import numpy as np
 
 from idto_study.formulations.kernel import VALUES_SIGNATURE, compiled_values
 from idto_study.formulations.program import Budget
-from idto_study.runners.backends.de_kernel import REASONS, _best_worst, clock_reads, compiled
+from idto_study.runners.backends.de_kernel import REASONS, best_worst_index, clock_reads, compiled
 from idto_study.runners.backends.differential_evolution import DEOptions, DEResult
 from idto_study.runners.backends.sqp_core import program_callback
 
-__all__ = ["compiled_de", "supported", "warm_up", "clock_cost"]
+__all__ = ["compiled_de", "run", "supported", "warm_up", "clock_cost"]
 
 
 def supported(model) -> bool:
@@ -47,12 +47,28 @@ def supported(model) -> bool:
 def compiled_de(model, lower: np.ndarray, upper: np.ndarray, x0: np.ndarray | None, *,
                 seed: int | None, options: DEOptions, budget: Budget | None = None) -> DEResult:
     """:func:`differential_evolution` in feasibility mode with ``evaluate`` the model's
-    values and penalty, as one compiled run.
+    values and penalty F_p = sum_j max(0, C_j)^2, as one compiled run.
+
+    ``model`` has a compiled program (:func:`supported`); the rest as :func:`run`.
+    """
+    data, _ = model.program_data("none")
+    return run(compiled_values(), data,
+               len(model.constraint_names), lower, upper, x0, seed=seed, options=options,
+               budget=budget)
+
+
+def run(fun, data: np.ndarray, m: int, lower: np.ndarray, upper: np.ndarray,
+        x0: np.ndarray | None, *, seed: int | None, options: DEOptions,
+        budget: Budget | None = None) -> DEResult:
+    """The compiled feasibility-mode DE on any compiled batch function.
 
     Parameters
     ----------
-    model : a model with :meth:`program_data` (:func:`supported`).
-    lower, upper, x0 : the bounds and the start design (the last member), as there.
+    fun : a numba function compiled to :data:`formulations.kernel.VALUES_SIGNATURE`
+        (``fun(X, data, F, C)`` writes the objectives and the ``m`` constraints, feasible
+        where C <= 0).
+    data : its data.
+    lower, upper, x0 : finite bounds and the start design (the last member), as there.
     seed : seed of ``numpy.random.Generator(PCG64(seed))``.
     options : its ``weight``, ``crossover``, ``population``, ``max_generations`` (None:
         100, as the Python DE), ``f_tol`` and ``x_tol``; ``mode`` must be "feasibility".
@@ -66,8 +82,9 @@ def compiled_de(model, lower: np.ndarray, upper: np.ndarray, x0: np.ndarray | No
         raise ValueError(f"population: must be an integer >= 4, got {options.population!r}")
     t0 = time.perf_counter()
     budget = budget or Budget()
-    data, _ = model.program_data("none")
     lower, upper = (np.ascontiguousarray(v, float) for v in (lower, upper))
+    if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper)) and np.all(lower <= upper)):
+        raise ValueError("lower/upper: finite, with lower <= upper")
     H, D = int(options.population), lower.size
     has_x0 = x0 is not None
     x0 = np.ascontiguousarray(x0 if has_x0 else lower, float)
@@ -76,12 +93,12 @@ def compiled_de(model, lower: np.ndarray, upper: np.ndarray, x0: np.ndarray | No
     rng = np.random.Generator(np.random.PCG64(seed))
     deadline = math.inf if budget.deadline is None else float(budget.deadline)
     max_evals = 2 ** 62 if budget.max_evaluations is None else int(budget.max_evaluations)
-    reason = compiled()(program_callback(compiled_values(), VALUES_SIGNATURE), data,
-                        len(model.constraint_names), rng, lower, upper, x0, has_x0,
-                        float(options.weight), float(options.crossover), max_gen,
+    reason = compiled()(program_callback(fun, VALUES_SIGNATURE),
+                        np.ascontiguousarray(data, float), int(m), rng, lower, upper, x0,
+                        has_x0, float(options.weight), float(options.crossover), max_gen,
                         float(options.f_tol), float(options.x_tol), max_evals, deadline,
                         pop, F, Fp, info)
-    b, _ = _best_worst(F, Fp, False)
+    b, _ = best_worst_index(F, Fp, False)
     word = REASONS[reason]
     return DEResult(x=pop[b].copy(), f=float(F[b]), fp=float(Fp[b]), feasible=bool(Fp[b] == 0.0),
                     generations=int(info[0]), nfev=int(info[1]),

@@ -26,7 +26,7 @@ INFO = ("generations", "nfev", "clock_reads")
 
 
 @njit(cache=True)
-def _clean(F: np.ndarray, Fp: np.ndarray) -> None:
+def clean(F: np.ndarray, Fp: np.ndarray) -> None:
     for i in range(F.size):
         if math.isnan(F[i]):
             F[i] = math.inf
@@ -39,7 +39,7 @@ def _clean(F: np.ndarray, Fp: np.ndarray) -> None:
 # The compiled helpers take the mode as a bool (``penalty``): a str argument sends numba's
 # dispatcher to its slow typing path, about 15 us a call (twice a generation).
 @njit(cache=True)
-def _not_worse(f_new: float, fp_new: float, f_old: float, fp_old: float, penalty: bool) -> bool:
+def not_worse_one(f_new: float, fp_new: float, f_old: float, fp_old: float, penalty: bool) -> bool:
     feas_new, feas_old = fp_new == 0.0, fp_old == 0.0
     if penalty or not (feas_new or feas_old):
         return fp_new <= fp_old
@@ -49,26 +49,26 @@ def _not_worse(f_new: float, fp_new: float, f_old: float, fp_old: float, penalty
 
 
 @njit(cache=True)
-def _not_worse_all(f_new: np.ndarray, fp_new: np.ndarray, f_old: np.ndarray,
+def not_worse_all(f_new: np.ndarray, fp_new: np.ndarray, f_old: np.ndarray,
                    fp_old: np.ndarray, penalty: bool) -> np.ndarray:
     out = np.empty(f_new.size, np.bool_)
     for i in range(f_new.size):
-        out[i] = _not_worse(f_new[i], fp_new[i], f_old[i], fp_old[i], penalty)
+        out[i] = not_worse_one(f_new[i], fp_new[i], f_old[i], fp_old[i], penalty)
     return out
 
 
 @njit(cache=True)
-def _select(pop: np.ndarray, F: np.ndarray, Fp: np.ndarray, trial: np.ndarray,
+def select(pop: np.ndarray, F: np.ndarray, Fp: np.ndarray, trial: np.ndarray,
             Ft: np.ndarray, Fpt: np.ndarray, penalty: bool) -> None:
     """Greedy one-to-one selection, in place: a trial not worse than its target replaces it."""
     for i in range(F.size):
-        if _not_worse(Ft[i], Fpt[i], F[i], Fp[i], penalty):
+        if not_worse_one(Ft[i], Fpt[i], F[i], Fp[i], penalty):
             pop[i] = trial[i]
             F[i], Fp[i] = Ft[i], Fpt[i]
 
 
 @njit(cache=True)
-def _best_worst(F: np.ndarray, Fp: np.ndarray, penalty: bool) -> tuple[int, int]:
+def best_worst_index(F: np.ndarray, Fp: np.ndarray, penalty: bool) -> tuple[int, int]:
     b = w = 0
     for i in range(F.size):
         s_i = F[i] if penalty or Fp[i] == 0.0 else 0.0
@@ -183,7 +183,7 @@ def clock_reads(k: int) -> float:
 @njit(cache=True)
 def _evaluate_all(fun, data, X, F, Fp, C):
     """F and Fp = sum_j max(0, C_j)^2 of the rows of ``X`` by the batch values ``fun``,
-    NaN as +inf: what the Python stage's ``evaluate`` and ``_clean`` give. ``X`` is a
+    NaN as +inf: what the Python stage's ``evaluate`` and ``clean`` give. ``X`` is a
     copy (``fun`` may not write the population)."""
     fun(X, data, F, C)
     for i in range(X.shape[0]):
@@ -220,7 +220,7 @@ def _de(fun, data, m, rng, lower, upper, x0, has_x0, G, CR, max_gen, f_tol, x_to
     Ft, Fpt = np.empty(H), np.empty(H)
     timed = deadline < math.inf
     while True:
-        b, w = _best_worst(F, Fp, False)
+        b, w = best_worst_index(F, Fp, False)
         if Fp[b] == 0.0 and Fp[w] == 0.0 and abs(F[b] - F[w]) <= f_tol:
             reason = F_SPREAD
             break
@@ -245,7 +245,7 @@ def _de(fun, data, m, rng, lower, upper, x0, has_x0, G, CR, max_gen, f_tol, x_to
         _evaluate_all(fun, data, trial.copy(), Ft, Fpt, C)
         nfev += H
         gen += 1
-        _select(pop, F, Fp, trial, Ft, Fpt, False)
+        select(pop, F, Fp, trial, Ft, Fpt, False)
     info[0], info[1], info[2] = float(gen), float(nfev), float(reads)
     return reason
 

@@ -35,13 +35,12 @@ from idto_study.formulations.program import Budget
 
 # the compiled steps live with the compiled DE (one file: numba's cache checks only it)
 from idto_study.runners.backends.de_kernel import (  # noqa: F401 (re-exported)
-    _best_worst,
-    _clean,
-    _not_worse,
-    _not_worse_all,
-    _select,
+    best_worst_index,
+    clean,
     exp_crossover_mask,
+    not_worse_all,
     partners,
+    select,
     trials,
 )
 
@@ -177,14 +176,14 @@ def _evaluate(evaluate: EvaluateFn, X: np.ndarray) -> tuple[np.ndarray, np.ndarr
     if F.shape != (X.shape[0],) or Fp.shape != (X.shape[0],):
         raise ValueError(f"evaluate: must return two arrays of shape ({X.shape[0]},), got "
                          f"{F.shape} and {Fp.shape}")
-    _clean(F, Fp)
+    clean(F, Fp)
     return F, Fp
 
 
 def not_worse(f_new: np.ndarray, fp_new: np.ndarray, f_old: np.ndarray,
               fp_old: np.ndarray, mode: str) -> np.ndarray:
     """Element-wise ``new <= old`` under the mode's order (inputs already NaN-free)."""
-    return _not_worse_all(f_new, fp_new, f_old, fp_old, mode == "penalty")
+    return not_worse_all(f_new, fp_new, f_old, fp_old, mode == "penalty")
 
 
 def best_worst(F: np.ndarray, Fp: np.ndarray, mode: str) -> tuple[int, int]:
@@ -194,7 +193,7 @@ def best_worst(F: np.ndarray, Fp: np.ndarray, mode: str) -> tuple[int, int]:
     ties in Fp (which matters when several members are feasible at once). Ties go to the
     first member for the best and to the last for the worst (a stable sort's ends).
     """
-    return _best_worst(F, Fp, mode == "penalty")
+    return best_worst_index(F, Fp, mode == "penalty")
 
 
 # ----------------------------------------------------------------------------- solver
@@ -268,7 +267,7 @@ def differential_evolution(evaluate: EvaluateFn, lower, upper, x0=None, *,
             callback(gen, pop.copy(), F.copy(), Fp.copy())
         if o.mode == "penalty":
             return penalty_stop()
-        b, w = _best_worst(F, Fp, mode == "penalty")
+        b, w = best_worst_index(F, Fp, mode == "penalty")
         # Python floats: inf - inf gives nan (-> False) without a numpy warning.
         if Fp[b] == 0.0 and Fp[w] == 0.0 and abs(float(F[b]) - float(F[w])) <= o.f_tol:
             return "f_spread"
@@ -302,10 +301,10 @@ def differential_evolution(evaluate: EvaluateFn, lower, upper, x0=None, *,
             Ft, Fpt = _evaluate(evaluate, trial.copy())   # evaluate may edit X freely
             nfev += H
             gen += 1
-            _select(pop, F, Fp, trial, Ft, Fpt, mode == "penalty")
+            select(pop, F, Fp, trial, Ft, Fpt, mode == "penalty")
             reason = report_and_check()
 
-    b, _ = _best_worst(F, Fp, mode == "penalty")
+    b, _ = best_worst_index(F, Fp, mode == "penalty")
     return DEResult(x=pop[b].copy(), f=float(F[b]), fp=float(Fp[b]), feasible=bool(Fp[b] == 0.0),
                     generations=gen, nfev=nfev, stop_reason=reason,
                     elapsed=time.perf_counter() - t0, population=pop, population_f=F,

@@ -27,21 +27,41 @@ cheap:
    evaluator is called directly rather than through Drake's AutoDiff bindings, whose
    wrapping costs about 0.3 ms per gradient call, twice the model's own 0.14 ms.
 
-``polish = "sqp"`` runs both SLSQP stages with the compiled SQP of
-:mod:`runners.backends.sqp_core` instead (:func:`compiled_polish`: the same algorithm and
-problem, no Python between its iterations; counted and judged as above, its best design
-offered to the evaluator when the stage ends); the default, ``"slsqp"``, is the planner
-the references were run with.
+**The compiled path.** ``polish = "sqp"`` runs both SLSQP stages with the compiled SQP of
+:mod:`runners.backends.sqp_core` (:func:`compiled_polish`: the same algorithm and problem,
+no Python between its iterations; counted and judged as above, its best design offered
+to the evaluator when the stage ends). ``engine = "compiled"`` runs the global stage as
+one compiled call (:mod:`runners.backends.de_compiled`: the same DE, its trial and
+selection steps the very functions the Python DE calls, the same seeded draws; each
+generation one batch of the compiled program's values), counted as the Python stage is
+(each coarse evaluation one nFval, each generation one batch). The packaged preset
+``realtime`` runs both compiled: on the paper-fuel study's first 10 LHS starts of Exp
+1-3 it reached the objectives of the Python path (``realtime-slsqp``: our Python DE,
+scipy's SLSQP) from all 30, both 30 of 30 within 1 % of the best known, at about 1.8
+times its speed (median of the per-start ratio, interleaved, under load). The settings'
+defaults (``"python"``, ``"slsqp"``) keep the run identities of the planner the
+references were run with.
+
+**Deadline.** ``deadline_ms`` > 0 bounds the planner from its start (:meth:`RealTime.
+run`; the solve's own set-up before it is not included) through the evaluator's budget:
+the compiled DE reads the clock before each generation and the compiled SQP before each
+iteration (numba's object mode, under a microsecond a read, only with a deadline); the
+Python stages stop at their next evaluation. Past it the planner returns the best design
+the full model has judged (feasible first) with a time status: when the DE is stopped,
+its best coarse member is never judged (no time is left), so the start's own evaluation
+is the fallback; a design is always returned. Below the deadline the clock changes
+nothing: results equal the unbounded planner's bit for bit.
 
 **Budget and failure.** The packaged preset (``study/data/presets.toml``: 70 members, 30
 generations; a 50-node middle stage of at most 30 iterations; ftol 1e-6 and at most 60
 iterations on the full model) bounds the work to about 2,200 coarse and a few dozen
 middle and full evaluations; the solve's own budget (``max_time``, ``max_evaluations``)
 reaches every stage (the DE does not start a generation that would pass it; an SLSQP
-stage is stopped at its next evaluation). Whatever stops a stage, the design returned is
-the best the full-model evaluator has seen (feasible with the least objective, else the
-least violation): a DE that finds no feasible member hands on its least-violating one;
-an SLSQP that fails, or a budget stop, leaves that best design.
+stage is stopped at its next evaluation, the compiled SQP at its next iteration).
+Whatever stops a stage, the design returned is the best the full-model evaluator has
+seen (feasible with the least objective, else the least violation): a DE that finds no
+feasible member hands on its least-violating one; an SLSQP that fails, or a budget stop,
+leaves that best design.
 
 The returned design is judged by :func:`runners.backends.solve.solve` like every other
 backend's. Nothing of a solve is kept for the next (the model's tables are built once
