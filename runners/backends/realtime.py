@@ -35,17 +35,18 @@ one compiled call (:mod:`runners.backends.de_compiled`: the same DE, its trial a
 selection steps the very functions the Python DE calls, the same seeded draws; each
 generation one batch of the compiled program's values), counted as the Python stage is
 (each coarse evaluation one nFval, each generation one batch). The packaged preset
-``realtime`` runs both compiled: on the paper-fuel study's first 10 LHS starts of Exp
+``realtime`` runs both compiled: on the paper-fuel study's first 30 LHS starts of Exp
 1-3 it reached the objectives of the Python path (``realtime-slsqp``: our Python DE,
-scipy's SLSQP) from all 30, both 30 of 30 within 1 % of the best known, at about 1.8
-times its speed (median of the per-start ratio, interleaved, under load). The settings'
+scipy's SLSQP) from 89 of 90 (to 1e-9; the other to 1e-7), both 89 of 90 within 1 % of
+the best known, with about 1.5 times less CPU a solve (median per-start ratio,
+interleaved; study/data/presets.toml has the figures). The settings'
 defaults (``"python"``, ``"slsqp"``) keep the run identities of the planner the
 references were run with.
 
 **Deadline.** ``deadline_ms`` > 0 bounds the planner from its start (:meth:`RealTime.
 run`; the solve's own set-up before it is not included) through the evaluator's budget:
 the compiled DE reads the clock before each generation and the compiled SQP before each
-iteration (numba's object mode, under a microsecond a read, only with a deadline); the
+iteration (numba's object mode, about a microsecond a read, only with a deadline); the
 Python stages stop at their next evaluation. Past it the planner returns the best design
 the full model has judged (feasible first) with a time status: when the DE is stopped,
 its best coarse member is never judged (no time is left), so the start's own evaluation

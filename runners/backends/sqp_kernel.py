@@ -299,7 +299,7 @@ def _bfgs(Lb, dx, y):
 
 @njit(cache=True)
 def _now():
-    """``time.perf_counter()`` from compiled code (object mode: under a microsecond)."""
+    """``time.perf_counter()`` from compiled code (object mode: about a microsecond)."""
     with objmode(t="float64"):
         t = time.perf_counter()
     return t
