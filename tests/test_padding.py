@@ -100,7 +100,7 @@ def test_a_padded_solve_is_feasible_between_the_nodes():
 def test_the_planners_are_padded_and_the_paper_presets_are_not():
     presets = load_presets()
     assert {n for n, p in presets.items() if p.padding == "spacing"} == {
-        "converged-ip", "converged-hybrid", "realtime"}
+        "converged-ip", "converged-hybrid", "realtime", "realtime-slsqp"}
     exp3 = problem(3, objective="fuel")
     folded, preset = fold_model_options(exp3, presets["realtime"])
     assert folded.model.padding == "spacing" and preset.padding is None
