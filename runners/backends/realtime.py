@@ -209,6 +209,10 @@ class RealTime(Backend):
         "polish": Param("slsqp", "the solver of the SLSQP stages: scipy's SLSQP (slsqp) or "
                         "the compiled SQP, runners.backends.sqp_core (sqp)", str,
                         choices=("slsqp", "sqp"), added=True),
+        "replan": Param("de", "a replan's path: the DE unless the start is feasible (de), or "
+                        "the middle stage from the start and a time-reset copy, the best "
+                        "polished (basin: runners.backends.replan_path)", str,
+                        choices=("de", "basin"), added=True),
     }
 
     @staticmethod
@@ -237,6 +241,11 @@ class RealTime(Backend):
         ev = pp.evaluator
         stages: list[StageRecord] = []
         start = np.asarray(x0, float)
+        if settings["replan"] == "basin":  # issue 41: runners/backends/replan_path.py
+            from idto_study.runners.backends.replan_path import basin_replan
+            out = basin_replan(pp, start, settings, stages, self._slsqp_stage)
+            if out is not None:
+                return out
         if not bool(pp.model.feasible(start, ev.at(start).c_max)[0]):
             coarse = coarse_model(pp, settings["coarse_nodes"])
             n0 = ev.counters.values
