@@ -108,6 +108,10 @@ def run_objective(objective: str, repeats: int) -> dict:
                                             stages=r["stages"])
                                        for r in v if not r["within"]]
                                    for s, v in runs.items()},
+                           # per start, basin over de (the pair ran back to back)
+                           t_calc_ratio_median=float(np.median(
+                               [b["t_calc_ms"] / a["t_calc_ms"]
+                                for a, b in zip(runs["de"], runs["basin"])])),
                            changed=[a["start"] for a, b in zip(runs["de"], runs["basin"])
                                     if abs(a["gap"] - b["gap"]) > 1e-3])
         for s in SETTINGS:
@@ -117,6 +121,8 @@ def run_objective(objective: str, repeats: int) -> dict:
                   f"{m['within_1pct_ci'][1]:.1f}], gap max {m['gap_max_pct']:.2f} %, t_calc "
                   f"median {m['t_calc_median_ms']:.2f} ms (p95 {m['t_calc_p95_ms']:.2f}), "
                   f"nFval median {m['nfval_median']:.0f} (max {m['nfval_max']})", flush=True)
+        print(f"      basin / de t_calc, median over starts: "
+              f"{out[source]['t_calc_ratio_median']:.2f}", flush=True)
     return out
 
 
