@@ -238,6 +238,10 @@ class RealTime(Backend):
         "deadline_ms": Param(0.0, "milliseconds from the planner's start after which it "
                              "returns the best design the full model has judged (0: none)",
                              float, low=0.0, added=True),
+        "replan": Param("de", "a replan's path: the DE unless the start is feasible (de), or "
+                        "the middle stage from the start and a time-reset copy, the best "
+                        "polished (basin: runners.backends.replan_path)", str,
+                        choices=("de", "basin"), added=True),
     }
 
     @staticmethod
@@ -279,6 +283,11 @@ class RealTime(Backend):
         """The stages from ``x0`` (the budget, deadline included, is the evaluator's)."""
         ev = pp.evaluator
         start = x0
+        if settings["replan"] == "basin":  # a previous plan: runners/backends/replan_path.py
+            from idto_study.runners.backends.replan_path import basin_replan
+            out = basin_replan(pp, start, settings, stages, self._slsqp_stage)
+            if out is not None:
+                return out
         if not bool(pp.model.feasible(start, ev.at(start).c_max)[0]):
             start = self._global_stage(pp, start, settings, seed, stages)
         mid = coarse_model(pp, settings["mid_nodes"]) if settings["mid_nodes"] else None
