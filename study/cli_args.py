@@ -116,7 +116,11 @@ def build_parser(description: str = DESCRIPTION) -> argparse.ArgumentParser:
     sp.add_argument("--force", action="store_true",
                     help="replace --out even if idto-study did not write it")
 
-    sp = sub.add_parser("plan", help="one solve with one backend or preset (exit 1: infeasible)")
+    sp = sub.add_parser("plan", help="one solve with one backend or preset (exit 1: infeasible)",
+                        description="One solve with one backend or preset (exit 1: "
+                        "infeasible). Its t_calc is a warm solve's: loading the compiled "
+                        "kernel and the backend's models and first calls happen before the "
+                        "clock; building the program is inside it.")
     problem_args(sp)
     sp.add_argument("--backend", "-b", help="backend name (see 'idto-study backends')")
     sp.add_argument("--preset", "-p", help="preset name (see 'idto-study presets')")

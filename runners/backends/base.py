@@ -16,9 +16,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from idto_study.formulations.problem import Problem
 from idto_study.formulations.program import Budget, PlanningProgram
 from idto_study.formulations.suggest import did_you_mean
 from idto_study.runners.backends.plugins import PLUGINS_ENV, env_plugins, import_plugin
+from idto_study.runners.backends.preset import FOLDED, Preset, fold_model_options
 from idto_study.runners.backends.result import StageRecord
 
 #: The largest integer setting (a C ``int``: Ipopt, SNOPT and NLopt take their counts so).
@@ -160,9 +162,45 @@ class Backend:
             settings = {**settings, "max_iter": n}
         return settings, n
 
+    def prepare(self, problem: Problem, settings: dict[str, Any]) -> None:
+        """Load what a solve of ``problem`` with these (validated) ``settings`` needs,
+        before the clock: models, tables, compiled code, first calls. Never reads a start
+        or the reference optimum, and leaves nothing a solve reads (a solve after it
+        returns what it returns without it). Default: nothing.
+
+        Called by :func:`prepare_preset` (``idto-study plan``, each batch run) so that a
+        one-shot plan's t_calc is a warm solve's; program construction stays inside
+        t_calc (the formulation's definition).
+        """
+
     def run(self, pp: PlanningProgram, x0: np.ndarray, settings: dict[str, Any], *,
             seed: int | None, budget: Budget) -> Outcome:
         raise NotImplementedError
+
+
+#: (problem, backend, settings) already prepared in this process (:func:`prepare_preset`).
+_PREPARED: set[tuple[Problem, str, str]] = set()
+
+
+def prepare_preset(problem: Problem, preset: Preset) -> None:
+    """:meth:`Backend.prepare` for a solve of ``preset`` on ``problem``, once per process
+    for each problem and settings (a study's worker runs many starts of one configuration).
+
+    The problem is the solve's own, the preset's model options folded in as
+    :func:`runners.backends.solve.solve_preset` folds them. Bad settings are left for the
+    solve to refuse (its record or its error), so this never raises on them.
+    """
+    if any(getattr(preset, k) is not None for k in FOLDED):
+        problem, preset = fold_model_options(problem, preset)
+    be = get_backend(preset.backend)
+    try:
+        settings = be.settings(preset.settings)
+    except ValueError:  # the solve itself reports it
+        return
+    key = (problem, be.name, repr(sorted(settings.items())))
+    if key not in _PREPARED:
+        be.prepare(problem, settings)
+        _PREPARED.add(key)
 
 
 #: name -> backend class (a registry of classes, cf. nevergrad's).

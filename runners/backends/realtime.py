@@ -280,3 +280,31 @@ class RealTime(Backend):
         word = "" if settings["polish"] == "sqp" else "SLSQP "  # its message says "SQP: "
         return Outcome(np.asarray(best, float), f"{word}{res.status}: {res.message}", hint,
                        int(res.nit), stages=stages)
+
+    def prepare(self, problem: Any, settings: dict[str, Any]) -> None:
+        """Build this problem's stage models and rehearse one solve, before the clock.
+
+        The full model and its coarse copies (``coarse_nodes``, ``mid_nodes``) are built
+        through :func:`formulations.model.model_for`, whose per-process cache every solve
+        reads; then one rehearsal run on a throwaway program, from the lower corner of the
+        bounds (seed 0, at most 2 DE generations and 10 iterations a stage), takes each
+        path a solve takes (the solver's first calls, the buffers of each model size):
+        without it the first plan of a process costs about 2 ms more CPU than the
+        hundredth (benchmarks/one_shot.py).
+        Never reads a start or the reference optimum; a model keeps no state, so a solve
+        after it returns the same design (tests/test_one_shot.py).
+        """
+        import contextlib  # here: this method is the only user
+
+        from idto_study.formulations.program import build_program
+
+        pp = build_program(model_for(problem), problem.model.gradient)
+        for nodes in (settings["coarse_nodes"], settings["mid_nodes"]):
+            if nodes:
+                coarse_model(pp, nodes)
+        rehearsal = {**settings, "generations": min(settings["generations"], 2),
+                     "maxiter": min(settings["maxiter"], 10),
+                     "mid_maxiter": min(settings["mid_maxiter"], 10)}
+        pp.evaluator.reset(Budget())
+        with contextlib.suppress(Exception):  # a failed rehearsal leaves a path cold, no more
+            self.run(pp, pp.lower.copy(), rehearsal, seed=0, budget=Budget())

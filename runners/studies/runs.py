@@ -32,7 +32,7 @@ from idto_study.formulations.audit import dense_judge
 from idto_study.formulations.model import TrajectoryModel
 from idto_study.formulations.problem import Problem, problem_key
 from idto_study.formulations.quality import ReferenceOptima, exp4_group, judge_on, quality
-from idto_study.runners.backends.base import load_plugins
+from idto_study.runners.backends.base import load_plugins, prepare_preset
 from idto_study.runners.backends.result import Status
 from idto_study.runners.backends.solve import solve_preset
 from idto_study.runners.engine.executors import DEFAULT_GRACE, Progress
@@ -77,6 +77,9 @@ def run_task(task: Task, progress: Callable | None = None) -> dict[str, Any]:
     problem, preset = task["problem"], task["preset"]
     load_plugins(task.get("plugins", ()))  # a spawned worker imports the study's plugins
     try:
+        # before the clock (solve_preset's t_calc): the configuration's models and first
+        # calls, once per worker for each problem and settings (set-up knows no settings)
+        prepare_preset(problem, preset)
         record = record_source(solve_preset(problem, preset, x0=np.asarray(task["x0"]),
                                             seed=task["seed"], progress=progress).to_dict(),
                                preset.backend)
