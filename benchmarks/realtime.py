@@ -6,8 +6,11 @@ each start the configurations run one after another (interleaved), so the speed-
 ratios (median t_calc of paper-hybrid or paper-de over realtime's) survive a machine
 whose speed drifts. Quality: within 1 % of the packaged best known optimum.
 
-Two planners: the ``realtime`` preset and ``realtime-scaled`` (:data:`SCALED`, the same
-planner with SLSQP on the unit-scaled design and a smaller budget).
+Two planners: the ``realtime`` preset (the compiled planner: DE and SQP in numba) and
+``realtime-slsqp`` (the planner before it: our Python DE and scipy's SLSQP), so the gain of
+compiling is measured in the same run. Each planner's design is also judged on 2000
+points of its path (the dense judge, :func:`formulations.audit.dense_judge`, after the
+clock): the Exp 1-3 quality target asks for within 1 % *and* dense-feasible.
 
 Part 2, held-out layouts the planners were never tuned on: ``--layouts`` obstacle fields
 drawn from seed 20261218 (Exp 3's start and end; three spheres of radius 6-12 m placed
@@ -26,42 +29,45 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 from guard import machine  # benchmarks/guard.py (scripts run from benchmarks/)
 from scipy.stats import binomtest, qmc
 
+from idto_study.formulations.audit import dense_judge
 from idto_study.formulations.problem import Problem, Sphere
 from idto_study.formulations.quality import quality
 from idto_study.optima_file import packaged_optima
+from idto_study.preset_file import get_preset
 from idto_study.runners.backends.solve import solve_preset, warm_up
 from idto_study.runners.studies.study import solver_seed
 from idto_study.study_file import load_study
 
-TARGETS = {"exp1-3": dict(within_pct=99.0, median_ms=5.0, p95_ms=10.0),
-           "exp4": dict(within_pct=99.0, median_ms=1.0, p95_ms=10.0)}
-SPEEDUP_TARGET = 30.0  # realtime vs paper-de, median t_calc, Exp 3, fuel
-CONFIGS = ("realtime", "realtime-scaled", "paper-hybrid", "paper-de")
-PLANNERS = ("realtime", "realtime-scaled")
-#: The faster variant: SLSQP on the unit-scaled design, a smaller DE, a looser polish
-#: (chosen on 30 LHS starts of seed 1 per experiment, fuel; never the study's starts).
-SCALED = dict(scaling="bounds", population=40, generations=30, ftol=1e-4, maxiter=30)
+#: Issue 41's targets, written before the runs that judge them (fuel objective).
+TARGETS = {"exp1-3": dict(within_dense_pct=99.0, median_ms=3.0, p95_ms=8.0, p99_ms=15.0,
+                          speedup_vs_paper_de=60.0),
+           "exp4": dict(within_pct=99.0, median_ms=1.0),
+           "held-out": dict(within_pct=99.0)}
+CONFIGS = ("realtime", "realtime-slsqp", "paper-hybrid", "paper-de")
+PLANNERS = ("realtime", "realtime-slsqp")
 LAYOUT_SEED, LAYOUT_LHS_SEED = 20261218, 7
 
 
 def presets(study) -> dict:
-    """The study's presets and ``realtime-scaled`` (the realtime preset with :data:`SCALED`)."""
-    rt = study.presets["realtime"]
-    return {**study.presets, "realtime-scaled": dataclasses.replace(
-        rt, name="realtime-scaled", settings={**rt.settings, **SCALED})}
+    """The study's presets and the packaged ``realtime-slsqp`` (the planner before it)."""
+    return {**study.presets, "realtime-slsqp": get_preset("realtime-slsqp")}
 
 
 def _run(problem, preset, x0, seed, ref) -> dict:
     r = solve_preset(problem, preset, x0=x0, seed=seed)
     q = quality(r.objective, r.success, ref) if ref is not None else None
+    # the dense judge after the clock, for the planners only (the paper's rows are baselines)
+    dense = (bool(dense_judge(problem, r.x)["feasible"]) if preset.name in PLANNERS
+             else None)
     return dict(x=r.x, success=r.success, objective=r.objective, t_calc=r.t_calc,
                 nfval=r.nfval, gap=q["gap"] if q else None,
-                within=bool(q["quality"]["tau_1e-02"]) if q else None,
+                within=bool(q["quality"]["tau_1e-02"]) if q else None, dense=dense,
                 stages={s.name: s.time for s in r.stages})
 
 
@@ -79,6 +85,8 @@ def _row(objective, group, config, runs):
     t = 1e3 * np.array([r["t_calc"] for r in runs])
     k = sum(r["within"] for r in runs)
     ci = binomtest(k, len(runs)).proportion_ci(method="wilson")
+    kd = sum(bool(r["within"] and r["dense"]) for r in runs)
+    ci_d = binomtest(kd, len(runs)).proportion_ci(method="wilson")
     ok = [r["gap"] for r in runs if r["success"]]
     stages = {}
     for name in {n for r in runs for n in r["stages"]}:
@@ -88,9 +96,13 @@ def _row(objective, group, config, runs):
                 success_pct=100 * float(np.mean([r["success"] for r in runs])),
                 within_1pct_pct=100 * k / len(runs),
                 within_1pct_ci=[100 * ci.low, 100 * ci.high],
+                within_dense_pct=(100 * kd / len(runs) if runs and runs[0]["dense"] is not None
+                                  else None),
+                within_dense_ci=[100 * ci_d.low, 100 * ci_d.high],
                 gap_median_pct=100 * float(np.median(ok)) if ok else None,
                 gap_max_pct=100 * float(np.max(ok)) if ok else None,
                 t_calc_median_ms=float(np.median(t)), t_calc_p95_ms=float(np.percentile(t, 95)),
+                t_calc_p99_ms=float(np.percentile(t, 99)),
                 nfval_median=float(np.median([r["nfval"] for r in runs])), stages_ms=stages)
 
 
@@ -147,7 +159,7 @@ def held_out_part(n_layouts: int, n_starts: int) -> dict:
     b = study.problem_file.bounds
     starts = list(enumerate(qmc.scale(qmc.LatinHypercube(d=7, seed=LAYOUT_LHS_SEED)
                                       .random(n_starts), b.lower, b.upper)))
-    runs: dict[str, list] = {"realtime": [], "realtime-scaled": [], "converged-ip": []}
+    runs: dict[str, list] = {"realtime": [], "realtime-slsqp": [], "converged-ip": []}
     per_layout = []
     for k, prob in enumerate(layouts(n_layouts, base)):
         got = _interleaved(prob, presets(study), tuple(runs), starts, f"held-out-{k}", 7, None)
@@ -173,19 +185,39 @@ def _entry(pick: dict, objective: str, planner: str, group: str) -> dict:
               for c in ("paper-hybrid", "paper-de") if (objective, group, c) in pick}
     entry = dict(objective=objective, group=group, planner=planner,
                  success_pct=rt["success_pct"], within_1pct_pct=rt["within_1pct_pct"],
-                 within_1pct_ci=rt["within_1pct_ci"], median_ms=rt["t_calc_median_ms"],
-                 p95_ms=rt["t_calc_p95_ms"], speedup_median=ratios)
-    if objective == "fuel" and group in TARGETS:
-        tgt = TARGETS[group]
+                 within_1pct_ci=rt["within_1pct_ci"], within_dense_pct=rt["within_dense_pct"],
+                 within_dense_ci=rt["within_dense_ci"], median_ms=rt["t_calc_median_ms"],
+                 p95_ms=rt["t_calc_p95_ms"], p99_ms=rt["t_calc_p99_ms"],
+                 speedup_median=ratios)
+    tgt = TARGETS.get(group) if objective == "fuel" else None
+    if tgt is not None:
+        got = dict(within_dense_pct=rt["within_dense_pct"], within_pct=rt["within_1pct_pct"],
+                   median_ms=rt["t_calc_median_ms"], p95_ms=rt["t_calc_p95_ms"],
+                   p99_ms=rt["t_calc_p99_ms"], speedup_vs_paper_de=ratios.get("paper-de"))
         entry["target"] = tgt
-        entry["met"] = dict(within=rt["within_1pct_pct"] >= tgt["within_pct"],
-                            median=rt["t_calc_median_ms"] <= tgt["median_ms"],
-                            p95=rt["t_calc_p95_ms"] <= tgt["p95_ms"])
-    if objective == "fuel" and group == "exp3":
-        entry["target"] = dict(speedup_vs_paper_de=SPEEDUP_TARGET, within_pct=99.0)
-        entry["met"] = dict(speedup=ratios["paper-de"] >= SPEEDUP_TARGET,
-                            within=rt["within_1pct_pct"] >= 99.0)
+        entry["met"] = {k: (got[k] is not None and (got[k] >= v if k.startswith(("within", "speed"))
+                                                    else got[k] <= v)) for k, v in tgt.items()}
     return entry
+
+
+def linked_targets() -> dict:
+    """The two targets other benchmarks measure, read from their committed results: the
+    compiled planner's cost per counted evaluation over the bare kernel (``floor.py``,
+    target <= 1.2x) and a one-shot ``idto-study plan`` over the in-process median
+    (``one_shot.py``, target <= 1.3x). Missing files are said, not guessed."""
+    here = Path(__file__).resolve().parent
+    out = {}
+    for name, file, key, target in (
+            ("per_evaluation_over_kernel", "floor-result.json", "per_evaluation_over_kernel", 1.2),
+            ("one_shot_over_in_process", "one_shot-result.json", "ratio_median", 1.3)):
+        path = here / file
+        if not path.exists():
+            out[name] = dict(target=target, met=None, why=f"{file} missing")
+            continue
+        value = json.loads(path.read_text()).get(key)
+        out[name] = dict(target=target, value=value, source=file,
+                         met=None if value is None else bool(value <= target))
+    return out
 
 
 def main() -> None:
@@ -203,17 +235,19 @@ def main() -> None:
                  "--objectives from fuel,paper")
     rows = [r for o in objectives for r in study_part(o, args.starts)]
     held = held_out_part(args.layouts, args.layout_starts) if args.layouts else None
-    pick = {(r["objective"], r["group"], r["configuration"]): r for r in rows}
+    pick = {(r["objective"], r["group"], r["configuration"]): r
+            for r in rows + (held["rows"] if held else [])}
     table = []
     for objective in objectives:
         for planner in PLANNERS:
-            for group in ("exp1-3", "exp4", "exp3"):
-                table.append(_entry(pick, objective, planner, group))
+            for group in ("exp1-3", "exp4", "exp3", "held-out"):
+                if (objective, group, planner) in pick:
+                    table.append(_entry(pick, objective, planner, group))
     for e in table:
         print(f"{e['objective']:5s} {e['group']:6s} {e['planner']}: within 1 % "
               f"{e['within_1pct_pct']:5.1f} % [{e['within_1pct_ci'][0]:.1f}, "
               f"{e['within_1pct_ci'][1]:.1f}], t_calc median {e['median_ms']:.2f} ms, p95 "
-              f"{e['p95_ms']:.2f} ms; paper / planner median: "
+              f"{e['p95_ms']:.2f} ms, p99 {e['p99_ms']:.2f} ms; paper / planner median: "
               + ", ".join(f"{c} {v:.1f}x" for c, v in e["speedup_median"].items())
               + (f"; targets met: {e['met']}" if "met" in e else ""))
     for r in rows + (held["rows"] if held else []):
@@ -224,7 +258,8 @@ def main() -> None:
     if args.json:
         from guard import write_result  # benchmarks/guard.py: outputs
         write_result(args.json, json.dumps(dict(machine=machine(), starts=args.starts,
-                                                table=table, rows=rows, held_out=held,
+                                                table=table, linked=linked_targets(),
+                                                rows=rows, held_out=held,
                                                 layout_starts=args.layout_starts), indent=1))
 
 

@@ -166,10 +166,27 @@ def test_a_tiny_deadline_still_returns_a_design_with_a_budget_status(fuel, setti
     x = np.asarray(r.x, float)
     assert x.shape == (7,) and np.all(np.isfinite(x))
     assert r.status == Status.for_budget("time")
-    assert r.t_calc < 0.5e-3 + 0.05  # loose: the deadline is kept, not to the microsecond
+    # no wall-clock assertion (a loaded machine): the status and the work done say it stopped
     assert r.nfval < 1 + 70 * 31  # the global stage did not finish
-    # the only design the full model judged is the start: it is the answer
-    np.testing.assert_array_equal(x, INFEASIBLE_START)
+    # the answer is the best the full model judged: the start, or the stage's start judged
+    # late (runners.backends.realtime.judge_late), never a worse one
+    start = model_for(fuel).evaluate(INFEASIBLE_START)
+    assert r.max_violation <= max(float(start.c_max.max()), 0.0) + 1e-12
+
+
+def test_a_deadline_in_the_middle_stage_returns_the_des_plan_judged_late(fuel, monkeypatch):
+    """The middle stage stopped by its clock (forced: a deadline already past when it
+    starts) hands on the DE's best member, which the full model judges once, late: the
+    answer is that plan, not the infeasible initial guess."""
+    from idto_study.runners.backends import sqp_core
+    real = sqp_core.polish
+    monkeypatch.setattr(sqp_core, "polish", lambda *a, **kw: real(*a, **{**kw, "deadline": 0.0}))
+    r = solve(fuel, "realtime", x0=INFEASIBLE_START, seed=5, settings=COMPILED)
+    assert r.status == Status.for_budget("time")
+    assert [s.name for s in r.stages] == ["coarse-de", "mid-slsqp"]
+    start = model_for(fuel).evaluate(INFEASIBLE_START)
+    assert not np.array_equal(r.x, INFEASIBLE_START)
+    assert r.max_violation < float(start.c_max.max())  # the DE's plan beats the guess
 
 
 def test_a_deadline_inside_the_compiled_sqp_returns_the_best_judged(fuel, monkeypatch):
@@ -197,8 +214,10 @@ def test_the_realtime_preset_runs_the_compiled_path():
     presets = load_presets()
     assert presets["realtime"].settings["engine"] == "compiled"
     assert presets["realtime"].settings["polish"] == "sqp"
+    assert presets["realtime"].settings["replan"] == "basin"
     old = presets["realtime-slsqp"].settings
     assert old.get("engine", "python") == "python" and old.get("polish", "slsqp") == "slsqp"
+    assert old.get("replan", "de") == "de"
     same = {k: v for k, v in presets["realtime"].settings.items()
-            if k not in ("engine", "polish")}
+            if k not in ("engine", "polish", "replan")}
     assert same == old

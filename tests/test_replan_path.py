@@ -10,7 +10,7 @@ import pytest
 from idto_study.runners.backends.realtime import RealTime
 from idto_study.runners.backends.replan_path import CANDIDATES, candidates, direct_time, is_replan
 from idto_study.runners.backends.solve import program_for, solve_preset
-from idto_study.runners.studies.identity import _recorded_settings
+from idto_study.runners.studies.identity import recorded_settings
 from idto_study.study_file import load_study
 
 #: Successful Exp 2 paper-hybrid designs of results/reference/paper-fuel (Exp 4 starts):
@@ -68,7 +68,7 @@ def test_default_is_the_de_path_unchanged(setup):
         np.testing.assert_array_equal(a.x, b.x)
         assert a.nfval == b.nfval and [s.name for s in a.stages] == [s.name for s in b.stages]
     cfg = RealTime().settings(pre.settings)
-    assert cfg["replan"] == "de" and "replan" not in _recorded_settings(RealTime(), cfg)
+    assert cfg["replan"] == "de" and "replan" not in recorded_settings(RealTime(), cfg)
 
 
 def test_a_random_start_is_not_a_replan_and_takes_the_de(setup):

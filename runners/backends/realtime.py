@@ -48,9 +48,12 @@ run`; the solve's own set-up before it is not included) through the evaluator's 
 the compiled DE reads the clock before each generation and the compiled SQP before each
 iteration (numba's object mode, about a microsecond a read, only with a deadline); the
 Python stages stop at their next evaluation. Past it the planner returns the best design
-the full model has judged (feasible first) with a time status: when the DE is stopped,
-its best coarse member is never judged (no time is left), so the start's own evaluation
-is the fallback; a design is always returned. Below the deadline the clock changes
+the full model has judged (feasible first) with a time status. A stage stopped by the
+clock leaves its start unjudged (the DE's best member, handed to the middle stage; the
+middle stage's result, handed to the polish): where no feasible design is judged yet,
+:func:`judge_late` judges that start on the full model, one evaluation past the
+deadline, so a 2 ms deadline that falls in the middle stage returns the DE's plan rather
+than the initial guess. A design is always returned. Below the deadline the clock changes
 nothing: results equal the unbounded planner's bit for bit.
 
 **Budget and failure.** The packaged preset (``study/data/presets.toml``: 70 members, 30
@@ -206,6 +209,26 @@ def compiled_polish(pp: PlanningProgram, x: np.ndarray, ftol: float, maxiter: in
     return SlsqpResult(res.x, res.nit, res.status, f"SQP: {res.message}")
 
 
+def judge_late(pp: PlanningProgram, x: np.ndarray) -> None:
+    """Judge ``x`` on the full model once, past the deadline, unless a feasible design is
+    already judged: a stage stopped by the clock hands on its start (the DE's best member,
+    or the middle stage's result), which the full model has not judged, and the planner's
+    answer is the best design the full model judged. One counted evaluation (about 40 us
+    at 400 padded nodes) past the deadline buys a plan instead of the start; the
+    evaluation budget still holds."""
+    ev = pp.evaluator
+    if ev.best.feasible or not np.all(np.isfinite(x)):
+        return
+    exceeded, budget = ev.exceeded, ev.budget
+    ev.exceeded, ev.budget = None, dataclasses.replace(budget, deadline=None)
+    try:
+        ev.at(np.clip(np.asarray(x, float), pp.lower, pp.upper), grad=False)
+    except BudgetExceeded:  # the evaluation budget: then the start stays the answer
+        pass
+    finally:
+        ev.exceeded, ev.budget = exceeded, budget
+
+
 @register
 class RealTime(Backend):
     """Coarse DE for the basin (skipped from a feasible start), then an SLSQP polish."""
@@ -258,6 +281,8 @@ class RealTime(Backend):
         except BudgetExceeded as stop:
             stages.append(StageRecord(name, time.perf_counter() - t1, ev.counters.values - n1,
                                       native_status=str(stop)))
+            if stop.kind == "time":
+                judge_late(pp, start)
             return Outcome(ev.fallback(start), "budget exceeded", Status.for_budget(stop.kind),
                            message=str(stop), stages=stages)
         stages.append(StageRecord(name, time.perf_counter() - t1, ev.counters.values - n1,

@@ -47,7 +47,7 @@ def digest(data: Any) -> str:
     return hashlib.sha256(dumps(data, canonical=True).encode("ascii")).hexdigest()[:16]
 
 
-def _recorded_settings(be: Backend, settings: dict[str, Any]) -> dict[str, Any]:
+def recorded_settings(be: Backend, settings: dict[str, Any]) -> dict[str, Any]:
     """Resolved settings without the ``added`` ones at their default (and so for the
     local stage's settings of a multi-stage backend)."""
     out = {}
@@ -56,7 +56,7 @@ def _recorded_settings(be: Backend, settings: dict[str, Any]) -> dict[str, Any]:
         if p is not None and p.added and v == p.default:
             continue
         if k == "local_settings" and isinstance(v, dict) and "local" in settings:
-            v = _recorded_settings(get_backend(settings["local"]), v)
+            v = recorded_settings(get_backend(settings["local"]), v)
         out[k] = v
     return out
 
@@ -78,7 +78,7 @@ def config_document(task: Task) -> dict[str, Any]:
             del doc_problem["model"][name]
     if problem.scenario.start_velocity is None:  # added with replanning; None is Exp 1-4's
         del doc_problem["scenario"]["start_velocity"]
-    doc_preset = dict(backend=preset.backend, settings=_recorded_settings(be, settings),
+    doc_preset = dict(backend=preset.backend, settings=recorded_settings(be, settings),
                       max_evaluations=preset.max_evaluations, max_time=preset.max_time,
                       solver_version=be.solver_version(settings))
     for name in Preset.ADDED:
