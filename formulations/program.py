@@ -217,14 +217,17 @@ class CountingEvaluator:
         self.last_iterate: np.ndarray | None = None  # the last one a gradient was asked at
 
     def reset(self, budget: Budget | None = None, trace: Trace | None = None,
-              returned: str = "best") -> None:
+              returned: str = "best", started: float | None = None) -> None:
         """Start a new solve: zero the counters, forget the cache and best point.
 
         ``trace``, when given, records every improvement of the best feasible objective;
-        ``returned`` is what :meth:`fallback` gives when a budget stops the solve.
+        ``returned`` is what :meth:`fallback` gives when a budget stops the solve;
+        ``started`` is the ``time.perf_counter()`` at which the solve's clock (t_calc)
+        started (now, when not given), from which a backend's own deadline is counted.
         """
         if returned not in RETURNED:
             raise ValueError(f"returned = {returned!r}: use one of {list(RETURNED)}")
+        self.started = time.perf_counter() if started is None else float(started)
         self.returned = returned
         self.last_x = self.last_iterate = None
         self.counters = Counters()

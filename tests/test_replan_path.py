@@ -32,8 +32,10 @@ SEED = 11
 @pytest.fixture(scope="module")
 def setup():
     study = load_study("paper-fuel")
-    pre = study.presets["realtime"]
-    basin = dataclasses.replace(pre, settings={**pre.settings, "replan": "basin"})
+    rt = study.presets["realtime"]  # the preset replans by the basin path
+    without = {k: v for k, v in rt.settings.items() if k != "replan"}
+    pre = dataclasses.replace(rt, settings=without)  # the setting's default: the DE path
+    basin = dataclasses.replace(rt, settings={**without, "replan": "basin"})
     return study.problem("exp3"), pre, basin
 
 

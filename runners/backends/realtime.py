@@ -43,8 +43,8 @@ interleaved; study/data/presets.toml has the figures). The settings'
 defaults (``"python"``, ``"slsqp"``) keep the run identities of the planner the
 references were run with.
 
-**Deadline.** ``deadline_ms`` > 0 bounds the planner from its start (:meth:`RealTime.
-run`; the solve's own set-up before it is not included) through the evaluator's budget:
+**Deadline.** ``deadline_ms`` > 0 bounds the planner from the start of the solve's clock
+(t_calc's, program construction included) through the evaluator's budget:
 the compiled DE reads the clock before each generation and the compiled SQP before each
 iteration (numba's object mode, about a microsecond a read, only with a deadline); the
 Python stages stop at their next evaluation. Past it the planner returns the best design
@@ -258,7 +258,7 @@ class RealTime(Backend):
         "engine": Param("python", "the global stage's DE: our Python DE (python) or the "
                         "same DE as one compiled run, runners.backends.de_compiled (compiled)",
                         str, choices=("python", "compiled"), added=True),
-        "deadline_ms": Param(0.0, "milliseconds from the planner's start after which it "
+        "deadline_ms": Param(0.0, "milliseconds from the solve's start (t_calc's clock) after which it "
                              "returns the best design the full model has judged (0: none)",
                              float, low=0.0, added=True),
         "replan": Param("de", "a replan's path: the DE unless the start is feasible (de), or "
@@ -295,7 +295,8 @@ class RealTime(Backend):
         ev = pp.evaluator
         stages: list[StageRecord] = []
         ms = settings["deadline_ms"]
-        limit = Budget.within(seconds=ms / 1e3) if ms > 0 else Budget()
+        # from the solve's clock (t_calc's start), so a deadline bounds what the caller waits
+        limit = Budget.within(seconds=ms / 1e3, start=ev.started) if ms > 0 else Budget()
         with ev.limited(limit):
             try:
                 return self._plan(pp, np.asarray(x0, float), settings, seed, stages)

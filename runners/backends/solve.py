@@ -127,7 +127,7 @@ def solve(target: Problem | ModelLike | PlanningProgram, backend: str, *,
     x0 = _start(pp.model, x0, seed)
     budget = Budget.within(max_evaluations, max_time, start=t0)
     ev = pp.evaluator
-    ev.reset(budget, Trace(t0) if trace else None, returned)
+    ev.reset(budget, Trace(t0) if trace else None, returned, started=t0)
     ev.on_best = progress
     refused = be.unsupported(pp) if ok else None
     if not ok:
