@@ -39,6 +39,7 @@ Usage: python benchmarks/floor.py [--preset realtime] [--starts 30] [--rounds 30
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 
@@ -221,9 +222,13 @@ def solves(study, preset, n_starts: int, deadline: float) -> tuple[list[dict], b
 
 
 def _basin(prob, preset, x0, seed, r, pop: int) -> dict:
+    # the Python DE has the generation callback; the compiled one is the same algorithm
+    # and random stream (runners/backends/de_compiled.py), equal but for the last bits
+    preset = dataclasses.replace(preset, settings={**preset.settings, "engine": "python"})
     best: list = []
     again = _with_de(_spied_de(best), lambda: solve_preset(prob, preset, x0=x0, seed=seed))
-    assert again.x == r.x, "the spied solve left the plan's path"
+    assert abs(again.objective - r.objective) <= 1e-6 * abs(r.objective), \
+        "the spied solve left the plan's path"
     tol = BASIN * abs(r.objective)
     inside = []
     for gen, x, f, fp in best:
@@ -285,6 +290,12 @@ def floors(costs: dict, rows: list[dict], settings: dict) -> dict:
                             n = evals.get("coarse-de to the basin", evals[s])[stat]
                         total += n * cost[s]
                     g["floor_ms"][f"{level}, {stat} evaluations, DE {de}"] = total / 1e3
+        # each solve over its own floor: its stages' evaluations at the compiled costs
+        own = [sum(n * g["cost_per_evaluation_us_compiled"][st] / 1e6
+                   for st, n in r["stages"].items() if st in stages) for r in rs]
+        g["per_evaluation_over_kernel"] = {
+            clock: float(np.median([r[clock] / f for r, f in zip(rs, own) if f > 0]))
+            for clock in ("t_calc", "t_cpu")}
         t = 1e3 * np.median([r["t_calc"] for r in rs])
         c = 1e3 * np.median([r["t_cpu"] for r in rs])
         g.update(t_calc_median_ms=float(t), t_cpu_median_ms=float(c), solves=len(rs),
@@ -346,7 +357,9 @@ def main() -> None:
               f"padded / unpadded at 400: {v['padded_over_unpadded_400']:.2f}")
     for g, v in fl.items():
         print(f"  {g}: {v['solves']} solves, t_calc median {v['t_calc_median_ms']:.2f} ms, "
-              f"t_cpu {v['t_cpu_median_ms']:.2f} ms; evaluations "
+              f"t_cpu {v['t_cpu_median_ms']:.2f} ms; per evaluation over the kernel "
+              f"{v['per_evaluation_over_kernel']['t_calc']:.2f}x (t_cpu "
+              f"{v['per_evaluation_over_kernel']['t_cpu']:.2f}x); evaluations "
               + ", ".join(f"{s} {e['min']:.0f}/{e['median']:.0f}/{e['max']:.0f}"
                           for s, e in v["evaluations"].items()))
         for k, f in v["floor_ms"].items():
@@ -360,6 +373,10 @@ def main() -> None:
         write_result(args.json, json.dumps(dict(
             machine=machine(), preset=args.preset, settings=settings, starts=args.starts,
             rounds=args.rounds, basin_analysis_complete=complete, kernel_us=costs,
+            # issue 41's target (<= 1.2x): a solve's t_calc over its own evaluations at the
+            # bare compiled kernel's cost, the median over Exp 1-3 (t_cpu beside it)
+            per_evaluation_over_kernel=fl["exp1-3"]["per_evaluation_over_kernel"]["t_calc"],
+            per_evaluation_over_kernel_t_cpu=fl["exp1-3"]["per_evaluation_over_kernel"]["t_cpu"],
             node_slopes=slopes, floor=fl,
             solves=rows), indent=1))
 

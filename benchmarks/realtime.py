@@ -209,12 +209,15 @@ def linked_targets() -> dict:
     out = {}
     for name, file, key, target in (
             ("per_evaluation_over_kernel", "floor-result.json", "per_evaluation_over_kernel", 1.2),
-            ("one_shot_over_in_process", "one_shot-result.json", "ratio_median", 1.3)):
+            ("one_shot_over_in_process", "one_shot-result.json",
+             ("ratios", "fresh / in-process", "t_calc"), 1.3)):
         path = here / file
         if not path.exists():
             out[name] = dict(target=target, met=None, why=f"{file} missing")
             continue
-        value = json.loads(path.read_text()).get(key)
+        value = json.loads(path.read_text())
+        for k in (key,) if isinstance(key, str) else key:
+            value = value.get(k) if isinstance(value, dict) else None
         out[name] = dict(target=target, value=value, source=file,
                          met=None if value is None else bool(value <= target))
     return out
