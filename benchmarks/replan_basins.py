@@ -1,9 +1,9 @@
-"""Exp 4 replans of the realtime preset: ``replan = "de"`` (the preset) against ``"basin"``.
+"""Exp 4 replans of the realtime preset: ``replan = "de"`` (the DE path) against ``"basin"``.
 
 The starts are the successful Exp 2 designs of the committed reference store
 (``results/reference/<study>/runs.sqlite``): paper-hybrid's, the ones the study's Exp 4
 and benchmarks/realtime.py replan from (the basin path's candidates were chosen on
-them, docs/replan-basins.md), and, held out, those of paper-de and fast-ip (designs
+them, docs/results.md, "Replans that stay in the basin"), and, held out, those of paper-de and fast-ip (designs
 already in an earlier source left out). For each start the two settings run one after
 the other, the order alternating start by start, ``--repeats`` times; a start's t_calc is
 the median of its repeats, its design that of the first (both settings are

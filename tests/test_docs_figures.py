@@ -95,7 +95,9 @@ def sources() -> dict[str, Any]:
     ``rt|PLANNER@GROUP`` (realtime's table), ``rr|CONFIGURATION@GROUP`` (its rows, the
     held-out ones as group ``held-out``), ``agg|PRESET@OBJECTIVE`` (aggregation's cases),
     ``sol|PRESET@OBJECTIVE`` (solvers), ``tr|OBJECTIVE`` (traces), ``pce|NAME`` (model's
-    counted evaluations), ``ex`` and ``ex10`` (the executors, whole study and 10 starts);
+    counted evaluations), ``ex`` and ``ex10`` (the executors, whole study and 10 starts),
+    ``dl|OBJECTIVE@GROUP@DEADLINE`` (deadlines' rows; ``none``, ``2``, ...), floor's
+    ``kernel|EXP|evaluate/value, 8`` (its ``kernel_us`` items, the colon a slash);
     under ``derived`` the few figures a doc computes from a result file.
     """
     bench = REPO / "benchmarks"
@@ -107,6 +109,10 @@ def sources() -> dict[str, Any]:
     out["rt"] = {f"{r['planner']}@{r['group']}": r for r in rt["table"]}
     out["rr"] = {f"{r['configuration']}@{r['group']}": r for r in rt["rows"] + rt["held_out"]["rows"]}
     rt["derived"] = {"layouts": len(rt["held_out"]["layouts"])}
+    fl = out["floor"]  # its cost items read "evaluate: value, 8": no colon in a template field
+    fl["kernel"] = {e: {k.replace(": ", "/"): v for k, v in d.items()} for e, d in fl["kernel_us"].items()}
+    out["dl"] = {f"{r['objective']}@{r['group']}@{_deadline(r['deadline_ms'])}": r
+                 for r in out["deadlines"]["rows"]}
     out["agg"] = {f"{c['preset']}@{c['objective']}": c for c in out["aggregation"]["cases"]}
     out["sol"] = {f"{r['preset']}@{r['objective']}": r for r in out["solvers"]}
     out["tr"] = {r["objective"]: r for r in out["traces"]}
@@ -126,6 +132,15 @@ def sources() -> dict[str, Any]:
     for (scenario, objective), o in ref.items():
         out["optima"].setdefault(scenario, {})[objective] = o
     return out
+
+
+def _deadline(ms: float | None) -> str:
+    return "none" if ms is None else format(ms, "g")
+
+
+#: docs/results.md's real-time planner section (issue 41) as a template: every paragraph
+#: and table row with a figure must read as its result files give it.
+REALTIME_SECTION = (REPO / "tests" / "data" / "results_realtime.md.tmpl").read_text(encoding="utf-8")
 
 
 class Figures(string.Formatter):
@@ -150,17 +165,6 @@ class Figures(string.Formatter):
 
     def format_field(self, value: Any, format_spec: str) -> str:
         return re.sub(r"e\+?(-?)0*(\d)", r"e\1\2", format(value, format_spec))
-
-
-def _rt_row(planner: str, group: str, label: str, hybrid_only: bool = False, bold: bool = False) -> str:
-    """A row of docs/results.md's real-time table from ``rt|PLANNER@GROUP``."""
-    r = f"rt|{planner}@{group}"
-    whole = ":.3g" if group == "exp3" else ":.1f"  # "100 %" where all are, else one decimal
-    star = "**" if bold else ""
-    de = "-" if hybrid_only else f"{star}{{{r}|speedup_median|paper-de:.1f}}x{star}"  # none on Exp 4
-    return (f"| {planner} | {label} | {{{r}|within_1pct_pct{whole}}} % [{{{r}|within_1pct_ci|0:.1f}}, "
-            f"{{{r}|within_1pct_ci|1{whole}}}] | {{{r}|median_ms:.1f}} / {{{r}|p95_ms:.1f}} ms | "
-            f"{{{r}|speedup_median|paper-hybrid:.1f}}x / {de} |")
 
 
 def _agg_row(label: str, case: str) -> str:
@@ -192,6 +196,9 @@ def _paired(clock: str, suffix: str = "") -> str:
 
 #: (doc, the passage as it must read): every benchmark figure a doc quotes.
 QUOTES: list[tuple[str, str]] = [
+    *(("docs/results.md", " ".join(line.split()))
+      for block in REALTIME_SECTION.split("\n\n")
+      for line in (block.splitlines() if block.startswith("|") else [block]) if "{" in line),
     # docs/batch.md: Dask against the process pool
     ("docs/batch.md", "the whole paper-fuel study ({ex|runs_per_executor:,} runs, `--starts {ex|starts} "
      "--repeat {ex|repeat}`"),
@@ -223,37 +230,6 @@ QUOTES: list[tuple[str, str]] = [
      "{optima|exp1|paper|certification|refuted_by|relative_improvement:.0e} "
      "(Exp 1) and {optima|exp2|paper|certification|refuted_by|relative_improvement:.1e} (Exp 2-3) lower"),
     ("docs/results.md", "(largest dense violation {optima|dense_min!k:.2f}-{optima|dense_max!k:.2f}e-3)"),
-    # docs/results.md: the real-time planner against its targets
-    ("docs/results.md", "(committed result `benchmarks/realtime-result.json`: fuel, {realtime|starts} "
-     "starts, commit `{realtime|machine|git_commit:.7}`"),
-    ("docs/results.md", _rt_row("realtime", "exp1-3", "Exp 1-3, 300 LHS starts")),
-    ("docs/results.md", _rt_row("realtime", "exp3", "Exp 3", bold=True)),
-    ("docs/results.md", _rt_row("realtime", "exp4", "Exp 4 (replanning), {rr|realtime@exp4|runs} starts",
-                                hybrid_only=True)),
-    ("docs/results.md", _rt_row("realtime-scaled", "exp1-3", "Exp 1-3")
-     + " quality missed (Exp 1: {rr|realtime-scaled@exp1|within_1pct_pct:.0f} %) |"),
-    ("docs/results.md", _rt_row("realtime-scaled", "exp3", "Exp 3")),
-    ("docs/results.md", _rt_row("realtime-scaled", "exp4", "Exp 4", hybrid_only=True)),
-    ("docs/results.md", "| realtime | {realtime|derived|layouts} held-out layouts x {realtime|layout_starts} "
-     "starts | {rr|realtime@held-out|within_1pct_pct:.1f} % [{rr|realtime@held-out|within_1pct_ci|0:.1f}, "
-     "{rr|realtime@held-out|within_1pct_ci|1:.1f}] | {rr|realtime@held-out|t_calc_median_ms:.1f} / "
-     "{rr|realtime@held-out|t_calc_p95_ms:.1f} ms | converged-ip, the baseline: "
-     "{rr|converged-ip@held-out|within_1pct_pct:.1f} % at "
-     "{rr|converged-ip@held-out|t_calc_median_ms:.0f} ms |"),
-    ("docs/results.md", "| realtime-scaled | held-out | {rr|realtime-scaled@held-out|within_1pct_pct:.1f} % "
-     "[{rr|realtime-scaled@held-out|within_1pct_ci|0:.1f}, "
-     "{rr|realtime-scaled@held-out|within_1pct_ci|1:.1f}] "
-     "| {rr|realtime-scaled@held-out|t_calc_median_ms:.1f} / "
-     "{rr|realtime-scaled@held-out|t_calc_p95_ms:.1f} ms |"),
-    ("docs/results.md", "met (one Exp 1 start at {rr|realtime@exp1|gap_max_pct:.1f} % misses)"),
-    ("docs/results.md", "({rr|realtime@held-out|within_1pct_pct:.1f} % against "
-     "{rr|converged-ip@held-out|within_1pct_pct:.1f} %; worst run "
-     "{rr|realtime@held-out|gap_max_pct:.1f} % above the best known)"),
-    ("docs/results.md", "with the middle stage first, {rr|realtime@exp4|within_1pct_pct:.1f} % at "
-     "{rr|realtime@exp4|t_calc_median_ms:.1f} ms"),
-    ("docs/results.md", "the DE {rr|realtime@exp3|stages_ms|coarse-de|median_ms:.1f} ms"),
-    ("docs/results.md", "the 50-node stage {rr|realtime@exp3|stages_ms|mid-slsqp|median_ms:.1f} ms"),
-    ("docs/results.md", "the padded polish {rr|realtime@exp3|stages_ms|slsqp|median_ms:.1f} ms"),
     # docs/results.md: per-node aggregation
     ("docs/results.md", "(`benchmarks/aggregation.py`, Exp 3, Ipopt, {aggregation|starts} starts, both forms "
      "in the same run, `benchmarks/aggregation-result.json`)"),
@@ -336,15 +312,18 @@ QUOTES: list[tuple[str, str]] = [
     # README.md (the same figures where it quotes them)
     ("README.md", f"a second worker left each run's t_calc {_paired('t_calc')} and its CPU time "
      f"{_paired('t_cpu')} times what it is alone"),
-    ("README.md", "{rt|realtime@exp1-3|within_1pct_pct:.1f} % of {rr|realtime@exp1-3|runs} Exp 1-3 starts "
-     "[{rt|realtime@exp1-3|within_1pct_ci|0:.1f}, {rt|realtime@exp1-3|within_1pct_ci|1:.1f}], median "
-     "{rt|realtime@exp1-3|median_ms:.1f} ms (p95 {rt|realtime@exp1-3|p95_ms:.1f}); Exp 3: "
-     "{rt|realtime@exp3|median_ms:.1f} ms, {rt|realtime@exp3|speedup_median|paper-de:.1f}x paper-de"),
-    ("README.md", "{rr|realtime@held-out|within_1pct_pct:.1f} % on {realtime|derived|layouts} held-out "
-     "layouts "
-     "(converged-ip {rr|converged-ip@held-out|within_1pct_pct:.1f} %); replanning "
-     "{rt|realtime@exp4|within_1pct_pct:.1f} % [{rt|realtime@exp4|within_1pct_ci|0:.1f}, "
-     "{rt|realtime@exp4|within_1pct_ci|1:.1f}] at {rt|realtime@exp4|median_ms:.1f} ms"),
+    ("README.md", "{rt|realtime@exp1-3|within_dense_pct:.1f} % of {rr|realtime@exp1-3|runs} Exp 1-3 starts "
+     "[{rt|realtime@exp1-3|within_dense_ci|0:.1f}, {rt|realtime@exp1-3|within_dense_ci|1:.1f}], median "
+     "{rt|realtime@exp1-3|median_ms:.1f} ms (p95 {rt|realtime@exp1-3|p95_ms:.1f}, p99 {rt|realtime@exp1-3|p99_ms:.1f}); "
+     "Exp 3: {rt|realtime@exp3|median_ms:.1f} ms, {rt|realtime@exp3|speedup_median|paper-de:.1f}x paper-de"),
+    ("README.md", "{rt|realtime@held-out|within_dense_pct:.1f} % on {realtime|derived|layouts} held-out "
+     "layouts (converged-ip {rr|converged-ip@held-out|within_1pct_pct:.1f} %); replanning "
+     "{rt|realtime@exp4|within_dense_pct:.3g} % [{rt|realtime@exp4|within_dense_ci|0:.1f}, "
+     "{rt|realtime@exp4|within_dense_ci|1:.3g}] at {rt|realtime@exp4|median_ms:.1f} ms"),
+    ("README.md", "median t_calc {rt|realtime@exp1-3|speedup_median|paper-de:.1f} times below the pure DE's and "
+     "{rt|realtime@exp1-3|speedup_median|paper-hybrid:.1f} times below the paper's hybrid's on Exp 1-3"),
+    ("README.md", "a {rt|realtime@exp1-3|median_ms:.1f} ms median against 3 ms; "
+     "{realtime|linked|per_evaluation_over_kernel|value:.2f}x the bare kernel per evaluation"),
 ]
 
 

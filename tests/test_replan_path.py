@@ -15,7 +15,7 @@ from idto_study.study_file import load_study
 
 #: Successful Exp 2 paper-hybrid designs of results/reference/paper-fuel (Exp 4 starts):
 #: 0 replans well today; 6 crashes into the new sphere; 18 and 81 end 12-14 % above F*
-#: with replan = "de" (docs/replan-basins.md).
+#: with replan = "de" (docs/results.md, "Replans that stay in the basin").
 STARTS = {
     0: [-6.499272250893112, -1.3878997351796345, -2.428598876819215, 3.6012690995885617,
         -3.422551541434867, 2.6857296395142902, 14.879421838177592],

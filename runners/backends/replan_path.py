@@ -1,6 +1,7 @@
 """The real-time planner's replanning path ``replan = "basin"`` (issue 41, item 3).
 
-Why (docs/replan-basins.md): on Exp 4 (fuel) the four replans of the preset that end
+Why (docs/results.md, "Replans that stay in the basin"): on Exp 4 (fuel) the four replans
+of the preset that end
 about 12 % above F* all start from a *feasible* previous plan, so the DE is skipped, and
 those plans are the slowest Exp 2 designs (t_f of 22-41 s against F*'s 14.6 s). From
 there the 50-node middle stage runs out of its 30 iterations (three of four) and is
