@@ -2,12 +2,12 @@
 
 The starts are the successful Exp 2 designs of the committed reference store
 (``results/reference/<study>/runs.sqlite``): paper-hybrid's, the ones the study's Exp 4
-and benchmarks/realtime.py replan from (the basin path's candidates were chosen on
-them, docs/results.md, "Replans that stay in the basin"), and, held out, those of paper-de and fast-ip (designs
-already in an earlier source left out). For each start the two settings run one after
-the other, the order alternating start by start, ``--repeats`` times; a start's t_calc is
-the median of its repeats, its design that of the first (both settings are
-deterministic given the seed). Quality: within 1 % of the packaged best known optimum,
+and benchmarks/realtime.py replan from (the basin path's candidates were chosen on them,
+docs/results.md, "Replans that stay in the basin"), and, held out, those of paper-de and
+fast-ip (designs already in an earlier source left out). For each start the two settings
+run one after the other, the order alternating start by start, ``--repeats`` times; a
+start's t_calc is the median of its repeats, its design that of the first (both settings
+are deterministic given the seed). Quality: within 1 % of the packaged best known optimum,
 compared after each solve (the planner never reads it), with a Wilson interval.
 
 Usage: python benchmarks/replan_basins.py [--objectives fuel[,paper]] [--repeats 3]

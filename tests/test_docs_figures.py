@@ -314,13 +314,15 @@ QUOTES: list[tuple[str, str]] = [
      f"{_paired('t_cpu')} times what it is alone"),
     ("README.md", "{rt|realtime@exp1-3|within_dense_pct:.1f} % of {rr|realtime@exp1-3|runs} Exp 1-3 starts "
      "[{rt|realtime@exp1-3|within_dense_ci|0:.1f}, {rt|realtime@exp1-3|within_dense_ci|1:.1f}], median "
-     "{rt|realtime@exp1-3|median_ms:.1f} ms (p95 {rt|realtime@exp1-3|p95_ms:.1f}, p99 {rt|realtime@exp1-3|p99_ms:.1f}); "
+     "{rt|realtime@exp1-3|median_ms:.1f} ms (p95 {rt|realtime@exp1-3|p95_ms:.1f}, "
+     "p99 {rt|realtime@exp1-3|p99_ms:.1f}); "
      "Exp 3: {rt|realtime@exp3|median_ms:.1f} ms, {rt|realtime@exp3|speedup_median|paper-de:.1f}x paper-de"),
     ("README.md", "{rt|realtime@held-out|within_dense_pct:.1f} % on {realtime|derived|layouts} held-out "
      "layouts (converged-ip {rr|converged-ip@held-out|within_1pct_pct:.1f} %); replanning "
      "{rt|realtime@exp4|within_dense_pct:.3g} % [{rt|realtime@exp4|within_dense_ci|0:.1f}, "
      "{rt|realtime@exp4|within_dense_ci|1:.3g}] at {rt|realtime@exp4|median_ms:.1f} ms"),
-    ("README.md", "median t_calc {rt|realtime@exp1-3|speedup_median|paper-de:.1f} times below the pure DE's and "
+    ("README.md", "median t_calc {rt|realtime@exp1-3|speedup_median|paper-de:.1f} times below the pure "
+     "DE's and "
      "{rt|realtime@exp1-3|speedup_median|paper-hybrid:.1f} times below the paper's hybrid's on Exp 1-3"),
     ("README.md", "a {rt|realtime@exp1-3|median_ms:.1f} ms median against 3 ms; "
      "{realtime|linked|per_evaluation_over_kernel|value:.2f}x the bare kernel per evaluation"),
