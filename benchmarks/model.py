@@ -25,6 +25,7 @@ from idto_study.formulations.model import TrajectoryModel
 from idto_study.formulations.program import build_program
 from idto_study.problem_file import load_problem
 from idto_study.runners.backends.solve import solve_preset
+from idto_study.preset_file import get_preset
 from idto_study.study_file import load_study
 
 
@@ -46,9 +47,9 @@ def _times(fn, repeat: int) -> np.ndarray:
 IN_SOLVE = (("paper-ip (Ipopt), fuel", "paper-fuel", "paper-ip", None, "value"),
             ("converged-ip (Ipopt, padded), fuel", "paper-fuel", "converged-ip", None,
              "value+gradient, padded"),
-            ("realtime polish (SLSQP, padded), fuel", "paper-fuel", "realtime", "slsqp",
+            ("realtime polish (SLSQP, padded), fuel", "paper-fuel", "realtime-slsqp", "slsqp",
              "value+gradient, padded"),
-            ("realtime middle stage (SLSQP, 50 nodes), fuel", "paper-fuel", "realtime",
+            ("realtime middle stage (SLSQP, 50 nodes), fuel", "paper-fuel", "realtime-slsqp",
              "mid-slsqp", "value+gradient, 50 nodes"),
             ("paper-ip (Ipopt), Eq. 2", "paper", "paper-ip", None, "value"))
 
@@ -62,7 +63,8 @@ def per_evaluation(solves: int) -> dict[str, dict]:
         prob = study.problem("exp3")
         per = []
         for i, x0 in enumerate(study.lhs_starts()[:solves]):
-            r = solve_preset(prob, study.presets[preset], x0=x0, seed=i)
+            # realtime-slsqp (the scipy path these rows name) is a packaged preset, not the study's
+            r = solve_preset(prob, study.presets.get(preset) or get_preset(preset), x0=x0, seed=i)
             stage = next((s for s in r.stages if s.name == stage_name), None)
             t, n = (stage.time, stage.nfval) if stage is not None else (r.t_calc, r.nfval)
             per.append(1e6 * t / max(n, 1))

@@ -35,6 +35,7 @@ from guard import machine  # benchmarks/guard.py (scripts run from benchmarks/)
 
 from idto_study.formulations.model import model_for
 from idto_study.formulations.program import build_program
+from idto_study.preset_file import get_preset
 from idto_study.runners.backends import realtime, sqp_core
 from idto_study.runners.backends.preset import fold_model_options
 from idto_study.runners.backends.solve import solve_preset, warm_up
@@ -47,7 +48,8 @@ STUDIES = {"fuel": "paper-fuel", "paper": "paper"}
 def stage_starts(study, exp: str, k: int) -> dict:
     """{stage: (model, [start, ...], settings)} of the realtime preset on ``exp``: the
     designs its middle stage and its polish start from, for the first ``k`` LHS starts."""
-    prob, preset = study.problem(exp), study.presets["realtime"]
+    # the stage starts of the scipy path (realtime-slsqp): the spy sits on its polish
+    prob, preset = study.problem(exp), get_preset("realtime-slsqp")
     got: dict[str, list] = {"polish": [], "mid": []}
     orig = realtime.polish
 
