@@ -23,9 +23,9 @@ from pydrake.autodiffutils import InitializeAutoDiff
 
 from idto_study.formulations.model import TrajectoryModel
 from idto_study.formulations.program import build_program
+from idto_study.preset_file import get_preset
 from idto_study.problem_file import load_problem
 from idto_study.runners.backends.solve import solve_preset
-from idto_study.preset_file import get_preset
 from idto_study.study_file import load_study
 
 
