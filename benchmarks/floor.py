@@ -11,7 +11,7 @@ called in a compiled loop, so no Python at all. Each figure is the median over
 p10-p90.
 
 Part 2, the evaluations: the ``--preset`` planner (default ``realtime``; a realtime-backend
-preset of the paper-fuel study, or ``realtime-scaled`` of benchmarks/realtime.py) from
+preset of the paper-fuel study, or ``realtime-slsqp``, the planner before it) from
 the first ``--starts`` LHS starts of the paper-fuel study on Exp 1-3, seeded as the study
 seeds them (benchmarks/realtime.py's starts). From each solve's stage records, each
 stage's evaluations (the start's check, one full-model value, is the rest of nFval). For
