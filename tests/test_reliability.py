@@ -393,9 +393,14 @@ def test_a_worker_starts_deaf_to_ctrl_c_and_the_parent_never_is(tmp_path, monkey
     with started_through(ctx, exe):
         p = ctx.Process(target=time.sleep, args=(60,), daemon=True)
         p.start()
-    try:  # once the shell has exec'd Python (before that the process is the shell)
-        wait_for(lambda: "deaf" not in Path(f"/proc/{p.pid}/status").read_text().split("\n")[0],
-                 timeout=30, what="the worker's Python")
+    def execd() -> bool:  # the shell has exec'd Python: the spawned child's command line
+        # (between the fork and the shell's exec the child is a copy of this process, with
+        # its name and environment: waiting on the name alone was a race)
+        cmd = Path(f"/proc/{p.pid}/cmdline").read_bytes()
+        return b"deaf" not in cmd and b"multiprocessing" in cmd
+
+    try:
+        wait_for(execd, timeout=30, what="the worker's Python")
         status = Path(f"/proc/{p.pid}/status").read_text()
         ignored = int(next(ln.split()[1] for ln in status.splitlines()
                            if ln.startswith("SigIgn:")), 16)
