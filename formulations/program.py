@@ -209,6 +209,7 @@ class CountingEvaluator:
         self._cache: OrderedDict[bytes, list] = OrderedDict()  # [evaluation, gradient asked]
         self._cache_size = cache_size
         self.returned = "best"
+        self.started = time.perf_counter()  # when the solve's clock started (reset sets it)
         #: An emulated stop test (set by a backend for its solve): at each design computed
         #: with its gradient; :class:`StopTestMet` ends the solve, ``stopped`` keeps it.
         self.stop_test: FminconStop | None = None

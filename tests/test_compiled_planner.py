@@ -221,3 +221,15 @@ def test_the_realtime_preset_runs_the_compiled_path():
     same = {k: v for k, v in presets["realtime"].settings.items()
             if k not in ("engine", "polish", "replan")}
     assert same == old
+
+
+def test_a_deadline_holds_on_a_program_run_directly(fuel):
+    """A program built and run without solve()'s reset still has a clock start: the
+    deadline counts from the evaluator's creation, and a design is returned."""
+    from idto_study.runners.backends.realtime import RealTime
+    pp = build_program(model_for(fuel))
+    be = RealTime()
+    out = be.run(pp, INFEASIBLE_START, be.settings(dict(COMPILED, deadline_ms=0.5)), seed=5,
+                 budget=Budget())
+    assert out.x.shape == (7,) and np.all(np.isfinite(out.x))
+    assert out.hint == Status.for_budget("time")
