@@ -229,6 +229,22 @@ def judge_late(pp: PlanningProgram, x: np.ndarray) -> None:
         ev.exceeded, ev.budget = exceeded, budget
 
 
+def polished(pp: PlanningProgram, res: SlsqpResult, solver: str,
+             stages: list[StageRecord], x0: np.ndarray) -> Outcome:
+    """The planner's outcome after its last polish ``res``: the best design the full model
+    judged (else ``x0``), solved when the polish converged, else feasible-not-optimal or
+    infeasible by that design; the polish's exit in the solver's words."""
+    ev = pp.evaluator
+    best = ev.best.x if ev.best.x is not None else x0
+    if res.status == 0:
+        hint = Status.SOLVED
+    else:
+        hint = Status.FEASIBLE_NOT_OPTIMAL if ev.best.feasible else Status.INFEASIBLE
+    word = "" if solver == "sqp" else "SLSQP "  # the compiled SQP's message says "SQP: "
+    return Outcome(np.asarray(best, float), f"{word}{res.status}: {res.message}", hint,
+                   int(res.nit), stages=stages)
+
+
 @register
 class RealTime(Backend):
     """Coarse DE for the basin (skipped from a feasible start), then an SLSQP polish."""
@@ -330,14 +346,7 @@ class RealTime(Backend):
                                 solver=settings["polish"])
         if isinstance(res, Outcome):
             return res
-        best = ev.best.x if ev.best.x is not None else x0
-        if res.status == 0:
-            hint = Status.SOLVED
-        else:
-            hint = Status.FEASIBLE_NOT_OPTIMAL if ev.best.feasible else Status.INFEASIBLE
-        word = "" if settings["polish"] == "sqp" else "SLSQP "  # its message says "SQP: "
-        return Outcome(np.asarray(best, float), f"{word}{res.status}: {res.message}", hint,
-                       int(res.nit), stages=stages)
+        return polished(pp, res, settings["polish"], stages, x0)
 
     @staticmethod
     def _global_stage(pp: PlanningProgram, start: np.ndarray, settings: dict[str, Any],

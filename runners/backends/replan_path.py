@@ -35,7 +35,7 @@ import numpy as np
 
 from idto_study.formulations.program import PlanningProgram
 from idto_study.runners.backends.base import Outcome
-from idto_study.runners.backends.result import StageRecord, Status
+from idto_study.runners.backends.result import StageRecord
 
 #: The candidates :func:`candidates` offers, in order (``start`` first: ties keep it).
 CANDIDATES = ("start", "direct")
@@ -115,7 +115,8 @@ def basin_replan(pp: PlanningProgram, start: np.ndarray, settings: dict[str, Any
         None when ``start`` is not a replan or no polish ended feasible from an
         infeasible start (the caller then runs its global stage).
     """
-    from idto_study.runners.backends.realtime import coarse_model  # realtime imports us lazily
+    # realtime imports this module lazily
+    from idto_study.runners.backends.realtime import coarse_model, polished
 
     if not is_replan(pp, start):
         return None
@@ -144,7 +145,4 @@ def basin_replan(pp: PlanningProgram, start: np.ndarray, settings: dict[str, Any
             break
     if not ev.best.feasible:
         return None
-    hint = Status.SOLVED if res.status == 0 else Status.FEASIBLE_NOT_OPTIMAL
-    word = "" if solver == "sqp" else "SLSQP "  # as RealTime.run words it
-    return Outcome(np.asarray(ev.best.x, float), f"{word}{res.status}: {res.message}", hint,
-                   int(res.nit), stages=stages)
+    return polished(pp, res, solver, stages, start)
