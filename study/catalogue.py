@@ -81,6 +81,11 @@ def _shape(data: dict[str, Any]) -> str:
         rows = [r for r in data.get("rows", []) if isinstance(r, dict)]
         n = sum(len(r.get("sizes", [0])) * len(r.get("solvers", [])) for r in rows)
         return f"{_count(n, 'row')} (formulation x size x solver), {st.get('starts', '?')} starts"
+    if isinstance(data.get("suite"), dict):  # experiments made from a scenarios file
+        t = data["suite"]
+        return (f"a scenario suite ({st.get('scenarios', '?')}): "
+                f"{_count(len(t.get('configurations', [])), 'configuration')} + replan twins, "
+                f"{st.get('starts', '?')} starts")
     exps = [e for e in data.get("experiments", []) if isinstance(e, dict)]
     confs = {c for e in exps for c in e.get("configurations", [])}
     return (f"{_count(len(exps), 'experiment')}, {_count(len(confs), 'configuration')}, "

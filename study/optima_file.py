@@ -16,3 +16,14 @@ DEFAULT_OPTIMA_FILE = packaged("optima.json")
 def packaged_optima(path: str | Path | None = None) -> ReferenceOptima:
     """The reference optima of ``path`` (default: the packaged file)."""
     return load_optima(DEFAULT_OPTIMA_FILE if path is None else path)
+
+
+def study_optima(study: object) -> ReferenceOptima:
+    """The packaged optima, with the entries of a study's own optima file (its
+    ``study.optima``: the suite's best known) added; the packaged file stays untouched."""
+    ref = packaged_optima()
+    extra = getattr(study, "optima", None)
+    if extra is not None:
+        for opt in load_optima(extra).entries.values():
+            ref.entries.setdefault(opt.key, opt)
+    return ref

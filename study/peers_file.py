@@ -1,11 +1,13 @@
 """Reading a peers study file (``kind = "peers"``): formulations x sizes x solvers.
 
 Tables: ``[study]`` (kind, name, problem, presets, description, experiments, objective,
-starts, lhs_seed, max_time) and ``[[rows]]``, each with ``formulation``, ``sizes`` (a
-list), ``solvers`` (a list: Drake solvers for the peers, preset names for ``idto``),
-optional ``variant`` (``ks`` / ``nodes`` for ``casadi-idto``, boundary ``pv`` for the
-peers) and ``padding`` (``none`` / ``spacing``). Every error is one line naming the
-file, the field and the fix, before anything runs.
+starts, lhs_seed, max_time, and ``scenarios``: a suite's scenarios file, whose generated
+scenarios join the problem file's and follow ``experiments``) and ``[[rows]]``, each
+with ``formulation``, ``sizes`` (a list), ``solvers`` (a list: Drake solvers for the
+peers, preset names for ``idto``), optional ``variant`` (``ks`` / ``nodes`` for
+``casadi-idto``, boundary ``pv`` for the peers) and ``padding`` (``none`` /
+``spacing``). Every error is one line naming the file, the field and the fix, before
+anything runs.
 """
 from __future__ import annotations
 
@@ -27,11 +29,12 @@ from idto_study.problem_file import load_problem, read_toml, study_problem
 from idto_study.runners.studies.names import check_task_count
 from idto_study.runners.studies.peers import FORMULATIONS, PeersStudy, Row
 from idto_study.runners.studies.study import STUDY_FIELDS
+from idto_study.suite_file import load_suite_scenarios
 
 __all__ = ["is_peers_study", "load_peers_study"]
 
 _STUDY_KEYS = {"kind", "name", "problem", "presets", "description", "experiments", "objective",
-               "starts", "lhs_seed", "lhs_size", "max_time", "lower_bound_starts"}
+               "starts", "lhs_seed", "lhs_size", "max_time", "lower_bound_starts", "scenarios"}
 _ROW_KEYS = {"formulation", "sizes", "solvers", "variant", "padding", "starts"}
 _MAX_TIME = Field(number, lambda v: 0 < v <= 3600, "must be a number of seconds in (0, 3600]",
                   "give each solve a finite budget, e.g. 120")
@@ -69,6 +72,12 @@ def load_peers_study(path: Path) -> PeersStudy:
     problem_file = load_problem(study_problem(base, head["problem"] if "problem" in st else None, where))
     exps = [scenario_name(e) for e in _list(st.get("experiments", ["exp3"]), where,
                                              "study.experiments", (str, int), '["exp3"]')]
+    if "scenarios" in st:  # the suite's: its generated scenarios follow the experiments
+        if not isinstance(st["scenarios"], str) or not st["scenarios"]:
+            raise ConfigError(f"{where}: study.scenarios: give a scenarios file name, e.g. "
+                              '"suite-scenarios.toml"')
+        problem_file, suite = load_suite_scenarios(base, st["scenarios"], problem_file, where)
+        exps += [e for e in suite.base if e not in exps]
     for e in exps:
         if e not in problem_file.scenarios:
             raise ConfigError(f"{where}: study.experiments: {e!r} is not in {problem_file.path} "

@@ -13,7 +13,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-from idto_study.data_files import packaged, packaged_tomls
+from idto_study.data_files import beside_or_packaged, packaged, packaged_tomls
 from idto_study.formulations.fields import check_value, parse_table
 from idto_study.formulations.problem import ConfigError, Problem, check_model, scenario_name
 from idto_study.formulations.suggest import did_you_mean
@@ -31,9 +31,10 @@ from idto_study.runners.studies.study import (
     Screen,
     Study,
 )
+from idto_study.suite_file import load_suite_scenarios, suite_experiments
 
 _STUDY_KEYS = {"name", "problem", "presets", "starts", "lhs_seed", "description", "plugins",
-               "judge_nodes", "heldout"}
+               "judge_nodes", "heldout", "scenarios", "optima", "peers"}
 # A study file may also hold [model] (study-wide model options), [presets.*] (added to or
 # replacing the preset file's) and [ablation] (a grid of values, run as the product).
 _EXP_KEYS = {"name", "scenario", "configurations", "starts_from"}
@@ -91,10 +92,11 @@ def load_study(name_or_path: str | Path) -> Study:
     path = resolve_study_path(name_or_path)
     data = read_toml(path)
     where = str(path)
-    unknown = sorted(set(data) - {"study", "experiments", "ablation", "screen", "presets", "model"})
+    unknown = sorted(set(data) - {"study", "experiments", "ablation", "screen", "presets", "model",
+                                  "suite"})
     if unknown:
         raise ConfigError(f"{where}: unknown table(s) {unknown}; valid: study, experiments, "
-                          "ablation, screen, presets, model")
+                          "ablation, screen, presets, model, suite")
     st = data.get("study")
     if not isinstance(st, dict):
         raise ConfigError(f"{where}: study: missing table [study]")
@@ -119,7 +121,16 @@ def load_study(name_or_path: str | Path) -> Study:
         problem_file = dc_replace(problem_file, model=model)
     presets = study_presets(st.get("presets", "presets.toml"), base, where)
     presets.update(parse_presets(data.get("presets", {}), where))  # the study's own last
+    suite = None
+    if "scenarios" in st:  # the scenario suite's scenarios join the problem file's
+        problem_file, suite = load_suite_scenarios(base, _text(st, "scenarios", where),
+                                                   problem_file, where)
     exps = data.get("experiments")
+    if "suite" in data:
+        if suite is None or exps is not None:
+            raise ConfigError(f"{where}: suite: give study.scenarios and no [[experiments]] "
+                              "-- fix: the [suite] table makes the experiments of a scenarios file")
+        exps = suite_experiments(data["suite"], suite, problem_file, where)
     if not isinstance(exps, list) or not exps:
         raise ConfigError(f"{where}: experiments: give at least one [[experiments]] table")
     experiments: list[Experiment] = []
@@ -181,11 +192,29 @@ def load_study(name_or_path: str | Path) -> Study:
     screen = _screen(data.get("screen"), where, probe) if "screen" in data else None
     study = Study(path, head["name"], problem_file, presets, head["starts"], head["lhs_seed"],
                   experiments, {k: list(vals) for k, vals in ablation.items()},
-                  head["description"], plugins, screen, head["judge_nodes"], head["heldout"])
+                  head["description"], plugins, screen, head["judge_nodes"], head["heldout"],
+                  suite=suite, optima=(None if "optima" not in st else
+                                       _data_path(base, _text(st, "optima", where), where, "optima")),
+                  peers=_text(st, "peers", where) if "peers" in st else None)
     _check_size(study, where)  # before the checks below list the design's points
     _check_settings(study, where)
     _check_applies(study, where)
     return study
+
+
+def _text(st: dict[str, Any], key: str, where: str) -> str:
+    value = st[key]
+    if not isinstance(value, str) or not value:
+        raise ConfigError(f"{where}: study.{key}: must be a file or study name, got {value!r}")
+    return value
+
+
+def _data_path(base: Path, name: str, where: str, key: str) -> Path:
+    path = beside_or_packaged(base, name)
+    if not path.is_file():
+        raise ConfigError(f"{where}: study.{key}: {name!r} is neither beside the study file "
+                          "nor packaged -- fix: give a file that exists")
+    return path
 
 
 def _check_size(study: Study, where: str) -> None:

@@ -42,7 +42,7 @@ from idto_study.formulations.problem import (
 )
 from idto_study.runners.studies.names import check_name
 
-__all__ = ["validate_problem_dict"]
+__all__ = ["validate_problem_dict", "validate_scenarios"]
 
 
 # ----------------------------------------------------------------------------- specs
@@ -136,6 +136,12 @@ def _scenarios(raw: Any, margin: float, where: str) -> dict[str, Scenario]:
         _check_clearance(scenario, margin, where)
         out[name] = scenario
     return out
+
+
+def validate_scenarios(raw: Any, margin: float, path: Path) -> dict[str, Scenario]:
+    """The ``[scenarios.*]`` tables of a file (a problem file's, or the suite's scenarios
+    file's), validated as a problem file's are."""
+    return _scenarios(raw, margin, str(path))
 
 
 def validate_problem_dict(data: dict, path: Path) -> ProblemFile:

@@ -211,3 +211,17 @@ def test_status_counts_each_row_of_each_experiment(tiny):
                      "tiny exp1 bspline-8/ipopt+pad: 2 of 2 solves stored"]
     assert [line.split(": ")[1] for line in peers_status(study, None)] == [
         "0 of 2 solves stored"] * 2
+
+
+def test_a_casadi_row_without_casadi_is_one_line_and_exit_2(tmp_path, capsys, monkeypatch):
+    """The packaged peers study names CasADi rows: with CasADi missing, run refuses before
+    any store is made (it printed a traceback before)."""
+    from idto_study.formulations.peers import casadi_peers
+
+    def missing():
+        raise ImportError("CasADi peers need CasADi -- fix: pip install -e \".[peers]\"")
+    monkeypatch.setattr(casadi_peers, "_casadi", missing)
+    assert main(["run", "peers", "--results", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "peers.toml: rows:" in err[0] and "fix" in err[0]
+    assert not (tmp_path / "r").exists()

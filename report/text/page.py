@@ -23,7 +23,7 @@ __all__ = ["KINDS", "Figure", "Section", "Page", "sibling_links", "anchor", "CSS
 #: Study kind -> the title of the section that opens its page.
 KINDS: dict[str, str] = {"paper": "Verdict", "comparison": "Verdict", "peers": "Verdict",
                          "ablation": "Findings", "fingerprint": "Findings",
-                         "mission": "Findings"}
+                         "mission": "Findings", "suite": "Verdict"}
 #: Section roles, in page order (between the opening summary and the provenance).
 _ROLES = ("table", "figure", "notes")
 #: The site's shared pages, one folder up from every report (:mod:`report.pages.site`).

@@ -155,6 +155,14 @@ class RunSummary:
     #: Tasks left to another live process that had claimed them.
     claimed: int = 0
 
+    def plus(self, other: RunSummary) -> RunSummary:
+        """Two summaries of one command as one (a study and its companion, run in turn)."""
+        return RunSummary(self.done + other.done, self.skipped + other.skipped,
+                          self.successes + other.successes, self.wall_time + other.wall_time,
+                          self.rerun + other.rerun, self.raced + other.raced,
+                          self.killed + other.killed, max(self.workers, other.workers),
+                          self.claimed + other.claimed)
+
     def line(self, name: str, noun: str = "run") -> str:
         """The one-line account a ``run`` command prints."""
         extra = "".join(f", {n} {what}" for n, what in (

@@ -136,6 +136,19 @@ def _shifted(problem: Problem, aggregation: str) -> ShiftedModel:
     return ShiftedModel(TrajectoryModel(p), p.model.feasibility_tol - JUDGE_MARGIN)
 
 
+@contextlib.contextmanager
+def judge_margin(margin: float):
+    """Search, polish and certify with the constraints at ``zeta_C - margin`` inside the
+    block (the scenario suite's second attempt at a best that fails between the nodes by
+    micrometres at the default :data:`JUDGE_MARGIN`); the judge itself is unchanged."""
+    global JUDGE_MARGIN
+    old, JUDGE_MARGIN = JUDGE_MARGIN, float(margin)
+    try:
+        yield
+    finally:
+        JUDGE_MARGIN = old
+
+
 def shifted_solve(problem: Problem, backend: str, settings: dict[str, Any], x0: np.ndarray,
                   aggregation: str = "max", seed: int | None = None,
                   max_evaluations: int = _POLISH_BUDGET) -> Candidate | None:

@@ -182,6 +182,7 @@ def _solve(task: Task) -> dict[str, Any]:
 
 def peer_task(task: Task, progress: Callable | None = None) -> dict[str, Any]:
     """One solve in a worker; always a record (a crash, NaN or fault is a failed one)."""
+    t0 = time.perf_counter()
     row: Row = task["row"]
     base = dict(experiment=task["experiment"], formulation=row.formulation, size=row.size,
                 solver=row.solver, variant=row.variant, padding=row.padding,
@@ -197,6 +198,7 @@ def peer_task(task: Task, progress: Callable | None = None) -> dict[str, Any]:
     # success: the solver converged and the dense judge passes its path (what the
     # engine counts and the report's success column is)
     rec["success"] = bool(rec.get("converged")) and bool(rec["dense"]["feasible"])
+    rec["task_time"] = time.perf_counter() - t0  # the worker's whole time on it (overheads)
     return dict(key=peer_key(task), task=task, record={**base, **rec})
 
 

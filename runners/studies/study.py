@@ -122,6 +122,12 @@ class Study:
     #: The study whose runs are this one's held-out starts (its report judges each verdict
     #: there too; docs/results.md#verdicts).
     heldout: str | None = None
+    #: The scenario suite's record (``study.scenarios``: :mod:`study.suite_file`), or None.
+    suite: Any = None
+    #: An optima file whose entries join the packaged ones (the suite's best known).
+    optima: Path | None = None
+    #: A peers study run beside this one into its own store (the suite's peer row).
+    peers: str | None = None
 
     @property
     def file_hash(self) -> str:

@@ -22,7 +22,7 @@ from idto_study.api.inputs import (
 from idto_study.api.registries import Plugins, use_plugins, with_plugins
 from idto_study.formulations.problem import ConfigError
 from idto_study.formulations.suggest import did_you_mean
-from idto_study.optima_file import packaged_optima
+from idto_study.optima_file import packaged_optima, study_optima
 
 if TYPE_CHECKING:  # types only: importing them costs seconds (pandas, the report, the engine)
     import pandas as pd
@@ -130,6 +130,17 @@ def _peers_slice(st: PeersStudy, part: Slice) -> dict[str, Any]:
     return dict(starts=part.starts)
 
 
+def _peers_check(st: PeersStudy, name: str, sl: dict[str, Any], results: Any,
+                 say: Say = quiet) -> None:
+    """A CasADi row without CasADi installed: one line and exit 2, before any store."""
+    if any(r.formulation.startswith("casadi") for r in st.rows):
+        from idto_study.formulations.peers.casadi_peers import casadi_version
+        try:
+            casadi_version()
+        except ImportError as exc:
+            raise UsageError(f"{st.path}: rows: {exc} (or remove the casadi-* rows)") from None
+
+
 def _missions_slice(st: MissionStudy, part: Slice) -> dict[str, Any]:
     confs, n = part.of_missions(st)
     return dict(configurations=confs, missions=n)
@@ -141,9 +152,38 @@ def _run_study(st: Study, store: Any, sl: dict[str, Any], opts: RunOptions, *, f
     from idto_study.runners.studies.runs import run_study
     summary = run_study(st, store, **sl, workers=opts.workers, rerun_changed=opts.rerun_changed,
                         fresh=fresh, progress=progress, grace=opts.grace, executor=opts.executor,
-                        scheduler=opts.scheduler, stamp=opts.stamp, optima=packaged_optima(),
+                        scheduler=opts.scheduler, stamp=opts.stamp, optima=study_optima(st),
                         warn=warn)
+    if st.peers:
+        summary = _run_companion(st, store, sl, opts, summary, fresh=fresh, progress=progress,
+                                 warn=warn)
     return summary, overview(store.to_dataframe())
+
+
+def companion_store(st: Study, store_file: Path) -> Path:
+    """The store of a study's companion peers study (``study.peers``): beside its own,
+    under the same results root."""
+    return store_file.parent.parent / st.peers / "runs.sqlite"
+
+
+def _run_companion(st: Study, store: Any, sl: dict[str, Any], opts: RunOptions,
+                   summary: Any, *, fresh: bool, progress: bool, warn: Say) -> Any:
+    """Run the study's peers companion into its own store; the two summaries as one. A
+    slice of experiments or configurations runs the study's part alone (said)."""
+    from idto_study.runners.studies.peers import run_peers
+    if sl.get("experiments") is not None or sl.get("configurations") is not None:
+        warn(f"idto-study: {st.peers} (the peer row) not run: a slice of experiments or "
+             f"configurations runs {st.name}'s own part only")
+        return summary
+    peers = peers_study(st.peers)
+    if peers is None:
+        raise UsageError(f"{st.path}: study.peers: {st.peers!r} is not a peers study -- fix: "
+                         "name a study file with kind = \"peers\"")
+    with open_store(companion_store(st, store.path)) as pstore:
+        part = run_peers(peers, pstore, starts=sl.get("starts"), workers=opts.workers,
+                         executor=opts.executor, progress=progress,
+                         rerun_changed=opts.rerun_changed, grace=opts.grace)
+    return summary.plus(part)
 
 
 def _run_missions(st: MissionStudy, store: Any, sl: dict[str, Any], opts: RunOptions, *,
@@ -172,6 +212,15 @@ def _study_status(st: Study, store: Any, path: Path, sl: dict[str, Any], name: s
     out = study_status(st, store, path, sl)
     out.lines = catalogue.source_status(st, name, store.keys() if store else set(), sl, results,
                                         out.lines)
+    if st.peers and (peers := peers_study(st.peers)) is not None:  # its companion's solves
+        from idto_study.runners.studies.peers import peers_status
+        ppath = companion_store(st, path)
+        pstore = open_store(ppath, readonly=True) if ppath.exists() else None
+        try:
+            out.lines += peers_status(peers, pstore, sl.get("starts"))
+        finally:
+            if pstore is not None:
+                pstore.close()
     return out
 
 
@@ -196,6 +245,10 @@ def _study_report(st: Study, path: Path, out: Path, name: str, results: str | Pa
     if not n_runs:
         raise UsageError(f"{path} holds no runs: nothing to report; run "
                          f"'idto-study run {name}' first")
+    if st.suite is not None:  # the scenario suite's page (with its peer row's store)
+        from idto_study.report.pages.suite import build_suite_report
+        return build_suite_report(path, companion_store(st, path) if st.peers else None, out,
+                                  study=st, optima=study_optima(st), **kw)
     return build_report(path, out, study_name=st.name, problem_file=st.problem_file,
                         optima=packaged_optima(), heldout_store=heldout_store(st, results), **kw)
 
@@ -235,7 +288,7 @@ def _kinds() -> tuple[tuple[type, Kind], ...]:
     from idto_study.runners.studies.peers import PeersStudy
     from idto_study.runners.studies.study import Study
     return ((PeersStudy, Kind("solve", "solves", _peers_slice, _run_peers, _peers_status,
-                              _peers_report)),
+                              _peers_report, _peers_check)),
             (MissionStudy, Kind("flight", "flights", _missions_slice, _run_missions,
                                 _missions_status, _missions_report)),
             (Study, Kind("run", "results", lambda st, part: part.of(st), _run_study,
