@@ -27,7 +27,7 @@ from idto_study.formulations.problem import PADDINGS, scenario_name
 from idto_study.preset_file import study_presets
 from idto_study.problem_file import load_problem, read_toml, study_problem
 from idto_study.runners.studies.names import check_task_count
-from idto_study.runners.studies.peers import FORMULATIONS, PeersStudy, Row
+from idto_study.runners.studies.peers import FORMULATIONS, STARTS, WARM_PRESET, PeersStudy, Replan, Row
 from idto_study.runners.studies.study import STUDY_FIELDS
 from idto_study.suite_file import load_suite_scenarios
 
@@ -35,7 +35,8 @@ __all__ = ["is_peers_study", "load_peers_study"]
 
 _STUDY_KEYS = {"kind", "name", "problem", "presets", "description", "experiments", "objective",
                "starts", "lhs_seed", "lhs_size", "max_time", "lower_bound_starts", "scenarios"}
-_ROW_KEYS = {"formulation", "sizes", "solvers", "variant", "padding", "starts"}
+_ROW_KEYS = {"formulation", "sizes", "solvers", "variant", "padding", "starts", "start_kinds"}
+_REPLAN_KEYS = ("name", "scenario", "study", "experiment", "configuration")
 _MAX_TIME = Field(number, lambda v: 0 < v <= 3600, "must be a number of seconds in (0, 3600]",
                   "give each solve a finite budget, e.g. 120")
 
@@ -54,7 +55,7 @@ def _list(value: Any, where: str, field: str, kind: type, example: str) -> list:
 def load_peers_study(path: Path) -> PeersStudy:
     """Load and validate a peers study file."""
     where = str(path)
-    data = refuse_unknown(read_toml(path), ("study", "rows"), where, "tables")
+    data = refuse_unknown(read_toml(path), ("study", "rows", "replan"), where, "tables")
     st = refuse_unknown(data.get("study", {}), _STUDY_KEYS, where, "study")
     keys = ("name", "problem", "description", "starts", "lhs_seed")
     head = parse_table({k: st[k] for k in keys if k in st}, {k: STUDY_FIELDS[k] for k in keys},
@@ -116,6 +117,23 @@ def load_peers_study(path: Path) -> PeersStudy:
         variant = r.get("variant", "")
         if form == "casadi-idto" and variant not in ("ks", "nodes"):
             raise ConfigError(f"{where}: {f}.variant: {variant!r} -- fix: use \"ks\" or \"nodes\"")
+        if form == "casadi-collocation" and variant not in ("", "refined"):
+            raise ConfigError(f"{where}: {f}.variant: {variant!r} -- fix: use \"refined\" (the "
+                              "jerk-controlled mesh refined until the dense judge holds) or leave it out")
+        if form == "casadi-bspline" and variant:
+            raise ConfigError(f"{where}: {f}.variant: {variant!r} -- fix: leave it out")
+        kinds = _list(r.get("start_kinds", ["cold"]), where, f"{f}.start_kinds", str, '["cold", "warm"]')
+        for kind in kinds:
+            if kind not in STARTS:
+                raise ConfigError(f"{where}: {f}.start_kinds: {kind!r} -- fix: use one of {list(STARTS)}")
+        if "warm" in kinds and (form == "idto" or form == "collocation"
+                                or form == "casadi-collocation" and variant != "refined"):
+            raise ConfigError(f"{where}: {f}.start_kinds: {form} rows start cold only -- fix: "
+                              "give [\"cold\"] (a warm start converts the real-time plan to a "
+                              "B-spline, a refined collocation or the CasADi IDTO design)")
+        if "warm" in kinds and WARM_PRESET not in presets:
+            raise ConfigError(f"{where}: {f}.start_kinds: a warm start is the {WARM_PRESET!r} "
+                              "preset's plan -- fix: add it to the study's presets file")
         if form in ("bspline", "collocation") and variant not in ("", "pv"):
             raise ConfigError(f"{where}: {f}.variant: {variant!r} -- fix: use \"pv\" (position "
                               "and velocity pinned at the ends)")
@@ -129,16 +147,37 @@ def load_peers_study(path: Path) -> PeersStudy:
         # As runners.studies.peers.peer_tasks: each experiment's starts, and (at most) its
         # lower-bound starts of the no-sphere experiment.
         n_row = int(head["starts"]) if row_starts is None else min(int(head["starts"]), row_starts)
-        planned += len(exps) * len(sizes) * len(solvers) * (n_row + min(n_row, bound))
+        planned += len(exps) * len(sizes) * len(solvers) * len(kinds) * (n_row + min(n_row, bound))
         check_task_count(
             planned, f"{len(exps)} experiment(s) (study.experiments) x the sizes x solvers x "
             f"starts (study.starts, study.lower_bound_starts) of rows[0..{i}]", where, f,
             "lower study.starts, give fewer sizes or solvers, or split the study into several "
             "files")
-        rows += [Row(form, int(n), s, variant, padding, row_starts) for n in sizes for s in solvers]
+        rows += [Row(form, int(n), s, variant, padding, row_starts, k)
+                 for k in kinds for n in sizes for s in solvers]
     labels = [r.label for r in rows]
     if len(set(labels)) != len(labels):
         raise ConfigError(f"{where}: rows: a row is listed twice -- fix: list each once")
     return PeersStudy(head["name"], path, problem_file, tuple(exps), objective,
                       int(head["starts"]), int(head["lhs_seed"]), float(max_time), tuple(rows),
-                      presets, head["description"], int(lhs_size), int(bound))
+                      presets, head["description"], int(lhs_size), int(bound),
+                      _replan(data.get("replan"), where, problem_file, exps))
+
+
+def _replan(table: Any, where: str, problem_file: Any, exps: list[str]) -> Replan | None:
+    """The ``[replan]`` table (Exp 4): every key a non-empty string, its scenario known."""
+    if table is None:
+        return None
+    table = refuse_unknown(table, set(_REPLAN_KEYS), where, "replan")
+    for key in _REPLAN_KEYS:
+        if not isinstance(table.get(key), str) or not table[key]:
+            raise ConfigError(f"{where}: replan.{key}: give a name -- fix: e.g. "
+                              + dict(name='"exp4"', scenario='"exp3"', study='"paper-fuel"',
+                                     experiment='"exp2"', configuration='"paper-hybrid"')[key])
+    if table["scenario"] not in problem_file.scenarios:
+        raise ConfigError(f"{where}: replan.scenario: {table['scenario']!r} is not in "
+                          f"{problem_file.path} -- fix: use one of {sorted(problem_file.scenarios)}")
+    if table["name"] in exps:
+        raise ConfigError(f"{where}: replan.name: {table['name']!r} is also in study.experiments "
+                          "-- fix: give the replanning experiment its own name")
+    return Replan(*(table[k] for k in _REPLAN_KEYS))

@@ -67,6 +67,11 @@ class PeerProgram(ABC):
     def path(self, z: np.ndarray, samples: int) -> PathSamples:
         """The formulation's own path (its interpolant) of solution ``z``."""
 
+    def from_path(self, t_f: float, r: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """The variables nearest a path sampled at equally spaced times (a converted start:
+        the real-time plan, or a replan's source design)."""
+        raise NotImplementedError(f"{self.formulation}: no conversion from a path; use cold starts")
+
     def flown(self, z: np.ndarray, samples: int) -> PathSamples | None:
         """The path its controls give when flown forward from the start state (None when
         the formulation has no controls other than its path, as a flat spline)."""

@@ -374,6 +374,16 @@ class Bspline(PeerProgram):
         return np.concatenate([pts.ravel(), [t_f]])
 
 
+    def from_path(self, t_f: float, r: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """The variables whose spline is nearest (least squares) to a path's positions
+        ``r`` at equally spaced times over [0, ``t_f``], its t_f kept: a converted start."""
+        t_f = float(np.clip(t_f, *self.tf_bounds))
+        tables = self._sample_tables(len(r))
+        rhs = np.asarray(r, float) - tables["G0"][0] - t_f * tables["G1"][0]
+        pts = np.linalg.lstsq(tables["R"][0], rhs, rcond=None)[0]
+        return np.concatenate([pts.ravel(), [t_f]])
+
+
 def build(problem: Problem, control_points: int, boundary: str = "pv",
           n_samples: int | None = None, **options) -> Bspline:
     """The B-spline peer of ``problem`` with ``control_points`` per axis (``options``:

@@ -79,8 +79,9 @@ class _Constants:
         opts = problem.model
         if opts.objective != "fuel":
             raise ValueError(f"the CasADi peers model the fuel objective only, not {opts.objective!r}")
-        if getattr(opts, "padding", "none") != "none":
-            raise ValueError("the CasADi peers do not model constraint padding (padding='none')")
+        #: ``padding = "spacing"``: the per-sample constraints padded by the kernel's rule
+        #: (:func:`pad`), as the Drake peers and the IDTO model pad theirs.
+        self.padded = getattr(opts, "padding", "none") == "spacing"
         ac, lim = problem.aircraft, problem.limits
         self.m, self.S, self.rho, self.g = ac.mass, ac.wing_area, ac.rho, ac.g
         self.cd1, self.cd2, self.cd3, self.v_stall = ac.cd1, ac.cd2, ac.cd3, ac.v_stall
@@ -121,8 +122,38 @@ def _node_model(ca, k: _Constants, r, v, a):
          -lim.pitch_sin_max - s, s - lim.pitch_sin_max]
     for centre, radius in zip(k.centres, k.radii):
         e = [r[i] - float(centre[i]) for i in range(3)]
-        c.append(float(radius) - ca.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2))
+        # + 1e-12 m^2: a start through a centre (Exp 1's straight line) would otherwise
+        # give Ipopt the infinite slope of sqrt at 0 (5e-14 m at the sphere's surface)
+        c.append(float(radius) - ca.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2 + 1e-12))
     return c, k.scale * T * V
+
+
+def pad(ca, c: list) -> list:
+    """Each per-sample column padded by its sample spacing, the kernel's rule
+    (:func:`formulations.kernel.pad_between`): c_n - min(0, d_m) / 8 with
+    d_m = c_{m+1} - 2 c_m + c_{m-1} and m = n clipped to 1..S-2 (an end sample takes its
+    neighbour's difference). The samples must be equally spaced in time."""
+    out = []
+    for cj in c:
+        n = cj.shape[0]
+        d = cj[2:] - 2 * cj[1:-1] + cj[:-2]  # (S - 2,): the interior samples' differences
+        d = ca.vertcat(d[0], d, d[n - 3])
+        out.append(cj - ca.fmin(0, d) / 8)
+    return out
+
+
+def node_rows(ca, k: _Constants, c):
+    """The per-sample constraints as program rows: g, lbg, ubg.
+
+    Unpadded: each limit pair one two-sided row and each sphere one row (5 + K a sample).
+    Padded: every constraint its own padded row (10 + K a sample), since a limit pair's
+    lower side is padded where the upper side is convex, which one row cannot express.
+    """
+    if not k.padded:
+        return _two_sided(ca, k, c)
+    c = pad(ca, c)
+    g = ca.vertcat(*c)
+    return g, np.full(g.shape[0], -np.inf), np.zeros(g.shape[0])
 
 
 def _two_sided(ca, k: _Constants, c):
@@ -246,10 +277,10 @@ class CasadiIdto(_Program):
         trap[[0, -1]] = 0.5
         fuel = tf * ca.dot(ca.DM(trap / (n - 1)), integrand)
         if aggregation == "ks":
-            g = ca.vertcat(*[_ks(ca, cj, self.ks_rho) for cj in c])
+            g = ca.vertcat(*[_ks(ca, cj, self.ks_rho) for cj in (pad(ca, c) if k.padded else c)])
             lbg, ubg = np.full(len(c), -np.inf), np.zeros(len(c))
         else:
-            g, lbg, ubg = _two_sided(ca, k, c)
+            g, lbg, ubg = node_rows(ca, k, c)
         self.model = ca.Function("idto_model", [x], [ca.horzcat(*c), fuel, g],
                                  ["x"], ["c", "objective", "g"])
         nlp = {"x": x, "f": obj_scale * fuel, "g": g}
@@ -338,7 +369,7 @@ class CasadiCollocation(_Program):
         simpson[1::2] = 4.0
         simpson[[0, -1]] = 1.0
         fuel = h / 6 * ca.dot(ca.DM(simpson), integrand)
-        gm, lbm, ubm = _two_sided(ca, k, c)
+        gm, lbm, ubm = node_rows(ca, k, c)  # knots and midpoints: equally spaced (h / 2)
         g = ca.vertcat(defects, gm)
         lbg = np.concatenate([np.zeros(defects.shape[0]), lbm])
         ubg = np.concatenate([np.zeros(defects.shape[0]), ubm])

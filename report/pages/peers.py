@@ -21,13 +21,33 @@ from typing import Any
 from idto_study.report.figures.peers import fig_pareto
 from idto_study.report.pages.provenance import report_provenance
 from idto_study.report.pages.publish import nothing_to_report, publish
-from idto_study.report.stats.peers import best_designs, judged_solves, peers_table
+from idto_study.report.stats.numbers import sig3
+from idto_study.report.stats.peers import (
+    best_designs,
+    judged_solves,
+    peers_table,
+    refinement_table,
+    target_table,
+)
 from idto_study.report.stores.read import read_solves
 from idto_study.report.text.page import Figure, Page, Section, sibling_links
-from idto_study.report.text.peers import peers_answers, peers_text_table
+from idto_study.report.text.peers import peers_answers, peers_text_table, targets_text_table
+from idto_study.report.text.tables import TextTable
 from idto_study.report.text.writers import write_table
 
 __all__ = ["build_peers_report"]
+
+
+def _refinement_text(rt: Any) -> TextTable:
+    header = ["Row", "Knots", "Steps at this mesh", "Solves ending here (successes)",
+              "Median step time [s]", "Median dense viol. after the step"]
+    rows = [[f"{r['experiment']} {r['row']}", str(int(r["knots"])), str(int(r["steps"])),
+             f"{int(r['ended_here'])} ({int(r['ended_success'])})", sig3(r["median_step_s"]),
+             sig3(r["median_violation"])] for _, r in rt.iterrows()]
+    return TextTable(title="", header=header, rows=rows, short_header=list(header),
+                     caption="The refined collocation: each solve starts at its row's knots "
+                             "and doubles its intervals (K -> 2K - 1) while the dense judge "
+                             "fails, up to the knots cap or the solve's budget.")
 
 
 def build_peers_report(store_path: str | Path, out_dir: str | Path, *, study_name: str = "peers",
@@ -46,15 +66,24 @@ def build_peers_report(store_path: str | Path, out_dir: str | Path, *, study_nam
                 reference.setdefault(o.scenario, o.objective)
     d = judged_solves(df)
     t = peers_table(df, reference)
+    tt = target_table(d)
+    rt = refinement_table(d)
 
     def write(tmp: Path) -> dict[str, Any]:
         files = write_table(t, [peers_text_table(t)], tmp, "peers", title="Peers: every row judged alike")
         best = best_designs(d, reference)
         best.to_csv(tmp / "best.csv", index=False, float_format="%.17g")
         files.append(tmp / "best.csv")
+        tt.to_csv(tmp / "targets.csv", index=False)
+        files.append(tmp / "targets.csv")
+        sections = [Section("Time to 1 % and 0.1 %", tables=[targets_text_table(tt)])]
+        if not rt.empty:
+            rt.to_csv(tmp / "refinement.csv", index=False)
+            files.append(tmp / "refinement.csv")
+            sections.append(Section("Mesh refinement", tables=[_refinement_text(rt)]))
         figs = fig_pareto(t, tmp)
         files += figs
-        summary = peers_answers(t, d)
+        summary = peers_answers(t, d, tt)
         if planned is not None and len(df) < planned:  # the answers rest on part of the study
             summary = [f"Partial store: {len(df)} of the study's {planned} solves are stored; "
                        "every row, figure and answer below covers only those (run the study "
@@ -65,7 +94,7 @@ def build_peers_report(store_path: str | Path, out_dir: str | Path, *, study_nam
                     "control points and Hermite-Simpson collocation, in Drake and in CasADi, "
                     "every path judged on 2000 points by the same constraints and fuel "
                     "integral.", summary,
-                    [Section("Rows", tables=[peers_text_table(t)]),
+                    [Section("Rows", tables=[peers_text_table(t)]), *sections,
                      Section("Fuel gap against planning time", role="figure",
                              figures=[Figure(p, "Each row's median fuel gap to the best any "
                                                 "formulation found (over its successful "
@@ -79,8 +108,14 @@ def build_peers_report(store_path: str | Path, out_dir: str | Path, *, study_nam
                          "both ends (the paper's 7th-order curve, end accelerations free); the "
                          "B-spline and collocation pin position and velocity only.",
                          "Starts: IDTO and CasADi-IDTO rows from the study's Latin-hypercube "
-                         "designs; the peers from their straight line (start 0) and seeded "
-                         "perturbations of it.",
+                         "designs; the peers cold from their straight line (start 0) and seeded "
+                         "perturbations of it; @warm rows from the real-time planner's plan "
+                         "from the same design, converted to the row's variables, the plan's "
+                         "time and the conversion's counted in t_calc; a replanning experiment "
+                         "(Exp 4) every row from the source study's designs, converted.",
+                         "Budget: one wall-clock limit per solve for every row (the study's "
+                         "max_time; a refined collocation's steps share it); the same dense "
+                         "judge at 1e-3 (success) and 1e-2 (engineering).",
                          "A collocation is judged on its own interpolant; its controls flown "
                          "forward are judged too (flown_feasible_pct in peers.csv).",
                          "The IDTO reference optima (packaged, dense-feasible): "

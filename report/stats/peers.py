@@ -12,8 +12,14 @@ import pandas as pd
 
 from idto_study.report.stats.intervals import bootstrap_mean_ci, wilson_interval
 
-__all__ = ["GAP_TARGETS", "RESOLUTION", "column_or", "judged_solves", "peers_overview", "peers_table",
-           "best_designs"]
+__all__ = ["GAP_TARGETS", "IDTO_FORMULATIONS", "RESOLUTION", "best_designs", "column_or",
+           "judged_solves", "lead_ratio", "peers_overview", "peers_table", "refinement_table",
+           "target_table", "time_to_target"]
+
+#: The formulations of the paper's 7-variable design (the others are its peers).
+IDTO_FORMULATIONS = ("idto", "casadi-idto")
+#: Bootstrap resamples of the target table's intervals.
+RESAMPLES = 2000
 
 
 #: Fuel gaps (fractions) for "which formulation gets there fastest".
@@ -112,3 +118,75 @@ def best_designs(d: pd.DataFrame, reference: dict[str, float]) -> pd.DataFrame:
                          idto_reference_kg=reference.get(exp, math.nan),
                          z=list(b["z"]) if isinstance(b.get("z"), list) else None))
     return pd.DataFrame(rows)
+
+
+def time_to_target(g: pd.DataFrame, target: float) -> np.ndarray:
+    """Each solve's t_calc if it succeeded within ``target`` (a fraction) of the
+    any-formulation best, else infinity: a miss never reaches the target."""
+    hit = g["success"].to_numpy(bool) & (g["gap"].to_numpy(float) <= target)
+    return np.where(hit, pd.to_numeric(g["t_calc"], errors="coerce").to_numpy(float), np.inf)
+
+
+def _median_ci(x: np.ndarray, rng: np.random.Generator) -> tuple[float, float]:
+    """Percentile bootstrap interval of the median of ``x``, which may hold infinities
+    (misses): quantiles by the inverted CDF, never interpolated between inf and a time
+    (which is why this is not :func:`scipy.stats.bootstrap`, whose percentiles are)."""
+    med = np.median(x[rng.integers(0, len(x), (RESAMPLES, len(x)))], axis=1)
+    return tuple(float(np.quantile(med, q, method="inverted_cdf")) for q in (0.025, 0.975))
+
+
+def target_table(d: pd.DataFrame, targets: tuple[float, ...] = GAP_TARGETS,
+                 seed: int = 0) -> pd.DataFrame:
+    """Per experiment x row x target: how many starts reach the target (Wilson 95 %) and
+    the median time to it over all starts (a miss counts as never: the median is finite
+    only when at least half the starts reach it) with its bootstrap 95 % interval."""
+    out = []
+    for (exp, label), g in d.groupby(["experiment", "row"], sort=False):
+        first = g.iloc[0]
+        for target in targets:
+            x = time_to_target(g, target)
+            k = int(np.isfinite(x).sum())
+            lo, hi = wilson_interval(k, len(x))
+            tlo, thi = _median_ci(x, np.random.default_rng(seed))
+            out.append(dict(experiment=exp, row=label, formulation=first["formulation"],
+                            start=first.get("row", "").endswith("@warm") and "warm" or "cold",
+                            target_pct=100 * target, n=len(x), reached=k,
+                            reached_pct=100.0 * k / len(x), reached_lo_pct=100 * lo,
+                            reached_hi_pct=100 * hi, median_time_s=float(np.median(x)),
+                            time_lo_s=tlo, time_hi_s=thi))
+    return pd.DataFrame(out)
+
+
+def lead_ratio(d: pd.DataFrame, exp: str, fast: str, other: str, target: float,
+               seed: int = 0) -> tuple[float, float, float]:
+    """Median time to ``target`` of row ``fast`` over that of row ``other`` on ``exp``,
+    with the percentile bootstrap 95 % interval (each row resampled on its own)."""
+    a = time_to_target(d[(d["experiment"] == exp) & (d["row"] == fast)], target)
+    b = time_to_target(d[(d["experiment"] == exp) & (d["row"] == other)], target)
+    rng = np.random.default_rng(seed)
+    ma = np.median(a[rng.integers(0, len(a), (RESAMPLES, len(a)))], axis=1)
+    mb = np.median(b[rng.integers(0, len(b), (RESAMPLES, len(b)))], axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = ma / mb
+    r = np.where(np.isnan(r), np.inf, r)  # inf / inf: neither reached it in that resample
+    return (float(np.median(a) / np.median(b)),
+            *(float(np.quantile(r, q, method="inverted_cdf")) for q in (0.025, 0.975)))
+
+
+def refinement_table(d: pd.DataFrame) -> pd.DataFrame:
+    """Per experiment x refined-collocation row: the knots its solves ended at (how many
+    at each), their success, and the median wall time of a step at each mesh."""
+    if "steps" not in d.columns:
+        return pd.DataFrame()
+    out = []
+    for (exp, label), g in d[d["steps"].apply(lambda s: isinstance(s, list))].groupby(
+            ["experiment", "row"], sort=False):
+        steps = [st for ss in g["steps"] for st in ss]
+        for knots in sorted({st["knots"] for st in steps}):
+            at = [st for st in steps if st["knots"] == knots]
+            ended = g[g["knots"] == knots] if "knots" in g.columns else g.iloc[:0]
+            out.append(dict(experiment=exp, row=label, knots=int(knots), steps=len(at),
+                            ended_here=len(ended), ended_success=int(ended["success"].sum()),
+                            median_step_s=float(np.median([st["t_calc"] for st in at])),
+                            median_violation=float(np.median([st["max_violation"] for st in at]))))
+    return pd.DataFrame(out)

@@ -8,11 +8,11 @@ import math
 import pandas as pd
 
 from idto_study.report.stats.numbers import interval, sig3
-from idto_study.report.stats.peers import GAP_TARGETS, RESOLUTION
+from idto_study.report.stats.peers import GAP_TARGETS, IDTO_FORMULATIONS, RESOLUTION, lead_ratio
 from idto_study.report.text.tables import TextTable
 from idto_study.runners.studies.peers import FREE
 
-__all__ = ["peers_text_table", "fastest_row", "peers_answers"]
+__all__ = ["peers_text_table", "fastest_row", "peers_answers", "target_verdict", "targets_text_table"]
 
 
 def peers_text_table(t: pd.DataFrame) -> TextTable:
@@ -55,7 +55,56 @@ def fastest_row(t: pd.DataFrame, exp: str, target: float) -> str:
             f"({sig3(r['t_calc_median_s'])} s median, {sig3(r['success_pct'])} % success)")
 
 
-def peers_answers(t: pd.DataFrame, d: pd.DataFrame) -> list[str]:
+def _reach(r: pd.Series) -> str:
+    return (f"median {sig3(r['median_time_s'])} s {interval(r['time_lo_s'], r['time_hi_s'])}, "
+            f"{int(r['reached'])}/{int(r['n'])} starts reach it "
+            f"{interval(r['reached_lo_pct'], r['reached_hi_pct'])} %")
+
+
+def target_verdict(tt: pd.DataFrame, d: pd.DataFrame, exp: str, target: float,
+                   planner: str = "idto-7/realtime") -> str:
+    """Which row reaches ``target`` first on ``exp`` (least median time to it over all its
+    starts, a miss never reaching it), the best-tuned peer (the fastest row of another
+    formulation than the 7-variable design's) and the planner's lead over that peer as a
+    ratio of median times with its interval."""
+    g = tt[(tt["experiment"] == exp) & (tt["target_pct"] == 100 * target)]
+    g = g[g["median_time_s"] < math.inf].sort_values("median_time_s")
+    head = f"{exp}, within {100 * target:g} % of the best fuel"
+    if g.empty:
+        return f"{head}: no row reaches it on half its starts."
+    first = g.iloc[0]
+    line = f"{head}: {first['row']} first ({_reach(first)})"
+    peers = g[~g["formulation"].isin(IDTO_FORMULATIONS)]
+    if peers.empty:
+        return line + "; no peer formulation reaches it on half its starts."
+    peer = peers.iloc[0]
+    line += f"; the best-tuned peer {peer['row']} ({_reach(peer)})"
+    mine = g[g["row"] == planner]
+    if mine.empty:
+        return line + f"; {planner} does not reach it on half its starts."
+    ratio, lo, hi = lead_ratio(d, exp, peer["row"], planner, target)
+    return line + (f"; {planner}'s lead over it: {sig3(ratio)}x {interval(lo, hi)} "
+                   "(the peer's median time over the planner's)")
+
+
+def targets_text_table(tt: pd.DataFrame) -> TextTable:
+    rows = [[f"{r['experiment']} {r['row']}", f"{r['target_pct']:g}",
+             f"{int(r['reached'])}/{int(r['n'])} {interval(r['reached_lo_pct'], r['reached_hi_pct'])}",
+             f"{sig3(r['median_time_s'])} {interval(r['time_lo_s'], r['time_hi_s'])}"]
+            for _, r in tt.iterrows()]
+    header = ["Row", "Target gap [%]", "Starts reaching it [95 % CI, %]",
+              "Median time to it [s] [95 % CI]"]
+    return TextTable(title="", header=header, rows=rows, short_header=list(header),
+                     caption="A start reaches the target when its solve succeeds (converged, "
+                             "feasible at 1e-3 on 2000 points) with judged fuel within the "
+                             "target of the best any formulation found on the experiment; its "
+                             "time is the row's t_calc (a warm start's includes the real-time "
+                             "plan and its conversion). The median is over all starts, a miss "
+                             "counting as never (∞ when fewer than half reach it); intervals: "
+                             "Wilson for the count, percentile bootstrap for the median.")
+
+
+def peers_answers(t: pd.DataFrame, d: pd.DataFrame, tt: pd.DataFrame | None = None) -> list[str]:
     """The answers: does the 7-variable curve cost fuel, how much, who gets there fastest."""
     lines = []
     for exp in [e for e in t["experiment"].unique() if not str(e).endswith(FREE)]:
@@ -84,5 +133,8 @@ def peers_answers(t: pd.DataFrame, d: pd.DataFrame) -> list[str]:
                          f"(the no-sphere relaxation, {len(free)} solves): the spheres cost "
                          f"{100 * (float(best['fuel']) - lb) / lb:.3g} % of fuel, against which "
                          f"the 7-variable curve's cost is {100 * cost:.3g} %.")
-        lines += [f"{exp}: " + fastest_row(t, exp, tau) + "." for tau in GAP_TARGETS]
+        if tt is None:
+            lines += [f"{exp}: " + fastest_row(t, exp, tau) + "." for tau in GAP_TARGETS]
+        else:
+            lines += [target_verdict(tt, d, exp, tau).rstrip(".") + "." for tau in GAP_TARGETS]
     return lines

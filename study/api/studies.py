@@ -132,13 +132,20 @@ def _peers_slice(st: PeersStudy, part: Slice) -> dict[str, Any]:
 
 def _peers_check(st: PeersStudy, name: str, sl: dict[str, Any], results: Any,
                  say: Say = quiet) -> None:
-    """A CasADi row without CasADi installed: one line and exit 2, before any store."""
+    """A CasADi row without CasADi installed, or a replanning experiment without its
+    stored source runs: one line and exit 2, before any store."""
     if any(r.formulation.startswith("casadi") for r in st.rows):
         from idto_study.formulations.peers.casadi_peers import casadi_version
         try:
             casadi_version()
         except ImportError as exc:
             raise UsageError(f"{st.path}: rows: {exc} (or remove the casadi-* rows)") from None
+    if st.replan is not None:
+        from idto_study.runners.studies.peers import SourcesMissing, replan_sources
+        try:
+            replan_sources(st, store_path(st.name, results).parent.parent)
+        except SourcesMissing as exc:
+            raise UsageError(str(exc)) from None
 
 
 def _missions_slice(st: MissionStudy, part: Slice) -> dict[str, Any]:
@@ -263,9 +270,13 @@ def _missions_report(st: MissionStudy, path: Path, out: Path, name: str,
 def _peers_report(st: PeersStudy, path: Path, out: Path, name: str, results: str | Path | None,
                   **kw: Any) -> dict[str, Any]:
     from idto_study.report.pages.peers import build_peers_report
-    from idto_study.runners.studies.peers import peer_tasks
+    from idto_study.runners.studies.peers import SourcesMissing, peer_tasks, replan_sources
+    try:
+        sources = replan_sources(st, path.parent.parent)
+    except SourcesMissing:
+        sources = []
     return build_peers_report(path, out, study_name=st.name, optima=packaged_optima(),
-                              planned=len(peer_tasks(st)), **kw)
+                              planned=len(peer_tasks(st, sources=sources)), **kw)
 
 
 def check_sources(st: Study, name: str, sl: dict[str, Any], results: str | Path | None,
