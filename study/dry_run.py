@@ -39,7 +39,14 @@ from idto_study.runners.engine.store import ResultStore
 from idto_study.runners.flight.missions import FLIGHTS, MissionStudy, flight_hash
 from idto_study.runners.flight.missions import tasks as mission_tasks
 from idto_study.runners.studies.identity import changes
-from idto_study.runners.studies.peers import PEERS, PeersStudy, peer_identity, peer_tasks
+from idto_study.runners.studies.peers import (
+    PEERS,
+    PeersStudy,
+    SourcesMissing,
+    peer_identity,
+    peer_tasks,
+    replan_sources,
+)
 from idto_study.runners.studies.runs import RUNS
 from idto_study.runners.studies.study import Study, expand, task_key
 
@@ -260,7 +267,13 @@ def _planned(study: Any, store: ResultStore | None, sl: dict[str, Any]) -> tuple
     if isinstance(study, MissionStudy):
         return _identity_tasks(FLIGHTS, mission_tasks(study, **sl), store, flight_hash), "flight"
     if isinstance(study, PeersStudy):
-        tasks = peer_tasks(study, **sl)
+        sources: list = []
+        if study.replan is not None and store is not None:  # Exp 4's starts, when stored
+            try:
+                sources = replan_sources(study, Path(store.path).parent.parent)
+            except SourcesMissing:
+                pass
+        tasks = peer_tasks(study, sources=sources, **sl)
         return _identity_tasks(PEERS, tasks, store, lambda t: peer_identity(t)[0]), "solve"
     return _study_tasks(study, store, sl), "run"
 

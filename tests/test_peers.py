@@ -225,3 +225,24 @@ def test_a_casadi_row_without_casadi_is_one_line_and_exit_2(tmp_path, capsys, mo
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "peers.toml: rows:" in err[0] and "fix" in err[0]
     assert not (tmp_path / "r").exists()
+
+
+def test_time_to_target_counts_a_miss_as_never_and_the_lead_is_a_ratio_of_medians():
+    """Synthetic rows with known medians: the table and the lead follow the written rule."""
+    from idto_study.report.stats.peers import judged_solves, lead_ratio, target_table
+    rows = []
+    for i in range(9):  # fast: 9 starts reach 1 % at 1..9 ms; slow: 5 of 9 at 0.1 s each
+        rows.append({"experiment": "e", "row": "fast", "formulation": "idto", "start_index": i,
+                     "converged": True, "dense.feasible": True, "dense.objective": 1.0 + 2e-3,
+                     "t_calc": 1e-3 * (i + 1)})
+        rows.append({"experiment": "e", "row": "slow", "formulation": "bspline", "start_index": i,
+                     "converged": i < 5, "dense.feasible": True, "dense.objective": 1.0,
+                     "t_calc": 0.1})
+    d = judged_solves(pd.DataFrame(rows))
+    tt = target_table(d).set_index(["row", "target_pct"])
+    assert tt.loc[("fast", 1.0), "median_time_s"] == pytest.approx(5e-3)
+    assert tt.loc[("slow", 1.0), "reached"] == 5 and tt.loc[("slow", 1.0), "median_time_s"] == 0.1
+    assert tt.loc[("fast", 0.1), "reached"] == 0  # 0.2 % above the best: not within 0.1 %
+    assert tt.loc[("fast", 0.1), "median_time_s"] == np.inf
+    ratio, lo, hi = lead_ratio(d, "e", "slow", "fast", 1e-2)
+    assert ratio == pytest.approx(20.0) and lo <= ratio <= hi

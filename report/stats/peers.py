@@ -87,6 +87,9 @@ def peers_table(df: pd.DataFrame, reference: dict[str, float] | None = None,
             padding=first.get("padding", "none"), n=n, success=k,
             success_pct=100.0 * k / n, success_lo_pct=100.0 * lo, success_hi_pct=100.0 * hi,
             converged_pct=100.0 * g["converged"].mean(),
+            dense_feasible_pct=100.0 * g["dense_ok"].mean(),  # the path holds, converged or not
+            knots_median=(float(pd.to_numeric(g["knots"], errors="coerce").median())
+                          if "knots" in g.columns else math.nan),
             engineering_pct=100.0 * (g["converged"] & g["dense_eng"]).mean(),
             flown_feasible_pct=(100.0 * flown.fillna(False).astype(bool).mean()
                                 if flown.notna().any() else math.nan),

@@ -78,7 +78,8 @@ def target_verdict(tt: pd.DataFrame, d: pd.DataFrame, exp: str, target: float,
     if peers.empty:
         return line + "; no peer formulation reaches it on half its starts."
     peer = peers.iloc[0]
-    line += f"; the best-tuned peer {peer['row']} ({_reach(peer)})"
+    line += ("; the first is the best-tuned peer" if peer["row"] == first["row"]
+             else f"; the best-tuned peer {peer['row']} ({_reach(peer)})")
     mine = g[g["row"] == planner]
     if mine.empty:
         return line + f"; {planner} does not reach it on half its starts."
