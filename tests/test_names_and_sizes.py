@@ -233,9 +233,9 @@ def test_a_mission_study_past_the_bound_is_refused_before_missions_are_drawn(tmp
 def test_a_peers_study_past_the_bound_is_refused_before_its_tasks(tmp_path):
     text = (REPO / "study" / "data" / "peers.toml").read_text()
     text = text.replace("starts = 30", "starts = 100000", 1).replace(
-        "sizes = [10]", f"sizes = {list(range(4, 401))}", 1)
+        "sizes = [10, 16]", f"sizes = {list(range(4, 401))}", 1)
     study = _write(tmp_path / "peers-huge.toml", text)
-    assert_refused(tmp_path, study, str(study), ": rows[3]: ", "study.starts",
+    assert_refused(tmp_path, study, str(study), ": rows[1]: ", "study.starts",
                    f"bound of {MAX_TASKS:,}", "fix: lower study.starts")
 
 

@@ -20,13 +20,19 @@ import numpy as np
 
 from idto_study.formulations.peers.base import PathSamples
 from idto_study.formulations.peers.bspline import Bspline
-from idto_study.formulations.peers.casadi_peers import _casadi, _Constants, _node_model, _Program, node_rows
+from idto_study.formulations.peers.casadi_peers import (
+    Constants,
+    Program,
+    casadi_module,
+    node_model,
+    node_rows,
+)
 from idto_study.formulations.problem import Problem
 
 __all__ = ["CasadiBspline", "casadi_bspline"]
 
 
-class CasadiBspline(_Program):
+class CasadiBspline(Program):
     """A clamped degree-5 B-spline of ``control_points`` per axis as a CasADi NLP.
 
     Attributes
@@ -39,8 +45,8 @@ class CasadiBspline(_Program):
 
     def __init__(self, problem: Problem, control_points: int, obj_scale: float = 1e3,
                  ipopt: dict | None = None) -> None:
-        ca = _casadi()
-        k = _Constants(problem)
+        ca = casadi_module()
+        k = Constants(problem)
         geo = Bspline(problem.with_model(padding="none"), control_points, "pv", aggregation="max")
         self.problem, self.geometry, self.size = problem, geo, int(control_points)
         z = ca.SX.sym("z", 3 * geo.n_free + 1)
@@ -54,7 +60,7 @@ class CasadiBspline(_Program):
         r = ca.mtimes(r0, pf) + ca.DM(g00) + tf * ca.DM(g10)
         v = (ca.mtimes(r1, pf) + ca.DM(g01)) / tf + ca.DM(g11)
         a = (ca.mtimes(r2, pf) + ca.DM(g02)) / tf ** 2 + ca.DM(g12) / tf
-        c, integrand = _node_model(ca, k, [r[:, i] for i in range(3)],
+        c, integrand = node_model(ca, k, [r[:, i] for i in range(3)],
                                    [v[:, i] for i in range(3)], [a[:, i] for i in range(3)])
         fuel = tf * ca.dot(ca.DM(geo._w), integrand)
         g, lbg, ubg = node_rows(ca, k, c)

@@ -29,7 +29,13 @@ import numpy as np
 from idto_study.formulations.audit import DENSE_SAMPLES, judge_path
 from idto_study.formulations.kinematics import CurveData
 from idto_study.formulations.peers.base import PathSamples
-from idto_study.formulations.peers.casadi_peers import _casadi, _Constants, _node_model, _Program, node_rows
+from idto_study.formulations.peers.casadi_peers import (
+    Constants,
+    Program,
+    casadi_module,
+    node_model,
+    node_rows,
+)
 from idto_study.formulations.problem import Problem
 
 __all__ = ["SMOOTHING", "JerkCollocation", "Refined", "refine"]
@@ -49,7 +55,7 @@ def _hermite(tau: np.ndarray, h: float, y0, d0, y1, d1) -> np.ndarray:
             + (t3 - t2) * h * d1)
 
 
-class JerkCollocation(_Program):
+class JerkCollocation(Program):
     """Hermite-Simpson collocation of the mission with the jerk as the control.
 
     Decision vector z = [t_f, X (K, 9), J (2K - 1, 3)] (row-major): X[k] = (r, v, a) at knot
@@ -66,9 +72,9 @@ class JerkCollocation(_Program):
                  smoothing: float = SMOOTHING) -> None:
         if knots < 3:
             raise ValueError("collocation needs at least 3 knots")
-        ca = _casadi()
+        ca = casadi_module()
         self.problem, self.knots, self.perturbation = problem, int(knots), float(perturbation)
-        k = _Constants(problem)
+        k = Constants(problem)
         cd = CurveData(problem)
         self.p0, self.pf, self.v0, self.vf = cd.p0, cd.pf, cd.v0, cd.vf
         K, P = self.knots, 2 * self.knots - 1
@@ -84,7 +90,7 @@ class JerkCollocation(_Program):
         defects = ca.vec(x1 - x0 - h / 6 * (f0 + 4 * fm + f1))
         xs = ca.SX.zeros(P, 9)  # knot k at row 2k, midpoint k at row 2k + 1
         xs[0::2, :], xs[1::2, :] = X, xm
-        c, integrand = _node_model(ca, k, *[[xs[:, 3 * b + i] for i in range(3)] for b in range(3)])
+        c, integrand = node_model(ca, k, *[[xs[:, 3 * b + i] for i in range(3)] for b in range(3)])
         simpson = np.full(P, 2.0)
         simpson[1::2] = 4.0
         simpson[[0, -1]] = 1.0

@@ -42,8 +42,9 @@ from idto_study.formulations.model import PERFORMANCE_NAMES
 from idto_study.formulations.peers.base import PathSamples
 from idto_study.formulations.problem import Problem
 
-__all__ = ["AGGREGATIONS", "CasadiCollocation", "CasadiIdto", "PHASES", "casadi_collocation",
-           "casadi_idto", "casadi_version"]
+__all__ = ["AGGREGATIONS", "CasadiCollocation", "CasadiIdto", "Constants", "PHASES", "Program",
+           "casadi_collocation", "casadi_idto", "casadi_module", "casadi_version", "node_model",
+           "node_rows", "pad"]
 
 AGGREGATIONS = ("ks", "nodes")
 #: The phases of CasADi's ``solver.stats()`` reported in ``timings`` (wall seconds), plus
@@ -66,13 +67,18 @@ def _casadi():
     return casadi
 
 
+def casadi_module():
+    """The ``casadi`` module, or the ImportError that names the extra to install."""
+    return _casadi()
+
+
 def casadi_version() -> str:
     """The installed CasADi's version string."""
     return str(_casadi().CasadiMeta.version())
 
 
 # --------------------------------------------------------------------------- the model
-class _Constants:
+class Constants:
     """The problem's numbers as the kernel reads them (see ``TrajectoryModel.__init__``)."""
 
     def __init__(self, problem: Problem) -> None:
@@ -97,7 +103,7 @@ class _Constants:
                       (9, 2.0 * lim.pitch_sin_max))
 
 
-def _node_model(ca, k: _Constants, r, v, a):
+def node_model(ca, k: Constants, r, v, a):
     """Per-sample constraints (list of J column vectors) and fuel-flow integrand.
 
     ``r``, ``v``, ``a``: lists of 3 column vectors (one per NED axis), SX or DM.
@@ -142,7 +148,7 @@ def pad(ca, c: list) -> list:
     return out
 
 
-def node_rows(ca, k: _Constants, c):
+def node_rows(ca, k: Constants, c):
     """The per-sample constraints as program rows: g, lbg, ubg.
 
     Unpadded: each limit pair one two-sided row and each sphere one row (5 + K a sample).
@@ -156,7 +162,7 @@ def node_rows(ca, k: _Constants, c):
     return g, np.full(g.shape[0], -np.inf), np.zeros(g.shape[0])
 
 
-def _two_sided(ca, k: _Constants, c):
+def _two_sided(ca, k: Constants, c):
     """The per-sample constraints as two-sided rows (5 + K per sample): g, lbg, ubg."""
     n = c[0].shape[0]
     rows, lbg = [], []
@@ -189,7 +195,7 @@ def _stats(solver, wall: float) -> dict:
                 timings=timings)
 
 
-class _Program:
+class Program:
     """An NLP built once; one Ipopt instance per time limit (CasADi fixes options at build)."""
 
     name = "casadi"
@@ -237,7 +243,7 @@ class _Program:
 
 
 # ------------------------------------------------------------------------ IDTO (7 vars)
-class CasadiIdto(_Program):
+class CasadiIdto(Program):
     """The 7-variable IDTO problem in CasADi (see :func:`casadi_idto`).
 
     Attributes
@@ -258,7 +264,7 @@ class CasadiIdto(_Program):
         ca = _casadi()
         t0 = time.perf_counter()
         self.problem, self.aggregation, self.ks_rho = problem, aggregation, float(ks_rho)
-        k = _Constants(problem)
+        k = Constants(problem)
         cd = CurveData(problem)
         n = problem.model.n_nodes
         x = ca.SX.sym("x", N_DESIGN)
@@ -272,7 +278,7 @@ class CasadiIdto(_Program):
             r.append(p[0] + tf * w[0] + tf * tf * acc[0])
             v.append(p[1] / tf + w[1] + tf * acc[1])
             a.append(p[2] / tf ** 2 + w[2] / tf + acc[2])
-        c, integrand = _node_model(ca, k, r, v, a)
+        c, integrand = node_model(ca, k, r, v, a)
         trap = np.ones(n)
         trap[[0, -1]] = 0.5
         fuel = tf * ca.dot(ca.DM(trap / (n - 1)), integrand)
@@ -317,7 +323,7 @@ def casadi_idto(problem: Problem, aggregation: str = "ks", ks_rho: float = 50.0,
 
 
 # ------------------------------------------------------------------- collocation (HS)
-class CasadiCollocation(_Program):
+class CasadiCollocation(Program):
     """Hermite-Simpson direct collocation of the mission (see :func:`casadi_collocation`).
 
     Decision vector z = [t_f, R (K, 3), V (K, 3), U (2K - 1, 3)] (row-major), U[2k] at
@@ -341,7 +347,7 @@ class CasadiCollocation(_Program):
         ca = _casadi()
         t0 = time.perf_counter()
         self.problem, self.knots, self.perturbation = problem, int(knots), float(perturbation)
-        k = _Constants(problem)
+        k = Constants(problem)
         cd = CurveData(problem)
         self.p0, self.pf, self.v0, self.vf = cd.p0, cd.pf, cd.v0, cd.vf
         K, P = self.knots, 2 * self.knots - 1
@@ -363,7 +369,7 @@ class CasadiCollocation(_Program):
         vs = ca.SX.zeros(P, 3)
         rs[0::2, :], rs[1::2, :] = R, rm
         vs[0::2, :], vs[1::2, :] = Vk, vm
-        c, integrand = _node_model(ca, k, [rs[:, i] for i in range(3)],
+        c, integrand = node_model(ca, k, [rs[:, i] for i in range(3)],
                                    [vs[:, i] for i in range(3)], [U[:, i] for i in range(3)])
         simpson = np.full(P, 2.0)
         simpson[1::2] = 4.0
